@@ -1,0 +1,39 @@
+# gaitfit — set-up, demo, tests and benchmarks in a local .venv
+PY ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+DEVSTAMP := $(VENV)/.installed-dev
+
+.PHONY: install demo test lint bench clean
+
+$(BIN)/python:
+	@command -v $(PY) >/dev/null 2>&1 || { echo "need $(PY) on PATH (or make PY=python3)"; exit 2; }
+	$(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+
+$(STAMP): pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -e .
+	touch $@
+
+$(DEVSTAMP): pyproject.toml $(STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[dev]"
+	touch $@
+
+install: $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/gaitfit demo --out demo-results --force
+
+test: $(DEVSTAMP)
+	$(BIN)/python -m ruff check gaitfit tests bench
+	$(BIN)/python -m pytest -q
+
+lint: $(DEVSTAMP)
+	$(BIN)/python -m ruff check gaitfit tests bench
+
+bench: $(STAMP)
+	$(BIN)/python bench/bench_keypoint_fit.py
+
+clean:
+	rm -rf $(VENV) demo-results .pytest_cache
