@@ -1,0 +1,99 @@
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from gaitfit.body import LEG_DOFS, lengths_from_height, load_model, parse_model
+from gaitfit.errors import ModelFileError
+
+MINIMAL = """
+[model]
+name = "m"
+[dofs]
+a = { kind = "rotation", limits = [-90, 90] }
+[lengths]
+seg = { fraction = 0.25 }
+[[bones]]
+name = "root"
+ops = [{ op = "rz", dof = "a" }]
+[[bones]]
+name = "child"
+parent = "root"
+ops = [{ op = "tz", length = "seg", sign = -1.0 }]
+[landmarks]
+tip = { bone = "child", at = [0.0, 0.0, "-0.5*seg"] }
+"""
+
+
+def test_legs_model_has_the_contract_dofs():
+    m = load_model("legs")
+    assert m.dof_names == LEG_DOFS
+    assert {"hip_l", "knee_l", "ankle_l", "heel_l", "toe_l", "hip_r", "toe_r"} <= set(m.landmark_names)
+    assert np.degrees(m.upper[m.dof_index("knee_flex_l")]) == pytest.approx(160.0)
+
+
+def test_full_body_model_extends_the_legs():
+    fb = load_model("full_body")
+    assert fb.dof_names[:12] == LEG_DOFS
+    assert {"head_top", "shoulder_l", "wrist_r"} <= set(fb.landmark_names)
+
+
+def test_minimal_model_parses_with_degrees_and_lengths():
+    m = parse_model(MINIMAL, "mini.toml")
+    assert m.bones[1].parent == "root"
+    assert m.dofs[0].upper == pytest.approx(np.pi / 2)
+    assert m.landmark("tip").at[2].sign == -0.5
+    np.testing.assert_allclose(lengths_from_height(m, 2.0), [0.5])
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        (
+            MINIMAL.replace('name = "m"', 'name = "m"\ncolour = "red"'),
+            "mini.toml: [model]: unknown key 'colour'",
+        ),
+        (
+            MINIMAL.replace(
+                'ops = [{ op = "rz", dof = "a" }]', 'ops = [{ op = "rz", dof = "a", speed = 1 }]'
+            ),
+            "unknown key 'speed'",
+        ),
+        (
+            MINIMAL.replace('name = "root"', 'name = "root"\nparent = "child"'),
+            "cycle in the bone tree: root -> child -> root",
+        ),
+        (MINIMAL.replace('parent = "root"', 'parent = "nowhere"'), "unknown parent 'nowhere'"),
+        (MINIMAL.replace('dof = "a"', 'dof = "b"'), "unknown DOF 'b'"),
+        (MINIMAL.replace('"-0.5*seg"', '"-0.5*leg"'), "unknown length 'leg'"),
+        (MINIMAL.replace("limits = [-90, 90]", "limits = [90, -90]"), "limits [90, -90] are not increasing"),
+        (MINIMAL.replace('op = "rz"', 'op = "qz"'), "'op' must be one of"),
+        (MINIMAL.replace("[model]", "[modle]"), "unknown key 'modle'"),
+        ("[model\n", "not valid TOML"),
+    ],
+)
+def test_bad_model_files_name_file_and_problem(text, message):
+    with pytest.raises(ModelFileError) as info:
+        parse_model(text, "mini.toml")
+    assert message in str(info.value)
+    assert str(info.value).startswith("mini.toml: ")
+    assert "\n" not in str(info.value)
+
+
+def test_missing_builtin_model():
+    with pytest.raises(ModelFileError, match="no built-in model 'robot'"):
+        load_model("robot")
+
+
+def test_height_must_be_plausible():
+    with pytest.raises(ValueError, match="height_m"):
+        lengths_from_height(load_model("legs"), 175.0)
+
+
+def test_model_file_error_reaches_the_cli_as_one_line(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(MINIMAL.replace('name = "root"', 'name = "root"\nparent = "child"'))
+    code = "from gaitfit.body import load_model\nimport sys\nload_model(sys.argv[1])"
+    proc = subprocess.run([sys.executable, "-c", code, str(bad)], capture_output=True, text=True)
+    assert proc.returncode != 0 and "cycle in the bone tree" in proc.stderr
