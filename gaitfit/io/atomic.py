@@ -1,0 +1,177 @@
+"""Atomic file writes and the preparation of a results folder.
+
+A result file is first written to a temporary file in the destination folder and then moved over
+the destination with :func:`os.replace`, which is atomic on POSIX and Windows when both paths are
+on the same file system. A reader therefore sees either the old file or the complete new one, and
+a failed run never leaves a half-written result behind (DESIGN §7: "leave existing results
+untouched").
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import secrets
+from collections.abc import Iterable
+from pathlib import Path
+
+from gaitfit.errors import InputError
+
+__all__ = ["RESULT_FILES", "atomic_write_bytes", "atomic_write_text", "prepare_output_dir"]
+
+#: Names of the files gaitfit writes into a results folder (DESIGN §5).
+RESULT_FILES: tuple[str, ...] = (
+    "angles.csv",
+    "joints.csv",
+    "events.csv",
+    "spatiotemporal.json",
+    "cycles.csv",
+    "fit.json",
+    "report.html",
+    "trial.c3d",
+    "trial.trc",
+    "trial.mot",
+)
+
+
+def _open_temp(folder: Path, name: str) -> tuple[int, Path]:
+    """Create a new, empty temporary file next to the destination.
+
+    ``os.open`` with mode 0o666 lets the process umask decide the permissions, so the final file
+    gets the same permissions an ordinary ``open(path, "w")`` would give it (``mkstemp`` would
+    give 0o600).
+    """
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
+    while True:
+        tmp = folder / f".{name}.{secrets.token_hex(6)}.tmp"
+        try:
+            return os.open(tmp, flags, 0o666), tmp
+        except FileExistsError:  # pragma: no cover - 48 random bits collide practically never
+            continue
+
+
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
+    """Write bytes to a file atomically.
+
+    The data go to a temporary file in the same folder, are flushed to disk, and the temporary
+    file then replaces ``path`` in one step (:func:`os.replace`).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Destination file. Its folder must exist.
+    data : bytes
+        The complete file content.
+
+    Returns
+    -------
+    pathlib.Path
+        The destination path.
+
+    Raises
+    ------
+    InputError
+        If the folder of ``path`` does not exist or ``path`` is a folder.
+    OSError
+        If writing fails for another reason (disk full, permissions); the destination is then
+        unchanged and the temporary file removed.
+    """
+    dest = Path(path)
+    folder = dest.parent
+    if not folder.is_dir():
+        raise InputError(f"{dest}: folder {folder} does not exist")
+    if dest.is_dir():
+        raise InputError(f"{dest}: is a folder, cannot write a file there")
+    fd, tmp = _open_temp(folder, dest.name)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, dest)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+    return dest
+
+
+def atomic_write_text(path: str | os.PathLike[str], text: str, encoding: str = "utf-8") -> Path:
+    r"""Write text to a file atomically.
+
+    The text is written exactly as given: no newline translation takes place, so a file written
+    on Windows is byte-identical to one written on Linux.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Destination file. Its folder must exist.
+    text : str
+        The complete file content.
+    encoding : str, optional
+        Text encoding, UTF-8 by default.
+
+    Returns
+    -------
+    pathlib.Path
+        The destination path.
+
+    Raises
+    ------
+    InputError
+        If the folder of ``path`` does not exist or ``path`` is a folder.
+    OSError
+        If writing fails for another reason; the destination is then unchanged.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> folder = pathlib.Path(tempfile.mkdtemp())
+    >>> atomic_write_text(folder / "a.txt", "hello\\n").read_text()
+    'hello\\n'
+    """
+    return atomic_write_bytes(path, text.encode(encoding))
+
+
+def prepare_output_dir(
+    path: str | os.PathLike[str],
+    force: bool,
+    result_files: Iterable[str] = RESULT_FILES,
+) -> Path:
+    """Create a results folder, refusing to overwrite earlier results unless forced.
+
+    Nothing is deleted: with ``force=True`` existing result files stay until the new run replaces
+    them one by one (atomically), so a run that fails early leaves the earlier results intact.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The results folder; created with its parents if missing.
+    force : bool
+        Allow a folder that already holds result files.
+    result_files : iterable of str, optional
+        File names that count as results; by default those of DESIGN §5 (:data:`RESULT_FILES`).
+
+    Returns
+    -------
+    pathlib.Path
+        The folder path.
+
+    Raises
+    ------
+    InputError
+        If ``path`` exists and is not a folder, cannot be created, or holds any of
+        ``result_files`` while ``force`` is False.
+    """
+    folder = Path(path)
+    if folder.exists() and not folder.is_dir():
+        raise InputError(f"{folder}: exists and is not a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{folder}: cannot create folder ({exc.strerror or exc})") from exc
+    if not force:
+        existing = [name for name in result_files if (folder / name).exists()]
+        if existing:
+            raise InputError(f"{folder}: results exist; use --force to overwrite")
+    return folder
