@@ -1,0 +1,174 @@
+"""The ``gaitfit`` command line. Thin: it parses, calls one library function, prints.
+
+Exit codes (DESIGN §1): 0 success, 1 the measurement failed, 2 bad usage or bad input file.
+A user error never ends in a traceback: :func:`main` turns gaitfit's errors into one line.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, help="Markerless multi-camera gait analysis.")
+
+log = logging.getLogger("gaitfit")
+
+
+def _setup_logging(verbose: bool) -> None:
+    from rich.console import Console
+    from rich.logging import RichHandler
+
+    handler = RichHandler(console=Console(stderr=True), show_time=False, show_path=False)
+    logging.basicConfig(
+        level=logging.DEBUG if verbose else logging.INFO, handlers=[handler], format="%(message)s", force=True
+    )
+
+
+@app.callback()
+def _root(verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Debug logging.")] = False) -> None:
+    _setup_logging(verbose)
+
+
+def _progress_bar(total_label: str):  # noqa: ANN202 - rich types imported lazily
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    return Progress(
+        TextColumn(total_label),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        console=Console(stderr=True),
+        transient=True,
+    )
+
+
+def _fit(keypoints_dir: Path, cameras: Path, out: Path, options) -> dict:  # noqa: ANN001
+    from gaitfit.pipeline.fit_keypoints import run_fit_keypoints
+
+    with _progress_bar("fitting frames") as bar:
+        task = bar.add_task("fit", total=None)
+        summary = run_fit_keypoints(
+            keypoints_dir,
+            cameras,
+            out,
+            options,
+            progress=lambda done, total: bar.update(task, completed=done, total=total),
+        )
+    return summary
+
+
+def _report(out: Path, summary: dict) -> None:
+    frames = summary["frames"]
+    typer.echo(
+        f"fitted {frames['fitted']}/{frames['total']} frames; reprojection median "
+        f"{summary['reprojection_px']['median']:.2f} px; sigma0 {summary['sigma0']:.3g}"
+    )
+    if frames["failed"]:
+        typer.echo(f"{len(frames['failed'])} frames not fitted (see fit.json)", err=True)
+    typer.echo(f"results: {out.resolve()}")
+
+
+@app.command("fit-keypoints")
+def fit_keypoints(
+    keypoints_dir: Annotated[Path, typer.Argument(help="Folder with one OpenPose-JSON folder per camera.")],
+    cameras: Annotated[
+        Path,
+        typer.Option(
+            "--cameras",
+            help="cameras.toml, Pose2Sim/Anipose TOML, OpenCV XML (file or rig folder) or Qualisys .qca.txt.",
+        ),
+    ],
+    out: Annotated[Path, typer.Option("--out", help="Results folder.")],
+    fps: Annotated[float | None, typer.Option(help="Frame rate (Hz); default from trial.toml.")] = None,
+    height: Annotated[
+        float | None, typer.Option(help="Body height (m); default from trial.toml, else estimated.")
+    ] = None,
+    layout: Annotated[str, typer.Option(help="Keypoint layout: auto, BODY_25 or BODY_25B.")] = "auto",
+    estimate_lengths: Annotated[
+        bool, typer.Option(help="Estimate thigh, shank, foot and hip width over the trial.")
+    ] = True,
+    robust: Annotated[str, typer.Option(help="Robust re-weighting: huber, tukey or none.")] = "huber",
+    sigma_px: Annotated[float, typer.Option(help="A-priori keypoint σ at confidence 1 (px).")] = 5.0,
+    min_confidence: Annotated[float, typer.Option(help="Ignore keypoints below this confidence.")] = 0.3,
+    model: Annotated[
+        str, typer.Option(help="Body model: legs (12 DOFs), legs_obliquity, or a model .toml file.")
+    ] = "legs",
+    force: Annotated[bool, typer.Option(help="Overwrite existing results.")] = False,
+) -> None:
+    """Fit the leg model to 2D keypoints of several cameras; write angles.csv, joints.csv, fit.json.
+
+    Example: gaitfit fit-keypoints trial/keypoints --cameras trial/cameras.toml --out results
+    """
+    from gaitfit.errors import InputError
+    from gaitfit.pipeline.fit_keypoints import FitKeypointsOptions
+
+    if robust not in ("huber", "tukey", "none"):
+        raise InputError(f"--robust: expected huber, tukey or none, got {robust!r}")
+    options = FitKeypointsOptions(
+        fps=fps,
+        height_m=height,
+        layout=layout,
+        estimate_lengths=estimate_lengths,
+        robust=None if robust == "none" else robust,
+        sigma_px=sigma_px,
+        min_confidence=min_confidence,
+        force=force,
+        model=model,
+    )
+    _report(out, _fit(keypoints_dir, cameras, out, options))
+
+
+@app.command()
+def demo(
+    out: Annotated[
+        Path, typer.Option("--out", help="Folder for the synthetic trial and its results.")
+    ] = Path("demo-results"),
+    force: Annotated[bool, typer.Option(help="Overwrite existing results.")] = False,
+    frames: Annotated[int, typer.Option(help="Number of frames to synthesise.")] = 60,
+) -> None:
+    """Synthesise a 4-camera walking trial (2D keypoints), fit it, and compare with the truth.
+
+    Example: gaitfit demo --out demo-results
+    """
+    import numpy as np
+
+    from gaitfit.io.atomic import prepare_output_dir
+    from gaitfit.io.results import read_angles_csv
+    from gaitfit.pipeline.fit_keypoints import FitKeypointsOptions
+    from gaitfit.synth import write_keypoint_trial
+
+    prepare_output_dir(out, force, ("angles.csv", "joints.csv", "fit.json"))
+    trial = write_keypoint_trial(out / "trial", n_frames=frames, noise_px=1.0, seed=1)
+    options = FitKeypointsOptions(force=True, estimate_lengths=True)
+    summary = _fit(trial.folder / "keypoints", trial.folder / "cameras.toml", out, options)
+    got = read_angles_csv(out / "angles.csv", trial.model)["x"]
+    err = np.degrees(np.sqrt(np.nanmean((got - trial.x)[:, 4:] ** 2, axis=0)))
+    typer.echo(
+        "joint-angle RMS error vs ground truth (deg): "
+        + ", ".join(f"{n} {e:.2f}" for n, e in zip(trial.model.dof_names[4:], err, strict=True))
+    )
+    _report(out, summary)
+    typer.echo(f"synthetic trial: {trial.folder.resolve()}")
+
+
+def main() -> None:
+    """Entry point of the ``gaitfit`` console script."""
+    from gaitfit.errors import GaitfitError
+
+    try:
+        app()
+    except GaitfitError as exc:
+        print(f"gaitfit: error: {exc}", file=sys.stderr)
+        sys.exit(exc.exit_code)
+    except KeyboardInterrupt:
+        print("gaitfit: interrupted", file=sys.stderr)
+        sys.exit(130)
+
+
+if __name__ == "__main__":
+    main()

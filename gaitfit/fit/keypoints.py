@@ -1,0 +1,519 @@
+"""Fit the leg model to 2D joint positions in any subset of cameras (R6.2, R10.2; eq. 6.4–6.7).
+
+Each detected joint j in camera k gives two observation equations
+∂p^k/∂x · Δx = z_j^k − p^k(w_j(x)) (6.7) with ∂p/∂x = ∂p/∂w · ∂w/∂x (5.13); the detector's
+confidence c becomes the weight p = c (σ = σ_px / √c). A joint seen by one camera still
+contributes. Frames are fitted one by one (each starting from the previous result); the
+segment lengths (thigh, shank, foot, hip width …) can then be estimated as unknowns common to
+all frames in one sparse adjustment of the whole trial.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gaitfit.body import (
+    BodyModel,
+    clamp_to_limits,
+    landmark_jacobian,
+    landmark_positions,
+    limit_violations,
+)
+from gaitfit.camera import Camera, triangulate
+from gaitfit.errors import MeasurementError
+from gaitfit.estimation import AdjustmentResult, RowBlock, adjust, point2d_rows, prior_rows
+from gaitfit.io.keypoints import choose_person
+
+__all__ = [
+    "FIT_JOINTS",
+    "KeypointCandidates",
+    "KeypointFitSettings",
+    "KeypointObservations",
+    "TrialFit",
+    "fit_frame",
+    "fit_trial",
+    "initial_state",
+    "keypoint_rows",
+    "reprojection_errors",
+]
+
+log = logging.getLogger(__name__)
+
+#: Landmarks of the leg model that 2D keypoint detectors give (toe = big toe).
+FIT_JOINTS = (
+    "hip_l",
+    "knee_l",
+    "ankle_l",
+    "heel_l",
+    "toe_l",
+    "hip_r",
+    "knee_r",
+    "ankle_r",
+    "heel_r",
+    "toe_r",
+)
+
+
+@dataclass(frozen=True)
+class KeypointObservations:
+    """2D joint positions of a trial.
+
+    Attributes
+    ----------
+    cameras : tuple of str
+        Camera names, order of axis K.
+    joints : tuple of str
+        Landmark names of the model, order of axis J.
+    frames : ndarray, shape (F,)
+        Frame numbers.
+    xy : ndarray, shape (F, K, J, 2)
+        Pixel coordinates (nan where not detected).
+    confidence : ndarray, shape (F, K, J)
+        Detector confidence in [0, 1] (0 where not detected).
+    """
+
+    cameras: tuple[str, ...]
+    joints: tuple[str, ...]
+    frames: NDArray
+    xy: NDArray
+    confidence: NDArray
+
+    def __post_init__(self) -> None:
+        F, K, J = len(self.frames), len(self.cameras), len(self.joints)
+        if self.xy.shape != (F, K, J, 2) or self.confidence.shape != (F, K, J):
+            raise ValueError(
+                f"xy must be (F,K,J,2)=({F},{K},{J},2) and confidence (F,K,J); "
+                f"got {self.xy.shape}, {self.confidence.shape}"
+            )
+
+
+@dataclass(frozen=True)
+class KeypointCandidates:
+    """Every detected person's joints, per frame and camera, before choosing the subject.
+
+    Attributes
+    ----------
+    cameras : tuple of str
+    joints : tuple of str
+    frames : ndarray, shape (F,)
+    people : tuple (F) of tuple (K) of ndarray, shape (P, J, 3)
+        x px, y px, confidence of the J joints of each of P detected people (P may be 0).
+    """
+
+    cameras: tuple[str, ...]
+    joints: tuple[str, ...]
+    frames: NDArray
+    people: tuple[tuple[NDArray, ...], ...]
+
+    @classmethod
+    def from_observations(cls, obs: KeypointObservations) -> KeypointCandidates:
+        """One person per frame and camera (e.g. a synthetic trial)."""
+        people = tuple(
+            tuple(
+                np.concatenate([obs.xy[f, k], obs.confidence[f, k, :, None]], axis=-1)[None]
+                for k in range(len(obs.cameras))
+            )
+            for f in range(len(obs.frames))
+        )
+        return cls(obs.cameras, obs.joints, obs.frames, people)
+
+
+@dataclass(frozen=True)
+class KeypointFitSettings:
+    """Settings of the keypoint fit.
+
+    Attributes
+    ----------
+    sigma_px : float
+        A-priori σ of a keypoint with confidence 1 (px); σ̂0 rescales it a posteriori.
+    min_confidence : float
+        Keypoints below this confidence are ignored.
+    robust : {"huber", "tukey", None}
+        Robust re-weighting of the observations (R2.6).
+    estimate_lengths : tuple of str
+        Segment lengths estimated as unknowns common to all frames (empty: keep them fixed).
+    length_prior_rel : float
+        Weak prior on estimated lengths: σ = this fraction of the anthropometric length.
+    max_iterations : int
+        Gauss–Newton iterations per adjustment.
+    max_condition : float
+        A frame whose (column-scaled) normal matrix has a larger condition number is treated as
+        rank deficient: singular values below 1/max_condition of the largest count as zero
+        (app. B) and the DOFs of those directions are reported by name. 10³ is the source's
+        "already concerning" bound; one camera (depth only from the perspective size of known
+        segments) exceeds it, four cameras around a walkway stay near 10².
+    tol : float
+        Convergence: the step is below ``tol`` relative to the state (1e-6 ≈ µm and µrad; the
+        robust weights change from step to step, so a far tighter tolerance is never met).
+    """
+
+    sigma_px: float = 5.0
+    min_confidence: float = 0.3
+    robust: str | None = "huber"
+    estimate_lengths: tuple[str, ...] = ()
+    length_prior_rel: float = 0.2
+    max_iterations: int = 50
+    tol: float = 1e-6
+    max_condition: float = 1e3
+
+
+def _observation_mask(conf: NDArray, xy: NDArray, settings: KeypointFitSettings) -> NDArray:
+    return (conf > 0) & (conf >= settings.min_confidence) & np.all(np.isfinite(xy), axis=-1)
+
+
+def keypoint_rows(
+    model: BodyModel,
+    cameras: Sequence[Camera],
+    x: NDArray,
+    lengths: NDArray,
+    xy: NDArray,
+    confidence: NDArray,
+    settings: KeypointFitSettings,
+    *,
+    joints: Sequence[str] = FIT_JOINTS,
+    x_cols: NDArray | None = None,
+    length_cols: Mapping[int, int] | None = None,
+) -> list[RowBlock]:
+    """Observation equations (6.7) of one frame's 2D keypoints, one block per camera.
+
+    Parameters
+    ----------
+    x : ndarray, shape (n_dof,)
+        State of the frame.
+    lengths : ndarray, shape (n_lengths,)
+        Segment lengths (m).
+    xy : ndarray, shape (K, J, 2)
+        Keypoints (px); nan where missing.
+    confidence : ndarray, shape (K, J)
+    x_cols : ndarray of int, shape (n_dof,), optional
+        Columns of the frame's DOFs in the adjustment (default 0..n_dof−1).
+    length_cols : mapping of length index to column, optional
+        Lengths estimated as unknowns, and their columns.
+    """
+    n = len(model.dofs)
+    x_cols = np.arange(n) if x_cols is None else np.asarray(x_cols)
+    length_cols = dict(length_cols or {})
+    lj = landmark_jacobian(model, x, lengths, joints)
+    mask = _observation_mask(confidence, xy, settings)
+    li = np.array(sorted(length_cols), dtype=int)
+    cols = np.concatenate([x_cols, np.array([length_cols[i] for i in li], dtype=int)])
+    blocks = []
+    for k, cam in enumerate(cameras):
+        m = mask[k] & cam.in_front(lj.w)
+        if not m.any():
+            continue
+        p, dp_dw = cam.project_jacobian(lj.w[m])
+        J = np.einsum("mij,mjk->mik", dp_dw, lj.dw_dx[m])
+        if li.size:
+            J = np.concatenate([J, np.einsum("mij,mjk->mik", dp_dw, lj.dw_dlengths[m][..., li])], axis=-1)
+        sigma = settings.sigma_px / np.sqrt(confidence[k][m])
+        blocks.append(point2d_rows(p, J, xy[k][m], sigma, cols, group=k))
+    return blocks
+
+
+def initial_state(
+    model: BodyModel,
+    cameras: Sequence[Camera],
+    lengths: NDArray,
+    xy: NDArray,
+    confidence: NDArray,
+    settings: KeypointFitSettings,
+    joints: Sequence[str] = FIT_JOINTS,
+) -> NDArray | None:
+    """Starting values from the triangulated hips: pelvis position and heading (ch. 6.3, 9.3).
+
+    Returns None when neither hip is seen by two cameras.
+    """
+    mask = _observation_mask(confidence, xy, settings)
+    weights = np.where(mask, confidence, 0.0)
+    pts = triangulate(list(cameras), np.swapaxes(xy, 0, 1), np.swapaxes(weights, 0, 1)).points  # (J, 3)
+    j = {name: i for i, name in enumerate(joints)}
+    hl, hr = pts[j["hip_l"]], pts[j["hip_r"]]
+    x = model.default_state()
+    if np.all(np.isfinite(hl)) and np.all(np.isfinite(hr)):
+        mid = 0.5 * (hl + hr)
+        d = hl - hr
+        x[model.dof_index("pelvis_rz")] = np.arctan2(-d[0], d[1])
+    elif np.all(np.isfinite(hl)) or np.all(np.isfinite(hr)):
+        mid = hl if np.all(np.isfinite(hl)) else hr
+    else:
+        return None
+    x[model.dof_index("pelvis_tx")], x[model.dof_index("pelvis_ty")] = mid[0], mid[1]
+    x[model.dof_index("pelvis_tz")] = np.clip(
+        mid[2], model.dofs[model.dof_index("pelvis_tz")].lower, model.dofs[model.dof_index("pelvis_tz")].upper
+    )
+    # heading from the feet (toes in front of heels) when the hips are ambiguous
+    feet = [(j[f"heel_{s}"], j[f"toe_{s}"]) for s in "lr"]
+    fwd = [pts[t] - pts[h] for h, t in feet if np.all(np.isfinite(pts[[h, t]]))]
+    if fwd:
+        f = np.mean(fwd, axis=0)
+        heading = np.arctan2(f[1], f[0])
+        rz = x[model.dof_index("pelvis_rz")]
+        if np.cos(heading - rz) < 0:  # hips labelled the other way round than the feet say
+            x[model.dof_index("pelvis_rz")] = heading
+    return x
+
+
+class _LimitGuard:
+    """Step update that keeps joint angles inside their limits (ch. 3.6, R3.7).
+
+    Limits are not constraints of the adjustment: a step is applied, then the DOFs of the first
+    ``n_frames`` frames are clipped into their limits. The violations of the last step are kept,
+    so a limit still pushed against at convergence can be reported as a failed fit.
+    """
+
+    def __init__(self, model: BodyModel, n_frames: int = 1) -> None:
+        self.model = model
+        self.n_frames = n_frames
+        self.last_violations: list = []
+
+    def __call__(self, z: NDArray, dz: NDArray) -> NDArray:
+        size = self.n_frames * len(self.model.dofs)
+        new = z + dz
+        frames = new[:size].reshape(self.n_frames, -1)
+        self.last_violations = limit_violations(self.model, frames if self.n_frames > 1 else frames[0])
+        new[:size] = clamp_to_limits(self.model, frames).ravel()
+        return new
+
+
+def fit_frame(
+    model: BodyModel,
+    cameras: Sequence[Camera],
+    lengths: NDArray,
+    xy: NDArray,
+    confidence: NDArray,
+    x0: NDArray,
+    settings: KeypointFitSettings,
+    joints: Sequence[str] = FIT_JOINTS,
+) -> tuple[AdjustmentResult, list]:
+    """Fit one frame (12 DOFs, lengths fixed) to its keypoints (6.4–6.7).
+
+    Returns the adjustment result and the joint limits the last step still pushed beyond
+    (non-empty means a failed fit, R3.7).
+    """
+
+    def evaluate(x: NDArray) -> list[RowBlock]:
+        return keypoint_rows(model, cameras, x, lengths, xy, confidence, settings, joints=joints)
+
+    guard = _LimitGuard(model)
+    result = adjust(
+        evaluate,
+        np.asarray(x0, dtype=float),
+        model.dof_names,
+        max_iterations=settings.max_iterations,
+        tol=settings.tol,
+        robust=settings.robust,
+        update=guard,
+        rank_tol=1.0 / settings.max_condition,
+    )
+    return result, guard.last_violations
+
+
+@dataclass(frozen=True)
+class TrialFit:
+    """Result of fitting a whole trial.
+
+    Attributes
+    ----------
+    frames : ndarray, shape (F,)
+    x : ndarray, shape (F, n_dof)
+        States (nan for frames that could not be fitted).
+    sd : ndarray, shape (F, n_dof)
+        σ̂ of every DOF (nan where undetermined or not fitted).
+    lengths : ndarray, shape (n_lengths,)
+    lengths_sd : ndarray, shape (n_lengths,)
+        σ̂ of the estimated lengths (0 for lengths held fixed).
+    reprojection_px : ndarray, shape (F, K, J)
+        Distance between fitted model joints and keypoints (nan where not observed).
+    frame_results : tuple
+        The per-frame adjustment results.
+    trial_result : AdjustmentResult or None
+        The joint adjustment of all frames and the lengths, when lengths were estimated.
+    failed : dict of int to str
+        Frame number → reason, for frames not fitted.
+    """
+
+    frames: NDArray
+    x: NDArray
+    sd: NDArray
+    lengths: NDArray
+    lengths_sd: NDArray
+    reprojection_px: NDArray
+    frame_results: tuple[AdjustmentResult | None, ...]
+    trial_result: AdjustmentResult | None
+    observations: KeypointObservations
+    failed: dict[int, str] = field(default_factory=dict)
+
+
+def reprojection_errors(
+    model: BodyModel,
+    cameras: Sequence[Camera],
+    x: NDArray,
+    lengths: NDArray,
+    xy: NDArray,
+    joints: Sequence[str] = FIT_JOINTS,
+) -> NDArray:
+    """|p^k(w_j(x)) − z_j^k| in px, shape (F, K, J), for states x (F, n_dof) and keypoints (F, K, J, 2)."""
+    w = landmark_positions(model, x, lengths, joints)  # (F, J, 3)
+    out = np.full(xy.shape[:-1], np.nan)
+    for k, cam in enumerate(cameras):
+        out[:, k] = np.linalg.norm(cam.project(w) - xy[:, k], axis=-1)
+    return out
+
+
+def _choose(
+    people: Sequence[NDArray], predicted: NDArray | None, min_confidence: float
+) -> tuple[NDArray, NDArray]:
+    """The subject's joints in every camera: xy (K, J, 2), confidence (K, J)."""
+    K = len(people)
+    J = people[0].shape[1] if K else 0
+    xy = np.full((K, J, 2), np.nan)
+    conf = np.zeros((K, J))
+    for k, cand in enumerate(people):
+        if cand.shape[0] == 0:
+            continue
+        pred = None if predicted is None else predicted[k]
+        i = choose_person(cand, pred, np.arange(J), min_confidence=min_confidence)
+        if i is not None:
+            xy[k], conf[k] = cand[i, :, :2], cand[i, :, 2]
+    conf = np.where(np.all(np.isfinite(xy), axis=-1), conf, 0.0)
+    return xy, conf
+
+
+def fit_trial(
+    model: BodyModel,
+    cameras: Sequence[Camera],
+    candidates: KeypointCandidates | KeypointObservations,
+    lengths: NDArray,
+    settings: KeypointFitSettings,
+    progress: Callable[[int], None] | None = None,
+) -> TrialFit:
+    """Fit every frame, then (optionally) the lengths and all frames together.
+
+    In frames with several detected people, each camera takes the person nearest the projection
+    of the previous frame's fit (the most confident one before the first fit). Frames whose fit
+    fails (hips not seen by two cameras, rank defect, a joint limit still violated at
+    convergence) are reported in ``failed`` with the reason and left out of the joint
+    adjustment — never returned as numbers without warning.
+    """
+    if isinstance(candidates, KeypointObservations):
+        candidates = KeypointCandidates.from_observations(candidates)
+    cand = candidates
+    F, n, K, J = len(cand.frames), len(model.dofs), len(cand.cameras), len(cand.joints)
+    if K != len(cameras):
+        raise ValueError(f"candidates have {K} cameras, cameras {len(cameras)}")
+    xy_all = np.full((F, K, J, 2), np.nan)
+    conf_all = np.zeros((F, K, J))
+    x_all = np.full((F, n), np.nan)
+    sd_all = np.full((F, n), np.nan)
+    results: list[AdjustmentResult | None] = [None] * F
+    failed: dict[int, str] = {}
+    previous: NDArray | None = None
+    translation = np.isin(np.arange(n), [model.dof_index(d) for d in ("pelvis_tx", "pelvis_ty", "pelvis_tz")])
+    for f in range(F):
+        frame = int(cand.frames[f])
+        predicted = None
+        if previous is not None:
+            w = landmark_positions(model, previous, lengths, cand.joints)
+            predicted = np.stack([cam.project(w) for cam in cameras])
+        xy, conf = _choose(cand.people[f], predicted, settings.min_confidence)
+        xy_all[f], conf_all[f] = xy, conf
+        start = initial_state(model, cameras, lengths, xy, conf, settings, cand.joints)
+        if start is None:
+            failed[frame] = "hips not seen by two cameras"
+        else:
+            if previous is not None:
+                start = np.where(translation, start, previous)
+            res, violations = fit_frame(model, cameras, lengths, xy, conf, start, settings, cand.joints)
+            results[f] = res
+            if not res.success:
+                failed[frame] = res.message
+            elif violations:
+                failed[frame] = "joint limit at convergence: " + "; ".join(str(v) for v in violations)
+            else:
+                x_all[f], sd_all[f] = res.x, res.sd
+                previous = res.x
+        if frame in failed:
+            log.warning("frame %d not fitted: %s", frame, failed[frame])
+        if progress is not None:
+            progress(f)
+    obs = KeypointObservations(cand.cameras, cand.joints, cand.frames, xy_all, conf_all)
+    good = np.flatnonzero(np.all(np.isfinite(x_all), axis=1))
+    lengths_sd = np.zeros(len(lengths))
+    trial_result = None
+    if settings.estimate_lengths and good.size:
+        trial_result = _fit_lengths(model, cameras, obs, x_all, lengths, good, settings)
+        if not trial_result.success:
+            raise MeasurementError(f"trial fit with estimated lengths failed: {trial_result.message}")
+        li = [model.length_index(name) for name in settings.estimate_lengths]
+        z, zsd = trial_result.x, trial_result.sd
+        x_all[good] = z[: good.size * n].reshape(-1, n)
+        sd_all[good] = zsd[: good.size * n].reshape(-1, n)
+        lengths = lengths.copy()
+        lengths[li] = z[good.size * n :]
+        lengths_sd[li] = zsd[good.size * n :]
+    reproj = np.full(obs.confidence.shape, np.nan)
+    if good.size:
+        errs = reprojection_errors(model, cameras, x_all[good], lengths, obs.xy[good], obs.joints)
+        mask = _observation_mask(obs.confidence[good], obs.xy[good], settings)
+        reproj[good] = np.where(mask, errs, np.nan)
+    return TrialFit(
+        cand.frames, x_all, sd_all, lengths, lengths_sd, reproj, tuple(results), trial_result, obs, failed
+    )
+
+
+def _fit_lengths(
+    model: BodyModel,
+    cameras: Sequence[Camera],
+    obs: KeypointObservations,
+    x_all: NDArray,
+    lengths: NDArray,
+    good: NDArray,
+    settings: KeypointFitSettings,
+) -> AdjustmentResult:
+    """One adjustment of all good frames' DOFs and the chosen lengths (sparse normal system)."""
+    n, G = len(model.dofs), good.size
+    li = [model.length_index(name) for name in settings.estimate_lengths]
+    length_cols = {i: G * n + k for k, i in enumerate(li)}
+    prior_sigma = settings.length_prior_rel * lengths[li]
+    names = tuple(f"{d}[{int(obs.frames[f])}]" for f in good for d in model.dof_names) + tuple(
+        settings.estimate_lengths
+    )
+
+    def evaluate(z: NDArray) -> list[RowBlock]:
+        L = lengths.copy()
+        L[li] = z[G * n :]
+        blocks: list[RowBlock] = []
+        for g, f in enumerate(good):
+            blocks += keypoint_rows(
+                model,
+                cameras,
+                z[g * n : (g + 1) * n],
+                L,
+                obs.xy[f],
+                obs.confidence[f],
+                settings,
+                joints=obs.joints,
+                x_cols=np.arange(g * n, (g + 1) * n),
+                length_cols=length_cols,
+            )
+        blocks.append(
+            prior_rows(z, lengths[li], prior_sigma, np.arange(G * n, G * n + len(li)), kind="length_prior")
+        )
+        return blocks
+
+    z0 = np.concatenate([x_all[good].ravel(), lengths[li]])
+    return adjust(
+        evaluate,
+        z0,
+        names,
+        max_iterations=settings.max_iterations,
+        tol=settings.tol,
+        robust=settings.robust,
+        update=_LimitGuard(model, G),
+    )

@@ -1,0 +1,296 @@
+"""``gaitfit fit-keypoints``: 2D keypoint folders + calibration → results folder (R6.2, R10.2).
+
+Wires the readers, the per-frame and trial adjustments and the writers together; the
+measurement itself lives in :mod:`gaitfit.fit.keypoints`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import time
+import tomllib
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import gaitfit
+from gaitfit.body import BodyModel, landmark_positions, lengths_from_height, load_model
+from gaitfit.camera import Camera, read_cameras, triangulate
+from gaitfit.errors import InputError, MeasurementError
+from gaitfit.fit.keypoints import FIT_JOINTS, KeypointCandidates, KeypointFitSettings, TrialFit, fit_trial
+from gaitfit.io.atomic import prepare_output_dir
+from gaitfit.io.keypoints import KeypointSequence, layout_indices, match_cameras, read_keypoints_dir
+from gaitfit.io.results import JOINT_NAMES, write_angles_csv, write_joints_csv, write_json
+
+__all__ = ["FitKeypointsOptions", "candidates_from_sequences", "run_fit_keypoints"]
+
+log = logging.getLogger(__name__)
+
+#: Segment lengths estimated by default (issue: thigh, shank, foot, hip width).
+DEFAULT_ESTIMATED_LENGTHS = ("hip_half_width", "thigh", "shank", "foot")
+
+
+@dataclass(frozen=True)
+class FitKeypointsOptions:
+    """Options of :func:`run_fit_keypoints` (the CLI's flags)."""
+
+    fps: float | None = None
+    height_m: float | None = None
+    layout: str = "auto"
+    estimate_lengths: bool = True
+    robust: str | None = "huber"
+    sigma_px: float = 5.0
+    min_confidence: float = 0.3
+    force: bool = False
+    model: str = "legs"
+
+
+def _trial_meta(keypoints_dir: Path) -> dict[str, Any]:
+    """``[trial]`` of a ``trial.toml`` next to (or in) the keypoints folder, if there is one."""
+    for candidate in (keypoints_dir / "trial.toml", keypoints_dir.parent / "trial.toml"):
+        if candidate.exists():
+            try:
+                return dict(tomllib.loads(candidate.read_text(encoding="utf-8")).get("trial", {}))
+            except (tomllib.TOMLDecodeError, OSError) as exc:
+                raise InputError(f"{candidate}: not a valid trial.toml ({exc})") from None
+    return {}
+
+
+def candidates_from_sequences(
+    sequences: Sequence[KeypointSequence], joints: Sequence[str] = FIT_JOINTS
+) -> KeypointCandidates:
+    """All people per frame and camera, restricted to ``joints``, over the union of frames."""
+    frames = sorted(set().union(*(s.frames for s in sequences)))
+    people = []
+    for frame in frames:
+        per_cam = []
+        for s in sequences:
+            idx = layout_indices(s.layout, joints)
+            if frame in s.frames:
+                per_cam.append(s.people[s.index_of(frame)][:, idx, :])
+            else:
+                per_cam.append(np.zeros((0, len(joints), 3)))
+        people.append(tuple(per_cam))
+    return KeypointCandidates(
+        tuple(s.camera for s in sequences), tuple(joints), np.array(frames), tuple(people)
+    )
+
+
+def estimate_height(
+    model: BodyModel, cameras: Sequence[Camera], cand: KeypointCandidates, min_confidence: float
+) -> float | None:
+    """Body height from triangulated thigh and shank lengths (Winter's fractions), or None."""
+    j = {n: i for i, n in enumerate(cand.joints)}
+    legs = []
+    for people in cand.people:
+        if any(p.shape[0] == 0 for p in people):
+            continue
+        best = [p[np.argmax(p[:, :, 2].sum(axis=1))] for p in people]  # most confident person
+        xy = np.stack([b[:, :2] for b in best], axis=1)  # (J, K, 2)
+        wt = np.stack([np.where(b[:, 2] >= min_confidence, b[:, 2], 0.0) for b in best], axis=1)
+        pts = triangulate(list(cameras), xy, wt).points
+        for s in "lr":
+            hip, knee, ankle = pts[j[f"hip_{s}"]], pts[j[f"knee_{s}"]], pts[j[f"ankle_{s}"]]
+            leg = np.linalg.norm(hip - knee) + np.linalg.norm(knee - ankle)
+            if np.isfinite(leg):
+                legs.append(leg)
+    if len(legs) < 3:
+        return None
+    fractions = model.length_fractions[[model.length_index("thigh"), model.length_index("shank")]].sum()
+    return float(np.median(legs) / fractions)
+
+
+def _digest(paths: Sequence[Path]) -> str:
+    h = hashlib.sha256()
+    for p in sorted(paths):
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()
+
+
+def run_fit_keypoints(
+    keypoints_dir: str | Path,
+    cameras_path: str | Path,
+    out_dir: str | Path,
+    options: FitKeypointsOptions = FitKeypointsOptions(),
+    progress: Callable[[int, int], None] | None = None,
+) -> dict[str, Any]:
+    """Fit the leg model to a folder of per-camera OpenPose JSON folders and write the results.
+
+    Writes ``angles.csv``, ``joints.csv`` and ``fit.json`` (DESIGN §5) into ``out_dir`` and
+    returns the ``fit.json`` content. Existing results are kept unless ``options.force``.
+
+    Raises
+    ------
+    InputError
+        Bad calibration, keypoint or trial files; results exist without ``force``; no frame rate.
+    MeasurementError
+        No frame could be fitted, or the trial adjustment failed.
+    """
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    kp_dir, cam_path, out = Path(keypoints_dir), Path(cameras_path), Path(out_dir)
+    prepare_output_dir(out, options.force, ("angles.csv", "joints.csv", "fit.json"))
+    model = load_model(options.model)
+    needed = [n for n in (*FIT_JOINTS, *JOINT_NAMES) if n not in model.landmark_names]
+    needed += [n for n in DEFAULT_ESTIMATED_LENGTHS if n not in model.length_names]
+    if needed or "pelvis_tz" not in model.dof_names:
+        raise InputError(f"{model.source}: not a leg model (lacks {(needed or ['pelvis_tz'])[0]!r})")
+    cameras_by_name = read_cameras(cam_path)
+    sequences = read_keypoints_dir(kp_dir, options.layout)
+    mapping, how = match_cameras(list(sequences), list(cameras_by_name))
+    for folder, cam in mapping.items():
+        log.info("keypoints %s -> camera %s (matched by %s)", folder, cam, how[folder])
+    seqs = [sequences[f] for f in mapping]
+    cams = [cameras_by_name[mapping[f]] for f in mapping]
+    meta = _trial_meta(kp_dir)
+    fps = options.fps or meta.get("fps")
+    if not fps or float(fps) <= 0:
+        raise InputError(f"{kp_dir}: frame rate unknown; give --fps (or a trial.toml with [trial] fps)")
+    fps = float(fps)
+    cand = candidates_from_sequences(seqs)
+    cand = KeypointCandidates(tuple(mapping[f] for f in mapping), cand.joints, cand.frames, cand.people)
+    timings["read_s"] = time.perf_counter() - t0
+
+    height = options.height_m or meta.get("subject_height_m")
+    height_source = "given" if height else "estimated from triangulated legs"
+    if not height:
+        height = estimate_height(model, cams, cand, options.min_confidence)
+        if height is None or not 1.0 <= height <= 2.3:
+            log.warning("could not estimate body height (got %s); using 1.75 m", height)
+            height, height_source = 1.75, "default"
+    log.info("body height %.3f m (%s)", height, height_source)
+    lengths0 = lengths_from_height(model, float(height))
+    settings = KeypointFitSettings(
+        sigma_px=options.sigma_px,
+        min_confidence=options.min_confidence,
+        robust=options.robust,
+        estimate_lengths=DEFAULT_ESTIMATED_LENGTHS if options.estimate_lengths else (),
+    )
+    t1 = time.perf_counter()
+    result = fit_trial(
+        model,
+        cams,
+        cand,
+        lengths0,
+        settings,
+        progress=(lambda f: progress(f + 1, len(cand.frames))) if progress else None,
+    )
+    timings["fit_s"] = time.perf_counter() - t1
+    fitted = np.all(np.isfinite(result.x), axis=1)
+    if not fitted.any():
+        reasons = sorted(set(result.failed.values()))
+        raise MeasurementError(f"{kp_dir}: no frame could be fitted ({'; '.join(reasons[:3])})")
+
+    t2 = time.perf_counter()
+    joints = landmark_positions(model, result.x, result.lengths, JOINT_NAMES)
+    write_angles_csv(out / "angles.csv", model, result.frames, fps, result.x, result.sd)
+    write_joints_csv(out / "joints.csv", result.frames, fps, joints)
+    summary = _summary(
+        model,
+        cams,
+        result,
+        settings,
+        fps,
+        float(height),
+        height_source,
+        timings,
+        mapping,
+        how,
+        kp_dir,
+        cam_path,
+    )
+    timings["write_s"] = time.perf_counter() - t2
+    summary["timings_s"] = timings
+    write_json(out / "fit.json", summary)
+    return summary
+
+
+def _summary(
+    model: BodyModel,
+    cams: Sequence[Camera],
+    r: TrialFit,
+    settings: KeypointFitSettings,
+    fps: float,
+    height: float,
+    height_source: str,
+    timings: dict[str, float],
+    mapping: dict[str, str],
+    how: dict[str, str],
+    kp_dir: Path,
+    cam_path: Path,
+) -> dict[str, Any]:
+    names = [c.name for c in cams]
+    reproj = r.reprojection_px
+    frame_res = [
+        fr
+        for fr, ok in zip(r.frame_results, np.all(np.isfinite(r.x), axis=1), strict=True)
+        if fr is not None and ok
+    ]
+    if r.trial_result is not None:
+        main = r.trial_result
+        sigma0, redundancy, iterations, rank_defect = (
+            main.sigma0,
+            main.redundancy,
+            main.iterations,
+            main.rank_defect,
+        )
+    else:
+        sigma0 = float(np.sqrt(np.mean([fr.sigma0**2 for fr in frame_res]))) if frame_res else float("nan")
+        redundancy = int(sum(fr.redundancy for fr in frame_res))
+        iterations = int(max(fr.iterations for fr in frame_res)) if frame_res else 0
+        rank_defect = int(sum(fr.rank_defect for fr in frame_res))
+    per_cam_rms = {
+        n: float(np.sqrt(np.nanmean(reproj[:, k] ** 2))) if np.isfinite(reproj[:, k]).any() else None
+        for k, n in enumerate(names)
+    }
+    per_cam_median = {
+        n: float(np.nanmedian(reproj[:, k])) if np.isfinite(reproj[:, k]).any() else None
+        for k, n in enumerate(names)
+    }
+    n_obs = {n: int(np.isfinite(reproj[:, k]).sum()) for k, n in enumerate(names)}
+    return {
+        "software": "gaitfit",
+        "software_version": gaitfit.__version__,
+        "method": "per-frame weighted Gauss-Newton/LM fit of the leg model to 2D keypoints (Calow 2005, 6.7)"
+        + (
+            ", then one adjustment of all frames with segment lengths as common unknowns"
+            if r.trial_result is not None
+            else ""
+        ),
+        "sigma0": sigma0,
+        "redundancy": redundancy,
+        "iterations": iterations,
+        "rank_defect": rank_defect,
+        "residual_rms_px": per_cam_rms,
+        "observations_per_camera": n_obs,
+        "reprojection_px": {"median": float(np.nanmedian(reproj)), "per_camera": per_cam_median},
+        "frames": {
+            "total": len(r.frames),
+            "fitted": int(np.all(np.isfinite(r.x), axis=1).sum()),
+            "failed": {str(k): v for k, v in sorted(r.failed.items())},
+        },
+        "fps": fps,
+        "body_height_m": {"value": height, "source": height_source},
+        "segment_lengths_m": {
+            n: {
+                "value": float(r.lengths[i]),
+                "sd": float(r.lengths_sd[i]),
+                "estimated": n in settings.estimate_lengths,
+            }
+            for i, n in enumerate(model.length_names)
+        },
+        "camera_mapping": {f: {"camera": c, "matched_by": how[f]} for f, c in mapping.items()},
+        "settings": asdict(settings),
+        "inputs": {
+            "keypoints_dir": str(kp_dir),
+            "keypoints_sha256": _digest(list(kp_dir.rglob("*.json"))),
+            "cameras": str(cam_path),
+            "cameras_sha256": _digest(list(cam_path.rglob("*.xml")) if cam_path.is_dir() else [cam_path]),
+            "model": model.source,
+        },
+    }

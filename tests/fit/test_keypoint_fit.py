@@ -1,0 +1,194 @@
+"""Fit of the leg model to 2D keypoints (6.7): Jacobians, covariance, rank defect, recovery."""
+
+import numpy as np
+import pytest
+
+from gaitfit.body import landmark_positions, lengths_from_height, load_model
+from gaitfit.estimation.numdiff import check_jacobian
+from gaitfit.fit.keypoints import (
+    FIT_JOINTS,
+    KeypointFitSettings,
+    KeypointObservations,
+    fit_frame,
+    fit_trial,
+    keypoint_rows,
+)
+from gaitfit.synth import standard_rig, walking_states
+
+LEGS = load_model("legs")
+L = lengths_from_height(LEGS, 1.75)
+CAMS = standard_rig(4)
+PLAIN = KeypointFitSettings(sigma_px=1.0, robust=None, min_confidence=0.0)
+
+
+def true_pose(frame=7):
+    return walking_states(LEGS, 20, 50.0)[frame]
+
+
+def project(x, cams=CAMS, lengths=L):
+    w = landmark_positions(LEGS, x, lengths, FIT_JOINTS)
+    return np.stack([c.project(w) for c in cams])  # (K, J, 2)
+
+
+def test_composed_jacobian_dp_dx_matches_central_differences():
+    """∂p/∂x = ∂p/∂w · ∂w/∂x (5.13) and ∂p/∂lengths, as assembled into rows (6.7)."""
+    rng = np.random.default_rng(0)
+    x = true_pose() + rng.normal(0, 0.05, 12)
+    xy = project(true_pose())
+    conf = np.ones(xy.shape[:2])
+    li = {LEGS.length_index(n): 12 + k for k, n in enumerate(("thigh", "shank", "foot"))}
+
+    def residual(z):
+        Lz = L.copy()
+        Lz[list(li)] = z[12:]
+        blocks = keypoint_rows(LEGS, CAMS, z[:12], Lz, xy, conf, PLAIN, length_cols=li)
+        return np.concatenate([b.r for b in blocks])
+
+    def jacobian(z):
+        Lz = L.copy()
+        Lz[list(li)] = z[12:]
+        blocks = keypoint_rows(LEGS, CAMS, z[:12], Lz, xy, conf, PLAIN, length_cols=li)
+        J = np.zeros((sum(b.J.shape[0] for b in blocks), z.size))
+        row = 0
+        for b in blocks:
+            J[row : row + b.J.shape[0], b.cols] = b.J
+            row += b.J.shape[0]
+        return -J  # r = observed − model
+
+    z = np.concatenate([x, L[list(li)]])
+    assert check_jacobian(residual, jacobian, z) < 1e-6
+
+
+def test_exact_keypoints_recover_the_pose():
+    x_true = true_pose()
+    res, violations = fit_frame(
+        LEGS,
+        CAMS,
+        L,
+        project(x_true),
+        np.ones((4, 10)),
+        LEGS.default_state() + [0, 0, 0.0, 0.1, *[0.0] * 8],
+        PLAIN,
+    )
+    assert res.success and not violations
+    np.testing.assert_allclose(res.x, x_true, atol=1e-7)
+
+
+def test_covariance_matches_monte_carlo_scatter():
+    """500 noisy re-fits (σ = 1 px, 4 cameras): empirical SD within 15 % of σ̂, ≥ 99 % inside ±3σ̂."""
+    rng = np.random.default_rng(42)
+    x_true = true_pose()
+    clean = project(x_true)
+    conf = np.ones(clean.shape[:2])
+    n_runs = 500
+    est = np.empty((n_runs, 12))
+    sd = np.empty((n_runs, 12))
+    for i in range(n_runs):
+        res, _ = fit_frame(LEGS, CAMS, L, clean + rng.normal(0, 1.0, clean.shape), conf, x_true, PLAIN)
+        assert res.success
+        est[i], sd[i] = res.x, res.sd
+    err = est - x_true
+    predicted = sd.mean(axis=0)
+    empirical = err.std(axis=0, ddof=1)
+    ratio = empirical / predicted
+    assert np.all(np.abs(ratio - 1) < 0.15), dict(zip(LEGS.dof_names, ratio.round(3), strict=True))
+    inside = np.abs(err) <= 3 * sd
+    # pooled over DOFs as the criterion reads; per DOF the binomial scatter of 500 runs
+    # (expected 99.6 % with σ̂0 estimated from 68 redundant rows, SD 0.3 %) allows a little less
+    assert inside.mean() >= 0.99
+    assert inside.mean(axis=0).min() >= 0.98
+
+
+def test_one_camera_reports_undetermined_dofs():
+    """One camera: depth only from the perspective size of known segments (condition > 10³)."""
+    x_true = true_pose()
+    res, _ = fit_frame(LEGS, CAMS[:1], L, project(x_true, CAMS[:1]), np.ones((1, 10)), x_true, PLAIN)
+    assert res.rank_defect > 0 and not res.success
+    assert "pelvis_ty" in res.undetermined  # cam0 looks along +y: depth
+    assert all(n in res.message for n in res.undetermined)
+    assert np.all(np.isnan(res.sd[[LEGS.dof_index(n) for n in res.undetermined]]))
+    res4, _ = fit_frame(LEGS, CAMS, L, project(x_true), np.ones((4, 10)), x_true, PLAIN)
+    assert res4.success and res4.condition < 1e3
+    # the whole-trial path never returns such a frame as numbers
+    obs = KeypointObservations(
+        ("cam0",), FIT_JOINTS, np.arange(1), project(x_true, CAMS[:1])[None], np.ones((1, 1, 10))
+    )
+    r = fit_trial(LEGS, CAMS[:1], obs, L, PLAIN)
+    assert 0 in r.failed and np.all(np.isnan(r.x[0]))
+
+
+def test_points_only_on_one_leg_name_the_other_legs_dofs():
+    x_true = true_pose()
+    xy = project(x_true)
+    conf = np.ones((4, 10))
+    conf[:, 5:] = 0.0  # right leg not detected
+    res, _ = fit_frame(LEGS, CAMS, L, xy, conf, x_true, PLAIN)
+    assert res.rank_defect >= 3
+    assert {"knee_flex_r", "ankle_flex_r", "hip_add_r"} <= set(res.undetermined)
+    assert "knee_flex_l" not in res.undetermined
+
+
+def test_a_joint_seen_by_one_camera_still_contributes():
+    """The right foot's heel and toe in one camera each still determine the ankle angle (R6.2)."""
+    x_true = true_pose()
+    xy = project(x_true)
+    conf = np.ones((4, 10))
+    conf[:, [FIT_JOINTS.index("heel_r"), FIT_JOINTS.index("toe_r")]] = 0.0
+    without, _ = fit_frame(LEGS, CAMS, L, xy, conf, x_true, PLAIN)
+    assert "ankle_flex_r" in without.undetermined
+    conf[0, FIT_JOINTS.index("toe_r")] = 1.0
+    conf[2, FIT_JOINTS.index("heel_r")] = 1.0
+    with_one, _ = fit_frame(LEGS, CAMS, L, xy, conf, x_true, PLAIN)
+    assert with_one.success and with_one.n_observations == without.n_observations + 4
+    assert with_one.x[LEGS.dof_index("ankle_flex_r")] == pytest.approx(
+        x_true[LEGS.dof_index("ankle_flex_r")], abs=1e-7
+    )
+
+
+def test_trial_fit_estimates_segment_lengths():
+    rng = np.random.default_rng(3)
+    F = 12
+    X = walking_states(LEGS, F, 50.0)
+    true_L = lengths_from_height(LEGS, 1.75)
+    true_L[LEGS.length_index("thigh")] *= 1.06  # this subject has long thighs
+    xy = np.stack([project(x, lengths=true_L) for x in X]) + rng.normal(0, 0.5, (F, 4, 10, 2))
+    obs = KeypointObservations(tuple(c.name for c in CAMS), FIT_JOINTS, np.arange(F), xy, np.ones((F, 4, 10)))
+    settings = KeypointFitSettings(
+        sigma_px=0.5, robust=None, estimate_lengths=("hip_half_width", "thigh", "shank", "foot")
+    )
+    r = fit_trial(LEGS, CAMS, obs, lengths_from_height(LEGS, 1.75), settings)
+    assert not r.failed and r.trial_result is not None and r.trial_result.success
+    for name in settings.estimate_lengths:
+        i = LEGS.length_index(name)
+        assert abs(r.lengths[i] - true_L[i]) < max(4 * r.lengths_sd[i], 1e-3), name
+    assert np.nanmedian(r.reprojection_px) < 1.0
+    assert np.all(np.abs(r.x - X) < 4.5 * r.sd)
+
+
+def test_several_people_take_the_one_nearest_the_previous_fit():
+    from gaitfit.fit.keypoints import KeypointCandidates
+
+    X = walking_states(LEGS, 4, 50.0)
+    people = []
+    for f, x in enumerate(X):
+        subject = np.concatenate([project(x), np.ones((4, 10, 1))], axis=-1)
+        bystander = subject.copy()
+        bystander[..., :2] += 150.0  # someone else, far away in every view
+        bystander[..., 2] = 1.0 if f else 0.5  # more confident than the subject after frame 0
+        people.append(tuple(np.stack([subject[k], bystander[k]]) for k in range(4)))
+    cand = KeypointCandidates(tuple(c.name for c in CAMS), FIT_JOINTS, np.arange(4), tuple(people))
+    r = fit_trial(LEGS, CAMS, cand, L, PLAIN)
+    assert not r.failed
+    np.testing.assert_allclose(r.x, X, atol=1e-6)
+
+
+@pytest.mark.parametrize("dof", ["knee_flex_l"])
+def test_limit_still_violated_at_convergence_is_a_failed_fit(dof):
+    x = true_pose()
+    x[LEGS.dof_index(dof)] = np.radians(-40)  # hyperextended beyond the -15° limit
+    obs = KeypointObservations(
+        tuple(c.name for c in CAMS), FIT_JOINTS, np.arange(1), project(x)[None], np.ones((1, 4, 10))
+    )
+    r = fit_trial(LEGS, CAMS, obs, L, PLAIN)
+    assert 0 in r.failed and dof in r.failed[0]
+    assert np.all(np.isnan(r.x[0]))
