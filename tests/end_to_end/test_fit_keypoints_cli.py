@@ -1,0 +1,197 @@
+"""``gaitfit fit-keypoints`` and ``gaitfit demo`` driven as a user would, on small synthetic trials."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gaitfit.body import load_model
+from gaitfit.io.results import read_angles_csv, read_joints_csv
+from gaitfit.synth import write_keypoint_trial
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def gaitfit(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "gaitfit.cli", *args], capture_output=True, text=True, cwd=cwd, timeout=300
+    )
+
+
+@pytest.fixture(scope="module")
+def trial(tmp_path_factory):
+    return write_keypoint_trial(tmp_path_factory.mktemp("trial") / "walk", n_frames=8, noise_px=0.5, seed=3)
+
+
+def fit_args(trial, out: Path, *extra: str) -> list[str]:
+    return [
+        "fit-keypoints",
+        str(trial.folder / "keypoints"),
+        "--cameras",
+        str(trial.folder / "cameras.toml"),
+        "--out",
+        str(out),
+        *extra,
+    ]
+
+
+def assert_one_line_error(proc: subprocess.CompletedProcess, *fragments: str) -> None:
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("gaitfit: error:")]
+    assert len(lines) == 1, proc.stderr
+    for f in fragments:
+        assert f in lines[0], lines[0]
+
+
+def test_fit_keypoints_writes_the_results_contract(trial, tmp_path):
+    out = tmp_path / "results"
+    proc = gaitfit(*fit_args(trial, out))
+    assert proc.returncode == 0, proc.stderr
+    assert f"results: {out.resolve()}" in proc.stdout
+    model = load_model("legs")
+    angles = read_angles_csv(out / "angles.csv", model)
+    assert angles["x"].shape == (8, 12)
+    np.testing.assert_allclose(angles["time_s"], np.arange(8) / trial.fps)
+    assert np.all(np.abs(angles["x"][:, 4:] - trial.x[:, 4:]) < np.radians(2.0))
+    assert np.all(np.isfinite(angles["sd"])) and np.all(angles["sd"] > 0)
+    joints = read_joints_csv(out / "joints.csv")
+    truth = read_joints_csv(trial.folder / "ground_truth" / "joints.csv")
+    assert np.max(np.linalg.norm(joints["joints"] - truth["joints"], axis=-1)) < 0.02
+    fit = json.loads((out / "fit.json").read_text())
+    for key in (
+        "sigma0",
+        "redundancy",
+        "iterations",
+        "rank_defect",
+        "residual_rms_px",
+        "observations_per_camera",
+        "timings_s",
+        "software_version",
+    ):
+        assert key in fit
+    assert fit["reprojection_px"]["median"] < 1.5
+    assert set(fit["reprojection_px"]["per_camera"]) == {c.name for c in trial.cameras}
+    assert fit["frames"]["fitted"] == 8
+    checker = REPO.parent / "shared" / "tools" / "check_folder.py"
+    if checker.exists():  # the project's contract checker, when the shared folder is beside us
+        check = subprocess.run(
+            [sys.executable, str(checker), "results", str(out)], capture_output=True, text=True
+        )
+        assert check.returncode == 0, check.stdout
+
+
+def test_existing_results_are_kept_without_force(trial, tmp_path):
+    out = tmp_path / "results"
+    assert gaitfit(*fit_args(trial, out)).returncode == 0
+    before = (out / "angles.csv").read_bytes()
+    assert_one_line_error(gaitfit(*fit_args(trial, out)), str(out), "--force")
+    assert (out / "angles.csv").read_bytes() == before
+    assert gaitfit(*fit_args(trial, out, "--force")).returncode == 0
+
+
+def test_missing_cameras_file(trial, tmp_path):
+    missing = tmp_path / "nope.toml"
+    proc = gaitfit(
+        "fit-keypoints",
+        str(trial.folder / "keypoints"),
+        "--cameras",
+        str(missing),
+        "--out",
+        str(tmp_path / "r"),
+    )
+    assert_one_line_error(proc, str(missing))
+
+
+def test_malformed_cameras_toml(trial, tmp_path):
+    bad = tmp_path / "cameras.toml"
+    bad.write_text((trial.folder / "cameras.toml").read_text().replace("s_y", "s_why", 1))
+    proc = gaitfit(
+        "fit-keypoints", str(trial.folder / "keypoints"), "--cameras", str(bad), "--out", str(tmp_path / "r")
+    )
+    assert_one_line_error(proc, str(bad), "s_why")
+    broken = tmp_path / "broken.toml"
+    broken.write_text("[cam0\nwidth = 3")
+    proc = gaitfit(
+        "fit-keypoints",
+        str(trial.folder / "keypoints"),
+        "--cameras",
+        str(broken),
+        "--out",
+        str(tmp_path / "r"),
+    )
+    assert_one_line_error(proc, str(broken))
+
+
+@pytest.mark.parametrize(
+    ("edit", "fragment"),
+    [
+        (lambda t: t.replace('name = "pelvis"', 'name = "pelvis"\nmass = 10.0', 1), "unknown key 'mass'"),
+        (
+            lambda t: t.replace('name = "pelvis"', 'name = "pelvis"\nparent = "foot_l"', 1),
+            "cycle in the bone tree",
+        ),
+    ],
+    ids=["unknown-key", "cycle"],
+)
+def test_bad_model_file(trial, tmp_path, edit, fragment):
+    model = tmp_path / "my_legs.toml"
+    model.write_text(edit((REPO / "gaitfit" / "body" / "models" / "legs.toml").read_text()))
+    proc = gaitfit(*fit_args(trial, tmp_path / "r", "--model", str(model)))
+    assert_one_line_error(proc, str(model), fragment)
+
+
+def test_truncated_keypoint_json(trial, tmp_path):
+    import shutil
+
+    kp = tmp_path / "keypoints"
+    shutil.copytree(trial.folder / "keypoints", kp)
+    victim = sorted((kp / "cam1").glob("*.json"))[3]
+    victim.write_text(victim.read_text()[:57])
+    proc = gaitfit(
+        "fit-keypoints",
+        str(kp),
+        "--cameras",
+        str(trial.folder / "cameras.toml"),
+        "--out",
+        str(tmp_path / "r"),
+        "--fps",
+        "50",
+    )
+    assert_one_line_error(proc, str(victim))
+    assert not (tmp_path / "r" / "angles.csv").exists()
+
+
+def test_unknown_frame_rate_is_asked_for(trial, tmp_path):
+    import shutil
+
+    kp = tmp_path / "kp"
+    shutil.copytree(trial.folder / "keypoints", kp)  # no trial.toml next to it
+    proc = gaitfit(
+        "fit-keypoints",
+        str(kp),
+        "--cameras",
+        str(trial.folder / "cameras.toml"),
+        "--out",
+        str(tmp_path / "r"),
+    )
+    assert_one_line_error(proc, "--fps")
+
+
+def test_bad_usage_exits_2(tmp_path):
+    proc = gaitfit("fit-keypoints", str(tmp_path))
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+
+
+def test_demo_runs_and_says_where_results_are(tmp_path):
+    out = tmp_path / "demo"
+    proc = gaitfit("demo", "--out", str(out), "--frames", "10")
+    assert proc.returncode == 0, proc.stderr
+    assert f"results: {out.resolve()}" in proc.stdout
+    assert "RMS error vs ground truth" in proc.stdout
+    assert (out / "angles.csv").exists() and (out / "trial" / "ground_truth" / "angles.csv").exists()
