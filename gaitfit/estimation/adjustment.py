@@ -48,7 +48,7 @@ import scipy.sparse.linalg as spla
 from numpy.typing import ArrayLike, NDArray
 
 from gaitfit.errors import InputError
-from gaitfit.estimation.observations import RowBlock
+from gaitfit.estimation.observations import RowBlock, _readonly
 
 __all__ = ["AdjustmentResult", "Status", "adjust"]
 
@@ -59,12 +59,6 @@ _MU_MAX = 1e16
 _MU_MIN = 1e-12  # keeps N_s + μI safely positive definite when N_s is singular
 _UNDETERMINED_LEVEL = 0.1
 _DENSE_COVARIANCE_LIMIT = 2000
-
-
-def _readonly(a: ArrayLike) -> NDArray:
-    out = np.array(a, copy=True)
-    out.flags.writeable = False
-    return out
 
 
 @dataclass(frozen=True)

@@ -28,7 +28,8 @@ __all__ = [
 ]
 
 
-def _readonly(a: NDArray) -> NDArray:
+def _readonly(a: ArrayLike) -> NDArray:
+    """A read-only copy of ``a`` (results and row blocks never share mutable arrays)."""
     a = np.array(a, copy=True)
     a.flags.writeable = False
     return a

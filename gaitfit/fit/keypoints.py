@@ -28,6 +28,7 @@ from gaitfit.camera import Camera, triangulate
 from gaitfit.errors import MeasurementError
 from gaitfit.estimation import AdjustmentResult, RowBlock, adjust, point2d_rows, prior_rows
 from gaitfit.io.keypoints import choose_person
+from gaitfit.io.results import JOINT_NAMES
 
 __all__ = [
     "FIT_JOINTS",
@@ -44,19 +45,9 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-#: Landmarks of the leg model that 2D keypoint detectors give (toe = big toe).
-FIT_JOINTS = (
-    "hip_l",
-    "knee_l",
-    "ankle_l",
-    "heel_l",
-    "toe_l",
-    "hip_r",
-    "knee_r",
-    "ankle_r",
-    "heel_r",
-    "toe_r",
-)
+#: Landmarks of the leg model that 2D keypoint detectors give (toe = big toe): the joints of
+#: ``joints.csv``.
+FIT_JOINTS = JOINT_NAMES
 
 
 @dataclass(frozen=True)
