@@ -98,6 +98,13 @@ def fit_keypoints(
     model: Annotated[
         str, typer.Option(help="Body model: legs (12 DOFs), legs_obliquity, or a model .toml file.")
     ] = "legs",
+    static: Annotated[
+        Path | None,
+        typer.Option(help="Keypoint folders of a static trial: estimate segment lengths there instead."),
+    ] = None,
+    max_condition: Annotated[
+        float, typer.Option(help="Condition number above which a frame counts as rank deficient.")
+    ] = 1e3,
     force: Annotated[bool, typer.Option(help="Overwrite existing results.")] = False,
 ) -> None:
     """Fit the leg model to 2D keypoints of several cameras; write angles.csv, joints.csv, fit.json.
@@ -119,6 +126,8 @@ def fit_keypoints(
         min_confidence=min_confidence,
         force=force,
         model=model,
+        static_keypoints_dir=static,
+        max_condition=max_condition,
     )
     _report(out, _fit(keypoints_dir, cameras, out, options))
 

@@ -11,7 +11,7 @@ import logging
 import time
 import tomllib
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -30,13 +30,19 @@ __all__ = ["FitKeypointsOptions", "candidates_from_sequences", "run_fit_keypoint
 
 log = logging.getLogger(__name__)
 
-#: Segment lengths estimated by default (issue: thigh, shank, foot, hip width).
-DEFAULT_ESTIMATED_LENGTHS = ("hip_half_width", "thigh", "shank", "foot")
+#: Segment lengths estimated by default: thigh, shank, foot, hip width, and the ankle height
+#: (heel and toe keypoints lie on the sole; a wrong ankle height would bias the shank).
+DEFAULT_ESTIMATED_LENGTHS = ("hip_half_width", "thigh", "shank", "ankle_height", "foot")
 
 
 @dataclass(frozen=True)
 class FitKeypointsOptions:
-    """Options of :func:`run_fit_keypoints` (the CLI's flags)."""
+    """Options of :func:`run_fit_keypoints` (the CLI's flags).
+
+    ``static_keypoints_dir``: keypoint folders of a static trial of the same subject and rig;
+    the segment lengths are then estimated there (all its frames together) and held fixed in
+    the trial, instead of being estimated in the trial itself.
+    """
 
     fps: float | None = None
     height_m: float | None = None
@@ -47,6 +53,8 @@ class FitKeypointsOptions:
     min_confidence: float = 0.3
     force: bool = False
     model: str = "legs"
+    static_keypoints_dir: str | Path | None = None
+    max_condition: float = 1e3
 
 
 def _trial_meta(keypoints_dir: Path) -> dict[str, Any]:
@@ -112,6 +120,19 @@ def _digest(paths: Sequence[Path]) -> str:
     return h.hexdigest()
 
 
+def _read_keypoints(
+    kp_dir: Path, cameras_by_name: dict[str, Camera], layout: str
+) -> tuple[list[Camera], KeypointCandidates, dict[str, str], dict[str, str]]:
+    """Keypoint folders matched to cameras (the mapping is logged), as fit candidates."""
+    sequences = read_keypoints_dir(kp_dir, layout)
+    mapping, how = match_cameras(list(sequences), list(cameras_by_name))
+    for folder, cam in mapping.items():
+        log.info("%s: keypoints %s -> camera %s (matched by %s)", kp_dir, folder, cam, how[folder])
+    cand = candidates_from_sequences([sequences[f] for f in mapping])
+    cand = KeypointCandidates(tuple(mapping.values()), cand.joints, cand.frames, cand.people)
+    return [cameras_by_name[c] for c in mapping.values()], cand, mapping, how
+
+
 def run_fit_keypoints(
     keypoints_dir: str | Path,
     cameras_path: str | Path,
@@ -141,25 +162,21 @@ def run_fit_keypoints(
     if needed or "pelvis_tz" not in model.dof_names:
         raise InputError(f"{model.source}: not a leg model (lacks {(needed or ['pelvis_tz'])[0]!r})")
     cameras_by_name = read_cameras(cam_path)
-    sequences = read_keypoints_dir(kp_dir, options.layout)
-    mapping, how = match_cameras(list(sequences), list(cameras_by_name))
-    for folder, cam in mapping.items():
-        log.info("keypoints %s -> camera %s (matched by %s)", folder, cam, how[folder])
-    seqs = [sequences[f] for f in mapping]
-    cams = [cameras_by_name[mapping[f]] for f in mapping]
+    cams, cand, mapping, how = _read_keypoints(kp_dir, cameras_by_name, options.layout)
+    static = None
+    if options.static_keypoints_dir is not None:
+        static = _read_keypoints(Path(options.static_keypoints_dir), cameras_by_name, options.layout)
     meta = _trial_meta(kp_dir)
     fps = options.fps or meta.get("fps")
     if not fps or float(fps) <= 0:
         raise InputError(f"{kp_dir}: frame rate unknown; give --fps (or a trial.toml with [trial] fps)")
     fps = float(fps)
-    cand = candidates_from_sequences(seqs)
-    cand = KeypointCandidates(tuple(mapping[f] for f in mapping), cand.joints, cand.frames, cand.people)
     timings["read_s"] = time.perf_counter() - t0
 
     height = options.height_m or meta.get("subject_height_m")
     height_source = "given" if height else "estimated from triangulated legs"
     if not height:
-        height = estimate_height(model, cams, cand, options.min_confidence)
+        height = estimate_height(model, *(static[:2] if static else (cams, cand)), options.min_confidence)
         if height is None or not 1.0 <= height <= 2.3:
             log.warning("could not estimate body height (got %s); using 1.75 m", height)
             height, height_source = 1.75, "default"
@@ -170,7 +187,29 @@ def run_fit_keypoints(
         min_confidence=options.min_confidence,
         robust=options.robust,
         estimate_lengths=DEFAULT_ESTIMATED_LENGTHS if options.estimate_lengths else (),
+        max_condition=options.max_condition,
     )
+    static_summary = None
+    if static is not None and settings.estimate_lengths:
+        t_static = time.perf_counter()
+        st = fit_trial(model, static[0], static[1], lengths0, settings)
+        if st.trial_result is None:
+            raise MeasurementError(
+                f"{options.static_keypoints_dir}: no frame of the static trial could be fitted"
+            )
+        lengths0, static_sd = st.lengths, st.lengths_sd
+        static_summary = {
+            "keypoints_dir": str(options.static_keypoints_dir),
+            "frames_fitted": int(np.all(np.isfinite(st.x), axis=1).sum()),
+            "reprojection_median_px": float(np.nanmedian(st.reprojection_px)),
+            "segment_lengths_m": {
+                n: {"value": float(lengths0[i]), "sd": float(static_sd[i])}
+                for i, n in enumerate(model.length_names)
+            },
+        }
+        settings = replace(settings, estimate_lengths=())
+        timings["static_fit_s"] = time.perf_counter() - t_static
+        log.info("segment lengths from the static trial %s", options.static_keypoints_dir)
     t1 = time.perf_counter()
     result = fit_trial(
         model,
@@ -206,6 +245,10 @@ def run_fit_keypoints(
     )
     timings["write_s"] = time.perf_counter() - t2
     summary["timings_s"] = timings
+    if static_summary is not None:
+        summary["static_trial"] = static_summary
+        for n, v in static_summary["segment_lengths_m"].items():
+            summary["segment_lengths_m"][n].update(sd=v["sd"], estimated_in="static trial")
     write_json(out / "fit.json", summary)
     return summary
 

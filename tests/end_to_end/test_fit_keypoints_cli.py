@@ -195,3 +195,19 @@ def test_demo_runs_and_says_where_results_are(tmp_path):
     assert f"results: {out.resolve()}" in proc.stdout
     assert "RMS error vs ground truth" in proc.stdout
     assert (out / "angles.csv").exists() and (out / "trial" / "ground_truth" / "angles.csv").exists()
+
+
+def test_segment_lengths_from_a_static_trial(trial, tmp_path):
+    """--static: lengths estimated on another trial of the subject, then held fixed."""
+    static = write_keypoint_trial(tmp_path / "static", n_frames=5, noise_px=0.5, seed=11)
+    out = tmp_path / "r"
+    proc = gaitfit(*fit_args(trial, out, "--static", str(static.folder / "keypoints"), "--height", "1.55"))
+    assert proc.returncode == 0, proc.stderr
+    fit = json.loads((out / "fit.json").read_text())
+    assert fit["static_trial"]["frames_fitted"] == 5
+    model = load_model("legs")
+    for name in ("thigh", "shank", "foot", "hip_half_width"):
+        entry = fit["segment_lengths_m"][name]
+        assert entry["estimated_in"] == "static trial" and not entry["estimated"]
+        truth = trial.lengths[model.length_index(name)]  # 1.75 m subject, started from 1.55 m
+        assert abs(entry["value"] - truth) < max(5 * entry["sd"], 2e-3), name
