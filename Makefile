@@ -34,6 +34,7 @@ lint: $(DEVSTAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_keypoint_fit.py
+	$(BIN)/python bench/bench_pose2sim_accuracy.py
 
 clean:
 	rm -rf $(VENV) demo-results .pytest_cache
