@@ -125,11 +125,20 @@ class BodyModel:
     anthropometry: str = ""
     shapes: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
     source: str = "<string>"
+    # name -> position look-ups, built once (kinematics asks for them per operation and frame)
+    _dof_pos: Mapping[str, int] = field(init=False, repr=False, compare=False)
+    _length_pos: Mapping[str, int] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_dof_pos", MappingProxyType({d.name: i for i, d in enumerate(self.dofs)}))
+        object.__setattr__(
+            self, "_length_pos", MappingProxyType({n: i for i, n in enumerate(self.length_names)})
+        )
 
     @property
     def dof_names(self) -> tuple[str, ...]:
         """DOF names in state-vector order."""
-        return tuple(d.name for d in self.dofs)
+        return tuple(self._dof_pos)
 
     @property
     def landmark_names(self) -> tuple[str, ...]:
@@ -139,15 +148,15 @@ class BodyModel:
     def dof_index(self, name: str) -> int:
         """Column of DOF ``name`` in the state vector."""
         try:
-            return self.dof_names.index(name)
-        except ValueError:
+            return self._dof_pos[name]
+        except KeyError:
             raise KeyError(f"model {self.name!r} has no DOF {name!r}") from None
 
     def length_index(self, name: str) -> int:
         """Index of segment length ``name``."""
         try:
-            return self.length_names.index(name)
-        except ValueError:
+            return self._length_pos[name]
+        except KeyError:
             raise KeyError(f"model {self.name!r} has no length {name!r}") from None
 
     def bone(self, name: str) -> Bone:
