@@ -31,7 +31,9 @@ Design decisions (documented here once):
 * **Sparse path** (``sparse=True``, automatic for u > 200): A and N in ``scipy.sparse``, steps by
   sparse LU (``splu``). The rank test uses the LU pivots (|U_kk| ≤ rank_tol·max) and, when they or
   the 1-norm condition estimate hint at a defect, subspace inverse iteration with a Rayleigh–Ritz
-  step to find the null space; the covariance is computed only for ``covariance_cols``.
+  step to find the null space. σ̂ of every parameter comes from the diagonal of the (pseudo-)
+  inverse, solved in chunks of unit columns with the null space projected out; the full
+  covariance block only for ``covariance_cols``.
 """
 
 from __future__ import annotations
@@ -59,6 +61,7 @@ _MU_MAX = 1e16
 _MU_MIN = 1e-12  # keeps N_s + μI safely positive definite when N_s is singular
 _UNDETERMINED_LEVEL = 0.1
 _DENSE_COVARIANCE_LIMIT = 2000
+_DIAGONAL_CHUNK = 512
 
 
 @dataclass(frozen=True)
@@ -362,15 +365,32 @@ def _analyse_sparse(Ns: sp.csc_matrix, s: NDArray, rank_tol: float, cov_cols: ND
         theta, W = np.linalg.eigh(Z.T @ (Ns @ Z))
         null = (Z @ W)[:, theta <= rank_tol * norm1]
     rank = u - null.shape[1]
+    # Pseudo-inverse columns Q_s·E = P·(N_s + δI)⁻¹·P·E with P = I − ZZᵀ: projecting the null
+    # space Z out of the right-hand side and the solution keeps its ~1/δ amplification out of
+    # the determined parameters (for a regular N_s, P = I and the plain LU is used).
+    solver = lu if null.shape[1] == 0 or singular else spla.splu((Ns + eye * (0.01 * rank_tol)).tocsc())
+
+    def q_columns(cols: NDArray) -> NDArray:
+        E = np.zeros((u, cols.size))
+        E[cols, np.arange(cols.size)] = 1.0
+        if null.shape[1]:
+            E -= null @ (null.T @ E)
+        X = solver.solve(E)
+        if null.shape[1]:
+            X -= null @ (null.T @ X)
+        return X
+
+    qs_diag = np.empty(u)
+    for start in range(0, u, _DIAGONAL_CHUNK):  # the σ̂ of every parameter, in chunks of columns
+        cols = np.arange(start, min(u, start + _DIAGONAL_CHUNK))
+        qs_diag[cols] = q_columns(cols)[cols, np.arange(cols.size)]
+    qdiag = np.where(qs_diag >= 0, qs_diag, np.nan) / s**2
+    if null.shape[1]:
+        qdiag[np.sqrt(np.sum(null**2, axis=1)) > _UNDETERMINED_LEVEL] = np.nan
     if cov_cols.size:
-        E = np.zeros((u, cov_cols.size))
-        E[cov_cols, np.arange(cov_cols.size)] = 1.0
-        Qs_cols = lu.solve(E)
-        Q = Qs_cols[cov_cols] / np.outer(s[cov_cols], s[cov_cols])
+        Q = q_columns(cov_cols)[cov_cols] / np.outer(s[cov_cols], s[cov_cols])
     else:
         Q = np.zeros((0, 0))
-    qdiag = np.full(u, np.nan)
-    qdiag[cov_cols] = np.diag(Q)
     return _Analysis(rank, null, condition, Q, qdiag)
 
 
@@ -483,7 +503,7 @@ def adjust(
         Relative singular-value threshold of the rank test, default 1e-10.
     covariance_cols : sequence of int, optional
         Parameters whose cofactor/covariance block is returned; default all when u ≤ 2000 (and
-        always on the dense path), none otherwise.
+        always on the dense path), none otherwise. σ̂ of every parameter is returned regardless.
 
     Returns
     -------
@@ -651,7 +671,7 @@ def _result(
     redundancy = n_eff - an.rank
     sigma0 = math.sqrt(cost / redundancy) if redundancy > 0 else math.nan
     factor = sigma0 if redundancy > 0 else sigma0_prior
-    sd = factor * np.sqrt(np.maximum(an.qdiag, 0.0))
+    sd = factor * np.sqrt(an.qdiag)  # nan where the diagonal is undetermined (never a false 0)
     sd[und_mask] = np.nan
 
     if status == "diverged":

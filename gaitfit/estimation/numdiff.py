@@ -26,9 +26,7 @@ def _steps(step: ArrayLike, u: int) -> NDArray:
     return h
 
 
-def central_difference(
-    f: Callable[[NDArray], ArrayLike], x: ArrayLike, step: ArrayLike = 1e-6
-) -> NDArray:
+def central_difference(f: Callable[[NDArray], ArrayLike], x: ArrayLike, step: ArrayLike = 1e-6) -> NDArray:
     """Jacobian of ``f`` at ``x`` by central differences (F.1–F.3).
 
     For each component j: x± = x ± Δx_j·e_j (F.1, F.2) and
@@ -86,8 +84,10 @@ def check_jacobian(
 ) -> float:
     """Maximum relative error of an analytic Jacobian against central differences.
 
-    The error is ``max|J_a − J_n| / max(max|J_n|, max|J_a|, 1e-300)``: the largest deviation
-    relative to the largest entry, so it does not blow up for entries that are exactly zero.
+    The error is, per column j (parameter), ``max|J_a − J_n| / max(max|J_n|, max|J_a|)`` over the
+    column, and the largest of these: each parameter's derivative is held to the bound however
+    its unit compares with the others'. Entries that are exactly zero do not blow it up, and a
+    column that is (near) zero in both is measured against the largest entry overall.
 
     Parameters
     ----------
@@ -115,5 +115,13 @@ def check_jacobian(
     Ja = np.asarray(jac(x0.copy()) if callable(jac) else jac, dtype=float)
     if Ja.shape != Jn.shape:
         raise InputError(f"jac has shape {Ja.shape}, central differences give {Jn.shape}")
-    scale = max(float(np.max(np.abs(Jn), initial=0.0)), float(np.max(np.abs(Ja), initial=0.0)))
-    return float(np.max(np.abs(Ja - Jn), initial=0.0) / max(scale, 1e-300))
+    # per column (parameter): columns of mixed units (px/m next to px/rad) are each held to the
+    # bound; a column that is zero in both is compared against the largest entry overall
+    axes = tuple(range(Jn.ndim - 1))
+    col_scale = np.maximum(
+        np.max(np.abs(Jn), axis=axes, initial=0.0), np.max(np.abs(Ja), axis=axes, initial=0.0)
+    )
+    overall = max(float(np.max(col_scale, initial=0.0)), 1e-300)
+    col_scale = np.where(col_scale > 1e-9 * overall, col_scale, overall)
+    col_err = np.max(np.abs(Ja - Jn), axis=axes, initial=0.0) / col_scale
+    return float(np.max(col_err, initial=0.0))

@@ -354,11 +354,30 @@ def test_sparse_covariance_of_requested_columns_and_rank_defect():
     assert res.status == "rank_defect" and res.rank_defect == 1
     assert set(res.undetermined) == {"free_a", "free_b"}
     assert res.cofactor.shape == (3, 3) and res.covariance_cols == (0, 1, 120)
-    assert np.isfinite(res.sd[0]) and np.isnan(res.sd[5]) and np.isnan(res.sd[120])
+    assert np.isnan(res.sd[120]) and np.isnan(res.sd[121])
     assert res.x[120] + res.x[121] == pytest.approx(3.0)
     dense = adjust(with_sum, x0, names, sparse=False)
     assert dense.undetermined == res.undetermined
-    assert res.sd[0] == pytest.approx(dense.sd[0], rel=1e-6)
+    # σ̂ of every determined parameter, in or outside covariance_cols, as on the dense path
+    np.testing.assert_allclose(res.sd[:120], dense.sd[:120], rtol=1e-6)
+
+
+def test_sparse_rank_defect_coupled_to_determined_parameters():
+    """The null space mixes with a determined column: its σ̂ must not be spoilt (nor read 0)."""
+    rng = np.random.default_rng(0)
+    t = rng.normal(size=(60, 3))
+    A = np.c_[t[:, 0], t[:, 1], t[:, 1], t[:, 2] + 0.05 * t[:, 1]]
+    y = A @ np.array([1.0, 2.0, 3.0, 4.0]) + rng.normal(0, 0.01, 60)
+    results = [
+        adjust(
+            lambda x: [linear_rows(A, np.arange(4), y, x, 0.01, "l")], np.zeros(4), list("abcd"), sparse=sp
+        )
+        for sp in (False, True)
+    ]
+    dense, sparse = results
+    assert sparse.undetermined == dense.undetermined == ("b", "c")
+    np.testing.assert_allclose(sparse.sd[[0, 3]], dense.sd[[0, 3]], rtol=1e-6)
+    assert np.all(np.isnan(sparse.sd[[1, 2]]))
 
 
 # --------------------------------------------------------------------------------------------
@@ -412,9 +431,11 @@ def test_result_is_frozen():
         res.sd_of("zzz")
 
 
-def test_large_sparse_problem_skips_covariance_by_default():
+def test_large_sparse_problem_skips_the_covariance_block_but_not_the_sds():
     evaluate, x0, names = range_sequence(np.random.default_rng(11), T=1050)  # u = 2100
     res = adjust(evaluate, x0, names)
     assert res.success and res.n_unknowns == 2100
     assert res.cofactor.shape == (0, 0) and res.covariance_cols == ()
-    assert np.all(np.isnan(res.sd)) and res.undetermined == ()
+    assert np.all(np.isfinite(res.sd)) and np.all(res.sd > 0) and res.undetermined == ()
+    block = adjust(evaluate, x0, names, covariance_cols=[0, 1, 2099])
+    np.testing.assert_allclose(np.sqrt(np.diag(block.covariance)), res.sd[[0, 1, 2099]], rtol=1e-9)
