@@ -38,11 +38,12 @@ class LimitViolation:
     lower: float
     upper: float
     frame: int | None = None
+    kind: str = "rotation"
 
     def __str__(self) -> str:
         unit = "m"
         value, lower, upper = self.value, self.lower, self.upper
-        if self.dof not in ("pelvis_tx", "pelvis_ty", "pelvis_tz"):
+        if self.kind == "rotation":
             unit = "°"
             value, lower, upper = np.degrees([value, lower, upper])
         where = f" in frame {self.frame}" if self.frame is not None else ""
@@ -58,7 +59,9 @@ def limit_violations(model: BodyModel, x: ArrayLike, tol: float = 1e-9) -> list[
         bad = (row < model.lower - tol) | (row > model.upper + tol)
         for i in np.flatnonzero(bad):
             d = model.dofs[i]
-            out.append(LimitViolation(d.name, float(row[i]), d.lower, d.upper, f if x.ndim > 1 else None))
+            out.append(
+                LimitViolation(d.name, float(row[i]), d.lower, d.upper, f if x.ndim > 1 else None, d.kind)
+            )
     return out
 
 

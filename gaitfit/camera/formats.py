@@ -333,9 +333,7 @@ def _read_opencv_folder(folder: Path, size: Size | Mapping[str, Size] | None) ->
             raise _fail(config, f"cannot read file: {exc.strerror or exc}") from None
         if root.tag != "opencv_storage":
             raise _fail(config, f"expected an <opencv_storage> file, got <{root.tag}>")
-        cameras[sub.name] = _read_opencv_xml(
-            config, root, sub.name, _size_for(config, sub.name, size)
-        )
+        cameras[sub.name] = _read_opencv_xml(config, root, sub.name, _size_for(config, sub.name, size))
     if not cameras:
         raise _fail(folder, "no sub-folder with a config.xml calibration")
     return cameras
@@ -349,9 +347,7 @@ def _attr(path: Path, node: ET.Element, key: str, where: str) -> float:
     try:
         out = float(value)
     except ValueError:
-        raise _fail(
-            path, f"{where} <{node.tag}> attribute {key!r} is not a number: {value!r}"
-        ) from None
+        raise _fail(path, f"{where} <{node.tag}> attribute {key!r} is not a number: {value!r}") from None
     if not math.isfinite(out):
         raise _fail(path, f"{where} <{node.tag}> attribute {key!r} is not finite")
     return out
@@ -378,13 +374,8 @@ def _read_qualisys(path: Path, root: ET.Element) -> dict[str, Camera]:
         width, height = int(right - left + 1), int(bottom - top + 1)
         tr = _child(path, node, "transform", where)
         # r11..r33 (row-major) is the world → Qualisys-camera rotation R_q_world.
-        R_q_world = np.array(
-            [[_attr(path, tr, f"r{i}{j}", where) for j in (1, 2, 3)] for i in (1, 2, 3)]
-        )
-        if (
-            np.max(np.abs(R_q_world.T @ R_q_world - np.eye(3))) > 1e-6
-            or np.linalg.det(R_q_world) < 0
-        ):
+        R_q_world = np.array([[_attr(path, tr, f"r{i}{j}", where) for j in (1, 2, 3)] for i in (1, 2, 3)])
+        if np.max(np.abs(R_q_world.T @ R_q_world - np.eye(3))) > 1e-6 or np.linalg.det(R_q_world) < 0:
             raise _fail(path, f"{where} <transform> r11..r33 is not a rotation matrix")
         position_m = np.array([_attr(path, tr, k, where) for k in ("x", "y", "z")]) / 1000.0
         intr = _child(path, node, "intrinsic", where)
@@ -392,7 +383,7 @@ def _read_qualisys(path: Path, root: ET.Element) -> dict[str, Camera]:
         fv = _attr(path, intr, "focalLengthV", where) / QUALISYS_SUBPIXELS
         cu = _attr(path, intr, "centerPointU", where) / QUALISYS_SUBPIXELS - left
         cv = _attr(path, intr, "centerPointV", where) / QUALISYS_SUBPIXELS - top
-        skew = float(intr.get("skew", "0") or 0.0)
+        skew = _attr(path, intr, "skew", where) if intr.get("skew") else 0.0
         if skew != 0.0:
             raise _fail(path, f"{where}: skew={skew} is not supported")
         # The coefficients are dimensionless OpenCV ones; they are NOT in 1/64 units.

@@ -139,9 +139,7 @@ def distort_jacobian(uv: ArrayLike, distortion: ArrayLike | None) -> NDArray:
     return out
 
 
-def undistort(
-    uv_distorted: ArrayLike, distortion: ArrayLike | None, iterations: int = 20
-) -> NDArray:
+def undistort(uv_distorted: ArrayLike, distortion: ArrayLike | None, iterations: int = 20) -> NDArray:
     """Invert :func:`distort` by Newton's method (vectorised).
 
     Parameters
@@ -197,9 +195,7 @@ def _rotation_matrix(R_or_rvec: ArrayLike) -> NDArray:
         K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
         return np.eye(3) + np.sin(theta) * K + (1.0 - np.cos(theta)) * (K @ K)
     if a.shape != (3, 3):
-        raise ValueError(
-            f"R_or_rvec must be a (3, 3) rotation or a (3,) Rodrigues vector, got {a.shape}"
-        )
+        raise ValueError(f"R_or_rvec must be a (3, 3) rotation or a (3,) Rodrigues vector, got {a.shape}")
     if not np.all(np.isfinite(a)):
         raise ValueError("R_or_rvec must be finite")
     if np.max(np.abs(a.T @ a - np.eye(3))) > 1e-6 or np.linalg.det(a) <= 0:
@@ -442,9 +438,7 @@ class Camera:
         t : ndarray, shape (3,)
             diag(−1, −1, 1)·t_cam_world, metres.
         """
-        K = np.array(
-            [[-self.c, 0.0, self.h[0]], [0.0, -self.c * self.s_y, self.h[1]], [0.0, 0.0, 1.0]]
-        )
+        K = np.array([[-self.c, 0.0, self.h[0]], [0.0, -self.c * self.s_y, self.h[1]], [0.0, 0.0, 1.0]])
         dist = np.zeros(5) if self.distortion is None else self.distortion.copy()
         R = _FLIP_CV @ self.T_cam_world[:3, :3]
         t = _FLIP_CV @ self.T_cam_world[:3, 3]
@@ -495,9 +489,7 @@ class Camera:
         if abs(K[0, 1]) > 1e-9 * abs(fx):
             raise ValueError(f"K has skew {K[0, 1]!r}; the camera model has no skew")
         if np.any(K[1:, 0] != 0) or K[2, 1] != 0 or K[2, 2] != 1:
-            raise ValueError(
-                f"K must have the form [[fx,0,cx],[0,fy,cy],[0,0,1]], got {K.tolist()}"
-            )
+            raise ValueError(f"K must have the form [[fx,0,cx],[0,fy,cy],[0,0,1]], got {K.tolist()}")
         distortion: NDArray | None = None
         if dist is not None:
             d = np.asarray(dist, dtype=float).reshape(-1)

@@ -107,9 +107,7 @@ def triangulate(
     obs = np.asarray(points_2d, dtype=float)
     K = len(cameras)
     if obs.ndim < 2 or obs.shape[-2:] != (K, 2):
-        raise ValueError(
-            f"points_2d must have shape (..., {K}, 2) for {K} cameras, got {obs.shape}"
-        )
+        raise ValueError(f"points_2d must have shape (..., {K}, 2) for {K} cameras, got {obs.shape}")
     batch = obs.shape[:-2]
     obs = obs.reshape(-1, K, 2)
     if weights is None:

@@ -221,7 +221,7 @@ def initial_state(
     Returns None when neither hip is seen by two cameras.
     """
     mask = _observation_mask(confidence, xy, settings)
-    weights = np.where(mask, confidence, 0.0)
+    weights = np.where(mask, np.sqrt(np.where(mask, confidence, 0.0)), 0.0)  # 1/σ ∝ √c, as in the fit
     pts = triangulate(list(cameras), np.swapaxes(xy, 0, 1), np.swapaxes(weights, 0, 1)).points  # (J, 3)
     j = {name: i for i, name in enumerate(joints)}
     hl, hr = pts[j["hip_l"]], pts[j["hip_r"]]
@@ -438,13 +438,19 @@ def fit_trial(
     lengths_sd = np.zeros(len(lengths))
     trial_result = None
     if settings.estimate_lengths and good.size:
-        trial_result = _fit_lengths(model, cameras, obs, x_all, lengths, good, settings)
+        trial_result, violations = _fit_lengths(model, cameras, obs, x_all, lengths, good, settings)
         if not trial_result.success:
             raise MeasurementError(f"trial fit with estimated lengths failed: {trial_result.message}")
+        for v in violations:  # a frame pushed against a joint limit in the trial fit fails too
+            frame = int(obs.frames[good[v.frame if v.frame is not None else 0]])
+            failed[frame] = f"joint limit at convergence of the trial fit: {v}"
+            log.warning("frame %d not fitted: %s", frame, failed[frame])
         li = [model.length_index(name) for name in settings.estimate_lengths]
         z, zsd = trial_result.x, trial_result.sd
         x_all[good] = z[: good.size * n].reshape(-1, n)
         sd_all[good] = zsd[: good.size * n].reshape(-1, n)
+        bad = [i for i, f in enumerate(cand.frames) if int(f) in failed]
+        x_all[bad], sd_all[bad] = np.nan, np.nan
         lengths = lengths.copy()
         lengths[li] = z[good.size * n :]
         lengths_sd[li] = zsd[good.size * n :]
@@ -499,12 +505,15 @@ def _fit_lengths(
         return blocks
 
     z0 = np.concatenate([x_all[good].ravel(), lengths[li]])
-    return adjust(
+    guard = _LimitGuard(model, G)
+    result = adjust(
         evaluate,
         z0,
         names,
         max_iterations=settings.max_iterations,
         tol=settings.tol,
         robust=settings.robust,
-        update=_LimitGuard(model, G),
+        robust_kinds=("point2d",),  # the length priors are not outlier candidates
+        update=guard,
     )
+    return result, guard.last_violations

@@ -63,9 +63,7 @@ BODY_25: Mapping[str, int] = MappingProxyType({n: i for i, n in enumerate(_BODY_
 #: point; ``upper_neck`` and ``head_top`` are its own.
 BODY_25B: Mapping[str, int] = MappingProxyType({n: i for i, n in enumerate(_BODY_25B_NAMES)})
 #: The supported layouts by name.
-LAYOUTS: Mapping[str, Mapping[str, int]] = MappingProxyType(
-    {"BODY_25": BODY_25, "BODY_25B": BODY_25B}
-)
+LAYOUTS: Mapping[str, Mapping[str, int]] = MappingProxyType({"BODY_25": BODY_25, "BODY_25B": BODY_25B})
 
 # Layout detection (see detect_layout). Ankles lie a few centimetres from the heels and toes of the
 # same foot, eyes a body height away. BODY_25 has its ankles at 11 and 14, BODY_25B at 15 and 16;
@@ -244,9 +242,7 @@ def _parse_file(path: Path) -> NDArray[np.float64]:
         try:
             rows.append(np.array(values, dtype=np.float64).reshape(N_KEYPOINTS, 3))
         except (TypeError, ValueError):
-            raise KeypointError(
-                f"{path}: people[{i}].pose_keypoints_2d holds non-numbers"
-            ) from None
+            raise KeypointError(f"{path}: people[{i}].pose_keypoints_2d holds non-numbers") from None
     arr = np.array(rows, dtype=np.float64).reshape(len(rows), N_KEYPOINTS, 3)
     missing = ~(np.isfinite(arr).all(axis=-1) & (arr[..., 2] > 0))
     arr[missing] = (np.nan, np.nan, 0.0)
@@ -384,9 +380,7 @@ def read_openpose_folder(folder: str | Path, layout: str = "auto") -> KeypointSe
     return KeypointSequence(path.name, layout, frames, people, path)
 
 
-def read_keypoints_dir(
-    keypoints_dir: str | Path, layout: str = "auto"
-) -> dict[str, KeypointSequence]:
+def read_keypoints_dir(keypoints_dir: str | Path, layout: str = "auto") -> dict[str, KeypointSequence]:
     """Read a trial's ``keypoints/`` folder: one sub-folder of JSON files per camera.
 
     Sub-folders without JSON files are skipped (with a log warning). With ``layout="auto"`` one
@@ -564,9 +558,7 @@ def choose_person(
         common = present & np.isfinite(pred).all(axis=-1)
         if common.any():
             dist = np.linalg.norm(sel[..., :2] - pred, axis=-1)
-            med = [
-                np.median(d[c]) if c.any() else np.inf for d, c in zip(dist, common, strict=True)
-            ]
+            med = [np.median(d[c]) if c.any() else np.inf for d, c in zip(dist, common, strict=True)]
             return int(np.argmin(med))
     score = np.where(present, sel[..., 2], 0.0).sum(axis=1)
     score[~present.any(axis=1)] = -np.inf

@@ -73,9 +73,7 @@ class TrcData:
         try:
             i = self.markers.index(name)
         except ValueError:
-            raise InputError(
-                f"name: no marker {name!r}; markers are {list(self.markers)}"
-            ) from None
+            raise InputError(f"name: no marker {name!r}; markers are {list(self.markers)}") from None
         return self.points[:, i]
 
 
@@ -241,8 +239,7 @@ def write_trc(
     rate = f"{rate_hz:g}"
     out = [
         f"PathFileType\t4\t(X/Y/Z)\t{dest.name}",
-        "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame"
-        "\tOrigNumFrames",
+        "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames",
         f"{rate}\t{rate}\t{n_f}\t{n_m}\tm\t{rate}\t{first_frame}\t{n_f}",
         "Frame#\tTime\t" + "\t".join(f"{m}\t\t" for m in names),
         "\t\t" + "\t".join(f"X{i}\tY{i}\tZ{i}" for i in range(1, n_m + 1)),

@@ -8,6 +8,9 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import math
+import os
+import tempfile
 import time
 import tomllib
 from collections.abc import Callable, Sequence
@@ -56,15 +59,51 @@ class FitKeypointsOptions:
     static_keypoints_dir: str | Path | None = None
     max_condition: float = 1e3
 
+    def __post_init__(self) -> None:
+        def positive(name: str, value: float | None) -> None:
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise InputError(f"--{name}: must be a finite number > 0, got {value}")
+
+        positive("fps", self.fps)
+        positive("height", self.height_m)
+        positive("sigma-px", self.sigma_px)
+        if self.height_m is not None and not 0.5 <= self.height_m <= 2.8:
+            raise InputError(f"--height: a body height in metres (0.5–2.8), got {self.height_m}")
+        if not 0.0 <= self.min_confidence <= 1.0:
+            raise InputError(f"--min-confidence: must lie in [0, 1], got {self.min_confidence}")
+        if not (math.isfinite(self.max_condition) and self.max_condition > 1):
+            raise InputError(f"--max-condition: must be a finite number > 1, got {self.max_condition}")
+        if self.layout not in ("auto", "BODY_25", "BODY_25B"):
+            raise InputError(f"--layout: expected auto, BODY_25 or BODY_25B, got {self.layout!r}")
+
 
 def _trial_meta(keypoints_dir: Path) -> dict[str, Any]:
-    """``[trial]`` of a ``trial.toml`` next to (or in) the keypoints folder, if there is one."""
+    """``fps`` and ``subject_height_m`` of a ``trial.toml`` next to (or in) the keypoints folder.
+
+    Returns only the keys present, checked: each a finite number > 0.
+    """
     for candidate in (keypoints_dir / "trial.toml", keypoints_dir.parent / "trial.toml"):
-        if candidate.exists():
-            try:
-                return dict(tomllib.loads(candidate.read_text(encoding="utf-8")).get("trial", {}))
-            except (tomllib.TOMLDecodeError, OSError) as exc:
-                raise InputError(f"{candidate}: not a valid trial.toml ({exc})") from None
+        if not candidate.exists():
+            continue
+        try:
+            trial = tomllib.loads(candidate.read_text(encoding="utf-8")).get("trial", {})
+        except (tomllib.TOMLDecodeError, OSError, UnicodeDecodeError) as exc:
+            raise InputError(f"{candidate}: not a valid trial.toml ({exc})") from None
+        if not isinstance(trial, dict):
+            raise InputError(f"{candidate}: [trial] must be a table")
+        meta = {}
+        for key in ("fps", "subject_height_m"):
+            if key not in trial:
+                continue
+            value = trial[key]
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int | float)
+                or not (math.isfinite(value) and value > 0)
+            ):
+                raise InputError(f"{candidate}: [trial] {key} must be a number > 0, got {value!r}")
+            meta[key] = float(value)
+        return meta
     return {}
 
 
@@ -99,7 +138,10 @@ def estimate_height(
             continue
         best = [p[np.argmax(p[:, :, 2].sum(axis=1))] for p in people]  # most confident person
         xy = np.stack([b[:, :2] for b in best], axis=1)  # (J, K, 2)
-        wt = np.stack([np.where(b[:, 2] >= min_confidence, b[:, 2], 0.0) for b in best], axis=1)
+        wt = np.stack(
+            [np.where(b[:, 2] >= min_confidence, np.sqrt(np.clip(b[:, 2], 0, None)), 0.0) for b in best],
+            axis=1,
+        )
         pts = triangulate(list(cameras), xy, wt).points
         for s in "lr":
             hip, knee, ankle = pts[j[f"hip_{s}"]], pts[j[f"knee_{s}"]], pts[j[f"ankle_{s}"]]
@@ -118,6 +160,35 @@ def _digest(paths: Sequence[Path]) -> str:
         h.update(p.name.encode())
         h.update(p.read_bytes())
     return h.hexdigest()
+
+
+#: Files ``fit-keypoints`` writes into the results folder.
+RESULT_NAMES = ("angles.csv", "joints.csv", "fit.json")
+
+
+def _refuse_existing_results(out: Path, force: bool) -> None:
+    """Fail before any work when ``out`` holds results and ``force`` is not given."""
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: exists and is not a folder")
+    if not force and any((out / n).exists() for n in RESULT_NAMES):
+        raise InputError(f"{out}: results exist; use --force to overwrite")
+
+
+def _leg_model(name: str) -> BodyModel:
+    """The body model to fit; every DOF must move one of the fitted joints."""
+    model = load_model(name)
+    missing = [n for n in JOINT_NAMES if n not in model.landmark_names]
+    missing += [n for n in DEFAULT_ESTIMATED_LENGTHS if n not in model.length_names]
+    missing += [n for n in ("pelvis_tx", "pelvis_ty", "pelvis_tz", "pelvis_rz") if n not in model.dof_names]
+    if missing:
+        raise InputError(f"{model.source}: not a leg model (lacks {missing[0]!r})")
+    moved = {op.dof for lm in JOINT_NAMES for op in model.chain(model.landmark(lm).bone) if op.dof}
+    idle = [d for d in model.dof_names if d not in moved]
+    if idle:
+        raise InputError(
+            f"{model.source}: DOF {idle[0]!r} moves none of the fitted leg joints; use a leg model"
+        )
+    return model
 
 
 def _read_keypoints(
@@ -155,25 +226,20 @@ def run_fit_keypoints(
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     kp_dir, cam_path, out = Path(keypoints_dir), Path(cameras_path), Path(out_dir)
-    prepare_output_dir(out, options.force, ("angles.csv", "joints.csv", "fit.json"))
-    model = load_model(options.model)
-    needed = [n for n in (*FIT_JOINTS, *JOINT_NAMES) if n not in model.landmark_names]
-    needed += [n for n in DEFAULT_ESTIMATED_LENGTHS if n not in model.length_names]
-    if needed or "pelvis_tz" not in model.dof_names:
-        raise InputError(f"{model.source}: not a leg model (lacks {(needed or ['pelvis_tz'])[0]!r})")
+    _refuse_existing_results(out, options.force)
+    model = _leg_model(options.model)
     cameras_by_name = read_cameras(cam_path)
     cams, cand, mapping, how = _read_keypoints(kp_dir, cameras_by_name, options.layout)
     static = None
     if options.static_keypoints_dir is not None:
         static = _read_keypoints(Path(options.static_keypoints_dir), cameras_by_name, options.layout)
     meta = _trial_meta(kp_dir)
-    fps = options.fps or meta.get("fps")
-    if not fps or float(fps) <= 0:
+    fps = options.fps if options.fps is not None else meta.get("fps")
+    if fps is None:
         raise InputError(f"{kp_dir}: frame rate unknown; give --fps (or a trial.toml with [trial] fps)")
-    fps = float(fps)
     timings["read_s"] = time.perf_counter() - t0
 
-    height = options.height_m or meta.get("subject_height_m")
+    height = options.height_m if options.height_m is not None else meta.get("subject_height_m")
     height_source = "given" if height else "estimated from triangulated legs"
     if not height:
         height = estimate_height(model, *(static[:2] if static else (cams, cand)), options.min_confidence)
@@ -227,8 +293,6 @@ def run_fit_keypoints(
 
     t2 = time.perf_counter()
     joints = landmark_positions(model, result.x, result.lengths, JOINT_NAMES)
-    write_angles_csv(out / "angles.csv", model, result.frames, fps, result.x, result.sd)
-    write_joints_csv(out / "joints.csv", result.frames, fps, joints)
     summary = _summary(
         model,
         cams,
@@ -243,13 +307,21 @@ def run_fit_keypoints(
         kp_dir,
         cam_path,
     )
-    timings["write_s"] = time.perf_counter() - t2
     summary["timings_s"] = timings
     if static_summary is not None:
         summary["static_trial"] = static_summary
         for n, v in static_summary["segment_lengths_m"].items():
             summary["segment_lengths_m"][n].update(sd=v["sd"], estimated_in="static trial")
-    write_json(out / "fit.json", summary)
+    prepare_output_dir(out, options.force, RESULT_NAMES)
+    with tempfile.TemporaryDirectory(dir=out, prefix=".gaitfit-") as tmp:
+        # all three files are written first, then moved in: a failure leaves the old set whole
+        staged = Path(tmp)
+        write_angles_csv(staged / "angles.csv", model, result.frames, fps, result.x, result.sd)
+        write_joints_csv(staged / "joints.csv", result.frames, fps, joints)
+        timings["write_s"] = time.perf_counter() - t2
+        write_json(staged / "fit.json", summary)
+        for name in RESULT_NAMES:
+            os.replace(staged / name, out / name)
     return summary
 
 

@@ -211,3 +211,66 @@ def test_segment_lengths_from_a_static_trial(trial, tmp_path):
         assert entry["estimated_in"] == "static trial" and not entry["estimated"]
         truth = trial.lengths[model.length_index(name)]  # 1.75 m subject, started from 1.55 m
         assert abs(entry["value"] - truth) < max(5 * entry["sd"], 2e-3), name
+
+
+@pytest.mark.parametrize(
+    ("extra", "fragment"),
+    [
+        (("--height", "-1.7"), "--height"),
+        (("--height", "nan"), "--height"),
+        (("--fps", "nan"), "--fps"),
+        (("--fps", "0"), "--fps"),
+        (("--sigma-px", "0"), "--sigma-px"),
+        (("--min-confidence", "-1"), "--min-confidence"),
+        (("--model", "full_body"), "moves none of the fitted leg joints"),
+        (("--model", "robot"), "no built-in model 'robot'"),
+        (("--robust", "cauchy"), "--robust"),
+    ],
+)
+def test_bad_options_exit_2_and_write_nothing(trial, tmp_path, extra, fragment):
+    out = tmp_path / "r"
+    assert_one_line_error(gaitfit(*fit_args(trial, out, *extra)), fragment)
+    assert not out.exists()
+
+
+def test_bad_trial_toml_values(trial, tmp_path):
+    import shutil
+
+    root = tmp_path / "t"
+    shutil.copytree(trial.folder, root)
+    (root / "trial.toml").write_text('[trial]\nfps = "fifty"\n')
+    proc = gaitfit(
+        "fit-keypoints",
+        str(root / "keypoints"),
+        "--cameras",
+        str(root / "cameras.toml"),
+        "--out",
+        str(tmp_path / "r"),
+    )
+    assert_one_line_error(proc, str(root / "trial.toml"), "fps")
+
+
+def test_a_failed_forced_run_keeps_the_earlier_results(trial, tmp_path):
+    import shutil
+
+    out = tmp_path / "r"
+    assert gaitfit(*fit_args(trial, out)).returncode == 0
+    before = {n: (out / n).read_bytes() for n in ("angles.csv", "joints.csv", "fit.json")}
+    kp = tmp_path / "keypoints"
+    shutil.copytree(trial.folder / "keypoints", kp)
+    victim = sorted((kp / "cam2").glob("*.json"))[0]
+    victim.write_text("{")
+    proc = gaitfit(
+        "fit-keypoints",
+        str(kp),
+        "--cameras",
+        str(trial.folder / "cameras.toml"),
+        "--out",
+        str(out),
+        "--fps",
+        "50",
+        "--force",
+    )
+    assert_one_line_error(proc, str(victim))
+    assert {n: (out / n).read_bytes() for n in before} == before
+    assert sorted(p.name for p in out.iterdir()) == ["angles.csv", "fit.json", "joints.csv"]
