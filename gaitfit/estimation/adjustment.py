@@ -295,22 +295,58 @@ def _solve(Ns: object, bs: NDArray, mu: float, rank_tol: float) -> NDArray:
     return _pinv_solve(Ns, bs, rank_tol)
 
 
-def _robust_weights(system: _System, method: str, k: float, mask: NDArray) -> NDArray:
-    """IRLS weights of the normalised residuals e = Δy/σ scaled by 1.4826·median|e| (MAD)."""
-    w = np.ones(system.n)
+def _scaled_residuals(system: _System, mask: NDArray) -> NDArray | None:
+    """Normalised residuals e = Δy/σ of the robust rows over 1.4826·median|e| (MAD); None if all 0."""
     e = system.dy[mask] / system.sigma[mask]
     if e.size == 0:
-        return w
+        return None
     scale = 1.4826 * float(np.median(np.abs(e)))
     emax = float(np.max(np.abs(e)))
     if emax == 0.0:
+        return None
+    return e / max(scale, 1e-12 * emax)
+
+
+def _robust_weights(system: _System, method: str, k: float, mask: NDArray) -> NDArray:
+    """IRLS weights w = ψ(t)/t of the MAD-scaled normalised residuals t (Huber or Tukey)."""
+    w = np.ones(system.n)
+    t = _scaled_residuals(system, mask)
+    if t is None:
         return w
-    t = e / max(scale, 1e-12 * emax)
     if method == "huber":
         w[mask] = np.minimum(1.0, k / np.maximum(np.abs(t), 1e-300))
     else:
         w[mask] = np.where(np.abs(t) < k, (1.0 - (t / k) ** 2) ** 2, 0.0)
     return w
+
+
+def _robust_variance_factor(
+    system: _System, method: str, k: float, mask: NDArray, w: NDArray, u: int
+) -> float:
+    """Huber's correction of σ̂0² for an M-estimate (Huber 1981, *Robust Statistics*, eq. 7.6.5).
+
+    σ̂0² = K² · Σψ²/(n − u) / m², m = mean ψ', K = 1 + (u/n)·var(ψ')/m², with ψ = w·e on the
+    rows (e = Δy/σ) and ψ' the derivative at the MAD-scaled residual (1 for rows not re-weighted).
+    Without it σ̂0 from the down-weighted residuals understates the scatter: for Gaussian noise
+    and Huber's k = 1.345 by about 13 %.
+    Returns the factor by which the plain Σw·e²/(n − u) is to be multiplied.
+    """
+    e = system.dy / system.sigma
+    dpsi = np.ones(system.n)
+    t = _scaled_residuals(system, mask)
+    if t is not None:
+        if method == "huber":
+            dpsi[mask] = (np.abs(t) <= k).astype(float)
+        else:
+            q = (t / k) ** 2
+            dpsi[mask] = np.where(q < 1.0, (1.0 - q) * (1.0 - 5.0 * q), 0.0)
+    n = system.n
+    m = float(np.mean(dpsi))
+    plain = float(np.sum(w * e**2))
+    if m <= 0 or plain <= 0 or n <= u:
+        return 1.0
+    K = 1.0 + (u / n) * float(np.var(dpsi)) / m**2
+    return K**2 * float(np.sum((w * e) ** 2)) / m**2 / plain
 
 
 # ---------------------------------------------------------------------------------------------
@@ -562,6 +598,12 @@ def adjust(
         kk = k if phase == robust else _ROBUST_K["huber"]
         return _robust_weights(system, phase, kk, robust_mask(system))
 
+    def variance_factor(system: _System, phase: str | None, w: NDArray) -> float:
+        if phase is None:
+            return 1.0
+        kk = k if phase == robust else _ROBUST_K["huber"]
+        return _robust_variance_factor(system, phase, kk, robust_mask(system), w, u)
+
     def sqrt_p(system: _System) -> NDArray:
         return sigma0_prior / system.sigma
 
@@ -630,6 +672,7 @@ def adjust(
         nm,
         phase,
         weights_for,
+        variance_factor,
         sqrt_p,
         rt,
         cov_cols,
@@ -647,6 +690,7 @@ def _result(
     names: tuple[str, ...],
     phase: str | None,
     weights_for: Callable[[_System, str | None], NDArray],
+    variance_factor: Callable[[_System, str | None, NDArray], float],
     sqrt_p: Callable[[_System], NDArray],
     rank_tol: float,
     cov_cols: NDArray,
@@ -669,7 +713,7 @@ def _result(
     undetermined = tuple(n for n, m in zip(names, und_mask, strict=True) if m)
     n_eff = int(np.count_nonzero(w > 0))
     redundancy = n_eff - an.rank
-    sigma0 = math.sqrt(cost / redundancy) if redundancy > 0 else math.nan
+    sigma0 = math.sqrt(cost * variance_factor(system, phase, w) / redundancy) if redundancy > 0 else math.nan
     factor = sigma0 if redundancy > 0 else sigma0_prior
     sd = factor * np.sqrt(an.qdiag)  # nan where the diagonal is undetermined (never a false 0)
     sd[und_mask] = np.nan

@@ -108,3 +108,33 @@ def test_joint_limits_are_checked_and_clamped():
 def test_bad_state_shape():
     with pytest.raises(ValueError, match=r"x must have shape \(\.\.\., 12\)"):
         landmark_positions(LEGS, np.zeros(11), lengths_from_height(LEGS, 1.8))
+
+
+def test_a_length_used_twice_in_one_chain_sums_both_derivatives():
+    """(E.2) with the product rule: a length in two operations of one chain, and in a landmark."""
+    from gaitfit.body import parse_model
+
+    text = """
+[model]
+name = "arm"
+[dofs]
+a = { kind = "rotation" }
+b = { kind = "rotation" }
+[lengths]
+seg = { fraction = 0.2 }
+[[bones]]
+name = "upper"
+ops = [{ op = "rz", dof = "a" }, { op = "tx", length = "seg" }]
+[[bones]]
+name = "lower"
+parent = "upper"
+ops = [{ op = "ry", dof = "b" }, { op = "tx", length = "seg", sign = -0.5 }, { op = "tz", length = "seg" }]
+[landmarks]
+tip = { bone = "lower", at = ["2*seg", 0.0, 0.1] }
+"""
+    m = parse_model(text, "arm.toml")
+    x = np.array([0.4, -0.7])
+    L = np.array([0.35])
+    lj = landmark_jacobian(m, x, L)
+    assert check_jacobian(lambda v: landmark_positions(m, x, v), lj.dw_dlengths, L) < 1e-6
+    assert check_jacobian(lambda v: landmark_positions(m, v, L), lj.dw_dx, x) < 1e-6

@@ -43,7 +43,10 @@ def results(pose2sim, tmp_path_factory):
 def test_all_frames_fitted_with_bounded_reprojection(results):
     _, out, summary = results
     assert summary["frames"] == {"total": 100, "fitted": 100, "failed": {}}
-    assert summary["reprojection_px"]["median"] < 16.0  # measured 15.5 px (12-DOF model, see fit.json)
+    # A regression guard at what the 12-DOF model reaches (15.4 px), NOT the issue's < 12 px
+    # target, which it misses: the balancing subject tilts the pelvis (the model keeps it level)
+    # and the keypoints carry per-camera offsets of up to 13 px against this calibration.
+    assert summary["reprojection_px"]["median"] < 16.0
     assert json.loads((out / "fit.json").read_text())["rank_defect"] == 0
     lengths = summary["segment_lengths_m"]
     assert 0.35 < lengths["thigh"]["value"] < 0.5 and lengths["thigh"]["sd"] > 0

@@ -74,8 +74,13 @@ def test_exact_keypoints_recover_the_pose():
     np.testing.assert_allclose(res.x, x_true, atol=1e-7)
 
 
-def test_covariance_matches_monte_carlo_scatter():
-    """500 noisy re-fits (σ = 1 px, 4 cameras): empirical SD within 15 % of σ̂, ≥ 99 % inside ±3σ̂."""
+@pytest.mark.parametrize("robust", [None, "huber"])
+def test_covariance_matches_monte_carlo_scatter(robust):
+    """500 noisy re-fits (σ = 1 px, 4 cameras): empirical SD within 15 % of σ̂, ≥ 99 % inside ±3σ̂.
+
+    Also with Huber re-weighting, the CLI's default: σ̂0 then carries Huber's correction.
+    """
+    settings = KeypointFitSettings(sigma_px=1.0, robust=robust, min_confidence=0.0)
     rng = np.random.default_rng(42)
     x_true = true_pose()
     clean = project(x_true)
@@ -84,7 +89,7 @@ def test_covariance_matches_monte_carlo_scatter():
     est = np.empty((n_runs, 12))
     sd = np.empty((n_runs, 12))
     for i in range(n_runs):
-        res, _ = fit_frame(LEGS, CAMS, L, clean + rng.normal(0, 1.0, clean.shape), conf, x_true, PLAIN)
+        res, _ = fit_frame(LEGS, CAMS, L, clean + rng.normal(0, 1.0, clean.shape), conf, x_true, settings)
         assert res.success
         est[i], sd[i] = res.x, res.sd
     err = est - x_true
