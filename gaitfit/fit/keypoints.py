@@ -358,22 +358,82 @@ def reprojection_errors(
 
 
 def _choose(
-    people: Sequence[NDArray], predicted: NDArray | None, min_confidence: float
+    people: Sequence[NDArray],
+    predicted: NDArray | None,
+    cameras: Sequence[Camera],
+    joints: Sequence[str],
+    min_confidence: float,
 ) -> tuple[NDArray, NDArray]:
-    """The subject's joints in every camera: xy (K, J, 2), confidence (K, J)."""
+    """The subject's joints in every camera: xy (K, J, 2), confidence (K, J).
+
+    With a prediction (the previous frame's fit projected), each camera takes the person nearest
+    to it, but none farther than one projected leg length (hip to ankle): a view that shows only
+    somebody else gives no observations. Without a prediction each camera first takes its most
+    confident person; then every camera with several people takes the one nearest the
+    projection of what the *other* cameras triangulate, so a bystander is not picked in one view
+    while the subject is picked in the others.
+    """
     K = len(people)
     J = people[0].shape[1] if K else 0
+    idx = np.arange(J)
+    if predicted is None:
+        predicted = _cross_view_prediction(people, cameras, min_confidence)
     xy = np.full((K, J, 2), np.nan)
     conf = np.zeros((K, J))
+    j = {n: i for i, n in enumerate(joints)}
     for k, cand in enumerate(people):
         if cand.shape[0] == 0:
             continue
         pred = None if predicted is None else predicted[k]
-        i = choose_person(cand, pred, np.arange(J), min_confidence=min_confidence)
-        if i is not None:
-            xy[k], conf[k] = cand[i, :, :2], cand[i, :, 2]
+        i = choose_person(cand, pred, idx, min_confidence=min_confidence)
+        if i is None:
+            continue
+        if pred is not None:
+            limit = np.nanmedian([np.linalg.norm(pred[j[f"hip_{s}"]] - pred[j[f"ankle_{s}"]]) for s in "lr"])
+            ok = (cand[i, :, 2] >= min_confidence) & np.all(np.isfinite(pred), axis=-1)
+            dist = np.linalg.norm(cand[i, ok, :2] - pred[ok], axis=-1)
+            if dist.size and np.isfinite(limit) and np.median(dist) > limit:
+                log.debug(
+                    "camera %d: nearest person %.0f px from the prediction (limit %.0f px); none taken",
+                    k,
+                    np.median(dist),
+                    limit,
+                )
+                continue
+        xy[k], conf[k] = cand[i, :, :2], cand[i, :, 2]
     conf = np.where(np.all(np.isfinite(xy), axis=-1), conf, 0.0)
     return xy, conf
+
+
+def _cross_view_prediction(
+    people: Sequence[NDArray], cameras: Sequence[Camera], min_confidence: float
+) -> NDArray | None:
+    """Per camera, the projection of what the other cameras triangulate (K, J, 2).
+
+    The most confident person of every *other* camera is triangulated; None when no camera shows
+    several people.
+    """
+    if all(c.shape[0] <= 1 for c in people):
+        return None
+    K = len(people)
+    J = next(c.shape[1] for c in people if c.shape[0])
+    best = np.full((K, J, 3), np.nan)
+    for k, cand in enumerate(people):
+        if cand.shape[0]:
+            best[k] = cand[np.argmax(np.nansum(cand[:, :, 2], axis=1))]
+    weights = np.where(best[..., 2] >= min_confidence, np.sqrt(np.clip(best[..., 2], 0, None)), 0.0)
+    predicted = np.full((K, J, 2), np.nan)
+    for k in range(K):
+        others = [m for m in range(K) if m != k]
+        if len(others) < 2:
+            continue
+        pts = triangulate(
+            [cameras[m] for m in others],
+            np.swapaxes(best[others, :, :2], 0, 1),
+            np.swapaxes(weights[others], 0, 1),
+        ).points
+        predicted[k] = cameras[k].project(pts)
+    return predicted
 
 
 def fit_trial(
@@ -412,7 +472,7 @@ def fit_trial(
         if previous is not None:
             w = landmark_positions(model, previous, lengths, cand.joints)
             predicted = np.stack([cam.project(w) for cam in cameras])
-        xy, conf = _choose(cand.people[f], predicted, settings.min_confidence)
+        xy, conf = _choose(cand.people[f], predicted, cameras, cand.joints, settings.min_confidence)
         xy_all[f], conf_all[f] = xy, conf
         start = initial_state(model, cameras, lengths, xy, conf, settings, cand.joints)
         if start is None:

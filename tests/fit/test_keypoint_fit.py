@@ -197,3 +197,26 @@ def test_limit_still_violated_at_convergence_is_a_failed_fit(dof):
     r = fit_trial(LEGS, CAMS, obs, L, PLAIN)
     assert 0 in r.failed and dof in r.failed[0]
     assert np.all(np.isnan(r.x[0]))
+
+
+def test_first_frame_bystander_more_confident_in_one_view_is_not_taken():
+    """Before any fit, a camera whose most confident person is a bystander takes the person the
+    other cameras agree on; later, a view showing only the bystander gives no observations."""
+    from gaitfit.fit.keypoints import KeypointCandidates
+
+    X = walking_states(LEGS, 2, 50.0)
+    people = []
+    for f, x in enumerate(X):
+        subject = np.concatenate([project(x), np.full((4, 10, 1), 0.8)], axis=-1)
+        per_cam = [subject[k][None] for k in range(4)]
+        bystander = subject[1].copy()
+        bystander[:, :2] += 200.0
+        bystander[:, 2] = 0.95
+        per_cam[1] = np.stack([bystander, subject[1]]) if f == 0 else bystander[None]
+        people.append(tuple(per_cam))
+    cand = KeypointCandidates(tuple(c.name for c in CAMS), FIT_JOINTS, np.arange(2), tuple(people))
+    r = fit_trial(LEGS, CAMS, cand, L, PLAIN)
+    assert not r.failed
+    np.testing.assert_allclose(r.observations.xy[0, 1], project(X[0])[1])
+    assert np.all(r.observations.confidence[1, 1] == 0)  # frame 1: camera 1 sees only the bystander
+    np.testing.assert_allclose(r.x, X, atol=1e-6)
