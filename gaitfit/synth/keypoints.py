@@ -24,6 +24,7 @@ from gaitfit.camera import Camera, write_cameras_toml
 from gaitfit.io.atomic import atomic_write_text
 from gaitfit.io.keypoints import BODY_25, N_KEYPOINTS
 from gaitfit.io.results import JOINT_NAMES, write_angles_csv, write_joints_csv
+from gaitfit.synth.detector import body25_points
 
 __all__ = ["SyntheticKeypointTrial", "standard_rig", "walking_states", "write_keypoint_trial"]
 
@@ -109,31 +110,6 @@ class SyntheticKeypointTrial:
     keypoints_xy: NDArray  # (F, K, J, 2) noisy, nan where dropped
 
 
-def _body25_points(full: BodyModel, x_full: NDArray, lengths_full: NDArray) -> NDArray:
-    """World positions (F, 25, 3) of all BODY_25 keypoints of the full-body model."""
-    names = full.landmark_names
-    w = landmark_positions(full, x_full, lengths_full)
-    lm = {n: w[:, i] for i, n in enumerate(names)}
-    heading = x_full[:, full.dof_index("pelvis_rz")]
-    fwd = np.stack([np.cos(heading), np.sin(heading), np.zeros_like(heading)], axis=-1)
-    left = np.stack([-np.sin(heading), np.cos(heading), np.zeros_like(heading)], axis=-1)
-    head = lm["neck"] + 0.55 * (lm["head_top"] - lm["neck"])
-    pts = {
-        "nose": head + 0.09 * fwd,
-        "eye_l": head + 0.07 * fwd + 0.035 * left + [0, 0, 0.03],
-        "eye_r": head + 0.07 * fwd - 0.035 * left + [0, 0, 0.03],
-        "ear_l": head + 0.075 * left,
-        "ear_r": head - 0.075 * left,
-        "mid_hip": lm["pelvis"],
-        "small_toe_l": lm["toe_l"] + 0.04 * left - 0.02 * fwd,
-        "small_toe_r": lm["toe_r"] - 0.04 * left - 0.02 * fwd,
-    }
-    out = np.zeros((len(x_full), N_KEYPOINTS, 3))
-    for name, i in BODY_25.items():
-        out[:, i] = pts[name] if name in pts else lm[name]
-    return out
-
-
 def write_keypoint_trial(
     folder: str | Path,
     *,
@@ -186,7 +162,7 @@ def write_keypoint_trial(
         x_full[:, full.dof_index(f"shoulder_flex_{side}")] = 0.6 * (
             x[:, model.dof_index(f"hip_flex_{other}")] - np.radians(10.0)
         )
-    body25 = _body25_points(full, x_full, lengths_from_height(full, height_m))  # (F, 25, 3)
+    body25 = body25_points(full, x_full, lengths_from_height(full, height_m))  # (F, 25, 3)
     xy25 = np.stack([cam.project(body25) for cam in cams], axis=1)  # (F, K, 25, 2)
     xy25 = xy25 + rng.normal(0.0, noise_px, xy25.shape)
     xy25[rng.random(xy25.shape[:-1]) < dropout] = np.nan

@@ -1,0 +1,138 @@
+"""Videos of a trial (``video/<id>.mp4``, DESIGN §4): writing with PyAV (H.264), reading back.
+
+A video is written to a temporary file next to its destination and renamed when complete, so a
+failed synthesis never leaves a truncated video under the final name.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gaitfit.errors import InputError
+
+__all__ = ["VideoInfo", "VideoWriter", "read_frames", "video_info"]
+
+
+class VideoWriter:
+    """Write RGB frames (H, W, 3) uint8 to an H.264 ``.mp4`` at a fixed frame rate.
+
+    Parameters
+    ----------
+    path : str or Path
+        Destination; written as ``<path>.part`` and renamed on :meth:`close`.
+    fps : float
+        Frame rate (Hz); stored as a rational so 50, 60 or 29.97 survive.
+    width, height : int
+        Frame size in pixels (even numbers, as yuv420p needs).
+    crf : int
+        x264 constant rate factor: 0 lossless, 18–23 visually good, higher = more compression.
+
+    Examples
+    --------
+    >>> with VideoWriter("cam0.mp4", 50, 640, 480) as w:  # doctest: +SKIP
+    ...     w.write(frame)
+    """
+
+    def __init__(self, path: str | Path, fps: float, width: int, height: int, crf: int = 20) -> None:
+        from fractions import Fraction
+
+        import av
+
+        if width % 2 or height % 2:
+            raise ValueError(f"width and height must be even for H.264 (yuv420p), got {width}×{height}")
+        self.path = Path(path)
+        self._part = self.path.with_name(self.path.name + ".part")
+        self._container = av.open(str(self._part), mode="w", format="mp4")
+        self._stream = self._container.add_stream("libx264", rate=Fraction(fps).limit_denominator(1001))
+        self._stream.width, self._stream.height = width, height
+        self._stream.pix_fmt = "yuv420p"
+        self._stream.options = {"crf": str(crf), "preset": "veryfast"}
+        self._shape = (height, width, 3)
+        self.frames = 0
+
+    def write(self, frame: NDArray) -> None:
+        """Append one RGB frame, shape (height, width, 3), uint8."""
+        import av
+
+        if frame.shape != self._shape or frame.dtype != np.uint8:
+            raise ValueError(f"frame must be uint8 of shape {self._shape}, got {frame.dtype} {frame.shape}")
+        for packet in self._stream.encode(
+            av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), format="rgb24")
+        ):
+            self._container.mux(packet)
+        self.frames += 1
+
+    def close(self) -> Path:
+        """Flush, close and move the file to its final name; returns the path."""
+        for packet in self._stream.encode():
+            self._container.mux(packet)
+        self._container.close()
+        os.replace(self._part, self.path)
+        return self.path
+
+    def abort(self) -> None:
+        """Close and delete the partial file."""
+        try:
+            self._container.close()
+        finally:
+            self._part.unlink(missing_ok=True)
+
+    def __enter__(self) -> VideoWriter:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+
+@dataclass(frozen=True)
+class VideoInfo:
+    """Frame count, rate (Hz) and size (px) of a video as its container reports them."""
+
+    frames: int
+    fps: float
+    width: int
+    height: int
+    codec: str
+
+
+def _open(path: str | Path):  # noqa: ANN202 - av.container type, imported lazily
+    import av
+
+    p = Path(path)
+    if not p.exists():
+        raise InputError(f"{p}: no such video")
+    try:
+        return av.open(str(p))
+    except (av.error.FFmpegError, OSError) as exc:
+        raise InputError(f"{p}: cannot be read as a video ({exc})") from None
+
+
+def video_info(path: str | Path) -> VideoInfo:
+    """Frame count, rate and size of a video; counts by decoding when the header has no count."""
+    with _open(path) as container:
+        if not container.streams.video:
+            raise InputError(f"{path}: has no video stream")
+        s = container.streams.video[0]
+        frames = int(s.frames) or sum(1 for _ in container.decode(video=0))
+        return VideoInfo(
+            frames, float(s.average_rate or 0.0), int(s.width), int(s.height), s.codec_context.name
+        )
+
+
+def read_frames(path: str | Path) -> Iterator[NDArray]:
+    """Decode a video frame by frame as RGB arrays (H, W, 3) uint8."""
+    with _open(path) as container:
+        for frame in container.decode(video=0):
+            yield frame.to_ndarray(format="rgb24")

@@ -1,0 +1,47 @@
+import numpy as np
+import pytest
+
+from gaitfit.errors import InputError
+from gaitfit.io.video import VideoWriter, read_frames, video_info
+
+
+def test_video_round_trip_keeps_count_size_rate_and_content(tmp_path):
+    rng = np.random.default_rng(0)
+    frames = [
+        np.full((48, 64, 3), 40 * i, np.uint8) + rng.integers(0, 5, (48, 64, 3), dtype=np.uint8)
+        for i in range(6)
+    ]
+    path = tmp_path / "cam0.mp4"
+    with VideoWriter(path, 50.0, 64, 48, crf=10) as w:
+        for f in frames:
+            w.write(f)
+    assert not (tmp_path / "cam0.mp4.part").exists()
+    info = video_info(path)
+    assert (info.frames, info.fps, info.width, info.height, info.codec) == (6, 50.0, 64, 48, "h264")
+    back = list(read_frames(path))
+    assert len(back) == 6
+    for a, b in zip(frames, back, strict=True):
+        assert np.abs(a.astype(int) - b.astype(int)).mean() < 3.0
+
+
+def test_failed_writing_leaves_no_video(tmp_path):
+    path = tmp_path / "cam0.mp4"
+    with pytest.raises(RuntimeError), VideoWriter(path, 25.0, 32, 32) as w:
+        w.write(np.zeros((32, 32, 3), np.uint8))
+        raise RuntimeError("renderer failed")
+    assert not path.exists() and not (tmp_path / "cam0.mp4.part").exists()
+
+
+def test_bad_frames_and_files(tmp_path):
+    with pytest.raises(ValueError, match="even"):
+        VideoWriter(tmp_path / "a.mp4", 25.0, 33, 32)
+    w = VideoWriter(tmp_path / "b.mp4", 25.0, 32, 32)
+    with pytest.raises(ValueError, match="uint8 of shape"):
+        w.write(np.zeros((32, 32), np.uint8))
+    w.abort()
+    junk = tmp_path / "junk.mp4"
+    junk.write_bytes(b"not a video")
+    with pytest.raises(InputError, match="junk.mp4: cannot be read as a video"):
+        video_info(junk)
+    with pytest.raises(InputError, match="no such video"):
+        video_info(tmp_path / "missing.mp4")
