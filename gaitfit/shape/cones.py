@@ -1,0 +1,374 @@
+"""Truncated cones on bones and their silhouette generator lines (ch. 4.3, (4.16)–(4.29)).
+
+A truncated cone is given by the centres of its two end faces w_o, w_u (world, m) and their radii
+r_o, r_u (m). Seen from a projection centre w_c, its outline in the image is the projection of two
+generator lines w_l(u), w_r(u), u = 0 … 1 from w_o to w_u.
+
+Two ways of finding them are offered:
+
+``method="exact"`` (default)
+    The true contour generators: the points of the cone surface at which the viewing ray from
+    w_c is tangent to the surface, (w − w_c)·n(w) = 0. Their projection is exactly the cone's
+    image outline, however close the camera.
+``method="calow"``
+    The approximation (4.18)–(4.21) of the source, valid when the camera is far away compared to
+    the radius: w_{l,r} = w_a(u) ± d_mn·r(u) with d_mn along (w_u − w_o) × (w_a(u) − w_c).
+
+Both return the exact derivatives of the points they compute with respect to w_o, w_u, r_o and
+r_u (forward-mode chain rule). The source's (4.22)–(4.25) (∂w/∂w_o ≈ (1 − u)·I, ∂w/∂w_u ≈ u·I)
+are the leading term of these, and (4.26)–(4.29) are the radius columns of ``method="calow"``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from gaitfit.body import BodyModel, landmark_jacobian, landmark_positions
+
+__all__ = ["Cone", "ConeSilhouette", "cone_surface_points", "silhouette_points"]
+
+_N_PARAM = 8  # w_o (3), w_u (3), r_o, r_u
+
+
+@dataclass(frozen=True)
+class ConeSilhouette:
+    """Silhouette generator points of a truncated cone and their derivatives.
+
+    Attributes
+    ----------
+    u : ndarray, shape (n,)
+        Axis parameter of each point (0 at w_o, 1 at w_u), (4.16).
+    w_l, w_r : ndarray, shape (..., n, 3)
+        Left and right generator points (world, m), (4.20), (4.21). "Left" is the side of
+        +d_mn = (w_u − w_o) × (w_a − w_c) (4.18), (4.19).
+    dw_l, dw_r : ndarray, shape (..., n, 3, 8)
+        Derivatives with respect to the parameters ``[w_o (3), w_u (3), r_o, r_u]`` (m/m, m/m).
+    d_mn : ndarray, shape (..., n, 3)
+        Unit vector (4.19), perpendicular to the axis and the viewing ray to the axis point.
+    """
+
+    u: NDArray
+    w_l: NDArray
+    w_r: NDArray
+    dw_l: NDArray
+    dw_r: NDArray
+    d_mn: NDArray
+
+    @property
+    def dwl_dwo(self) -> NDArray:
+        """∂w_l/∂w_o, shape (..., n, 3, 3) ((4.22) is its approximation (1 − u)·I)."""
+        return self.dw_l[..., 0:3]
+
+    @property
+    def dwl_dwu(self) -> NDArray:
+        """∂w_l/∂w_u, shape (..., n, 3, 3) ((4.23): ≈ u·I)."""
+        return self.dw_l[..., 3:6]
+
+    @property
+    def dwl_dr(self) -> NDArray:
+        """∂w_l/∂(r_o, r_u), shape (..., n, 3, 2) ((4.26), (4.27))."""
+        return self.dw_l[..., 6:8]
+
+    @property
+    def dwr_dwo(self) -> NDArray:
+        """∂w_r/∂w_o, shape (..., n, 3, 3) ((4.24): ≈ (1 − u)·I)."""
+        return self.dw_r[..., 0:3]
+
+    @property
+    def dwr_dwu(self) -> NDArray:
+        """∂w_r/∂w_u, shape (..., n, 3, 3) ((4.25): ≈ u·I)."""
+        return self.dw_r[..., 3:6]
+
+    @property
+    def dwr_dr(self) -> NDArray:
+        """∂w_r/∂(r_o, r_u), shape (..., n, 3, 2) ((4.28), (4.29))."""
+        return self.dw_r[..., 6:8]
+
+    def chain(
+        self, dwo_dx: ArrayLike, dwu_dx: ArrayLike, dr_dx: ArrayLike | None = None
+    ) -> tuple[NDArray, NDArray]:
+        """Derivatives of w_l and w_r with respect to parameters x of the axis and radii.
+
+        Parameters
+        ----------
+        dwo_dx, dwu_dx : array_like, shape (..., 3, k)
+            ∂w_o/∂x and ∂w_u/∂x, e.g. landmark Jacobians of the skeleton (E.2).
+        dr_dx : array_like, shape (..., 2, k), optional
+            ∂(r_o, r_u)/∂x; zero if omitted.
+
+        Returns
+        -------
+        dwl_dx, dwr_dx : ndarray, shape (..., n, 3, k)
+        """
+        a = np.asarray(dwo_dx, dtype=float)[..., None, :, :]
+        b = np.asarray(dwu_dx, dtype=float)[..., None, :, :]
+        out = []
+        for d in (self.dw_l, self.dw_r):
+            j = d[..., 0:3] @ a + d[..., 3:6] @ b
+            if dr_dx is not None:
+                j = j + d[..., 6:8] @ np.asarray(dr_dx, dtype=float)[..., None, :, :]
+            out.append(j)
+        return out[0], out[1]
+
+
+def _cross(a: NDArray, b: NDArray) -> NDArray:
+    """Cross product over axis −2 of tangent stacks (..., 3, k) or of vectors (..., 3, 1)."""
+    return np.cross(a, b, axis=-2)
+
+
+def silhouette_points(
+    w_o: ArrayLike,
+    w_u: ArrayLike,
+    r_o: ArrayLike,
+    r_u: ArrayLike,
+    camera_centre: ArrayLike,
+    n: int = 16,
+    *,
+    u: ArrayLike | None = None,
+    method: str = "exact",
+) -> ConeSilhouette:
+    """Silhouette generator points w_l(u), w_r(u) of a truncated cone seen from a centre.
+
+    Implements (4.16)–(4.21) (``method="calow"``) or the exact tangent points (default), and
+    their derivatives (4.22)–(4.29), exact for the chosen method.
+
+    With a = w_u − w_o, â = a/|a|, w_a = (1 − u)·w_o + u·w_u (4.16), r = (1 − u)·r_o + u·r_u (4.17),
+    v = w_a − w_c = s·â + v_⊥, D = |v_⊥|, e_1 = −v_⊥/D (towards the camera), d_mn = â × v_⊥/D
+    (= (4.19)), the surface normal of the cone at angle θ is ρ − k·â with k = (r_u − r_o)/|a|;
+    the tangency condition (w − w_c)·n = 0 gives cos θ = (r − k·s)/D and
+
+        w_{l,r} = w_a + r·(cos θ·e_1 ± sin θ·d_mn).
+
+    The approximation of the source sets cos θ = 0, sin θ = 1.
+
+    Parameters
+    ----------
+    w_o, w_u : array_like, shape (..., 3)
+        Centres of the two end faces (world, m).
+    r_o, r_u : array_like, shape (...)
+        Radii of the end faces (m), ≥ 0.
+    camera_centre : array_like, shape (..., 3)
+        Projection centre w_c (world, m), e.g. ``camera.position``.
+    n : int, default 16
+        Number of points, evenly spaced in u from 0 to 1 (ignored if ``u`` is given).
+    u : array_like, shape (n,), optional
+        Axis parameters of the points.
+    method : {"exact", "calow"}
+        Exact contour generators or the far-camera approximation (4.18)–(4.21).
+
+    Returns
+    -------
+    ConeSilhouette
+        Points (..., n, 3) and derivatives (..., n, 3, 8) w.r.t. ``[w_o, w_u, r_o, r_u]``.
+
+    Raises
+    ------
+    ValueError
+        For bad shapes, an unknown method, a degenerate axis, a centre on the axis, or (exact
+        method) a centre inside the cone, where there is no outline.
+    """
+    if method not in ("exact", "calow"):
+        raise ValueError(f"method must be 'exact' or 'calow', got {method!r}")
+    wo = np.asarray(w_o, dtype=float)
+    wu = np.asarray(w_u, dtype=float)
+    c = np.asarray(camera_centre, dtype=float)
+    for name, arr in (("w_o", wo), ("w_u", wu), ("camera_centre", c)):
+        if arr.shape[-1:] != (3,):
+            raise ValueError(f"{name} must have shape (..., 3), got {arr.shape}")
+    ro = np.asarray(r_o, dtype=float)
+    ru = np.asarray(r_u, dtype=float)
+    if np.any(ro < 0) or np.any(ru < 0):
+        raise ValueError("r_o and r_u must be non-negative")
+    uu = np.linspace(0.0, 1.0, int(n)) if u is None else np.asarray(u, dtype=float).reshape(-1)
+    if uu.size == 0:
+        raise ValueError("need at least one axis parameter u")
+
+    # broadcast everything to (..., n, ·); tangents carry a trailing axis of the 8 parameters
+    batch = np.broadcast_shapes(wo.shape[:-1], wu.shape[:-1], c.shape[:-1], ro.shape, ru.shape)
+    wo = np.broadcast_to(wo, batch + (3,))[..., None, :]
+    wu = np.broadcast_to(wu, batch + (3,))[..., None, :]
+    c = np.broadcast_to(c, batch + (3,))[..., None, :]
+    ro = np.broadcast_to(ro, batch)[..., None]
+    ru = np.broadcast_to(ru, batch)[..., None]
+    uc = uu.reshape((1,) * len(batch) + (-1,))
+    I3 = np.eye(3)
+    zeros32 = np.zeros((3, 2))
+
+    a = wu - wo  # (..., 1, 3)
+    da = np.concatenate([-I3, I3, zeros32], axis=1)  # (3, 8)
+    L = np.linalg.norm(a, axis=-1)
+    if np.any(L <= 0):
+        raise ValueError("w_o and w_u must differ (the cone axis has zero length)")
+    ah = a / L[..., None]
+    dL = np.einsum("...i,ij->...j", ah, da)  # (..., 1, 8)
+    dah = (da - ah[..., :, None] * dL[..., None, :]) / L[..., None, None]  # (..., 1, 3, 8)
+
+    wa = (1.0 - uc)[..., None] * wo + uc[..., None] * wu  # (..., n, 3)
+    dwa = np.concatenate(
+        [(1.0 - uu)[:, None, None] * I3, uu[:, None, None] * I3, np.broadcast_to(zeros32, (uu.size, 3, 2))],
+        axis=2,
+    )  # (n, 3, 8)
+    r = (1.0 - uc) * ro + uc * ru  # (..., n)
+    dr = np.zeros((uu.size, _N_PARAM))
+    dr[:, 6] = 1.0 - uu
+    dr[:, 7] = uu
+    k = (ru - ro) / L  # (..., 1)
+    dk_raw = np.zeros(_N_PARAM)
+    dk_raw[6], dk_raw[7] = -1.0, 1.0
+    dk = (dk_raw - k[..., None] * dL) / L[..., None]  # (..., 1, 8)
+
+    v = wa - c
+    dv = dwa
+    s = np.sum(v * ah, axis=-1)  # (..., n)
+    ds = np.einsum("...ij,...i->...j", dv, ah) + np.einsum("...i,...ij->...j", v, dah)
+    vp = v - s[..., None] * ah
+    dvp = dv - ah[..., :, None] * ds[..., None, :] - s[..., None, None] * dah
+    D = np.linalg.norm(vp, axis=-1)
+    if np.any(D <= 1e-12 * np.maximum(L, 1.0)):
+        raise ValueError("camera_centre lies on the cone axis; the silhouette is undefined")
+    dD = np.einsum("...i,...ij->...j", vp, dvp) / D[..., None]
+    e1 = -vp / D[..., None]
+    de1 = -dvp / D[..., None, None] + vp[..., :, None] * dD[..., None, :] / (D**2)[..., None, None]
+    cr = np.cross(ah, vp)
+    dcr = _cross(np.broadcast_to(dah, dvp.shape), np.broadcast_to(vp[..., :, None], dvp.shape))
+    dcr = dcr + _cross(np.broadcast_to(ah[..., :, None], dvp.shape), dvp)
+    e2 = cr / D[..., None]  # d_mn (4.19)
+    de2 = dcr / D[..., None, None] - e2[..., :, None] * dD[..., None, :] / D[..., None, None]
+
+    if method == "exact":
+        q = (r - k * s) / D  # cos θ
+        if np.any(np.abs(q) >= 1.0):
+            raise ValueError("camera_centre lies inside the cone; it has no outline from there")
+        dq = (dr - dk * s[..., None] - k[..., None] * ds) / D[..., None] - q[..., None] * dD / D[..., None]
+        p = np.sqrt(1.0 - q**2)  # sin θ
+        dp = -q[..., None] * dq / p[..., None]
+    else:
+        q = np.zeros_like(r)
+        dq = np.zeros(r.shape + (_N_PARAM,))
+        p = np.ones_like(r)
+        dp = np.zeros(r.shape + (_N_PARAM,))
+
+    radial_l = q[..., None] * e1 + p[..., None] * e2
+    radial_r = q[..., None] * e1 - p[..., None] * e2
+    dradial_l = (
+        e1[..., :, None] * dq[..., None, :] + q[..., None, None] * de1
+        + e2[..., :, None] * dp[..., None, :] + p[..., None, None] * de2
+    )  # fmt: skip
+    dradial_r = (
+        e1[..., :, None] * dq[..., None, :] + q[..., None, None] * de1
+        - e2[..., :, None] * dp[..., None, :] - p[..., None, None] * de2
+    )  # fmt: skip
+    w_l = wa + r[..., None] * radial_l
+    w_r = wa + r[..., None] * radial_r
+    dw_l = dwa + radial_l[..., :, None] * dr[..., None, :] + r[..., None, None] * dradial_l
+    dw_r = dwa + radial_r[..., :, None] * dr[..., None, :] + r[..., None, None] * dradial_r
+    return ConeSilhouette(u=uu, w_l=w_l, w_r=w_r, dw_l=dw_l, dw_r=dw_r, d_mn=e2)
+
+
+def cone_surface_points(
+    w_o: ArrayLike, w_u: ArrayLike, r_o: float, r_u: float, n_u: int = 20, n_theta: int = 72
+) -> tuple[NDArray, NDArray]:
+    """Points and outward unit normals of a truncated cone's mantle (for tests and display).
+
+    Parameters
+    ----------
+    w_o, w_u : array_like, shape (3,)
+        End-face centres (m).
+    r_o, r_u : float
+        End-face radii (m).
+    n_u, n_theta : int
+        Samples along the axis and around it.
+
+    Returns
+    -------
+    points, normals : ndarray, shape (n_u, n_theta, 3)
+        Surface points (m) and outward normals ρ − k·â, normalised (see :func:`silhouette_points`).
+    """
+    wo = np.asarray(w_o, dtype=float)
+    wu = np.asarray(w_u, dtype=float)
+    a = wu - wo
+    L = float(np.linalg.norm(a))
+    ah = a / L
+    helper = np.array([1.0, 0.0, 0.0]) if abs(ah[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(ah, helper)
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(ah, e1)
+    u = np.linspace(0.0, 1.0, n_u)[:, None, None]
+    th = np.linspace(0.0, 2 * np.pi, n_theta, endpoint=False)[None, :, None]
+    rho = np.cos(th) * e1 + np.sin(th) * e2
+    r = (1 - u) * r_o + u * r_u
+    pts = (1 - u) * wo + u * wu + r * rho
+    k = (r_u - r_o) / L
+    nrm = rho - k * ah
+    nrm = nrm / np.linalg.norm(nrm, axis=-1, keepdims=True)
+    return pts, np.broadcast_to(nrm, pts.shape).copy()
+
+
+@dataclass(frozen=True)
+class Cone:
+    """A truncated cone attached to a skeleton between two landmarks (ch. 4.3, fig. 4.7).
+
+    Attributes
+    ----------
+    name : str
+        Name of the attachment (usually the bone, ``thigh_l``).
+    top, bottom : str
+        Landmarks giving the end-face centres w_o (``top``) and w_u (``bottom``).
+    r_o, r_u : float
+        End-face radii (m).
+    """
+
+    name: str
+    top: str
+    bottom: str
+    r_o: float
+    r_u: float
+
+    def axis_points(self, model: BodyModel, x: ArrayLike, lengths: ArrayLike) -> tuple[NDArray, NDArray]:
+        """World end-face centres w_o, w_u, each shape (..., 3) for states x of shape (..., n_dof)."""
+        w = landmark_positions(model, x, lengths, (self.top, self.bottom))
+        return w[..., 0, :], w[..., 1, :]
+
+    def silhouette(
+        self,
+        model: BodyModel,
+        x: ArrayLike,
+        lengths: ArrayLike,
+        camera_centre: ArrayLike,
+        n: int = 16,
+        *,
+        method: str = "exact",
+    ) -> tuple[ConeSilhouette, NDArray, NDArray]:
+        """Silhouette points for a state and their derivatives with respect to the DOFs.
+
+        Chains (4.22)–(4.25) with the skeleton's landmark Jacobian (E.2):
+        ∂w_l/∂x = ∂w_l/∂w_o·∂w_o/∂x + ∂w_l/∂w_u·∂w_u/∂x.
+
+        Parameters
+        ----------
+        model : BodyModel
+        x : array_like, shape (..., n_dof)
+            States (m, rad).
+        lengths : array_like, shape (n_lengths,)
+            Segment lengths (m).
+        camera_centre : array_like, shape (3,)
+            Projection centre (world, m).
+        n : int
+            Points along the axis.
+        method : {"exact", "calow"}
+            See :func:`silhouette_points`.
+
+        Returns
+        -------
+        silhouette : ConeSilhouette
+        dwl_dx, dwr_dx : ndarray, shape (..., n, 3, n_dof)
+        """
+        lj = landmark_jacobian(model, x, lengths, (self.top, self.bottom))
+        sil = silhouette_points(
+            lj.w[..., 0, :], lj.w[..., 1, :], self.r_o, self.r_u, camera_centre, n, method=method
+        )
+        dl, dr = sil.chain(lj.dw_dx[..., 0, :, :], lj.dw_dx[..., 1, :, :])
+        return sil, dl, dr
