@@ -26,11 +26,11 @@ demo: $(STAMP)
 	$(BIN)/gaitfit demo --out demo-results --force
 
 test: $(DEVSTAMP)
-	$(BIN)/python -m ruff check gaitfit tests bench
+	$(BIN)/python -m ruff check gaitfit tests bench tools
 	$(BIN)/python -m pytest -q
 
 lint: $(DEVSTAMP)
-	$(BIN)/python -m ruff check gaitfit tests bench
+	$(BIN)/python -m ruff check gaitfit tests bench tools
 
 bench: $(STAMP)
 	$(BIN)/python bench/bench_keypoint_fit.py

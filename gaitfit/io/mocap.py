@@ -1,0 +1,667 @@
+"""Motion-capture readers: named joint-centre trajectories from c3d, CMU asf/amc, bvh and trc.
+
+Every reader returns a :class:`JointTrajectories` in the *file's own axes* (Y or Z up, any
+walking direction), converted to metres. The joints are those of DESIGN §5 ``joints.csv``:
+``hip_l knee_l ankle_l heel_l toe_l`` and the same with ``_r``. Their meaning per format:
+
+- **c3d** (Plug-in Gait / CGM): hip = ``LFEP`` (proximal point of the femur frame, which PiG puts
+  at the hip-joint centre), knee = ``LFEO``, ankle = ``LTIO`` (segment origins = distal joint
+  centres), heel = ``LHEE``, toe = ``LTOE`` (markers). Without the PiG outputs the joint centres
+  come from the markers: hip by Harrington et al. (2007) from LASI/RASI and SACR (or LPSI/RPSI),
+  knee and ankle by offsetting LKNE/LANK medially by half a default joint width.
+- **asf/amc** (CMU / Acclaim): forward kinematics of the ASF skeleton driven by the AMC angles;
+  hip = start of ``lfemur``, knee = end of ``lfemur``, ankle = end of ``ltibia``, toe = end of
+  ``lfoot``; there is no heel joint (heel = nan).
+- **bvh**: forward kinematics of the hierarchy; joints found by common names (LeftUpLeg/LeftHip,
+  LeftLeg/LeftKnee, LeftFoot/LeftAnkle, LeftToeBase/LeftToe).
+- **trc** (OpenSim / Pose2Sim): markers found by common names (LHip/LHJC, LKnee/LKJC, LAnkle/LAJC,
+  LHeel/LHEE, LBigToe/LTOE, also with ``R``/``Right``/``Left`` prefixes).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gaitfit.errors import InputError
+
+__all__ = [
+    "JOINT_NAMES",
+    "JointTrajectories",
+    "RecordedEvent",
+    "read_asf_amc",
+    "read_bvh",
+    "read_c3d",
+    "read_joints",
+    "read_trc_joints",
+]
+
+JOINT_NAMES = (
+    "hip_l", "knee_l", "ankle_l", "heel_l", "toe_l",
+    "hip_r", "knee_r", "ankle_r", "heel_r", "toe_r",
+)  # fmt: skip
+
+_UNIT_TO_M = {"mm": 1e-3, "cm": 1e-2, "m": 1.0, "meter": 1.0, "meters": 1.0, "metre": 1.0, "metres": 1.0}
+
+
+@dataclass(frozen=True)
+class RecordedEvent:
+    """A gait event stored in a recording (c3d EVENT parameters).
+
+    Attributes
+    ----------
+    side : str
+        ``"l"`` or ``"r"``.
+    event : str
+        ``"heel_strike"`` (c3d "Foot Strike") or ``"toe_off"`` ("Foot Off").
+    frame : float
+        Frame index counted from the first frame of the recording's data (0-based).
+    time_s : float
+        ``frame / fps``.
+    """
+
+    side: str
+    event: str
+    frame: float
+    time_s: float
+
+
+@dataclass(frozen=True)
+class JointTrajectories:
+    """Joint-centre trajectories of a recording, in the file's axes.
+
+    Attributes
+    ----------
+    fps : float
+        Frame rate (Hz).
+    names : tuple of str
+        Joint names (:data:`JOINT_NAMES`).
+    points : ndarray, shape (F, J, 3)
+        Positions in metres, file axes; nan where missing.
+    source : str
+        The file read.
+    up_hint : int or None
+        Index (0, 1, 2) of the file's vertical axis when the format fixes it (asf/amc, bvh:
+        Y up), else None (detect it from the data).
+    events : list of RecordedEvent or None
+        Gait events stored in the file (c3d only), frames relative to the first data frame.
+    angles : dict
+        Reference joint angles stored in the file, name → ndarray (F, 3), degrees (c3d:
+        ``LKneeAngles`` …; asf/amc: ``knee_l``/``knee_r`` with the AMC tibia rx in column 0).
+    height_m : float or None
+        Subject height when the file records it (c3d PROCESSING:Height).
+    """
+
+    fps: float
+    names: tuple[str, ...]
+    points: NDArray
+    source: str
+    up_hint: int | None = None
+    events: list[RecordedEvent] | None = None
+    angles: dict[str, NDArray] = field(default_factory=dict)
+    height_m: float | None = None
+
+    def joint(self, name: str) -> NDArray:
+        """Trajectory of one joint, shape (F, 3), metres."""
+        return self.points[:, self.names.index(name)]
+
+
+def _fail(path: str | os.PathLike[str], problem: str) -> InputError:
+    return InputError(f"{path}: {problem}")
+
+
+# ---------------------------------------------------------------------------------------------
+# c3d
+
+
+def _c3d_param(params: dict, group: str, name: str) -> object | None:
+    try:
+        return params[group][name]["value"]
+    except (KeyError, TypeError):
+        return None
+
+
+def _unit(v: NDArray) -> NDArray:
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def _harrington_hips(lasi: NDArray, rasi: NDArray, sacr: NDArray) -> tuple[NDArray, NDArray]:
+    """Hip-joint centres of Harrington et al. (2007) from the ASIS markers and the sacrum (mm)."""
+    mid = 0.5 * (lasi + rasi)
+    z = _unit(rasi - lasi)  # right
+    x = mid - sacr
+    x = _unit(x - np.sum(x * z, axis=-1, keepdims=True) * z)  # anterior
+    y = np.cross(z, x)  # superior
+    pw = np.linalg.norm(rasi - lasi, axis=-1, keepdims=True)
+    pd = np.linalg.norm(mid - sacr, axis=-1, keepdims=True)
+    ax, ay, az = -0.24 * pd - 9.9, -0.30 * pw - 10.9, 0.33 * pw + 7.3
+    right = mid + ax * x + ay * y + az * z
+    left = mid + ax * x + ay * y - az * z
+    return left, right
+
+
+def read_c3d(path: str | os.PathLike[str]) -> JointTrajectories:
+    """Read Plug-in Gait / CGM joint centres, heel and toe markers, angles and events of a c3d.
+
+    Parameters
+    ----------
+    path : str or path-like
+        The ``.c3d`` file.
+
+    Returns
+    -------
+    JointTrajectories
+
+    Raises
+    ------
+    InputError
+        If the file cannot be read or lacks the markers needed (the message names them).
+    """
+    try:
+        import ezc3d
+    except ImportError as e:  # pragma: no cover - ezc3d is a dependency
+        raise _fail(path, "reading c3d needs the ezc3d package") from e
+    if not Path(path).is_file():
+        raise _fail(path, "no such file")
+    try:
+        c = ezc3d.c3d(str(path))
+    except Exception as e:  # ezc3d raises plain RuntimeError/IOError on bad files
+        raise _fail(path, f"not a readable c3d file ({e})") from None
+    p = c["parameters"]
+    labels = [str(s).strip() for s in (_c3d_param(p, "POINT", "LABELS") or [])]
+    rate = _c3d_param(p, "POINT", "RATE")
+    fps = float(np.asarray(rate).ravel()[0]) if rate is not None else float("nan")
+    if not fps > 0:
+        raise _fail(path, "POINT:RATE missing or not positive")
+    units = _c3d_param(p, "POINT", "UNITS")
+    unit = str(units[0]).strip().lower() if units else "mm"
+    scale = _UNIT_TO_M.get(unit)
+    if scale is None:
+        raise _fail(path, f"unknown POINT:UNITS {unit!r}")
+    data = np.asarray(c["data"]["points"], dtype=float)  # (4, M, F)
+    n_frames = data.shape[2]
+    if n_frames == 0:
+        raise _fail(path, "no frames")
+    index = {name: i for i, name in enumerate(labels)}
+
+    def get(name: str) -> NDArray:
+        xyz = data[:3, index[name], :].T.copy()
+        xyz[np.all(xyz == 0.0, axis=1)] = np.nan  # c3d writers mark gaps with zeros
+        return xyz
+
+    out: dict[str, NDArray] = {}
+    for s, S in (("l", "L"), ("r", "R")):
+        missing = [n for n in (f"{S}HEE", f"{S}TOE") if n not in index]
+        if all(n in index for n in (f"{S}FEP", f"{S}FEO", f"{S}TIO")):
+            out[f"hip_{s}"], out[f"knee_{s}"], out[f"ankle_{s}"] = (
+                get(f"{S}FEP"), get(f"{S}FEO"), get(f"{S}TIO"))  # fmt: skip
+        else:
+            need = ["LASI", "RASI", f"{S}KNE", f"{S}ANK"]
+            back = ["SACR"] if "SACR" in index else ["LPSI", "RPSI"]
+            missing += [n for n in need + back if n not in index]
+            if not missing:
+                sacr = get("SACR") if back == ["SACR"] else 0.5 * (get("LPSI") + get("RPSI"))
+                hl, hr = _harrington_hips(get("LASI"), get("RASI"), sacr)
+                medial = _unit(get("RASI") - get("LASI")) * (1.0 if s == "l" else -1.0)
+                out[f"hip_{s}"] = hl if s == "l" else hr
+                out[f"knee_{s}"] = get(f"{S}KNE") + 57.0 * medial  # 50 mm half width + marker
+                out[f"ankle_{s}"] = get(f"{S}ANK") + 42.0 * medial
+        if missing:
+            raise _fail(
+                path,
+                "missing markers " + ", ".join(sorted(set(missing)))
+                + f" (needs {S}FEP/{S}FEO/{S}TIO or LASI/RASI/SACR/{S}KNE/{S}ANK, and {S}HEE/{S}TOE)",
+            )
+        out[f"heel_{s}"], out[f"toe_{s}"] = get(f"{S}HEE"), get(f"{S}TOE")
+    points = np.stack([out[n] for n in JOINT_NAMES], axis=1) * scale
+    angles = {n: data[:3, index[n], :].T.copy() for n in labels if n.endswith("Angles") and n in index}
+    events = _c3d_events(p, fps)
+    h = _c3d_param(p, "PROCESSING", "Height")
+    height = float(np.asarray(h).ravel()[0]) * 1e-3 if h is not None and np.size(h) else None
+    return JointTrajectories(fps, JOINT_NAMES, points, str(path), None, events, angles,
+                             height if height and height > 0.5 else None)  # fmt: skip
+
+
+def _c3d_events(p: dict, fps: float) -> list[RecordedEvent] | None:
+    labels = _c3d_param(p, "EVENT", "LABELS")
+    times = _c3d_param(p, "EVENT", "TIMES")
+    contexts = _c3d_param(p, "EVENT", "CONTEXTS")
+    if not labels or times is None or contexts is None:
+        return None
+    t = np.asarray(times, dtype=float)
+    t = t[0] * 60.0 + t[1] if t.ndim == 2 else t.ravel()  # (minutes, seconds)
+    first = _c3d_param(p, "TRIAL", "ACTUAL_START_FIELD")
+    first_frame = float(np.asarray(first).ravel()[0]) if first is not None else 1.0
+    kinds = {"foot strike": "heel_strike", "foot off": "toe_off"}
+    out = []
+    for lab, ctx, ti in zip(labels, contexts, t, strict=False):
+        kind = kinds.get(str(lab).strip().lower())
+        side = {"left": "l", "right": "r"}.get(str(ctx).strip().lower())
+        if kind is None or side is None:
+            continue
+        frame = ti * fps - (first_frame - 1.0)
+        out.append(RecordedEvent(side, kind, float(frame), float(frame / fps)))
+    out.sort(key=lambda e: e.frame)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# CMU / Acclaim asf + amc
+
+
+@dataclass
+class _AsfBone:
+    name: str
+    direction: NDArray
+    length: float
+    C: NDArray
+    dofs: list[str]
+    parent: str | None = None
+
+
+def _rot(axis: str, a: float | NDArray) -> NDArray:
+    a = np.asarray(a, dtype=float)
+    c, s = np.cos(a), np.sin(a)
+    o, i = np.zeros_like(a), np.ones_like(a)
+    if axis == "x":
+        m = [[i, o, o], [o, c, -s], [o, s, c]]
+    elif axis == "y":
+        m = [[c, o, s], [o, i, o], [-s, o, c]]
+    else:
+        m = [[c, -s, o], [s, c, o], [o, o, i]]
+    return np.moveaxis(np.array(m), (0, 1), (-2, -1))
+
+
+def _euler(angles_deg: NDArray, order: str) -> NDArray:
+    """Rotation of Euler angles applied in ``order`` (Acclaim: 'XYZ' means R = Rz·Ry·Rx)."""
+    ang = np.deg2rad(np.asarray(angles_deg, dtype=float))
+    R = np.broadcast_to(np.eye(3), ang.shape[:-1] + (3, 3))
+    for k, ax in enumerate(order.lower()):
+        R = _rot(ax, ang[..., k]) @ R
+    return R
+
+
+def _read_asf(path: Path) -> tuple[dict[str, _AsfBone], list[str], str, float]:
+    try:
+        text = path.read_text(errors="replace")
+    except OSError as e:
+        raise _fail(path, f"cannot read ({e.strerror})") from None
+    bones: dict[str, _AsfBone] = {}
+    root_order = ["TX", "TY", "TZ", "RX", "RY", "RZ"]
+    root_axis = "XYZ"
+    length_unit = 1.0
+    section = ""
+    cur: dict | None = None
+    for raw in text.splitlines():
+        line = raw.split("#", 1)[0].strip()
+        if not line:
+            continue
+        if line.startswith(":"):
+            parts = line.split()
+            section = parts[0]
+            continue
+        tok = line.split()
+        if section == ":units" and tok[0] == "length":
+            length_unit = float(tok[1])
+        elif section == ":root" and tok[0] == "order":
+            root_order = [t.upper() for t in tok[1:]]
+        elif section == ":root" and tok[0] == "axis":
+            root_axis = tok[1].upper()
+        elif section == ":bonedata":
+            if tok[0] == "begin":
+                cur = {"dofs": []}
+            elif tok[0] == "end" and cur is not None:
+                try:
+                    C = _euler(np.array(cur["axis"][:3], float), cur["axis"][3])
+                    bones[cur["name"]] = _AsfBone(cur["name"], np.array(cur["direction"], float),
+                                                  float(cur["length"]), C, cur["dofs"])  # fmt: skip
+                except (KeyError, ValueError, IndexError):
+                    raise _fail(path, f"incomplete bone {cur.get('name', '?')!r}") from None
+                cur = None
+            elif cur is not None:
+                if tok[0] in ("name",):
+                    cur["name"] = tok[1]
+                elif tok[0] == "direction":
+                    cur["direction"] = [float(t) for t in tok[1:4]]
+                elif tok[0] == "length":
+                    cur["length"] = float(tok[1])
+                elif tok[0] == "axis":
+                    cur["axis"] = [float(t) for t in tok[1:4]] + [tok[4] if len(tok) > 4 else "XYZ"]
+                elif tok[0] == "dof":
+                    cur["dofs"] = [t.lower() for t in tok[1:]]
+        elif section == ":hierarchy":
+            if tok[0] in ("begin", "end"):
+                continue
+            for child in tok[1:]:
+                if child in bones:
+                    bones[child].parent = tok[0]
+    if not bones:
+        raise _fail(path, "no :bonedata found (not an ASF skeleton file)")
+    return bones, root_order, root_axis, length_unit
+
+
+def _read_amc(path: Path) -> dict[str, NDArray]:
+    try:
+        lines = path.read_text(errors="replace").splitlines()
+    except OSError as e:
+        raise _fail(path, f"cannot read ({e.strerror})") from None
+    frames: list[dict[str, list[float]]] = []
+    try:
+        for raw in lines:
+            line = raw.strip()
+            if not line or line.startswith(("#", ":")):
+                continue
+            tok = line.split()
+            if len(tok) == 1 and tok[0].isdigit():
+                frames.append({})
+            elif frames:
+                frames[-1][tok[0]] = [float(t) for t in tok[1:]]
+    except ValueError:
+        raise _fail(path, "malformed AMC values") from None
+    if not frames:
+        raise _fail(path, "no frames found (not an AMC motion file)")
+    names = frames[0].keys()
+    try:
+        return {n: np.array([f[n] for f in frames], float) for n in names}
+    except KeyError as e:
+        raise _fail(path, f"bone {e.args[0]!r} missing in some frames") from None
+
+
+def read_asf_amc(
+    asf: str | os.PathLike[str], amc: str | os.PathLike[str], fps: float = 120.0
+) -> JointTrajectories:
+    """Joint positions of a CMU / Acclaim recording by forward kinematics of the ASF skeleton.
+
+    Parameters
+    ----------
+    asf : path
+        Skeleton (bone directions, lengths, axes, DOFs); CMU ``length 0.45`` means a file unit is
+        1/0.45 inch.
+    amc : path
+        Motion (root translation and rotation, bone angles per frame, degrees).
+    fps : float, default 120
+        Frame rate; AMC files do not store it (CMU: 120 Hz).
+
+    Returns
+    -------
+    JointTrajectories
+        Y up (``up_hint=1``); heels are nan; ``angles['knee_l'][:, 0]`` is the AMC ``ltibia`` rx.
+    """
+    asf, amc = Path(asf), Path(amc)
+    bones, root_order, root_axis, length_unit = _read_asf(asf)
+    motion = _read_amc(amc)
+    if "root" not in motion:
+        raise _fail(amc, "no root motion")
+    to_m = 0.0254 / length_unit
+    root = motion["root"]
+    F = root.shape[0]
+    tr = np.zeros((F, 3))
+    rot = np.zeros((F, 3))
+    rot_order = ""
+    for k, ch in enumerate(root_order[: root.shape[1]]):
+        if ch.startswith("T"):
+            tr[:, "XYZ".index(ch[1])] = root[:, k]
+        else:
+            rot[:, len(rot_order)] = root[:, k]
+            rot_order += ch[1]
+    C_root = _euler(np.zeros(3), root_axis)
+    R_root = C_root @ _euler(rot, rot_order or "XYZ") @ C_root.T
+    pos: dict[str, NDArray] = {"root": tr * to_m}
+    start: dict[str, NDArray] = {}
+    Rw: dict[str, NDArray] = {"root": R_root}
+    pending = list(bones)
+    while pending:
+        progressed = False
+        for name in list(pending):
+            b = bones[name]
+            par = b.parent or "root"
+            if par not in Rw:
+                continue
+            ang = np.zeros((F, 3))
+            order = ""
+            vals = motion.get(name)
+            for k, d in enumerate(b.dofs):
+                if d.startswith("r") and vals is not None and k < vals.shape[1]:
+                    ang[:, len(order)] = vals[:, k]
+                    order += d[1]
+            M = _euler(ang, order) if order else np.broadcast_to(np.eye(3), (F, 3, 3))
+            Rw[name] = Rw[par] @ b.C @ M @ b.C.T
+            start[name] = pos[par]
+            pos[name] = pos[par] + b.length * to_m * np.einsum("fij,j->fi", Rw[name], b.direction)
+            pending.remove(name)
+            progressed = True
+        if not progressed:
+            raise _fail(asf, f"bones without a connected parent: {pending}")
+    need = [f"{s}{b}" for s in "lr" for b in ("femur", "tibia", "foot")]
+    missing = [n for n in need if n not in pos]
+    if missing:
+        raise _fail(asf, "missing bones " + ", ".join(missing))
+    nan = np.full((F, 3), np.nan)
+    cols = []
+    for s in "lr":
+        cols += [start[f"{s}femur"], pos[f"{s}femur"], pos[f"{s}tibia"], nan, pos[f"{s}foot"]]
+    angles = {}
+    for s in "lr":
+        tib = motion.get(f"{s}tibia")
+        a = np.zeros((F, 3))
+        if tib is not None and tib.shape[1]:
+            a[:, 0] = tib[:, 0]
+        angles[f"knee_{s}"] = a
+    return JointTrajectories(float(fps), JOINT_NAMES, np.stack(cols, axis=1), str(amc), 1, None, angles)
+
+
+# ---------------------------------------------------------------------------------------------
+# BVH
+
+_BVH_NAMES = {
+    "hip": ("upleg", "hip", "thigh", "femur"),
+    "knee": ("leg", "knee", "shin", "calf", "tibia"),
+    "ankle": ("foot", "ankle"),
+    "toe": ("toebase", "toe", "toes"),
+}
+
+
+def _side_match(name: str, side: str, words: Sequence[str]) -> bool:
+    n = name.lower().replace("_", "").replace(" ", "").replace(":", "")
+    for pre in ("left", "l") if side == "l" else ("right", "r"):
+        if n.startswith(pre) and n[len(pre):] in words:
+            return True
+        if n.endswith(pre) and n[: -len(pre)] in words:
+            return True
+    return False
+
+
+def _find_joint(names: Sequence[str], side: str, kind: str, path: Path) -> int:
+    for word in _BVH_NAMES[kind]:  # most specific first
+        for i, n in enumerate(names):
+            if _side_match(n, side, (word,)):
+                return i
+    raise _fail(path, f"no {'left' if side == 'l' else 'right'} {kind} joint among {list(names)}")
+
+
+def read_bvh(path: str | os.PathLike[str]) -> JointTrajectories:
+    """Joint positions of a BVH file by forward kinematics of its hierarchy.
+
+    Units are guessed from the skeleton size (leg longer than 10 units → cm, > 100 → mm). The
+    up axis is Y (BVH convention, ``up_hint=1``); heels are nan; toes are the toe joints, or the
+    foot's end site.
+
+    Raises
+    ------
+    InputError
+        Unreadable file, malformed hierarchy or motion, or missing leg joints.
+    """
+    path = Path(path)
+    try:
+        tokens = path.read_text(errors="replace").split()
+    except OSError as e:
+        raise _fail(path, f"cannot read ({e.strerror})") from None
+    names: list[str] = []
+    parents: list[int] = []
+    offsets: list[NDArray] = []
+    channels: list[list[str]] = []
+    stack: list[int] = []
+    i = 0
+    try:
+        if tokens[0].upper() != "HIERARCHY":
+            raise _fail(path, "not a BVH file (no HIERARCHY)")
+        i = 1
+        while tokens[i].upper() != "MOTION":
+            t = tokens[i].upper()
+            if t in ("ROOT", "JOINT", "END"):
+                name = tokens[i + 1] if t != "END" else f"{names[stack[-1]]}_end"
+                names.append(name)
+                parents.append(stack[-1] if stack else -1)
+                offsets.append(np.zeros(3))
+                channels.append([])
+                i += 2
+            elif t == "{":
+                stack.append(len(names) - 1)
+                i += 1
+            elif t == "}":
+                stack.pop()
+                i += 1
+            elif t == "OFFSET":
+                offsets[-1] = np.array([float(v) for v in tokens[i + 1 : i + 4]])
+                i += 4
+            elif t == "CHANNELS":
+                n = int(tokens[i + 1])
+                channels[-1] = [c.lower() for c in tokens[i + 2 : i + 2 + n]]
+                i += 2 + n
+            else:
+                raise _fail(path, f"unexpected token {tokens[i]!r} in HIERARCHY")
+        n_frames = int(tokens[i + 2])
+        dt = float(tokens[i + 5])
+        vals = np.array([float(v) for v in tokens[i + 6 :]])
+    except (IndexError, ValueError):
+        raise _fail(path, "malformed BVH") from None
+    n_ch = sum(len(c) for c in channels)
+    if n_frames < 1 or dt <= 0 or vals.size != n_frames * n_ch:
+        raise _fail(path, f"MOTION holds {vals.size} values, expected {n_frames} x {n_ch}")
+    vals = vals.reshape(n_frames, n_ch)
+    pos = np.zeros((n_frames, len(names), 3))
+    Rw = np.zeros((n_frames, len(names), 3, 3))
+    col = 0
+    for j in range(len(names)):
+        t = np.broadcast_to(offsets[j], (n_frames, 3)).copy()
+        R = np.broadcast_to(np.eye(3), (n_frames, 3, 3)).copy()
+        for ch in channels[j]:
+            v = vals[:, col]
+            col += 1
+            if ch.endswith("position"):
+                t[:, "xyz".index(ch[0])] = v
+            elif ch.endswith("rotation"):
+                R = R @ _rot(ch[0], np.deg2rad(v))
+        p = parents[j]
+        if p < 0:
+            pos[:, j], Rw[:, j] = t, R
+        else:
+            pos[:, j] = pos[:, p] + np.einsum("fij,fj->fi", Rw[:, p], t)
+            Rw[:, j] = Rw[:, p] @ R
+    cols = []
+    for s in "lr":
+        hip, knee, ankle = (_find_joint(names, s, k, path) for k in ("hip", "knee", "ankle"))
+        try:
+            toe = _find_joint(names, s, "toe", path)
+        except InputError:
+            ends = [k for k, p in enumerate(parents) if p == ankle]
+            if not ends:
+                raise
+            toe = ends[0]
+        nan = np.full((n_frames, 3), np.nan)
+        cols += [pos[:, hip], pos[:, knee], pos[:, ankle], nan, pos[:, toe]]
+    pts = np.stack(cols, axis=1)
+    leg = np.nanmedian(np.linalg.norm(pts[:, 0] - pts[:, 2], axis=-1))
+    scale = 1e-3 if leg > 100 else (1e-2 if leg > 10 else 1.0)
+    return JointTrajectories(1.0 / dt, JOINT_NAMES, pts * scale, str(path), 1, None, {})
+
+
+# ---------------------------------------------------------------------------------------------
+# TRC
+
+_TRC_NAMES = {
+    "hip": ("hip", "hjc", "hipjc"),
+    "knee": ("knee", "kjc", "kneejc", "fe"),
+    "ankle": ("ankle", "ajc", "anklejc", "ti"),
+    "heel": ("heel", "hee"),
+    "toe": ("bigtoe", "toe", "bigtoes"),
+}
+
+
+def read_trc_joints(path: str | os.PathLike[str]) -> JointTrajectories:
+    """Joint centres from an OpenSim / Pose2Sim ``.trc`` marker file (markers found by name).
+
+    Raises
+    ------
+    InputError
+        Unreadable file, or the needed markers are missing (named in the message).
+    """
+    from gaitfit.io.trc import read_trc
+
+    trc = read_trc(path)
+    cols = []
+    missing = []
+    for s in "lr":
+        for kind in ("hip", "knee", "ankle", "heel", "toe"):
+            idx = next((i for w in _TRC_NAMES[kind] for i, n in enumerate(trc.markers)
+                        if _side_match(n, s, (w,))), None)  # fmt: skip
+            if idx is None:
+                missing.append(f"{'L' if s == 'l' else 'R'}{kind.capitalize()}")
+                cols.append(np.full((trc.points.shape[0], 3), np.nan))
+            else:
+                cols.append(trc.points[:, idx])
+    hard = [m for m in missing if not m.endswith(("Heel",))]
+    if hard:
+        raise _fail(path, "missing markers " + ", ".join(hard))
+    return JointTrajectories(float(trc.rate_hz), JOINT_NAMES, np.stack(cols, axis=1), str(path))
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def read_joints(path: str | os.PathLike[str], *, fps: float | None = None) -> JointTrajectories:
+    """Read joint-centre trajectories from any supported motion file.
+
+    Parameters
+    ----------
+    path : path
+        ``.c3d``, ``.trc``, ``.bvh``, ``.amc`` (with exactly one ``.asf`` beside it, or the other
+        way round), or a folder holding one ``.amc`` and one ``.asf``.
+    fps : float, optional
+        Frame rate for formats that do not store it (asf/amc: 120 Hz default).
+
+    Returns
+    -------
+    JointTrajectories
+
+    Raises
+    ------
+    InputError
+        Unknown format, unreadable file or missing joints; the message names the file.
+    """
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if p.is_dir() or suffix in (".amc", ".asf"):
+        folder = p if p.is_dir() else p.parent
+        amcs = [p] if suffix == ".amc" else sorted(folder.glob("*.amc"))
+        asfs = [p] if suffix == ".asf" else sorted(folder.glob("*.asf"))
+        if len(amcs) != 1 or len(asfs) != 1:
+            raise _fail(path, f"needs exactly one .amc and one .asf in {folder} "
+                              f"(found {len(amcs)} and {len(asfs)})")  # fmt: skip
+        if not amcs[0].is_file():
+            raise _fail(amcs[0], "no such file")
+        return read_asf_amc(asfs[0], amcs[0], fps or 120.0)
+    if not p.is_file():
+        raise _fail(path, "no such file")
+    if suffix == ".c3d":
+        return read_c3d(p)
+    if suffix == ".trc":
+        return read_trc_joints(p)
+    if suffix == ".bvh":
+        return read_bvh(p)
+    raise _fail(path, f"unknown motion format {suffix!r} (use .c3d, .trc, .bvh or .asf/.amc)")

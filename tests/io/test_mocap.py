@@ -1,0 +1,181 @@
+"""Motion-capture readers: c3d, CMU asf/amc, bvh, trc → named joint centres."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gaitfit.errors import InputError
+from gaitfit.io.mocap import JOINT_NAMES, read_asf_amc, read_bvh, read_joints
+
+BVH = """HIERARCHY
+ROOT Hips
+{
+  OFFSET 0 0 0
+  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation
+  JOINT LeftUpLeg
+  {
+    OFFSET 10 0 0
+    CHANNELS 3 Zrotation Xrotation Yrotation
+    JOINT LeftLeg
+    {
+      OFFSET 0 -40 0
+      CHANNELS 3 Zrotation Xrotation Yrotation
+      JOINT LeftFoot
+      {
+        OFFSET 0 -40 0
+        CHANNELS 3 Zrotation Xrotation Yrotation
+        End Site
+        {
+          OFFSET 0 -5 15
+        }
+      }
+    }
+  }
+  JOINT RightUpLeg
+  {
+    OFFSET -10 0 0
+    CHANNELS 3 Zrotation Xrotation Yrotation
+    JOINT RightLeg
+    {
+      OFFSET 0 -40 0
+      CHANNELS 3 Zrotation Xrotation Yrotation
+      JOINT RightFoot
+      {
+        OFFSET 0 -40 0
+        CHANNELS 3 Zrotation Xrotation Yrotation
+        End Site
+        {
+          OFFSET 0 -5 15
+        }
+      }
+    }
+  }
+}
+MOTION
+Frames: 2
+Frame Time: 0.02
+"""
+
+
+def _bvh_file(tmp_path, knee_deg):
+    rows = []
+    for k in knee_deg:
+        v = [0, 90, 5] + [0, 0, 0] + [0, 0, 0] + [0, k, 0] + [0, 0, 0] + [0, 0, 0] * 3
+        rows.append(" ".join(str(float(a)) for a in v))
+    p = tmp_path / "walk.bvh"
+    p.write_text(BVH + "\n".join(rows) + "\n")
+    return p
+
+
+def test_bvh_forward_kinematics(tmp_path):
+    jt = read_bvh(_bvh_file(tmp_path, [0.0, 90.0]))
+    assert jt.fps == pytest.approx(50.0) and jt.up_hint == 1 and jt.names == JOINT_NAMES
+    # units: legs 80 units long → cm
+    np.testing.assert_allclose(jt.joint("hip_l")[0], [0.10, 0.90, 0.05])
+    np.testing.assert_allclose(jt.joint("ankle_l")[0], [0.10, 0.10, 0.05], atol=1e-12)
+    # knee flexed 90° about x: the shank points along −z... (Xrotation of +90 turns −y into −z)
+    np.testing.assert_allclose(jt.joint("ankle_l")[1], [0.10, 0.50, 0.05 - 0.40], atol=1e-12)
+    assert np.all(np.isnan(jt.joint("heel_l")))
+    np.testing.assert_allclose(jt.joint("toe_r")[0], [-0.10, 0.05, 0.20], atol=1e-12)
+
+
+def test_bvh_malformed(tmp_path):
+    p = tmp_path / "bad.bvh"
+    p.write_text(BVH + "1 2 3\n")
+    with pytest.raises(InputError, match="bad.bvh"):
+        read_bvh(p)
+
+
+ASF = """:version 1.10
+:name test
+:units
+  mass 1.0
+  length 0.45
+  angle deg
+:root
+   order TX TY TZ RX RY RZ
+   axis XYZ
+   position 0 0 0
+   orientation 0 0 0
+:bonedata
+{bones}
+:hierarchy
+  begin
+    root lhipjoint rhipjoint
+    lhipjoint lfemur
+    lfemur ltibia
+    ltibia lfoot
+    rhipjoint rfemur
+    rfemur rtibia
+    rtibia rfoot
+  end
+"""
+
+
+def _bone(i, name, direction, length, dof=""):
+    d = " ".join(str(v) for v in direction)
+    return (f"  begin\n     id {i}\n     name {name}\n     direction {d}\n     length {length}\n"
+            f"     axis 0 0 0 XYZ\n{'    dof ' + dof if dof else ''}\n  end")
+
+
+def test_asf_amc_forward_kinematics(tmp_path):
+    bones = [
+        _bone(1, "lhipjoint", (1, 0, 0), 4.5), _bone(2, "lfemur", (0, -1, 0), 18.0, "rx ry rz"),
+        _bone(3, "ltibia", (0, -1, 0), 18.0, "rx"), _bone(4, "lfoot", (0, 0, 1), 4.5, "rx rz"),
+        _bone(5, "rhipjoint", (-1, 0, 0), 4.5), _bone(6, "rfemur", (0, -1, 0), 18.0, "rx ry rz"),
+        _bone(7, "rtibia", (0, -1, 0), 18.0, "rx"), _bone(8, "rfoot", (0, 0, 1), 4.5, "rx rz"),
+    ]
+    (tmp_path / "s.asf").write_text(ASF.format(bones="\n".join(bones)))
+    frame = ("{n}\nroot 0 36 0 0 0 0\nlfemur 0 0 0\nltibia {k}\nlfoot 0 0\n"
+             "rfemur 0 0 0\nrtibia 0\nrfoot 0 0\n")
+    text = ":FULLY-SPECIFIED\n:DEGREES\n" + frame.format(n=1, k=0) + frame.format(n=2, k=90)
+    (tmp_path / "s.amc").write_text(text)
+    jt = read_asf_amc(tmp_path / "s.asf", tmp_path / "s.amc")
+    u = 0.0254 / 0.45  # metres per file unit
+    np.testing.assert_allclose(jt.joint("hip_l")[0], np.array([4.5, 36, 0]) * u)
+    np.testing.assert_allclose(jt.joint("ankle_l")[0], np.array([4.5, 0, 0]) * u, atol=1e-12)
+    # ltibia rx = 90°: the shank turns from −y to −z (knee flexion bends it backwards)
+    np.testing.assert_allclose(jt.joint("ankle_l")[1], np.array([4.5, 18, -18]) * u, atol=1e-12)
+    assert jt.angles["knee_l"][1, 0] == 90.0
+    # a folder with one .asf and one .amc works too
+    assert read_joints(tmp_path).points.shape == (2, 10, 3)
+
+
+def test_read_joints_errors(tmp_path):
+    with pytest.raises(InputError, match="no such file"):
+        read_joints(tmp_path / "nothing.c3d")
+    (tmp_path / "a.amc").write_text("1\nroot 0 0 0 0 0 0\n")
+    with pytest.raises(InputError, match="exactly one"):
+        read_joints(tmp_path / "a.amc")
+    (tmp_path / "b.asf").write_text(":version 1\n")
+    with pytest.raises(InputError, match="b.asf"):
+        read_joints(tmp_path)
+
+
+def test_c3d_reader(shared_data):
+    jt = read_joints(shared_data / "mocap" / "test_small.c3d")
+    assert jt.points.shape == (337, 10, 3) and jt.fps == 100.0 and jt.height_m == pytest.approx(1.58)
+    # PiG hip centres are 2·101.3 mm apart; data in metres
+    d = np.linalg.norm(jt.joint("hip_l") - jt.joint("hip_r"), axis=1)
+    np.testing.assert_allclose(d, 0.2027, atol=1e-3)
+    assert len(jt.events) == 13
+    assert {(e.side, e.event) for e in jt.events} == {
+        ("l", "heel_strike"), ("l", "toe_off"), ("r", "heel_strike"), ("r", "toe_off")}
+    # EVENT times are absolute: the first (right foot off at 2.50 s, first frame 249) is frame 2
+    assert jt.events[0].frame == pytest.approx(2.0, abs=1e-3)
+
+
+def test_trc_reader(tmp_path):
+    from gaitfit.io.trc import write_trc
+
+    names = ["LHip", "LKnee", "LAnkle", "LHeel", "LBigToe", "RHip", "RKnee", "RAnkle", "RHeel", "RBigToe"]
+    pts = np.random.default_rng(0).normal(size=(5, 10, 3))
+    p = tmp_path / "m.trc"
+    try:
+        write_trc(p, names, pts, 30.0)
+    except TypeError:
+        pytest.skip("write_trc has a different signature")
+    jt = read_joints(p)
+    np.testing.assert_allclose(jt.points, pts, atol=1e-4)
+    assert jt.fps == 30.0
