@@ -133,6 +133,70 @@ def fit_keypoints(
 
 
 @app.command()
+def synth(
+    out: Annotated[Path, typer.Argument(help="Trial folder to write.")],
+    cameras: Annotated[int, typer.Option("--cameras", help="Number of cameras of the default rig.")] = 4,
+    rig: Annotated[
+        Path | None, typer.Option(help="A real rig's calibration instead of the default rig.")
+    ] = None,
+    frames: Annotated[int, typer.Option(help="Number of frames.")] = 60,
+    fps: Annotated[
+        float | None, typer.Option(help="Frame rate (Hz); default 50, or the recording's.")
+    ] = None,
+    width: Annotated[int, typer.Option(help="Image width (px).")] = 640,
+    height: Annotated[int, typer.Option(help="Image height (px).")] = 480,
+    motion: Annotated[
+        Path | None, typer.Option(help="Motion file (.c3d .trc .amc .bvh); default a normative mean gait.")
+    ] = None,
+    start: Annotated[int, typer.Option(help="First frame of the motion file to use.")] = 0,
+    direction: Annotated[str, typer.Option(help="Walking direction: +x or -x.")] = "+x",
+    subject_height: Annotated[float, typer.Option(help="Body height (m).")] = 1.75,
+    seed: Annotated[int, typer.Option(help="Random seed (the trial is deterministic for a seed).")] = 0,
+    noise: Annotated[float, typer.Option(help="Sensor noise level (1 = normal, 0 = none).")] = 1.0,
+    overground: Annotated[
+        bool | None, typer.Option("--overground/--treadmill", help="Treadmill recordings: walk over ground.")
+    ] = None,
+    force: Annotated[bool, typer.Option(help="Overwrite an existing trial.")] = False,
+) -> None:
+    """Render a synthetic multi-camera walking trial with known truth.
+
+    Example: gaitfit synth trials/walk01 --frames 60 --seed 1
+    """
+    from gaitfit.errors import InputError
+    from gaitfit.synth.trial import SynthOptions, synthesize
+
+    if direction not in ("+x", "-x"):
+        raise InputError(f"--direction: expected +x or -x, got {direction!r}")
+    options = SynthOptions(
+        n_cameras=cameras,
+        rig=rig,
+        frames=frames,
+        fps=fps,
+        width=width,
+        height=height,
+        motion=motion,
+        start=start,
+        direction=1.0 if direction == "+x" else -1.0,
+        subject_height_m=subject_height,
+        seed=seed,
+        noise=noise,
+        overground=overground,
+        force=force,
+    )
+    with _progress_bar("rendering frames") as bar:
+        task = bar.add_task("synth", total=None)
+        result = synthesize(
+            out, options, progress=lambda done, total: bar.update(task, completed=done, total=total)
+        )
+    typer.echo(
+        f"synthesised {len(result.x)} frames × {len(result.cameras)} cameras at {result.fps:g} Hz "
+        f"in {result.timings_s['total_s']:.1f} s"
+    )
+    typer.echo(f"trial: {result.folder.resolve()}")
+    typer.echo(f"preview: {(result.folder / 'preview.png').resolve()}")
+
+
+@app.command()
 def demo(
     out: Annotated[
         Path, typer.Option("--out", help="Folder for the synthetic trial and its results.")

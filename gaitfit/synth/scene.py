@@ -45,16 +45,19 @@ def default_rig(
 
     Two side views facing each other across the walkway, then oblique views from the front-left
     and back-right, then further views on a ring; all at ``camera_height_m``, aimed at the middle
-    of the path at hip height, far enough for the whole path (plus a metre) to fit in a side view.
+    of the path at hip height. The side views are far enough for the walkway (the path, at least
+    3 m, plus a metre) to fit across the image and for a standing person (2 m with margin) to fit
+    from the floor to the top of the head.
     """
     if n_cameras < 1:
         raise InputError(f"--cameras: need at least 1 camera, got {n_cameras}")
     lo, hi = path_xy.min(axis=0), path_xy.max(axis=0)
     centre = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2])
-    length = max(hi[0] - lo[0], 1.0) + 1.2
+    length = max(hi[0] - lo[0], 3.0) + 1.0
     half_fov = math.atan(0.5 * width / focal_px)
-    side = max(0.5 * length / math.tan(half_fov), 3.0)
-    target = np.array([centre[0], centre[1], 0.85])
+    half_vfov = math.atan(0.5 * height / focal_px)
+    target = np.array([centre[0], centre[1], 0.9])
+    side = max(0.5 * length / math.tan(half_fov), (2.05 - target[2]) / math.tan(half_vfov))
     positions = [
         (centre[0], centre[1] - side),
         (centre[0], centre[1] + side),

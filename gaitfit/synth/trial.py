@@ -1,0 +1,317 @@
+"""``gaitfit synth``: a synthetic multi-camera walking trial with known truth (DESIGN §4).
+
+The motion (a normative mean gait, or a recording fitted with the leg model) poses a skinned
+whole-body mesh — deliberately not the cone model the analysis fits (ch. 10.2 c) — which is
+rendered into every camera of the rig over a ray-cast room, with a soft shadow, sensor noise and
+H.264 compression. The trial folder gets the videos, the empty-scene images, ``cameras.toml``,
+``trial.toml``, detector-like keypoints and ``ground_truth/`` (angles, joints, events,
+spatio-temporal parameters and the true silhouettes).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+import tomli_w
+from numpy.typing import NDArray
+
+import gaitfit
+from gaitfit.body import BodyModel, landmark_positions, lengths_from_height, load_model
+from gaitfit.camera import Camera, read_cameras, write_cameras_toml
+from gaitfit.errors import InputError
+from gaitfit.io.atomic import atomic_write_bytes, atomic_write_text
+from gaitfit.io.results import JOINT_NAMES, write_angles_csv, write_joints_csv, write_json
+from gaitfit.io.video import VideoWriter
+from gaitfit.synth.detector import DetectorErrors, body25_points, detect
+from gaitfit.synth.scene import (
+    Room,
+    SensorSettings,
+    apply_sensor,
+    background_image,
+    check_rig_sees_walkway,
+    default_rig,
+    shadow_vertices,
+)
+
+__all__ = ["SynthOptions", "SynthResult", "full_body_states", "synthesize"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SynthOptions:
+    """Options of ``gaitfit synth`` (DESIGN §1)."""
+
+    n_cameras: int = 4
+    rig: str | Path | None = None
+    frames: int = 60
+    fps: float | None = None
+    width: int = 640
+    height: int = 480
+    motion: str | Path | None = None
+    start: int = 0
+    direction: float = 1.0
+    subject_height_m: float = 1.75
+    seed: int = 0
+    noise: float = 1.0
+    overground: bool | None = None
+    detector: DetectorErrors = field(default_factory=DetectorErrors)
+    crf: int = 20
+    force: bool = False
+
+    def __post_init__(self) -> None:
+        if self.frames < 1:
+            raise InputError(f"--frames: need at least 1 frame, got {self.frames}")
+        if self.fps is not None and not (math.isfinite(self.fps) and self.fps > 0):
+            raise InputError(f"--fps: must be a number > 0, got {self.fps}")
+        if self.width < 16 or self.height < 16 or self.width % 2 or self.height % 2:
+            raise InputError(
+                f"--width/--height: even sizes of at least 16 px, got {self.width}×{self.height}"
+            )
+        if self.direction not in (1.0, -1.0):
+            raise InputError(f"--direction: +x or -x, got {self.direction}")
+        if not 0.5 <= self.subject_height_m <= 2.8:
+            raise InputError(f"--subject-height: a body height in metres, got {self.subject_height_m}")
+        if self.start < 0:
+            raise InputError(f"--start: must be ≥ 0, got {self.start}")
+        if not (math.isfinite(self.noise) and self.noise >= 0):
+            raise InputError(f"--noise: must be ≥ 0, got {self.noise}")
+
+
+@dataclass(frozen=True)
+class SynthResult:
+    """What :func:`synthesize` wrote: the folder, the cameras, the truth and the timings."""
+
+    folder: Path
+    cameras: tuple[Camera, ...]
+    fps: float
+    x: NDArray  # (F, 12) legs-model states of the truth
+    lengths: NDArray  # legs-model lengths (m)
+    timings_s: dict[str, float]
+
+
+def full_body_states(full: BodyModel, x_legs: NDArray, n_leg_dofs: int) -> NDArray:
+    """Full-body states (F, n) from leg states: arms swing against the opposite leg, trunk upright."""
+    x = np.tile(full.default_state(), (len(x_legs), 1))
+    x[:, :n_leg_dofs] = x_legs
+    x[:, full.dof_index("trunk_flex")] = math.radians(3.0)
+    for side, other in (("l", "r"), ("r", "l")):
+        hip = x_legs[:, full.dof_index(f"hip_flex_{other}")]
+        x[:, full.dof_index(f"shoulder_flex_{side}")] = 0.55 * (hip - math.radians(8.0))
+        x[:, full.dof_index(f"elbow_flex_{side}")] = math.radians(18.0) + 0.3 * np.clip(hip, 0.0, None)
+    return np.clip(x, full.lower, full.upper)
+
+
+def _motion(opts: SynthOptions):  # noqa: ANN202 - MotionTrack
+    if opts.motion is None:
+        from gaitfit.synth.mean_gait import mean_gait
+
+        fps = opts.fps or 50.0
+        return mean_gait(
+            opts.frames, fps, height_m=opts.subject_height_m, direction=opts.direction, seed=opts.seed
+        )
+    from gaitfit.synth.motion import load_motion
+
+    track = load_motion(
+        opts.motion,
+        start=opts.start,
+        n_frames=opts.frames,
+        fps=opts.fps,
+        direction=opts.direction,
+        overground=opts.overground,
+        height_m=opts.subject_height_m,
+    )
+    return track
+
+
+def _preview(
+    frames_by_camera: dict[str, list[NDArray]], names: Sequence[str], labels: Sequence[int]
+) -> NDArray:
+    """Contact sheet: rows = frames, columns = cameras, at half size, with labels."""
+    rows = []
+    for r, label in enumerate(labels):
+        tiles = []
+        for name in names:
+            img = cv2.resize(frames_by_camera[name][r], None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
+            cv2.putText(
+                img,
+                f"{name} frame {label}",
+                (6, 16),
+                cv2.FONT_HERSHEY_SIMPLEX,
+                0.45,
+                (255, 255, 255),
+                1,
+                cv2.LINE_AA,
+            )
+            tiles.append(img)
+        rows.append(np.hstack(tiles))
+    return np.vstack(rows)
+
+
+def _png(img: NDArray) -> bytes:
+    ok, buf = cv2.imencode(".png", cv2.cvtColor(img, cv2.COLOR_RGB2BGR) if img.ndim == 3 else img)
+    if not ok:
+        raise RuntimeError("PNG encoding failed")
+    return buf.tobytes()
+
+
+def synthesize(
+    out: str | Path, opts: SynthOptions = SynthOptions(), progress: Callable[[int, int], None] | None = None
+) -> SynthResult:
+    """Render a synthetic trial into the folder ``out`` (see the module docstring).
+
+    Raises
+    ------
+    InputError
+        Bad options, an unreadable or unsuitable motion file, a rig that sees nothing of the
+        walkway, or an existing trial in ``out`` without ``force``.
+    """
+    from gaitfit.render import render
+    from gaitfit.shape import body_mesh
+    from gaitfit.synth.events import contact_events, spatiotemporal
+
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    root = Path(out)
+    if (root / "trial.toml").exists() and not opts.force:
+        raise InputError(f"{root}: a trial exists; use --force to overwrite")
+    rng = np.random.default_rng(opts.seed)
+    track = _motion(opts)
+    legs = load_model("legs")
+    full = load_model("full_body")
+    fps = track.fps
+    F = len(track.x)
+    x_full = full_body_states(full, track.x, len(legs.dofs))
+    lengths_full = lengths_from_height(full, track.height_m)
+    for i, name in enumerate(legs.length_names):
+        lengths_full[full.length_index(name)] = track.lengths[i]
+    pelvis = x_full[:, :3]
+    timings["motion_s"] = time.perf_counter() - t0
+
+    if opts.rig is not None:
+        cameras = list(read_cameras(opts.rig).values())
+    else:
+        cameras = default_rig(pelvis[:, :2], opts.n_cameras, width=opts.width, height=opts.height)
+    check_rig_sees_walkway(cameras, pelvis, str(opts.rig or "default rig"))
+    room = Room.around(cameras, pelvis[:, :2])
+    t1 = time.perf_counter()
+    backgrounds = {c.name: background_image(c, room, seed=opts.seed) for c in cameras}
+    timings["background_s"] = time.perf_counter() - t1
+
+    for sub in ("video", "background", "ground_truth"):
+        (root / sub).mkdir(parents=True, exist_ok=True)
+    for c in cameras:
+        atomic_write_bytes(root / "background" / f"{c.name}.png", _png(backgrounds[c.name]))
+        (root / "ground_truth" / "masks" / c.name).mkdir(parents=True, exist_ok=True)
+        (root / "keypoints" / c.name).mkdir(parents=True, exist_ok=True)
+
+    mesh = body_mesh(full, lengths_full, track.height_m, seed=opts.seed)
+    sensor = SensorSettings(noise_dn=2.0 * opts.noise)
+    writers = {
+        c.name: VideoWriter(root / "video" / f"{c.name}.mp4", fps, c.width, c.height, crf=opts.crf)
+        for c in cameras
+    }
+    preview_frames = sorted({0, F // 3, (2 * F) // 3, F - 1})
+    preview: dict[str, list[NDArray]] = {c.name: [] for c in cameras}
+    render_s = 0.0
+    try:
+        for f in range(F):
+            verts = mesh.pose(full, x_full[f], lengths_full)
+            shadow = shadow_vertices(verts)
+            for c in cameras:
+                tr = time.perf_counter()
+                shade = render(c, shadow, mesh.faces, None).silhouette.astype(np.float32)
+                k = int(2 * round(sensor.shadow_blur_px) + 1)
+                shade = cv2.GaussianBlur(shade, (k, k), sensor.shadow_blur_px)
+                bg = (backgrounds[c.name] * (1.0 - sensor.shadow_strength * shade)[..., None]).astype(
+                    np.uint8
+                )
+                body = render(c, verts, mesh.faces, mesh.colours, background=bg)
+                render_s += time.perf_counter() - tr
+                frame = apply_sensor(body.color, sensor, rng)
+                writers[c.name].write(frame)
+                atomic_write_bytes(
+                    root / "ground_truth" / "masks" / c.name / f"{f:06d}.png",
+                    _png(body.silhouette.astype(np.uint8) * 255),
+                )
+                if f in preview_frames:
+                    preview[c.name].append(frame)
+            if progress is not None:
+                progress(f + 1, F)
+    except BaseException:
+        for w in writers.values():
+            w.abort()
+        raise
+    for w in writers.values():
+        w.close()
+    timings["render_s"] = render_s
+
+    # detector-like keypoints (BODY_25 JSON, one file per frame and camera)
+    pts = body25_points(full, x_full, lengths_full, hip_offset_m=opts.detector.hip_offset_m)
+    for c in cameras:
+        det = detect(c, pts, opts.detector, rng)
+        for f in range(F):
+            doc = {
+                "version": 1.3,
+                "people": [
+                    {"person_id": [-1], "pose_keypoints_2d": [round(float(v), 3) for v in det[f].ravel()]}
+                ],
+            }
+            atomic_write_text(
+                root / "keypoints" / c.name / f"{c.name}_{f:012d}_keypoints.json", json.dumps(doc)
+            )
+
+    # ground truth in the results-folder format
+    frames = np.arange(F)
+    joints = landmark_positions(legs, track.x, track.lengths, JOINT_NAMES)
+    write_angles_csv(root / "ground_truth" / "angles.csv", legs, frames, fps, track.x)
+    write_joints_csv(root / "ground_truth" / "joints.csv", frames, fps, joints)
+    events = contact_events(legs, track.x, track.lengths, fps)
+    lines = ["side,event,frame,time_s"] + [f"{s},{e},{fr!r},{t!r}" for s, e, fr, t in events]
+    atomic_write_text(root / "ground_truth" / "events.csv", "\n".join(lines) + "\n")
+    write_json(
+        root / "ground_truth" / "spatiotemporal.json", spatiotemporal(events, joints, JOINT_NAMES, fps)
+    )
+
+    write_cameras_toml(root / "cameras.toml", {c.name: c for c in cameras})
+    meta = {
+        "trial": {
+            "name": root.name,
+            "fps": fps,
+            "cameras": [c.name for c in cameras],
+            "subject_height_m": track.height_m,
+            "frames": F,
+        },
+        "synth": {
+            "software_version": gaitfit.__version__,
+            "seed": opts.seed,
+            "motion": track.source,
+            "treadmill": bool(track.treadmill),
+            "direction": "+x" if opts.direction > 0 else "-x",
+            "noise": opts.noise,
+            "crf": opts.crf,
+            "start": opts.start,
+        },
+        "detector": opts.detector.to_dict(),
+    }
+    atomic_write_text(root / "trial.toml", tomli_w.dumps(meta))
+    atomic_write_bytes(
+        root / "preview.png", _png(_preview(preview, [c.name for c in cameras], preview_frames))
+    )
+    timings["total_s"] = time.perf_counter() - t0
+    log.info(
+        "synthesised %d frames × %d cameras in %.1f s (render %.1f s)",
+        F,
+        len(cameras),
+        timings["total_s"],
+        render_s,
+    )
+    return SynthResult(root, tuple(cameras), fps, track.x, track.lengths, timings)
