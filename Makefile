@@ -35,6 +35,8 @@ lint: $(DEVSTAMP)
 bench: $(STAMP)
 	$(BIN)/python bench/bench_keypoint_fit.py
 	$(BIN)/python bench/bench_pose2sim_accuracy.py
+	$(BIN)/python bench/bench_render.py
+	$(BIN)/python bench/bench_synth.py
 
 clean:
 	rm -rf $(VENV) demo-results .pytest_cache
