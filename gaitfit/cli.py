@@ -156,6 +156,10 @@ def synth(
     overground: Annotated[
         bool | None, typer.Option("--overground/--treadmill", help="Treadmill recordings: walk over ground.")
     ] = None,
+    speed: Annotated[float | None, typer.Option(help="Mean gait: walking speed (m/s).")] = None,
+    cadence: Annotated[float | None, typer.Option(help="Mean gait: cadence (steps/min).")] = None,
+    step_width: Annotated[float, typer.Option(help="Mean gait: step width (m).")] = 0.1,
+    motion_blur: Annotated[bool, typer.Option(help="Blur the subject over half a frame interval.")] = False,
     force: Annotated[bool, typer.Option(help="Overwrite an existing trial.")] = False,
 ) -> None:
     """Render a synthetic multi-camera walking trial with known truth.
@@ -182,6 +186,10 @@ def synth(
         noise=noise,
         overground=overground,
         force=force,
+        speed_m_s=speed,
+        cadence_steps_per_min=cadence,
+        step_width_m=step_width,
+        motion_blur=motion_blur,
     )
     with _progress_bar("rendering frames") as bar:
         task = bar.add_task("synth", total=None)

@@ -66,6 +66,10 @@ class SynthOptions:
     detector: DetectorErrors = field(default_factory=DetectorErrors)
     crf: int = 20
     force: bool = False
+    speed_m_s: float | None = None
+    cadence_steps_per_min: float | None = None
+    step_width_m: float = 0.1
+    motion_blur: bool = False
 
     def __post_init__(self) -> None:
         if self.frames < 1:
@@ -84,6 +88,11 @@ class SynthOptions:
             raise InputError(f"--start: must be ≥ 0, got {self.start}")
         if not (math.isfinite(self.noise) and self.noise >= 0):
             raise InputError(f"--noise: must be ≥ 0, got {self.noise}")
+        for flag, value in (("--speed", self.speed_m_s), ("--cadence", self.cadence_steps_per_min)):
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise InputError(f"{flag}: must be a number > 0, got {value}")
+        if not (math.isfinite(self.step_width_m) and 0 <= self.step_width_m < 0.5):
+            raise InputError(f"--step-width: metres in [0, 0.5), got {self.step_width_m}")
 
 
 @dataclass(frozen=True)
@@ -116,7 +125,14 @@ def _motion(opts: SynthOptions):  # noqa: ANN202 - MotionTrack
 
         fps = opts.fps or 50.0
         return mean_gait(
-            opts.frames, fps, height_m=opts.subject_height_m, direction=opts.direction, seed=opts.seed
+            opts.frames,
+            fps,
+            speed_m_s=opts.speed_m_s,
+            cadence_steps_per_min=opts.cadence_steps_per_min,
+            step_width_m=opts.step_width_m,
+            height_m=opts.subject_height_m,
+            direction=opts.direction,
+            seed=opts.seed,
         )
     from gaitfit.synth.motion import load_motion
 
@@ -130,6 +146,14 @@ def _motion(opts: SynthOptions):  # noqa: ANN202 - MotionTrack
         height_m=opts.subject_height_m,
     )
     return track
+
+
+def _state_at(x: NDArray, t: float) -> NDArray:
+    """State at fractional frame ``t`` (clipped to the trial), linear between frames."""
+    t = min(max(t, 0.0), len(x) - 1.0)
+    i = min(int(t), len(x) - 2) if len(x) > 1 else 0
+    a = t - i
+    return x[i] if len(x) == 1 else (1 - a) * x[i] + a * x[i + 1]
 
 
 def _preview(
@@ -222,21 +246,29 @@ def synthesize(
     preview_frames = sorted({0, F // 3, (2 * F) // 3, F - 1})
     preview: dict[str, list[NDArray]] = {c.name: [] for c in cameras}
     render_s = 0.0
+    k_blur = int(2 * round(sensor.shadow_blur_px) + 1)
+    # motion blur: the exposure (half a frame interval) sampled at three instants
+    offsets = (-0.25, 0.0, 0.25) if opts.motion_blur and F > 1 else (0.0,)
     try:
         for f in range(F):
-            verts = mesh.pose(full, x_full[f], lengths_full)
-            shadow = shadow_vertices(verts)
+            poses = [mesh.pose(full, _state_at(x_full, f + dt), lengths_full) for dt in offsets]
+            verts = poses[len(poses) // 2]
             for c in cameras:
                 tr = time.perf_counter()
-                shade = render(c, shadow, mesh.faces, None).silhouette.astype(np.float32)
-                k = int(2 * round(sensor.shadow_blur_px) + 1)
-                shade = cv2.GaussianBlur(shade, (k, k), sensor.shadow_blur_px)
+                shade = render(c, shadow_vertices(verts), mesh.faces, None).silhouette.astype(np.float32)
+                shade = cv2.GaussianBlur(shade, (k_blur, k_blur), sensor.shadow_blur_px)
                 bg = (backgrounds[c.name] * (1.0 - sensor.shadow_strength * shade)[..., None]).astype(
                     np.uint8
                 )
                 body = render(c, verts, mesh.faces, mesh.colours, background=bg)
+                color = body.color
+                if len(poses) > 1:
+                    acc = np.zeros(color.shape, np.float32)
+                    for v in poses:
+                        acc += render(c, v, mesh.faces, mesh.colours, background=bg).color
+                    color = (acc / len(poses)).astype(np.uint8)
                 render_s += time.perf_counter() - tr
-                frame = apply_sensor(body.color, sensor, rng)
+                frame = apply_sensor(color, sensor, rng)
                 writers[c.name].write(frame)
                 atomic_write_bytes(
                     root / "ground_truth" / "masks" / c.name / f"{f:06d}.png",
@@ -275,6 +307,23 @@ def synthesize(
     write_angles_csv(root / "ground_truth" / "angles.csv", legs, frames, fps, track.x)
     write_joints_csv(root / "ground_truth" / "joints.csv", frames, fps, joints)
     events = contact_events(legs, track.x, track.lengths, fps)
+    events_check = None
+    if track.recorded_events:
+        from gaitfit.synth.events import compare_events
+
+        cmp = compare_events(events, track.recorded_events, 10.0)
+        events_check = {
+            "recorded": len(track.recorded_events),
+            "matched": len(cmp["pairs"]),
+            "max_abs_diff_frames": cmp["max_abs_diff"],
+            "mean_diff_frames": cmp["mean_diff"],
+        }
+        log.info(
+            "truth events vs the recording's: %d of %d matched within 10 frames, max |Δ| %.1f frames",
+            len(cmp["pairs"]),
+            len(track.recorded_events),
+            cmp["max_abs_diff"],
+        )
     lines = ["side,event,frame,time_s"] + [f"{s},{e},{fr!r},{t!r}" for s, e, fr, t in events]
     atomic_write_text(root / "ground_truth" / "events.csv", "\n".join(lines) + "\n")
     write_json(
@@ -299,9 +348,12 @@ def synthesize(
             "noise": opts.noise,
             "crf": opts.crf,
             "start": opts.start,
+            "motion_blur": opts.motion_blur,
         },
         "detector": opts.detector.to_dict(),
     }
+    if events_check is not None:
+        meta["synth"]["events_vs_recorded"] = {k: v for k, v in events_check.items() if v == v}  # drop nan
     atomic_write_text(root / "trial.toml", tomli_w.dumps(meta))
     atomic_write_bytes(
         root / "preview.png", _png(_preview(preview, [c.name for c in cameras], preview_frames))

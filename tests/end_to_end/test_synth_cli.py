@@ -109,3 +109,30 @@ def test_rig_that_sees_nothing_of_the_walkway(tmp_path):
     write_cameras_toml(tmp_path / "rig.toml", cams)
     proc = gaitfit("synth", str(tmp_path / "t"), "--rig", str(tmp_path / "rig.toml"), "--frames", "4")
     assert proc.returncode == 2 and "rig.toml: the cameras see nothing of the walkway" in proc.stderr
+
+
+def test_default_trial_of_60_frames(tmp_path):
+    """The acceptance run: ``gaitfit synth OUT --frames 60 --seed 1`` at the default 4 × 640×480."""
+    import time
+
+    out = tmp_path / "walk"
+    t0 = time.perf_counter()
+    proc = gaitfit("synth", str(out), "--frames", "60", "--seed", "1")
+    assert proc.returncode == 0, proc.stderr
+    assert time.perf_counter() - t0 < 60.0
+    for cam in tomllib.loads((out / "trial.toml").read_text())["trial"]["cameras"]:
+        info = video_info(out / "video" / f"{cam}.mp4")
+        assert (info.frames, info.fps, info.width, info.height) == (60, 50.0, 640, 480)
+
+
+def test_mean_gait_options_and_motion_blur(tmp_path):
+    import json
+
+    out = tmp_path / "slow"
+    args = ["--frames", "150", "--width", "160", "--height", "120", "--speed", "1.0", "--cadence", "100"]
+    proc = gaitfit("synth", str(out), *args, "--motion-blur")
+    assert proc.returncode == 0, proc.stderr
+    st = json.loads((out / "ground_truth" / "spatiotemporal.json").read_text())
+    assert st["cadence_steps_per_min"] == pytest.approx(100, rel=0.03)
+    assert st["speed_m_s"] == pytest.approx(1.0, rel=0.05)
+    assert tomllib.loads((out / "trial.toml").read_text())["synth"]["motion_blur"] is True
