@@ -212,29 +212,39 @@ def demo(
     force: Annotated[bool, typer.Option(help="Overwrite existing results.")] = False,
     frames: Annotated[int, typer.Option(help="Number of frames to synthesise.")] = 60,
 ) -> None:
-    """Synthesise a 4-camera walking trial (2D keypoints), fit it, and compare with the truth.
+    """Synthesise a 4-camera walking trial, fit its detector keypoints, compare with the truth.
 
-    Example: gaitfit demo --out demo-results
+    The trial (videos, keypoints with a real detector's errors, ground truth, preview.png) goes to
+    OUT/trial, the results to OUT. Example: gaitfit demo --out demo-results
     """
     import numpy as np
 
+    from gaitfit.body import load_model
     from gaitfit.io.atomic import prepare_output_dir
     from gaitfit.io.results import read_angles_csv
     from gaitfit.pipeline.fit_keypoints import FitKeypointsOptions
-    from gaitfit.synth import write_keypoint_trial
+    from gaitfit.synth.trial import SynthOptions, synthesize
 
     prepare_output_dir(out, force, ("angles.csv", "joints.csv", "fit.json"))
-    trial = write_keypoint_trial(out / "trial", n_frames=frames, noise_px=1.0, seed=1)
-    options = FitKeypointsOptions(force=True, estimate_lengths=True)
-    summary = _fit(trial.folder / "keypoints", trial.folder / "cameras.toml", out, options)
-    got = read_angles_csv(out / "angles.csv", trial.model)["x"]
+    with _progress_bar("rendering frames") as bar:
+        task = bar.add_task("synth", total=None)
+        trial = synthesize(
+            out / "trial",
+            SynthOptions(frames=frames, seed=1, force=True),
+            progress=lambda done, total: bar.update(task, completed=done, total=total),
+        )
+    summary = _fit(
+        trial.folder / "keypoints", trial.folder / "cameras.toml", out, FitKeypointsOptions(force=True)
+    )
+    legs = load_model("legs")
+    got = read_angles_csv(out / "angles.csv", legs)["x"]
     err = np.degrees(np.sqrt(np.nanmean((got - trial.x)[:, 4:] ** 2, axis=0)))
     typer.echo(
         "joint-angle RMS error vs ground truth (deg): "
-        + ", ".join(f"{n} {e:.2f}" for n, e in zip(trial.model.dof_names[4:], err, strict=True))
+        + ", ".join(f"{n} {e:.2f}" for n, e in zip(legs.dof_names[4:], err, strict=True))
     )
     _report(out, summary)
-    typer.echo(f"synthetic trial: {trial.folder.resolve()}")
+    typer.echo(f"synthetic trial: {trial.folder.resolve()} (look at preview.png)")
 
 
 def main() -> None:
