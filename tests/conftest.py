@@ -17,7 +17,6 @@ def shared_data() -> Path:
     path = Path(env) if env else REPO_ROOT.parent / "shared" / "data"
     if not path.is_dir():
         pytest.skip(
-            f"shared real data not found at {path} "
-            "(set GAITFIT_SHARED_DATA to the shared/data folder)"
+            f"shared real data not found at {path} (set GAITFIT_SHARED_DATA to the shared/data folder)"
         )
     return path

@@ -19,7 +19,7 @@ from gaitfit.body import BodyModel, landmark_positions
 from gaitfit.camera import Camera
 from gaitfit.io.keypoints import BODY_25, N_KEYPOINTS
 
-__all__ = ["DetectorErrors", "body25_points", "detect"]
+__all__ = ["DetectorErrors", "body25_points", "detect", "visible_points"]
 
 _LR_PAIRS = [
     (BODY_25[f"{n}_l"], BODY_25[f"{n}_r"])
@@ -44,6 +44,9 @@ class DetectorErrors:
         Probability that a camera frame labels left and right the other way round.
     confidence : tuple of float
         Range of the confidences of detected keypoints.
+    occluded_factor : float
+        A keypoint hidden behind the body (another limb in front) is still guessed, as detectors
+        do, but with its confidence multiplied by this and twice the pixel noise.
     """
 
     noise_px: float = 4.0
@@ -51,6 +54,7 @@ class DetectorErrors:
     miss_rate: float = 0.02
     swap_rate: float = 0.01
     confidence: tuple[float, float] = (0.5, 0.95)
+    occluded_factor: float = 0.5
 
     def to_dict(self) -> dict:
         """The parameters, for ``trial.toml``."""
@@ -100,22 +104,43 @@ def detect(
 ) -> NDArray:
     """Detections (F, 25, 3) — x px, y px, confidence — of keypoints ``points`` (F, 25, 3).
 
-    Keypoints outside the image, behind the camera or not ``visible`` (F, 25) are missed.
+    Keypoints outside the image or behind the camera are missed; keypoints not ``visible``
+    (F, 25) — hidden behind the body — are guessed with less confidence and more noise.
     """
-    F = points.shape[0]
+    F, J = points.shape[:2]
     xy = camera.project(points)
     scale = camera.width / 640.0
-    xy = xy + rng.normal(0.0, errors.noise_px * scale, xy.shape)
-    conf = rng.uniform(*errors.confidence, size=(F, N_KEYPOINTS))
+    hidden = np.zeros((F, J), bool) if visible is None else ~np.asarray(visible, bool)
+    noise = errors.noise_px * scale * np.where(hidden, 2.0, 1.0)
+    xy = xy + rng.normal(0.0, 1.0, xy.shape) * noise[..., None]
+    conf = rng.uniform(*errors.confidence, size=(F, J)) * np.where(
+        hidden, errors.occluded_factor, 1.0
+    )
     ok = camera.in_front(points) & (xy[..., 0] >= 0) & (xy[..., 0] <= camera.width - 1)
     ok &= (xy[..., 1] >= 0) & (xy[..., 1] <= camera.height - 1)
-    ok &= rng.random((F, N_KEYPOINTS)) >= errors.miss_rate
-    if visible is not None:
-        ok &= visible
+    ok &= rng.random((F, J)) >= errors.miss_rate
     out = np.concatenate([xy, conf[..., None]], axis=-1)
     swap = rng.random(F) < errors.swap_rate
-    for a, b in _LR_PAIRS:
+    for a, b in _LR_PAIRS if J == N_KEYPOINTS else ():
         out[swap, a], out[swap, b] = out[swap, b].copy(), out[swap, a].copy()
         ok[swap, a], ok[swap, b] = ok[swap, b].copy(), ok[swap, a].copy()
     out[~ok] = 0.0
     return out
+
+
+def visible_points(camera: Camera, points: NDArray, depth: NDArray, tolerance_m: float = 0.12) -> NDArray:
+    """Whether keypoints (J, 3) are seen (J,) bool, given the frame's rendered depth buffer (H, W).
+
+    A keypoint is a joint centre inside a limb, so the surface in front of it is a few
+    centimetres nearer; it counts as hidden when the first surface along its pixel is more than
+    ``tolerance_m`` nearer than the point itself (another limb or the trunk in front).
+    """
+    p = np.rint(camera.project(points)).astype(int)
+    z = camera.world_to_camera(points)[:, 2]
+    inside = (
+        (p[:, 0] >= 0) & (p[:, 0] < depth.shape[1]) & (p[:, 1] >= 0) & (p[:, 1] < depth.shape[0]) & (z > 0)
+    )
+    seen = np.zeros(len(points), bool)
+    d = depth[p[inside, 1], p[inside, 0]]
+    seen[inside] = ~(d < z[inside] - tolerance_m)
+    return seen

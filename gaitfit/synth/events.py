@@ -139,9 +139,7 @@ def _nanmean(values: Sequence[float]) -> float:
     return float(np.mean(v)) if v.size else float("nan")
 
 
-def spatiotemporal(
-    events: Sequence[Event], joints: ArrayLike, names: Sequence[str], fps: float
-) -> dict:
+def spatiotemporal(events: Sequence[Event], joints: ArrayLike, names: Sequence[str], fps: float) -> dict:
     """Spatio-temporal parameters (DESIGN §5 ``spatiotemporal.json``, R1.2, R11.4).
 
     Definitions: stride = consecutive heel strikes of one side; cadence = 2 steps per mean stride
@@ -229,9 +227,7 @@ def spatiotemporal(
     }
 
 
-def compare_events(
-    truth: Sequence[Sequence], recorded: Sequence[Sequence], tolerance_frames: float
-) -> dict:
+def compare_events(truth: Sequence[Sequence], recorded: Sequence[Sequence], tolerance_frames: float) -> dict:
     """Match events of the same side and kind and report their frame differences.
 
     Parameters

@@ -101,7 +101,7 @@ def _place_pelvis(
         low = np.argmin(pts[..., 2], axis=1)
         # velocity of the lower point, differenced with the same point on both frames
         nxt = np.vstack([pts[1:], pts[-1:]])
-        d = (nxt[np.arange(F), low, :2] - pts[np.arange(F), low, :2])
+        d = nxt[np.arange(F), low, :2] - pts[np.arange(F), low, :2]
         vel[:, 2 * k : 2 * k + 2] = d
         wsum[:, k] = np.where(np.mod(ph, 1.0) < STANCE_FRACTION, np.mod(ph, 1.0), np.inf)
     # the foot that struck last carries the body (in double support the trailing toe may slide)
@@ -117,7 +117,7 @@ def _place_pelvis(
 
 def _stride_and_width(model: BodyModel, x: NDArray, lengths: NDArray, phase_l: NDArray, fps: float) -> tuple:
     P = landmark_positions(model, x, lengths, ("heel_l", "heel_r"))
-    dur = (phase_l[-1] - phase_l[0])
+    dur = phase_l[-1] - phase_l[0]
     dist = x[-1, model.dof_index("pelvis_tx")] - x[0, model.dof_index("pelvis_tx")]
     stride = abs(dist) / dur if dur > 0 else float("nan")
     at_hs = np.mod(phase_l, 0.5) < (phase_l[1] - phase_l[0])  # frames at either heel strike

@@ -464,7 +464,7 @@ def load_motion(
     jt: JointTrajectories = read_joints(path)
     F_rec = jt.points.shape[0]
     if not 0 <= start < F_rec:
-        raise InputError(f"{path}: start={start} outside the recording (frames 0..{F_rec - 1})")
+        raise InputError(f"{path}: --start {start} outside the recording (frames 0..{F_rec - 1})")
     fps_out = float(fps) if fps is not None else jt.fps
     if not fps_out > 0:
         raise InputError(f"fps: must be > 0, got {fps!r}")
@@ -472,8 +472,8 @@ def load_motion(
     n = n_max if n_frames is None else int(n_frames)
     if n < 1 or n > n_max:
         raise InputError(
-            f"{path}: n_frames={n_frames} not available; the recording holds at most {n_max} frames "
-            f"after start={start} at {fps_out:g} fps"
+            f"{path}: --frames {n_frames} not available; the recording holds at most {n_max} frames "
+            f"after --start {start} at {fps_out:g} fps"
         )
     pts = _fill_gaps(jt.points[start:])
     for j in ("hip_l", "knee_l", "ankle_l", "hip_r", "knee_r", "ankle_r", "toe_l", "toe_r"):

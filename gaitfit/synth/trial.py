@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import shutil
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -30,8 +31,9 @@ from gaitfit.errors import InputError
 from gaitfit.io.atomic import atomic_write_bytes, atomic_write_text
 from gaitfit.io.results import JOINT_NAMES, write_angles_csv, write_joints_csv, write_json
 from gaitfit.io.video import VideoWriter
-from gaitfit.synth.detector import DetectorErrors, body25_points, detect
+from gaitfit.synth.detector import DetectorErrors, body25_points, detect, visible_points
 from gaitfit.synth.scene import (
+    LIGHT_DIR,
     Room,
     SensorSettings,
     apply_sensor,
@@ -44,6 +46,10 @@ from gaitfit.synth.scene import (
 __all__ = ["SynthOptions", "SynthResult", "full_body_states", "synthesize"]
 
 log = logging.getLogger(__name__)
+
+#: What synthesize writes into a trial folder (removed first under ``force``).
+_TRIAL_FOLDERS = ("video", "background", "keypoints", "ground_truth")
+_TRIAL_FILES = ("trial.toml", "cameras.toml", "preview.png")
 
 
 @dataclass(frozen=True)
@@ -72,8 +78,8 @@ class SynthOptions:
     motion_blur: bool = False
 
     def __post_init__(self) -> None:
-        if self.frames < 1:
-            raise InputError(f"--frames: need at least 1 frame, got {self.frames}")
+        if self.frames < 2:
+            raise InputError(f"--frames: need at least 2 frames, got {self.frames}")
         if self.fps is not None and not (math.isfinite(self.fps) and self.fps > 0):
             raise InputError(f"--fps: must be a number > 0, got {self.fps}")
         if self.width < 16 or self.height < 16 or self.width % 2 or self.height % 2:
@@ -205,8 +211,11 @@ def synthesize(
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     root = Path(out)
-    if (root / "trial.toml").exists() and not opts.force:
-        raise InputError(f"{root}: a trial exists; use --force to overwrite")
+    if root.exists() and not root.is_dir():
+        raise InputError(f"{root}: exists and is not a folder")
+    if root.exists() and any(root.iterdir()) and not opts.force:
+        what = "a trial exists" if (root / "trial.toml").exists() else "the folder is not empty"
+        raise InputError(f"{root}: {what}; use --force to overwrite")
     rng = np.random.default_rng(opts.seed)
     track = _motion(opts)
     legs = load_model("legs")
@@ -230,6 +239,11 @@ def synthesize(
     backgrounds = {c.name: background_image(c, room, seed=opts.seed) for c in cameras}
     timings["background_s"] = time.perf_counter() - t1
 
+    if opts.force:  # the earlier trial's outputs go, so no stale camera or frame survives
+        for sub in _TRIAL_FOLDERS:
+            shutil.rmtree(root / sub, ignore_errors=True)
+        for name in _TRIAL_FILES:
+            (root / name).unlink(missing_ok=True)
     for sub in ("video", "background", "ground_truth"):
         (root / sub).mkdir(parents=True, exist_ok=True)
     for c in cameras:
@@ -246,6 +260,8 @@ def synthesize(
     preview_frames = sorted({0, F // 3, (2 * F) // 3, F - 1})
     preview: dict[str, list[NDArray]] = {c.name: [] for c in cameras}
     render_s = 0.0
+    pts = body25_points(full, x_full, lengths_full, hip_offset_m=opts.detector.hip_offset_m)
+    visible = {c.name: np.zeros((F, pts.shape[1]), bool) for c in cameras}
     k_blur = int(2 * round(sensor.shadow_blur_px) + 1)
     # motion blur: the exposure (half a frame interval) sampled at three instants
     offsets = (-0.25, 0.0, 0.25) if opts.motion_blur and F > 1 else (0.0,)
@@ -260,14 +276,17 @@ def synthesize(
                 bg = (backgrounds[c.name] * (1.0 - sensor.shadow_strength * shade)[..., None]).astype(
                     np.uint8
                 )
-                body = render(c, verts, mesh.faces, mesh.colours, background=bg)
+                body = render(c, verts, mesh.faces, mesh.colours, background=bg, light_dir=LIGHT_DIR)
                 color = body.color
                 if len(poses) > 1:
                     acc = np.zeros(color.shape, np.float32)
                     for v in poses:
-                        acc += render(c, v, mesh.faces, mesh.colours, background=bg).color
+                        acc += render(
+                            c, v, mesh.faces, mesh.colours, background=bg, light_dir=LIGHT_DIR
+                        ).color
                     color = (acc / len(poses)).astype(np.uint8)
                 render_s += time.perf_counter() - tr
+                visible[c.name][f] = visible_points(c, pts[f], body.depth)
                 frame = apply_sensor(color, sensor, rng)
                 writers[c.name].write(frame)
                 atomic_write_bytes(
@@ -287,9 +306,8 @@ def synthesize(
     timings["render_s"] = render_s
 
     # detector-like keypoints (BODY_25 JSON, one file per frame and camera)
-    pts = body25_points(full, x_full, lengths_full, hip_offset_m=opts.detector.hip_offset_m)
     for c in cameras:
-        det = detect(c, pts, opts.detector, rng)
+        det = detect(c, pts, opts.detector, rng, visible=visible[c.name])
         for f in range(F):
             doc = {
                 "version": 1.3,
@@ -318,7 +336,7 @@ def synthesize(
             "max_abs_diff_frames": cmp["max_abs_diff"],
             "mean_diff_frames": cmp["mean_diff"],
         }
-        log.info(
+        (log.info if cmp["all_matched"] else log.warning)(
             "truth events vs the recording's: %d of %d matched within 10 frames, max |Δ| %.1f frames",
             len(cmp["pairs"]),
             len(track.recorded_events),

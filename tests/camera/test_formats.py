@@ -235,9 +235,7 @@ def _keypoints(pose: Path, names: list[str]) -> tuple[np.ndarray, np.ndarray]:
         for f in sorted((pose / f"{name}_json").glob("*.json")):
             people = json.loads(f.read_text())["people"]
             kps = [np.array(p["pose_keypoints_2d"], float).reshape(-1, 3) for p in people]
-            frames.append(
-                max(kps, key=lambda a: a[:, 2].mean()) if kps else np.full((25, 3), np.nan)
-            )
+            frames.append(max(kps, key=lambda a: a[:, 2].mean()) if kps else np.full((25, 3), np.nan))
         per_cam.append(np.array(frames))
     kp = np.stack(per_cam, axis=-2)
     w = np.where(kp[..., 2] > 0.3, 1.0, 0.0)

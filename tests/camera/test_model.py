@@ -48,9 +48,7 @@ def test_project_without_distortion_is_equation_5_3() -> None:
     cam = random_camera(rng, False)
     w = points_in_view(rng)
     l_cam = cam.world_to_camera(w)
-    expected = cam.h + cam.c / l_cam[:, 2:3] * np.stack(
-        [l_cam[:, 0], cam.s_y * l_cam[:, 1]], axis=-1
-    )
+    expected = cam.h + cam.c / l_cam[:, 2:3] * np.stack([l_cam[:, 0], cam.s_y * l_cam[:, 1]], axis=-1)
     np.testing.assert_allclose(cam.project(w), expected, rtol=0, atol=1e-10)
 
 
@@ -92,18 +90,12 @@ def test_from_opencv_rejects_bad_input() -> None:
     K = np.array([[1000.0, 0.0, 320.0], [0.0, 1000.0, 240.0], [0.0, 0.0, 1.0]])
     t = np.array([0.0, 0.0, 3.0])
     with pytest.raises(ValueError, match="skew"):
-        Camera.from_opencv(
-            "a", 640, 480, K + [[0, 0.5, 0], [0, 0, 0], [0, 0, 0]], None, np.zeros(3), t
-        )
+        Camera.from_opencv("a", 640, 480, K + [[0, 0.5, 0], [0, 0, 0], [0, 0, 0]], None, np.zeros(3), t)
     with pytest.raises(ValueError, match="7 non-zero"):
-        Camera.from_opencv(
-            "a", 640, 480, K, [0.1, 0.1, 0.01, 0.01, 0.1, 0.2, 0.3, 0], np.zeros(3), t
-        )
+        Camera.from_opencv("a", 640, 480, K, [0.1, 0.1, 0.01, 0.01, 0.1, 0.2, 0.3, 0], np.zeros(3), t)
     cam4 = Camera.from_opencv("a", 640, 480, K, [0.1, 0.01, 0.001, 0.002], np.zeros(3), t)
     np.testing.assert_array_equal(cam4.distortion, [0.1, 0.01, 0.001, 0.002, 0.0])
-    cam8 = Camera.from_opencv(
-        "a", 640, 480, K, [0.1, 0.01, 0.001, 0.002, 0.3, 0, 0, 0], np.zeros(3), t
-    )
+    cam8 = Camera.from_opencv("a", 640, 480, K, [0.1, 0.01, 0.001, 0.002, 0.3, 0, 0, 0], np.zeros(3), t)
     np.testing.assert_array_equal(cam8.distortion, [0.1, 0.01, 0.001, 0.002, 0.3])
     with pytest.raises(ValueError, match="rotation"):
         Camera.from_opencv("a", 640, 480, K, None, np.ones((3, 3)), t)

@@ -79,9 +79,7 @@ def test_missing_views() -> None:
     assert np.all(np.isnan(res.points[:2])) and np.all(np.isnan(res.covariance[:2]))
     assert res.n_views.tolist() == [1, 1, 2, 3]
     np.testing.assert_allclose(res.points[2:], X[2:], atol=1e-9)
-    assert (
-        np.isnan(res.reprojection_px[2, 2:]).all() and np.isfinite(res.reprojection_px[2, :2]).all()
-    )
+    assert np.isnan(res.reprojection_px[2, 2:]).all() and np.isfinite(res.reprojection_px[2, :2]).all()
     assert np.isnan(res.reprojection_px[3, 0])
 
 

@@ -83,12 +83,28 @@ def test_existing_trial_needs_force(trial):
     assert (trial / "trial.toml").read_bytes() == before
 
 
+def test_force_leaves_no_stale_cameras_or_frames(tmp_path):
+    out = tmp_path / "t"
+    small = ("--width", "160", "--height", "120")
+    assert gaitfit("synth", str(out), "--frames", "6", *small).returncode == 0
+    assert gaitfit("synth", str(out), "--frames", "3", "--cameras", "2", "--force", *small).returncode == 0
+    assert sorted(p.name for p in (out / "video").iterdir()) == ["cam0.mp4", "cam1.mp4"]
+    assert sorted(p.name for p in (out / "keypoints").iterdir()) == ["cam0", "cam1"]
+    assert len(list((out / "ground_truth" / "masks" / "cam0").glob("*.png"))) == 3
+
+
+def test_a_non_empty_folder_needs_force(tmp_path):
+    (tmp_path / "angles.csv").write_text("frame\n")
+    proc = gaitfit("synth", str(tmp_path), "--frames", "2", "--width", "160", "--height", "120")
+    assert proc.returncode == 2 and "not empty" in proc.stderr
+
+
 @pytest.mark.parametrize(
     ("args", "fragment"),
     [
         (("--motion", "nowhere.c3d"), "nowhere.c3d"),
         (("--direction", "up"), "--direction"),
-        (("--frames", "0"), "--frames"),
+        (("--frames", "1"), "--frames"),
     ],
 )
 def test_bad_input_exit_2(tmp_path, args, fragment):
@@ -120,9 +136,13 @@ def test_default_trial_of_60_frames(tmp_path):
     proc = gaitfit("synth", str(out), "--frames", "60", "--seed", "1")
     assert proc.returncode == 0, proc.stderr
     assert time.perf_counter() - t0 < 60.0
+    from gaitfit.io.video import read_frames
+
     for cam in tomllib.loads((out / "trial.toml").read_text())["trial"]["cameras"]:
         info = video_info(out / "video" / f"{cam}.mp4")
         assert (info.frames, info.fps, info.width, info.height) == (60, 50.0, 640, 480)
+        decoded = list(read_frames(out / "video" / f"{cam}.mp4"))  # decoded, not the header count
+        assert len(decoded) == 60 and decoded[0].shape == (480, 640, 3)
 
 
 def test_mean_gait_options_and_motion_blur(tmp_path):

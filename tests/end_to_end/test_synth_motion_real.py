@@ -24,7 +24,7 @@ def test_rendered_truth_follows_the_recording(shared_data, tmp_path, case):
     rel, knee_channels = CASES[case]
     motion = shared_data / rel
     out = tmp_path / case
-    start, frames = 10, 60
+    start, frames = 10, 120  # long enough for the lag test at 120 Hz
     proc = subprocess.run(
         [
             sys.executable,
@@ -63,6 +63,21 @@ def test_rendered_truth_follows_the_recording(shared_data, tmp_path, case):
         ours = np.degrees(angles["x"][:, load_model("legs").dof_index(f"knee_flex_{side}")])
         theirs = rec[channel][start : start + frames, 0]
         assert np.corrcoef(ours, theirs)[0, 1] > 0.95
+        # frame 0 of the trial is recording frame --start: the correlation peaks at lag 0
+        lags = range(-3, 4)
+        r = [
+            np.corrcoef(ours[5:-5], rec[channel][start + 5 + k : start + frames - 5 + k, 0])[0, 1]
+            for k in lags
+        ]
+        assert int(np.argmax(r)) == 3, r
+    # the contract frame: walking along +x with the left hip at +y
+    hip_l, hip_r = (
+        truth["joints"][:, JOINT_NAMES.index("hip_l")],
+        truth["joints"][:, JOINT_NAMES.index("hip_r")],
+    )
+    assert np.mean(hip_l[:, 1] - hip_r[:, 1]) > 0.1
+    pelvis = 0.5 * (hip_l + hip_r)
+    assert pelvis[-1, 0] - pelvis[0, 0] > 0.3
 
 
 def test_c3d_without_the_needed_markers(shared_data, tmp_path):

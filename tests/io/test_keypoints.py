@@ -54,8 +54,7 @@ def write_frame(path: Path, people) -> None:
     doc = {
         "version": 1.3,
         "people": [
-            {"person_id": [-1], "pose_keypoints_2d": np.asarray(p).reshape(-1).tolist()}
-            for p in people
+            {"person_id": [-1], "pose_keypoints_2d": np.asarray(p).reshape(-1).tolist()} for p in people
         ],
     }
     path.write_text(json.dumps(doc))
@@ -65,9 +64,7 @@ def make_folder(folder: Path, layout: str, n=5, pattern="cam01.{:04d}.json", see
     rng = np.random.default_rng(seed)
     folder.mkdir(parents=True, exist_ok=True)
     for i in range(n):
-        write_frame(
-            folder / pattern.format(i), [person(layout, offset=(400 + 5 * i, 300), rng=rng)]
-        )
+        write_frame(folder / pattern.format(i), [person(layout, offset=(400 + 5 * i, 300), rng=rng)])
     return folder
 
 

@@ -115,20 +115,25 @@ ASF = """:version 1.10
 
 def _bone(i, name, direction, length, dof=""):
     d = " ".join(str(v) for v in direction)
-    return (f"  begin\n     id {i}\n     name {name}\n     direction {d}\n     length {length}\n"
-            f"     axis 0 0 0 XYZ\n{'    dof ' + dof if dof else ''}\n  end")
+    return (
+        f"  begin\n     id {i}\n     name {name}\n     direction {d}\n     length {length}\n"
+        f"     axis 0 0 0 XYZ\n{'    dof ' + dof if dof else ''}\n  end"
+    )
 
 
 def test_asf_amc_forward_kinematics(tmp_path):
     bones = [
-        _bone(1, "lhipjoint", (1, 0, 0), 4.5), _bone(2, "lfemur", (0, -1, 0), 18.0, "rx ry rz"),
-        _bone(3, "ltibia", (0, -1, 0), 18.0, "rx"), _bone(4, "lfoot", (0, 0, 1), 4.5, "rx rz"),
-        _bone(5, "rhipjoint", (-1, 0, 0), 4.5), _bone(6, "rfemur", (0, -1, 0), 18.0, "rx ry rz"),
-        _bone(7, "rtibia", (0, -1, 0), 18.0, "rx"), _bone(8, "rfoot", (0, 0, 1), 4.5, "rx rz"),
+        _bone(1, "lhipjoint", (1, 0, 0), 4.5),
+        _bone(2, "lfemur", (0, -1, 0), 18.0, "rx ry rz"),
+        _bone(3, "ltibia", (0, -1, 0), 18.0, "rx"),
+        _bone(4, "lfoot", (0, 0, 1), 4.5, "rx rz"),
+        _bone(5, "rhipjoint", (-1, 0, 0), 4.5),
+        _bone(6, "rfemur", (0, -1, 0), 18.0, "rx ry rz"),
+        _bone(7, "rtibia", (0, -1, 0), 18.0, "rx"),
+        _bone(8, "rfoot", (0, 0, 1), 4.5, "rx rz"),
     ]
     (tmp_path / "s.asf").write_text(ASF.format(bones="\n".join(bones)))
-    frame = ("{n}\nroot 0 36 0 0 0 0\nlfemur 0 0 0\nltibia {k}\nlfoot 0 0\n"
-             "rfemur 0 0 0\nrtibia 0\nrfoot 0 0\n")
+    frame = "{n}\nroot 0 36 0 0 0 0\nlfemur 0 0 0\nltibia {k}\nlfoot 0 0\nrfemur 0 0 0\nrtibia 0\nrfoot 0 0\n"
     text = ":FULLY-SPECIFIED\n:DEGREES\n" + frame.format(n=1, k=0) + frame.format(n=2, k=90)
     (tmp_path / "s.amc").write_text(text)
     jt = read_asf_amc(tmp_path / "s.asf", tmp_path / "s.amc")
@@ -161,7 +166,11 @@ def test_c3d_reader(shared_data):
     np.testing.assert_allclose(d, 0.2027, atol=1e-3)
     assert len(jt.events) == 13
     assert {(e.side, e.event) for e in jt.events} == {
-        ("l", "heel_strike"), ("l", "toe_off"), ("r", "heel_strike"), ("r", "toe_off")}
+        ("l", "heel_strike"),
+        ("l", "toe_off"),
+        ("r", "heel_strike"),
+        ("r", "toe_off"),
+    }
     # EVENT times are absolute: the first (right foot off at 2.50 s, first frame 249) is frame 2
     assert jt.events[0].frame == pytest.approx(2.0, abs=1e-3)
 

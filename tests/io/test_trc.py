@@ -47,9 +47,7 @@ def test_write_read_roundtrip(tmp_path):
 @given(
     hnp.arrays(
         np.float64,
-        hnp.array_shapes(min_dims=3, max_dims=3, min_side=1, max_side=4).map(
-            lambda s: (s[0], s[1], 3)
-        ),
+        hnp.array_shapes(min_dims=3, max_dims=3, min_side=1, max_side=4).map(lambda s: (s[0], s[1], 3)),
         elements=st.one_of(st.floats(-1e3, 1e3), st.just(np.nan)),
     ),
     st.floats(1, 1000),
@@ -159,9 +157,7 @@ def test_pose2sim_demo_trc(shared_data, name, n_markers):
 
 
 def test_pose2sim_static_trial_feet_on_floor_when_z_up(shared_data):
-    data = _trc(
-        shared_data, f"{POSE2SIM}/S00_P00_T00_StaticTrial/pose-3d/S00_P00_T00_StaticTrial_0-12.trc"
-    )
+    data = _trc(shared_data, f"{POSE2SIM}/S00_P00_T00_StaticTrial/pose-3d/S00_P00_T00_StaticTrial_0-12.trc")
     world = trc_to_z_up(data.points)
     feet = np.stack([world[:, data.markers.index(m)] for m in FEET], axis=1)
     head = world[:, data.markers.index("Head")]

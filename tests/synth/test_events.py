@@ -65,9 +65,11 @@ def test_no_events_when_standing():
     x = np.tile(MODEL.default_state(), (50, 1))
     x[:, MODEL.dof_index("knee_flex_l")] = x[:, MODEL.dof_index("knee_flex_r")] = 0.0
     L = np.asarray(__import__("gaitfit.body", fromlist=["x"]).lengths_from_height(MODEL, 1.75))
-    x[:, MODEL.dof_index("pelvis_tz")] = L[MODEL.length_index("thigh")] + L[MODEL.length_index("shank")] + L[
-        MODEL.length_index("ankle_height")
-    ]
+    x[:, MODEL.dof_index("pelvis_tz")] = (
+        L[MODEL.length_index("thigh")]
+        + L[MODEL.length_index("shank")]
+        + L[MODEL.length_index("ankle_height")]
+    )
     assert contact_events(MODEL, x, L, 50.0) == []
     st = spatiotemporal([], landmark_positions(MODEL, x, L, JOINT_NAMES), JOINT_NAMES, 50.0)
     assert np.isnan(st["cadence_steps_per_min"])

@@ -160,7 +160,7 @@ def test_mean_gait_periodic_and_phase_shift():
     kr = m.x[:, MODEL.dof_index("knee_flex_r")]
     T = 100  # one stride = 1 s at 120 steps/min
     np.testing.assert_allclose(kl[T:], kl[:-T], atol=1e-9)  # periodic
-    np.testing.assert_allclose(kr[:-T // 2], kl[T // 2 :], atol=1e-9)  # right = left shifted by 50 %
+    np.testing.assert_allclose(kr[: -T // 2], kl[T // 2 :], atol=1e-9)  # right = left shifted by 50 %
 
 
 def test_mean_gait_speed_width_floor(gait):

@@ -95,3 +95,27 @@ def test_detector_errors_follow_their_parameters():
         cam, true, DetectorErrors(noise_px=0.0, miss_rate=0.0, swap_rate=1.0), np.random.default_rng(2)
     )
     np.testing.assert_allclose(swapped[:, BODY_25["knee_l"], :2], cam.project(true)[:, BODY_25["knee_r"]])
+
+
+def test_hidden_keypoints_are_guessed_with_less_confidence():
+    from gaitfit.synth.detector import visible_points
+
+    cam = Camera.looking_at("c", np.array([0.0, -4.0, 1.0]), np.array([0.0, 0.0, 1.0]), 800, 640, 480)
+    pts = np.array([[0.0, 0.0, 1.0], [0.0, 0.5, 1.0]])  # the second is 0.5 m behind the first
+    depth = np.full((480, 640), np.inf, np.float32)
+    depth[230:250, 310:330] = 3.95  # a surface 5 cm in front of the first point, hiding the second
+    seen = visible_points(cam, pts, depth)
+    assert seen.tolist() == [True, False]
+    errors = DetectorErrors(
+        noise_px=1.0, miss_rate=0.0, swap_rate=0.0, confidence=(0.8, 0.9), occluded_factor=0.5
+    )
+    det = detect(
+        cam,
+        np.repeat(pts[None], 200, axis=0),
+        errors,
+        np.random.default_rng(0),
+        visible=np.tile(seen, (200, 1)),
+    )
+    assert np.all((det[:, 0, 2] >= 0.8) & (det[:, 1, 2] <= 0.45))
+    spread = det[:, :, :2].std(axis=0).mean(axis=1)
+    assert spread[1] == pytest.approx(2 * spread[0], rel=0.25)
