@@ -113,9 +113,7 @@ def detect(
     hidden = np.zeros((F, J), bool) if visible is None else ~np.asarray(visible, bool)
     noise = errors.noise_px * scale * np.where(hidden, 2.0, 1.0)
     xy = xy + rng.normal(0.0, 1.0, xy.shape) * noise[..., None]
-    conf = rng.uniform(*errors.confidence, size=(F, J)) * np.where(
-        hidden, errors.occluded_factor, 1.0
-    )
+    conf = rng.uniform(*errors.confidence, size=(F, J)) * np.where(hidden, errors.occluded_factor, 1.0)
     ok = camera.in_front(points) & (xy[..., 0] >= 0) & (xy[..., 0] <= camera.width - 1)
     ok &= (xy[..., 1] >= 0) & (xy[..., 1] <= camera.height - 1)
     ok &= rng.random((F, J)) >= errors.miss_rate

@@ -400,7 +400,7 @@ def _ry(a: NDArray) -> NDArray:
     return np.moveaxis(np.array([[c, o, s], [o, i, o], [-s, o, c]]), (0, 1), (-2, -1))
 
 
-def _belt_speed(model: BodyModel, x: NDArray, lengths: NDArray, fps: float) -> float:
+def belt_speed(model: BodyModel, x: NDArray, lengths: NDArray, fps: float) -> float:
     """Belt speed (m/s, > 0 when the feet move towards −x in stance) from the stance feet."""
     P = landmark_positions(model, x, lengths, ("ankle_l", "ankle_r"))
     vx = np.gradient(P[..., 0], axis=0) * fps  # (F, 2)
@@ -515,7 +515,7 @@ def load_motion(
     rms = {j: float(np.sqrt(np.nanmean(err[:, k] ** 2)) * 1e3) for k, j in enumerate(_FIT_JOINTS)}
     rms["all"] = float(np.sqrt(np.nanmean(err**2)) * 1e3)
     if treadmill and overground:
-        v = _belt_speed(model, x, lengths, fps_out)
+        v = belt_speed(model, x, lengths, fps_out)
         t = np.arange(n) / fps_out
         x[:, ix] += v * t
         pts[..., 0] += v * t[:, None]

@@ -24,7 +24,9 @@ __all__ = [
     "apply_sensor",
     "background_image",
     "check_rig_sees_walkway",
+    "belt_texture",
     "default_rig",
+    "paint_belt",
     "shadow_vertices",
 ]
 
@@ -103,13 +105,23 @@ class Room:
     y_max: float
     height_m: float = 3.0
     tile_m: float = 0.5
+    belt: tuple[float, float, float, float] | None = None  # treadmill belt x0, x1, y0, y1 on the floor
 
     @classmethod
-    def around(cls, cameras: Sequence[Camera], path_xy: NDArray, margin_m: float = 1.5) -> Room:
-        """The smallest room holding the cameras and the path, plus a margin."""
+    def around(
+        cls, cameras: Sequence[Camera], path_xy: NDArray, margin_m: float = 1.5, treadmill: bool = False
+    ) -> Room:
+        """The smallest room holding the cameras and the path, plus a margin.
+
+        With ``treadmill`` a belt (1.8 m × 0.6 m) lies on the floor under the middle of the path.
+        """
         pts = np.vstack([np.array([c.position[:2] for c in cameras]), path_xy])
         lo, hi = pts.min(axis=0) - margin_m, pts.max(axis=0) + margin_m
-        return cls(float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]))
+        belt = None
+        if treadmill:
+            cx, cy = np.median(path_xy, axis=0)
+            belt = (float(cx - 0.9), float(cx + 0.9), float(cy - 0.3), float(cy + 0.3))
+        return cls(float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]), belt=belt)
 
 
 def _value_noise(u: NDArray, v: NDArray, seed: int, cell: float) -> NDArray:
@@ -126,8 +138,25 @@ def _value_noise(u: NDArray, v: NDArray, seed: int, cell: float) -> NDArray:
     return a * (1 - fv) + b * fv
 
 
-def background_image(camera: Camera, room: Room, seed: int = 0) -> NDArray:
-    """The empty room as this camera sees it, (H, W, 3) uint8, ray cast per pixel (distortion included)."""
+def belt_texture(u: NDArray, offset_m: float) -> NDArray:
+    """Rubber belt colour (N, 3) in [0, 1] at belt coordinates ``u`` (m), moved by ``offset_m``."""
+    w = np.mod(u + offset_m, 0.025) / 0.025
+    ribs = np.where(w < 0.3, 0.16, 0.22)
+    mark = np.where(np.mod(u + offset_m, 0.6) < 0.03, 0.45, 0.0)  # a light seam to see it move
+    v = ribs + mark
+    return np.stack([v, v, v * 1.05], axis=-1)
+
+
+def background_image(camera: Camera, room: Room, seed: int = 0) -> tuple[NDArray, NDArray]:
+    """The empty room as this camera sees it, ray cast per pixel (distortion included).
+
+    Returns
+    -------
+    image : ndarray, shape (H, W, 3), uint8
+    belt_u : ndarray, shape (H, W)
+        The belt coordinate (m along x) of pixels that see the treadmill belt, nan elsewhere;
+        :func:`belt_texture` paints them for a frame.
+    """
     H, W = camera.height, camera.width
     py, px = np.mgrid[0:H, 0:W].astype(float)
     ud = (camera.h[0] - px) / camera.c
@@ -170,6 +199,19 @@ def background_image(camera: Camera, room: Room, seed: int = 0) -> NDArray:
     wall = np.where((z < 0.12)[..., None], [0.30, 0.28, 0.26], wall)  # skirting board
     wall = np.where(((z > 0.9) & (z < 0.95))[..., None], [0.55, 0.60, 0.68], wall)  # a coloured stripe
     ceiling = np.array([0.9, 0.9, 0.88]) * (0.95 + 0.05 * _value_noise(x, y, seed + 2, 0.5))[..., None]
+    on_belt = np.zeros((H, W), bool)
+    if room.belt is not None:
+        x0, x1, y0, y1 = room.belt
+        on_belt = (surface == 1) & (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
+        frame_edge = (
+            (surface == 1)
+            & ~on_belt
+            & (x >= x0 - 0.12)
+            & (x <= x1 + 0.12)
+            & (y >= y0 - 0.08)
+            & (y <= y1 + 0.08)
+        )
+        floor = np.where(frame_edge[..., None], [0.5, 0.52, 0.55], floor)  # the deck's aluminium frame
     img = np.where((surface == 1)[..., None], floor, img)
     img = np.where((surface == 2)[..., None], ceiling, img)
     img = np.where((surface >= 3)[..., None], wall, img)
@@ -180,7 +222,21 @@ def background_image(camera: Camera, room: Room, seed: int = 0) -> NDArray:
     edge = np.minimum.reduce([x - room.x_min, room.x_max - x, y - room.y_min, room.y_max - y])
     shade *= 0.8 + 0.2 * np.clip(edge / 1.5, 0.0, 1.0)
     img *= shade[..., None]
-    return np.clip(img * 255.0, 0, 255).astype(np.uint8)
+    belt_u = np.where(on_belt, x, np.nan)
+    if on_belt.any():
+        img[on_belt] = belt_texture(x[on_belt], 0.0) * shade[on_belt, None]
+    return np.clip(img * 255.0, 0, 255).astype(np.uint8), belt_u
+
+
+def paint_belt(image: NDArray, belt_u: NDArray, offset_m: float) -> NDArray:
+    """The background with the belt moved by ``offset_m`` (a copy when there is a belt)."""
+    mask = np.isfinite(belt_u)
+    if not mask.any():
+        return image
+    out = image.copy()
+    shade = 0.6 + 0.45 * LIGHT_DIR[2]
+    out[mask] = np.clip(belt_texture(belt_u[mask], offset_m) * shade * 255.0, 0, 255).astype(np.uint8)
+    return out
 
 
 def shadow_vertices(vertices: NDArray, light_dir: NDArray = LIGHT_DIR) -> NDArray:

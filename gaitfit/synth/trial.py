@@ -40,6 +40,7 @@ from gaitfit.synth.scene import (
     background_image,
     check_rig_sees_walkway,
     default_rig,
+    paint_belt,
     shadow_vertices,
 )
 
@@ -234,9 +235,16 @@ def synthesize(
     else:
         cameras = default_rig(pelvis[:, :2], opts.n_cameras, width=opts.width, height=opts.height)
     check_rig_sees_walkway(cameras, pelvis, str(opts.rig or "default rig"))
-    room = Room.around(cameras, pelvis[:, :2])
+    room = Room.around(cameras, pelvis[:, :2], treadmill=bool(track.treadmill))
+    belt_m_s = 0.0
+    if track.treadmill:  # the belt runs backwards at the speed the stance feet move
+        from gaitfit.synth.motion import belt_speed
+
+        belt_m_s = belt_speed(legs, track.x, track.lengths, fps)
     t1 = time.perf_counter()
-    backgrounds = {c.name: background_image(c, room, seed=opts.seed) for c in cameras}
+    cast = {c.name: background_image(c, room, seed=opts.seed) for c in cameras}
+    backgrounds = {name: img for name, (img, _) in cast.items()}
+    belt_u = {name: u for name, (_, u) in cast.items()}
     timings["background_s"] = time.perf_counter() - t1
 
     if opts.force:  # the earlier trial's outputs go, so no stale camera or frame survives
@@ -273,9 +281,8 @@ def synthesize(
                 tr = time.perf_counter()
                 shade = render(c, shadow_vertices(verts), mesh.faces, None).silhouette.astype(np.float32)
                 shade = cv2.GaussianBlur(shade, (k_blur, k_blur), sensor.shadow_blur_px)
-                bg = (backgrounds[c.name] * (1.0 - sensor.shadow_strength * shade)[..., None]).astype(
-                    np.uint8
-                )
+                empty = paint_belt(backgrounds[c.name], belt_u[c.name], belt_m_s * f / fps)
+                bg = (empty * (1.0 - sensor.shadow_strength * shade)[..., None]).astype(np.uint8)
                 body = render(c, verts, mesh.faces, mesh.colours, background=bg, light_dir=LIGHT_DIR)
                 color = body.color
                 if len(poses) > 1:
@@ -362,6 +369,7 @@ def synthesize(
             "seed": opts.seed,
             "motion": track.source,
             "treadmill": bool(track.treadmill),
+            "belt_speed_m_s": belt_m_s,
             "direction": "+x" if opts.direction > 0 else "-x",
             "noise": opts.noise,
             "crf": opts.crf,

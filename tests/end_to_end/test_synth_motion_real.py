@@ -97,3 +97,19 @@ def test_c3d_without_the_needed_markers(shared_data, tmp_path):
     )
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert str(bad) in proc.stderr and "LHEE" in proc.stderr
+
+
+def test_treadmill_recording_is_rendered_on_a_treadmill(shared_data, tmp_path):
+    import tomllib
+
+    out = tmp_path / "tm"
+    motion = shared_data / "mocap" / "treadmill_events.c3d"
+    args = ["--motion", str(motion), "--frames", "20", "--width", "160", "--height", "120"]
+    proc = subprocess.run(
+        [sys.executable, "-m", "gaitfit.cli", "synth", str(out), *args], capture_output=True, text=True, timeout=600
+    )
+    assert proc.returncode == 0, proc.stderr
+    synth = tomllib.loads((out / "trial.toml").read_text())["synth"]
+    assert synth["treadmill"] is True and 0.5 < synth["belt_speed_m_s"] < 2.0
+    pelvis = read_joints_csv(out / "ground_truth" / "joints.csv")["joints"][:, [0, 5]].mean(axis=1)
+    assert np.ptp(pelvis[:, 0]) < 0.3  # walking on the spot

@@ -47,9 +47,10 @@ def test_a_rig_looking_elsewhere_is_refused():
 def test_background_is_deterministic_and_shows_floor_below_the_horizon():
     cam = default_rig(PATH, 1)[0]
     room = Room.around([cam], PATH)
-    a, b = background_image(cam, room, seed=3), background_image(cam, room, seed=3)
+    (a, belt), (b, _) = background_image(cam, room, seed=3), background_image(cam, room, seed=3)
     assert a.shape == (480, 640, 3) and a.dtype == np.uint8 and np.array_equal(a, b)
-    assert not np.array_equal(a, background_image(cam, room, seed=4))
+    assert not np.array_equal(a, background_image(cam, room, seed=4)[0])
+    assert np.all(np.isnan(belt))  # no treadmill in this room
     # a horizontal camera at 1 m: the bottom row is floor (tiles vary), the top rows are wall/ceiling
     assert a[-1].std() > 3 and a[0].mean() > a[-1].mean() - 60
 
@@ -119,3 +120,17 @@ def test_hidden_keypoints_are_guessed_with_less_confidence():
     assert np.all((det[:, 0, 2] >= 0.8) & (det[:, 1, 2] <= 0.45))
     spread = det[:, :, :2].std(axis=0).mean(axis=1)
     assert spread[1] == pytest.approx(2 * spread[0], rel=0.25)
+
+
+def test_treadmill_belt_moves_and_nothing_else_does():
+    from gaitfit.synth.scene import paint_belt
+
+    cam = default_rig(PATH[:1], 1)[0]
+    room = Room.around([cam], PATH[:1], treadmill=True)
+    img, belt = background_image(cam, room)
+    on = np.isfinite(belt)
+    assert on.mean() > 0.005  # the belt is in view
+    moved = paint_belt(img, belt, 0.3)
+    assert not np.array_equal(moved[on], paint_belt(img, belt, 0.0)[on])
+    assert np.array_equal(moved[~on], img[~on])
+    np.testing.assert_array_equal(paint_belt(img, belt, 0.6), paint_belt(img, belt, 0.0))  # the seams repeat
