@@ -105,9 +105,8 @@ def test_treadmill_recording_is_rendered_on_a_treadmill(shared_data, tmp_path):
     out = tmp_path / "tm"
     motion = shared_data / "mocap" / "treadmill_events.c3d"
     args = ["--motion", str(motion), "--frames", "20", "--width", "160", "--height", "120"]
-    proc = subprocess.run(
-        [sys.executable, "-m", "gaitfit.cli", "synth", str(out), *args], capture_output=True, text=True, timeout=600
-    )
+    cmd = [sys.executable, "-m", "gaitfit.cli", "synth", str(out), *args]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     synth = tomllib.loads((out / "trial.toml").read_text())["synth"]
     assert synth["treadmill"] is True and 0.5 < synth["belt_speed_m_s"] < 2.0
