@@ -18,7 +18,7 @@ import numpy as np
 from gaitfit.body import landmark_positions, lengths_from_height, load_model
 from gaitfit.estimation import adjust
 from gaitfit.fit.keypoints import FIT_JOINTS, KeypointFitSettings, fit_frame, keypoint_rows
-from gaitfit.synth import standard_rig, walking_states
+from gaitfit.synth import default_rig, mean_gait
 
 
 def median_time(fn, repeats: int) -> float:
@@ -33,8 +33,8 @@ def median_time(fn, repeats: int) -> float:
 def main() -> None:
     model = load_model("legs")
     L = lengths_from_height(model, 1.75)
-    cams = standard_rig(4)
-    x_true = walking_states(model, 20, 50.0)[7]
+    cams = default_rig(np.array([[-1.5, 0.0], [1.5, 0.0]]), 4)
+    x_true = mean_gait(20, 50.0).x[7]
     rng = np.random.default_rng(0)
     w = landmark_positions(model, x_true, L, FIT_JOINTS)
     xy = np.stack([c.project(w) for c in cams]) + rng.normal(0, 1.0, (4, 10, 2))

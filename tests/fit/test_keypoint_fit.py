@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from gaitfit.body import landmark_positions, lengths_from_height, load_model
+from gaitfit.camera import Camera
 from gaitfit.estimation.numdiff import check_jacobian
 from gaitfit.fit.keypoints import (
     FIT_JOINTS,
@@ -13,16 +14,21 @@ from gaitfit.fit.keypoints import (
     fit_trial,
     keypoint_rows,
 )
-from gaitfit.synth import standard_rig, walking_states
+from gaitfit.synth import mean_gait
 
 LEGS = load_model("legs")
 L = lengths_from_height(LEGS, 1.75)
-CAMS = standard_rig(4)
+# A compact rig (f = 600 px, 4 m from the walkway): with it one camera alone exceeds the
+# condition bound of 10³ (the default rig's far side views, f = 800 px at 5 m, stay below it).
+CAMS = [
+    Camera.looking_at(f"cam{i}", np.array(p), np.array([0.0, 0.0, 0.8]), 600.0, 640, 480)
+    for i, p in enumerate([(-2.0, -4.0, 1.3), (2.0, -4.0, 1.1), (2.0, 4.0, 1.3), (-2.0, 4.0, 1.1)])
+]
 PLAIN = KeypointFitSettings(sigma_px=1.0, robust=None, min_confidence=0.0)
 
 
 def true_pose(frame=7):
-    return walking_states(LEGS, 20, 50.0)[frame]
+    return mean_gait(20, 50.0).x[frame]
 
 
 def project(x, cams=CAMS, lengths=L):
@@ -153,7 +159,7 @@ def test_a_joint_seen_by_one_camera_still_contributes():
 def test_trial_fit_estimates_segment_lengths():
     rng = np.random.default_rng(3)
     F = 12
-    X = walking_states(LEGS, F, 50.0)
+    X = mean_gait(F, 50.0).x
     true_L = lengths_from_height(LEGS, 1.75)
     true_L[LEGS.length_index("thigh")] *= 1.06  # this subject has long thighs
     xy = np.stack([project(x, lengths=true_L) for x in X]) + rng.normal(0, 0.5, (F, 4, 10, 2))
@@ -173,7 +179,7 @@ def test_trial_fit_estimates_segment_lengths():
 def test_several_people_take_the_one_nearest_the_previous_fit():
     from gaitfit.fit.keypoints import KeypointCandidates
 
-    X = walking_states(LEGS, 4, 50.0)
+    X = mean_gait(4, 50.0).x
     people = []
     for f, x in enumerate(X):
         subject = np.concatenate([project(x), np.ones((4, 10, 1))], axis=-1)
@@ -204,7 +210,7 @@ def test_first_frame_bystander_more_confident_in_one_view_is_not_taken():
     other cameras agree on; later, a view showing only the bystander gives no observations."""
     from gaitfit.fit.keypoints import KeypointCandidates
 
-    X = walking_states(LEGS, 2, 50.0)
+    X = mean_gait(2, 50.0).x
     people = []
     for f, x in enumerate(X):
         subject = np.concatenate([project(x), np.full((4, 10, 1), 0.8)], axis=-1)
