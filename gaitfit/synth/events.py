@@ -213,10 +213,23 @@ def spatiotemporal(events: Sequence[Event], joints: ArrayLike, names: Sequence[s
             "double_support_pct": _nanmean(ds),
         }
     T = _nanmean(stride_t)
+    cadence = 120.0 / T if T > 0 else float("nan")
+    speed = _nanmean(stride_l) / T if T > 0 else float("nan")
+    # shorter than a stride: cadence from the step times (alternating heel strikes), speed from
+    # the step lengths over them
+    all_hs = sorted((f, s) for s in "lr" for f in hs[s])
+    step_pairs = [(a, b) for a, b in zip(all_hs[:-1], all_hs[1:], strict=False) if a[1] != b[1]]
+    if not np.isfinite(cadence) and step_pairs:
+        step_t = [(b[0] - a[0]) / fps for a, b in step_pairs]
+        cadence = 60.0 / float(np.mean(step_t))
+        step_l = [
+            float((_interp(heel[b[1]], b[0])[:2] - _interp(heel[a[1]], b[0])[:2]) @ d) for a, b in step_pairs
+        ]
+        speed = float(np.mean(step_l)) / float(np.mean(step_t))
     stance_all = _nanmean([per_side[s]["stance_pct"] for s in "lr" if np.isfinite(per_side[s]["stance_pct"])])
     return {
-        "cadence_steps_per_min": 120.0 / T if T > 0 else float("nan"),
-        "speed_m_s": _nanmean(stride_l) / T if T > 0 else float("nan"),
+        "cadence_steps_per_min": cadence,
+        "speed_m_s": speed,
         "stride_length_m": _nanmean(stride_l),
         "step_length_m": {s: _nanmean(steps[s]) for s in "lr"},
         "step_width_m": _nanmean(widths),

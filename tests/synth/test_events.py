@@ -73,3 +73,20 @@ def test_no_events_when_standing():
     assert contact_events(MODEL, x, L, 50.0) == []
     st = spatiotemporal([], landmark_positions(MODEL, x, L, JOINT_NAMES), JOINT_NAMES, 50.0)
     assert np.isnan(st["cadence_steps_per_min"])
+
+
+def test_a_trial_shorter_than_a_stride_still_has_cadence_and_speed():
+    from gaitfit.body import landmark_positions, load_model
+    from gaitfit.io.results import JOINT_NAMES
+    from gaitfit.synth.events import contact_events, spatiotemporal
+    from gaitfit.synth.mean_gait import mean_gait
+
+    model = load_model("legs")
+    figures = []
+    for n in (60, 400):  # 1.2 s (one step pair) and 8 s at 50 Hz
+        t = mean_gait(n, 50.0, seed=1)
+        ev = contact_events(model, t.x, t.lengths, 50.0)
+        st = spatiotemporal(ev, landmark_positions(model, t.x, t.lengths, JOINT_NAMES), JOINT_NAMES, 50.0)
+        figures.append((st["cadence_steps_per_min"], st["speed_m_s"]))
+    (c_short, v_short), (c_long, v_long) = figures
+    assert c_short == pytest.approx(c_long, rel=0.05) and v_short == pytest.approx(v_long, rel=0.05)
