@@ -285,9 +285,9 @@ def synthesize(
                 bg = (empty * (1.0 - sensor.shadow_strength * shade)[..., None]).astype(np.uint8)
                 body = render(c, verts, mesh.faces, mesh.colours, background=bg, light_dir=LIGHT_DIR)
                 color = body.color
-                if len(poses) > 1:
-                    acc = np.zeros(color.shape, np.float32)
-                    for v in poses:
+                if len(poses) > 1:  # the middle instant is ``body``; add the others
+                    acc = color.astype(np.float32)
+                    for v in poses[: len(poses) // 2] + poses[len(poses) // 2 + 1 :]:
                         acc += render(
                             c, v, mesh.faces, mesh.colours, background=bg, light_dir=LIGHT_DIR
                         ).color
