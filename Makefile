@@ -37,6 +37,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_pose2sim_accuracy.py
 	$(BIN)/python bench/bench_render.py
 	$(BIN)/python bench/bench_synth.py
+	$(BIN)/python bench/bench_segmentation.py
 
 clean:
 	rm -rf $(VENV) demo-results .pytest_cache
