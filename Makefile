@@ -38,6 +38,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_render.py
 	$(BIN)/python bench/bench_synth.py
 	$(BIN)/python bench/bench_segmentation.py
+	$(BIN)/python bench/bench_search_rays.py
 
 clean:
 	rm -rf $(VENV) demo-results .pytest_cache

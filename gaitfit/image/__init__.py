@@ -1,5 +1,6 @@
-"""Image input and processing: synchronised multi-camera frame streams, silhouette segmentation."""
+"""Image input and processing: synchronised camera streams, silhouette segmentation, search rays."""
 
+from gaitfit.image.search_rays import EdgeMatches, search_edges
 from gaitfit.image.segmentation import (
     BackgroundModel,
     ColourSegmenter,
@@ -23,6 +24,7 @@ __all__ = [
     "BackgroundModel",
     "CameraStream",
     "ColourSegmenter",
+    "EdgeMatches",
     "Segmenter",
     "SyncedStreams",
     "ThresholdSegmenter",
@@ -30,4 +32,5 @@ __all__ = [
     "open_stream",
     "open_streams",
     "open_trial_streams",
+    "search_edges",
 ]
