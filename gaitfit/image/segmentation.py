@@ -482,7 +482,8 @@ class ColourSegmenter(Segmenter):
         spread_floor_dn: float = 2.0,
         spread_max_dn: float = 12.0,
         edge_spread_px: float = 0.0,
-        refine_px: int = 0,
+        refine_px: int = 2,
+        refine_alpha_min: float = 1.0,
         open_px: int = 3,
         close_px: int = 5,
         keep: str = "largest",
@@ -509,6 +510,15 @@ class ColourSegmenter(Segmenter):
         edge_spread_px : float, optional
             Expected misalignment (px) between background and image: the spread is raised by this
             times the background's colour gradient (DN/px), so background edges are not foreground.
+        refine_px : int, optional
+            Half-width (px) of the band around the cleaned outline whose pixels are reassigned to the
+            nearer of the local subject colour and the background colour (0 disables). Removes the
+            1–2 px halo that video compression rings around high-contrast edges.
+        refine_alpha_min : float, optional
+            Lowest brightness ratio α the refinement scales the background colour by (clipped to
+            [``refine_alpha_min``, ``highlight_alpha_max``]). 1 compares band pixels with the unshadowed
+            background: with ``shadow_alpha_min`` dark subject edges (shoes, shorts) would be
+            explained as shadowed floor and dropped.
         open_px, close_px, keep, min_component_fraction, expected_xy, fill_holes_max_fraction
             Mask cleaning, see :class:`Segmenter`.
         """
@@ -540,6 +550,9 @@ class ColourSegmenter(Segmenter):
         if int(refine_px) < 0:
             raise InputError(f"refine_px: must be >= 0, got {refine_px}")
         self.refine_px = int(refine_px)
+        if not 0.0 <= float(refine_alpha_min) <= float(highlight_alpha_max):
+            raise InputError(f"refine_alpha_min: must be in [0, highlight_alpha_max], got {refine_alpha_min}")
+        self.refine_alpha_min = float(refine_alpha_min)
         self._cache: (
             tuple[object, Roi, tuple[float, float, float], tuple[NDArray, NDArray, NDArray]] | None
         ) = None
@@ -595,7 +608,9 @@ class ColourSegmenter(Segmenter):
         A boundary pixel mixes subject and background (blur, motion blur, compression); the fixed
         threshold takes it as subject as soon as the subject part is detectable. It is subject if it is
         nearer the local subject colour (the mean over interior pixels in a window) than the
-        background colour (scaled by its brightness ratio α, clipped to the shadow/highlight range).
+        background colour (scaled by its brightness ratio α, clipped to [``refine_alpha_min``,
+        ``highlight_alpha_max``]; by default the unshadowed background, so a dark subject edge pixel
+        is not explained as shadow).
         """
         r = self.refine_px
         if r <= 0 or background is None or not mask.any():
@@ -619,13 +634,22 @@ class ColourSegmenter(Segmenter):
         ii = i[ok]
         alpha = np.clip(
             (ii * e).sum(1) / np.maximum((e * e).sum(1), 1e-6),
-            self.shadow_alpha_min,
+            self.refine_alpha_min,
             self.highlight_alpha_max,
         )
         d_bg = ((ii - alpha[:, None] * e) ** 2).sum(1)
         d_fg = ((ii - fg) ** 2).sum(1)
         out = sub.astype(bool)
         out[ok] = d_fg < d_bg
+        # reassignment can cut a thin part (a chair leg, a finger) off: keep only the pieces that
+        # hold interior pixels, so the refined mask has no more components than the cleaned one
+        n, lab = cv2.connectedComponents(out.view(np.uint8), connectivity=8)
+        if n > 2:
+            held = np.zeros(n, bool)
+            held[np.unique(lab[inner > 0])] = True
+            held[0] = False
+            if held.any():
+                out = held[lab]
         res = mask.copy()
         res[y0:y1, x0:x1] = out
         return res

@@ -163,6 +163,8 @@ def test_bad_input_names_argument():
         iou(np.zeros((3, 3)), np.zeros((3, 4)))
     with pytest.raises(ValueError, match="chroma_threshold"):
         ColourSegmenter(chroma_threshold=0)
+    with pytest.raises(ValueError, match="refine_alpha_min"):
+        ColourSegmenter(refine_alpha_min=2.0)
 
 
 def test_synthetic_trial_iou_and_shadows(synth_trial):
@@ -176,8 +178,9 @@ def test_synthetic_trial_iou_and_shadows(synth_trial):
             shadow = ~gt & (f.astype(np.float32).sum(2) < 0.85 * bg.astype(np.float32).sum(2))
             fp.append(np.count_nonzero(seg.mask_ & shadow) / max(np.count_nonzero(shadow), 1))
     print(f"synthetic median IoU {np.median(ious):.4f}, shadow FP rate {np.mean(fp):.4f}")
-    # measured 0.926 (min 0.885) with the default settings; the acceptance target is 0.95
-    assert np.median(ious) > 0.90
+    # measured 0.955 (shadow FP 0.011) with the default settings (0.926 before the outline refinement
+    # became the default); the acceptance target of issue 4 is 0.95
+    assert np.median(ious) > 0.95
     assert np.mean(fp) < 0.03
 
 
