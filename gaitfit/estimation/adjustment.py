@@ -715,7 +715,8 @@ def _result(
     redundancy = n_eff - an.rank
     sigma0 = math.sqrt(cost * variance_factor(system, phase, w) / redundancy) if redundancy > 0 else math.nan
     factor = sigma0 if redundancy > 0 else sigma0_prior
-    sd = factor * np.sqrt(an.qdiag)  # nan where the diagonal is undetermined (never a false 0)
+    # nan where the diagonal is undetermined or rounding made it negative (never a false 0)
+    sd = factor * np.sqrt(np.where(an.qdiag >= 0, an.qdiag, np.nan))
     sd[und_mask] = np.nan
 
     if status == "diverged":
