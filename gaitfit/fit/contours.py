@@ -1,0 +1,828 @@
+"""Fit the leg model to silhouette contours in every camera (R6.3, R7.1, R7.6, R10.1; ch. 6.4, 10).
+
+The model's contours in camera k are the projected silhouette generator lines of the truncated
+cones on thighs and shanks (4.18–4.21, exact tangent points by default) and the two contours of
+the foot templates (4.8, R4.5). For a contour point w_i(x) with image point p_i = p^k(w_i(x)) and
+outward unit normal n_i the mask edge z_i found along the search ray (ch. 4.2, 7) gives ONE
+scalar observation along the normal (6.8)–(6.10)::
+
+    a_i^k = n_iᵀ (z_i^k − p^k(w_i(x)))                                              (6.8)
+    e(x) = Σ_k Σ_i (a_i^k)² → min                                                    (6.9)
+    n_iᵀ · ∂p^k/∂w · ∂w_i/∂x · Δx = a_i^k,   ∂p/∂x = ∂p/∂w · ∂w/∂x (5.13)            (6.10)
+
+with ∂w_i/∂x from the cone derivatives (4.22)–(4.29) chained with the skeleton's landmark
+Jacobian, or from the template derivatives (4.9)–(4.15).
+
+Visibility (R5.5, R7.6): the *fitting* model (cones and extruded foot outlines as triangle meshes)
+is rendered into every camera with the current state; a contour point is kept only if the pixel
+just inside it belongs to its own shape in the index buffer (not occluded by the other leg) and the
+pixel just outside it is background (a silhouette edge, the only kind a foreground mask shows).
+The thigh top near the hip, where pelvis, buttocks and hands merge with the thigh in the
+silhouette (ch. 10.2 a, b), is left out.
+
+The per-frame fit (:func:`contour_fit_frame`) alternates the correspondence search (fixed edge
+points z_i) with a robust Gauss–Newton / Levenberg–Marquardt adjustment (:func:`gaitfit.estimation.
+adjust`), re-searching the edges from the new state, until the state no longer changes.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from gaitfit.body import BodyModel, landmark_jacobian
+from gaitfit.camera import Camera
+from gaitfit.estimation import AdjustmentResult, RowBlock, adjust, contour_rows
+from gaitfit.fit.keypoints import FIT_JOINTS, KeypointFitSettings, _LimitGuard, keypoint_rows
+from gaitfit.image import search_edges
+from gaitfit.render import render
+from gaitfit.shape import Cone, TemplateAttachment, cone_surface_points, silhouette_points
+
+__all__ = [
+    "ContourFitInfo",
+    "ContourFitSettings",
+    "ContourObservations",
+    "ContourPoints",
+    "ShapeMeshes",
+    "contour_fit_frame",
+    "contour_observations",
+    "model_contours",
+    "shape_label_image",
+    "shape_meshes",
+    "visible_contour_points",
+]
+
+log = logging.getLogger(__name__)
+
+_SIDE_NAMES = ("left", "right")
+
+
+@dataclass(frozen=True)
+class ContourPoints:
+    """Projected model contour points of one camera and their derivatives.
+
+    The order of the points is fixed by the shapes and ``n_per_line`` (shape by shape, left line
+    then right line, u from 0 to 1), so point i means the same model point at every state.
+
+    Attributes
+    ----------
+    shapes : tuple of str
+        Names of the shapes (cones first, then templates); ``label`` indexes this.
+    p : ndarray, shape (M, 2)
+        Image points (px, x right, y down); nan where the shape has no outline from the camera.
+    normals : ndarray, shape (M, 2)
+        Outward unit normals in the image: perpendicular to the projected line, pointing away from
+        the shape's inside (the projected cone axis / the foot's interior).
+    dp_dx : ndarray, shape (M, 2, n_dof)
+        ∂p/∂x = ∂p/∂w · ∂w/∂x (5.13) (px/m, px/rad).
+    w : ndarray, shape (M, 3)
+        World points of the contour generators (m).
+    label : ndarray of int, shape (M,)
+        Shape index of each point.
+    side : ndarray of int, shape (M,)
+        0 = left generator / upper foot contour, 1 = right generator / sole.
+    u : ndarray, shape (M,)
+        Axis parameter (0 at the proximal landmark or heel, 1 at the distal one or toe).
+    valid : ndarray of bool, shape (M,)
+        Finite point with a well-defined normal (a foot outline seen edge-on is not).
+    """
+
+    shapes: tuple[str, ...]
+    p: NDArray
+    normals: NDArray
+    dp_dx: NDArray
+    w: NDArray
+    label: NDArray
+    side: NDArray
+    u: NDArray
+    valid: NDArray
+
+    def __len__(self) -> int:
+        return int(self.p.shape[0])
+
+
+def _image_normals(p: NDArray, hint: NDArray) -> tuple[NDArray, NDArray]:
+    """Unit normals of image polylines, signed towards ``hint``.
+
+    Parameters
+    ----------
+    p : ndarray, shape (L, n, 2)
+        L polylines of n image points each.
+    hint : ndarray, shape (L, n, 2)
+        Image directions of the outward 3D direction (∂p/∂w · o).
+
+    Returns
+    -------
+    normals : ndarray, shape (L, n, 2)
+    ok : ndarray of bool, shape (L, n)
+    """
+    t = np.gradient(p, axis=1) if p.shape[1] > 1 else np.zeros_like(p)
+    nrm = np.stack([-t[..., 1], t[..., 0]], axis=-1)
+    ln = np.linalg.norm(nrm, axis=-1)
+    ok = np.isfinite(ln) & (ln > 1e-9)
+    nrm = np.where(ok[..., None], nrm / np.where(ok, ln, 1.0)[..., None], np.nan)
+    sign = np.sign(np.sum(nrm * hint, axis=-1))
+    sign = np.where(sign == 0, 1.0, sign)
+    return nrm * sign[..., None], ok
+
+
+@dataclass(frozen=True)
+class _WorldShapes:
+    """Camera-independent part of the model contours at one state (shared by all cameras)."""
+
+    w_o: NDArray  # (C, 3) cone end-face centres
+    w_u: NDArray
+    dwo_dx: NDArray  # (C, 3, n_dof)
+    dwu_dx: NDArray
+    template_points: NDArray  # (T, 2, n, 3)
+    template_normals: NDArray  # (T, 2, n, 3)
+    template_dp_dx: NDArray  # (T, 2, n, 3, n_dof)
+
+
+def _world_shapes(
+    model: BodyModel,
+    cones: Sequence[Cone],
+    templates: Sequence[TemplateAttachment],
+    x: NDArray,
+    lengths: NDArray,
+    n: int,
+) -> _WorldShapes:
+    n_dof = len(model.dofs)
+    C, T = len(cones), len(templates)
+    if C:
+        names = [lm for c in cones for lm in (c.top, c.bottom)]
+        lj = landmark_jacobian(model, x, lengths, names)
+        w = lj.w.reshape(C, 2, 3)
+        dw = lj.dw_dx.reshape(C, 2, 3, n_dof)
+    else:
+        w, dw = np.zeros((0, 2, 3)), np.zeros((0, 2, 3, n_dof))
+    tp = np.zeros((T, 2, n, 3))
+    tn = np.zeros((T, 2, n, 3))
+    tj = np.zeros((T, 2, n, 3, n_dof))
+    for t, tpl in enumerate(templates):
+        c, d = tpl.evaluate(model, x, lengths, n)
+        tp[t], tn[t], tj[t] = c.points, c.normals, d
+    return _WorldShapes(w[:, 0], w[:, 1], dw[:, 0], dw[:, 1], tp, tn, tj)
+
+
+def model_contours(
+    model: BodyModel,
+    cones: Sequence[Cone],
+    camera: Camera,
+    x: ArrayLike,
+    lengths: ArrayLike,
+    n_per_line: int = 12,
+    *,
+    templates: Sequence[TemplateAttachment] = (),
+    method: str = "exact",
+    min_foreshortening: float = 0.25,
+) -> ContourPoints:
+    """Model contour points of one camera, their outward normals and ∂p/∂x (4.18–4.29, 5.13).
+
+    For every cone the two generator lines w_l(u), w_r(u) (4.20, 4.21; exact tangent points or
+    the source's approximation, see :func:`gaitfit.shape.silhouette_points`) and for every foot
+    template its upper contour and sole (4.8) are projected: p = p^k(w) (5.3) and
+    ∂p/∂x = ∂p/∂w · ∂w/∂x (5.12, 5.13) with ∂w/∂x from (4.22)–(4.29) chained with the skeleton
+    Jacobian (E.2), or (4.9)–(4.15) for templates.
+
+    The image normal of a point is perpendicular to the projected line there (central
+    differences of the polyline) and signed like the projection ∂p/∂w·o of the outward 3D
+    direction o (cone: w − w_a(u), from the axis to the generator; template: the contour's own
+    outward normal). A template seen nearly edge-on has no outline in the image: its points are
+    marked invalid when |∂p/∂w·o| is below ``min_foreshortening`` times the image scale |c|/l_z.
+
+    Parameters
+    ----------
+    model : BodyModel
+        The leg model (``load_model("legs_cones")``).
+    cones : sequence of Cone
+        Cones to draw (:func:`gaitfit.shape.cones_from_model`).
+    camera : Camera
+    x : array_like, shape (n_dof,)
+        State (m, rad).
+    lengths : array_like, shape (n_lengths,)
+        Segment lengths (m).
+    n_per_line : int
+        Points per generator line and per template contour (≥ 2).
+    templates : sequence of TemplateAttachment
+        Foot templates (:func:`gaitfit.shape.templates_from_model`); empty: cones only.
+    method : {"exact", "calow"}
+        Cone outline method.
+    min_foreshortening : float
+        See above.
+
+    Returns
+    -------
+    ContourPoints
+        M = 2·n_per_line·(len(cones) + len(templates)) points.
+    """
+    x = np.asarray(x, dtype=float)
+    lengths = np.asarray(lengths, dtype=float)
+    n = int(n_per_line)
+    if n < 2:
+        raise ValueError(f"n_per_line must be ≥ 2, got {n_per_line}")
+    world = _world_shapes(model, cones, templates, x, lengths, n)
+    return _project_contours(
+        world,
+        cones,
+        templates,
+        camera,
+        len(model.dofs),
+        n,
+        method=method,
+        min_foreshortening=min_foreshortening,
+    )
+
+
+def _project_contours(
+    world: _WorldShapes,
+    cones: Sequence[Cone],
+    templates: Sequence[TemplateAttachment],
+    camera: Camera,
+    n_dof: int,
+    n: int,
+    *,
+    method: str = "exact",
+    min_foreshortening: float = 0.25,
+) -> ContourPoints:
+    """The camera-dependent part of :func:`model_contours`."""
+    centre = np.asarray(camera.position, dtype=float)
+    names: list[str] = []
+    ps, ns, js, ws, oks = [], [], [], [], []
+    uu = np.linspace(0.0, 1.0, n)
+    for i, cone in enumerate(cones):
+        names.append(cone.name)
+        try:
+            sil = silhouette_points(world.w_o[i], world.w_u[i], cone.r_o, cone.r_u, centre, n, method=method)
+        except ValueError:  # camera on the axis or inside the cone: no outline
+            ps.append(np.full((2, n, 2), np.nan))
+            ns.append(np.full((2, n, 2), np.nan))
+            js.append(np.zeros((2, n, 2, n_dof)))
+            ws.append(np.full((2, n, 3), np.nan))
+            oks.append(np.zeros((2, n), bool))
+            continue
+        dl, dr = sil.chain(world.dwo_dx[i], world.dwu_dx[i])
+        w = np.stack([sil.w_l, sil.w_r])  # (2, n, 3)
+        dw = np.stack([dl, dr])  # (2, n, 3, n_dof)
+        wa = (1.0 - uu)[:, None] * world.w_o[i] + uu[:, None] * world.w_u[i]
+        p, dp_dw = camera.project_jacobian(w)  # (2, n, 2), (2, n, 2, 3)
+        hint = np.einsum("lnij,lnj->lni", dp_dw, w - wa[None])
+        nrm, ok = _image_normals(p, hint)
+        ok &= camera.in_front(w)
+        ps.append(p)
+        ns.append(nrm)
+        js.append(dp_dw @ dw)
+        ws.append(w)
+        oks.append(ok)
+    for t, tpl in enumerate(templates):
+        names.append(tpl.name)
+        w = world.template_points[t]
+        p, dp_dw = camera.project_jacobian(w)
+        hint = np.einsum("lnij,lnj->lni", dp_dw, world.template_normals[t])
+        nrm, ok = _image_normals(p, hint)
+        depth = camera.world_to_camera(w)[..., 2]
+        scale = abs(camera.c) / np.where(depth > 0, depth, np.inf)
+        ok &= (np.linalg.norm(hint, axis=-1) >= min_foreshortening * scale) & (depth > 0)
+        ps.append(p)
+        ns.append(nrm)
+        js.append(dp_dw @ world.template_dp_dx[t])
+        ws.append(w)
+        oks.append(ok)
+    S = len(names)
+    if S == 0:
+        return ContourPoints(
+            (), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2, n_dof)), np.zeros((0, 3)),
+            np.zeros(0, int), np.zeros(0, int), np.zeros(0), np.zeros(0, bool),
+        )  # fmt: skip
+    p = np.concatenate(ps).reshape(-1, 2)
+    valid = np.concatenate(oks).reshape(-1) & np.all(np.isfinite(p), axis=1)
+    return ContourPoints(
+        shapes=tuple(names),
+        p=p,
+        normals=np.concatenate(ns).reshape(-1, 2),
+        dp_dx=np.concatenate(js).reshape(-1, 2, n_dof),
+        w=np.concatenate(ws).reshape(-1, 3),
+        label=np.repeat(np.arange(S), 2 * n),
+        side=np.tile(np.repeat([0, 1], n), S),
+        u=np.tile(uu, 2 * S),
+        valid=valid,
+    )
+
+
+@dataclass(frozen=True)
+class ShapeMeshes:
+    """Triangle meshes of the fitting model's shapes for one state (for the index buffer).
+
+    Attributes
+    ----------
+    vertices : ndarray, shape (V, 3)
+        World vertices (m).
+    faces : ndarray of int, shape (F, 3)
+    face_label : ndarray of int, shape (F,)
+        Shape index of each face (order of :attr:`ContourPoints.shapes`).
+    """
+
+    vertices: NDArray
+    faces: NDArray
+    face_label: NDArray
+
+
+def _cone_mesh(
+    wo: NDArray, wu: NDArray, r_o: float, r_u: float, n_u: int, n_theta: int
+) -> tuple[NDArray, NDArray]:
+    """Closed mesh of a truncated cone: mantle grid from :func:`cone_surface_points` plus end caps."""
+    pts, _ = cone_surface_points(wo, wu, r_o, r_u, n_u=n_u, n_theta=n_theta)
+    verts = np.concatenate([pts.reshape(-1, 3), wo[None], wu[None]])
+    i = np.arange(n_u - 1)[:, None]
+    j = np.arange(n_theta)[None, :]
+    jn = (j + 1) % n_theta
+    a, b = i * n_theta + j, i * n_theta + jn
+    c, d = (i + 1) * n_theta + j, (i + 1) * n_theta + jn
+    mantle = np.concatenate([np.stack([a, b, d], -1).reshape(-1, 3), np.stack([a, d, c], -1).reshape(-1, 3)])
+    top, bottom = n_u * n_theta, n_u * n_theta + 1
+    jj = np.arange(n_theta)
+    cap_o = np.stack([np.full(n_theta, top), (jj + 1) % n_theta, jj], -1)
+    last = (n_u - 1) * n_theta
+    cap_u = np.stack([np.full(n_theta, bottom), last + jj, last + (jj + 1) % n_theta], -1)
+    return verts, np.concatenate([mantle, cap_o, cap_u])
+
+
+def _foot_mesh(outline: NDArray, half_width: float, lateral: NDArray) -> tuple[NDArray, NDArray]:
+    """The closed foot outline (P, 3) extruded by ±half_width along ``lateral``: a prism."""
+    P = outline.shape[0]
+    verts = np.concatenate([outline + half_width * lateral, outline - half_width * lateral])
+    k = np.arange(P)
+    kn = (k + 1) % P
+    side = np.concatenate([np.stack([k, kn, P + kn], -1), np.stack([k, P + kn, P + k], -1)])
+    fan = np.stack([np.zeros(P - 2, int), k[1:-1], k[2:]], -1)  # the outline is star-shaped enough
+    return verts, np.concatenate([side, fan, fan[:, ::-1] + P])
+
+
+def shape_meshes(
+    model: BodyModel,
+    cones: Sequence[Cone],
+    x: ArrayLike,
+    lengths: ArrayLike,
+    *,
+    templates: Sequence[TemplateAttachment] = (),
+    foot_half_width_rel: float = 0.19,
+    n_u: int = 8,
+    n_theta: int = 24,
+) -> ShapeMeshes:
+    """Triangle meshes of the fitting model's cones and feet at state x (for :func:`render`).
+
+    Cones become closed tessellated truncated cones (mantle of :func:`gaitfit.shape.
+    cone_surface_points` and two end caps); a foot template's outline (upper contour and sole)
+    becomes a prism extruded perpendicular to the template plane by ±``foot_half_width_rel``
+    times the heel–toe distance (a foot about 0.38 of its length wide).
+
+    Parameters
+    ----------
+    x : array_like, shape (n_dof,)
+    lengths : array_like, shape (n_lengths,)
+    n_u, n_theta : int
+        Cone tessellation along and around the axis.
+
+    Returns
+    -------
+    ShapeMeshes
+    """
+    x = np.asarray(x, dtype=float)
+    verts: list[NDArray] = []
+    faces: list[NDArray] = []
+    labels: list[NDArray] = []
+    offset = 0
+    for s, cone in enumerate(cones):
+        wo, wu = cone.axis_points(model, x, lengths)
+        v, f = _cone_mesh(wo, wu, cone.r_o, cone.r_u, n_u, n_theta)
+        verts.append(v)
+        faces.append(f + offset)
+        labels.append(np.full(len(f), s))
+        offset += len(v)
+    for t, tpl in enumerate(templates):
+        c, _ = tpl.evaluate(model, x, lengths, 16)
+        outline = np.concatenate([c.points[0], c.points[1][::-1]])
+        heel_toe = c.points[0, -1] - c.points[0, 0]
+        axis = c.points[1, -1] - c.points[1, 0]
+        lateral = np.cross(axis, c.n_a)
+        ln = np.linalg.norm(lateral)
+        lateral = lateral / ln if ln > 0 else np.array([0.0, 1.0, 0.0])
+        half = foot_half_width_rel * float(np.linalg.norm(axis if np.linalg.norm(axis) > 0 else heel_toe))
+        v, f = _foot_mesh(outline, half, lateral)
+        verts.append(v)
+        faces.append(f + offset)
+        labels.append(np.full(len(f), len(cones) + t))
+        offset += len(v)
+    if not verts:
+        return ShapeMeshes(np.zeros((0, 3)), np.zeros((0, 3), int), np.zeros(0, int))
+    return ShapeMeshes(np.concatenate(verts), np.concatenate(faces), np.concatenate(labels))
+
+
+def shape_label_image(camera: Camera, meshes: ShapeMeshes) -> NDArray:
+    """Shape label per pixel from the index buffer of the rendered fitting model (ch. 5.3, R5.5).
+
+    Parameters
+    ----------
+    camera : Camera
+    meshes : ShapeMeshes
+        From :func:`shape_meshes` at the current state.
+
+    Returns
+    -------
+    ndarray of int64, shape (height, width)
+        Index of the visible shape per pixel (order of :attr:`ContourPoints.shapes`), −1 = background.
+    """
+    r = render(camera, meshes.vertices, meshes.faces)
+    index = np.asarray(r.index)
+    out = np.full(index.shape, -1, dtype=np.int64)
+    fg = index > 0
+    out[fg] = meshes.face_label[index[fg] - 1]
+    return out
+
+
+def _sample_labels(labels: NDArray, q: NDArray) -> NDArray:
+    """Labels at the nearest pixels of image points q (M, 2); −2 outside the image or non-finite."""
+    H, W = labels.shape
+    out = np.full(q.shape[0], -2, dtype=np.int64)
+    ok = np.all(np.isfinite(q), axis=1)
+    c = np.rint(np.where(ok[:, None], q, -10)).astype(np.int64)
+    ok &= (c[:, 0] >= 0) & (c[:, 0] < W) & (c[:, 1] >= 0) & (c[:, 1] < H)
+    out[ok] = labels[c[ok, 1], c[ok, 0]]
+    return out
+
+
+def visible_contour_points(
+    contours: ContourPoints,
+    labels: NDArray,
+    *,
+    inside_px: float = 1.5,
+    outside_px: float = 1.5,
+    require_background_outside: bool = True,
+    hip_zone: float = 0.3,
+    hip_zone_shapes: Sequence[str] = ("thigh_l", "thigh_r"),
+) -> NDArray:
+    """Which contour points are silhouette edges of their own shape (R5.5, R7.6).
+
+    A point p_i with outward normal n_i is kept if the nearest pixel at p_i − ``inside_px``·n_i
+    (or, when that one is background because the shape is thin there, 1 px further in) belongs
+    to its own shape in the label image (not occluded by another shape), if — with
+    ``require_background_outside`` — the pixel at p_i + ``outside_px``·n_i is background (a
+    foreground mask shows no edge where another limb lies behind or in front), and if it is not
+    in the hip zone (u < ``hip_zone`` on the thigh cones, ch. 10.2 a, b).
+
+    Parameters
+    ----------
+    contours : ContourPoints
+    labels : ndarray of int, shape (H, W)
+        Shape label per pixel, −1 = background (the index buffer mapped to shapes).
+    hip_zone_shapes : sequence of str
+        Shapes whose proximal part is left out.
+
+    Returns
+    -------
+    ndarray of bool, shape (M,)
+    """
+    p, n = contours.p, contours.normals
+    own = contours.label
+    inner = _sample_labels(labels, p - inside_px * n)
+    inner2 = _sample_labels(labels, p - (inside_px + 1.0) * n)
+    inner = np.where(inner == -1, inner2, inner)
+    keep = contours.valid & (inner == own)
+    if require_background_outside:
+        keep &= _sample_labels(labels, p + outside_px * n) == -1
+    if hip_zone > 0:
+        hip = np.isin(np.asarray(contours.shapes, dtype=object)[own], list(hip_zone_shapes))
+        keep &= ~(hip & (contours.u < hip_zone))
+    return keep
+
+
+@dataclass(frozen=True)
+class ContourFitSettings:
+    """Settings of the per-frame contour fit.
+
+    Attributes
+    ----------
+    n_per_line : int
+        Points per cone generator line and foot contour.
+    sigma_px : float
+        A-priori σ of a contour distance a_i (px) (6.10).
+    radius_px, step_px : float
+        Search-ray half length R and sampling step (px), :func:`gaitfit.image.search_edges`.
+    use_feet : bool
+        Add the foot templates (R4.5); False reproduces the cones-only model of ch. 10.1.
+    method : {"exact", "calow"}
+        Cone outline method.
+    hip_zone : float
+        Thigh points with u below this are left out (ch. 10.2, R7.6); 0 keeps them.
+    visibility : bool
+        Drop occluded points with the index buffer of the fitting model (R5.5).
+    robust : {"huber", "tukey", None}
+        Robust re-weighting of the contour rows (R2.6).
+    max_rounds : int
+        Outer rounds of correspondence search + adjustment.
+    max_iterations : int
+        Gauss–Newton iterations per adjustment (fixed edge points).
+    tol_rad, tol_m : float
+        Convergence of the outer loop: largest change of a rotation (rad) and of a translation
+        (m) between two rounds.
+    max_condition : float
+        Singular values of the column-scaled normal matrix below 1/max_condition of the largest
+        count as zero; the DOFs of those directions are reported as undetermined (app. B).
+    keypoint_weight : float
+        Keypoint rows (when keypoints are given) use σ = ``keypoints.sigma_px / √(c·weight)``.
+    keypoints : KeypointFitSettings
+        Settings of the keypoint rows.
+    """
+
+    n_per_line: int = 12
+    sigma_px: float = 1.0
+    radius_px: float = 10.0
+    step_px: float = 0.5
+    use_feet: bool = True
+    method: str = "exact"
+    hip_zone: float = 0.3
+    visibility: bool = True
+    robust: str | None = "huber"
+    max_rounds: int = 8
+    max_iterations: int = 10
+    tol_rad: float = 3e-3
+    tol_m: float = 1e-3
+    max_condition: float = 1e4
+    keypoint_weight: float = 1.0
+    keypoints: KeypointFitSettings = field(default_factory=KeypointFitSettings)
+
+
+@dataclass(frozen=True)
+class ContourFitInfo:
+    """Diagnostics of :func:`contour_fit_frame`.
+
+    Attributes
+    ----------
+    rounds : int
+        Outer rounds (correspondence searches) done.
+    iterations : int
+        Gauss–Newton iterations summed over the rounds.
+    converged : bool
+        The state change of the last round was below the tolerance.
+    n_points, n_visible, n_found : ndarray of int, shape (K,)
+        Per camera in the last round: contour points, visible ones, matched edges.
+    residual_rms_px : ndarray, shape (K,)
+        RMS of the contour residuals per camera at the solution (px).
+    time_s : float
+        Wall time of the fit.
+    """
+
+    rounds: int
+    iterations: int
+    converged: bool
+    n_points: NDArray
+    n_visible: NDArray
+    n_found: NDArray
+    residual_rms_px: NDArray
+    time_s: float
+
+
+@dataclass(frozen=True)
+class ContourObservations:
+    """Fixed correspondences of one camera for one round of the fit.
+
+    Attributes
+    ----------
+    index : ndarray of int, shape (m,)
+        Indices into the camera's :class:`ContourPoints` of the visible points with an edge.
+    targets : ndarray, shape (m, 2)
+        Edge points z_i = p_i + a_i·n_i found on the mask (px).
+    normals : ndarray, shape (m, 2)
+        Normals n_i the distances a_i were measured along (6.8).
+    n_points, n_visible : int
+        Contour points of the camera, and how many of them were visible.
+    """
+
+    index: NDArray
+    targets: NDArray
+    normals: NDArray
+    n_points: int
+    n_visible: int
+
+
+def contour_observations(
+    model: BodyModel,
+    cones: Sequence[Cone],
+    cameras: Sequence[Camera],
+    masks: Sequence[NDArray],
+    x: ArrayLike,
+    lengths: ArrayLike,
+    settings: ContourFitSettings,
+    templates: Sequence[TemplateAttachment] = (),
+) -> list[ContourObservations]:
+    """Correspondences at state x: contours, visibility, then the search rays on every mask (R7.1).
+
+    The model contours (:func:`model_contours`) of every camera are reduced to the visible ones
+    (:func:`visible_contour_points` on the index buffer of :func:`shape_meshes` rendered at x, or
+    only the hip zone removed without ``settings.visibility``); along each remaining normal the
+    mask is searched within ±``settings.radius_px`` for an inside → outside transition
+    (:func:`gaitfit.image.search_edges`), whose distance is the a_i of (6.8).
+
+    Parameters
+    ----------
+    cameras : sequence of Camera, length K
+    masks : sequence of ndarray, shape (H_k, W_k), bool
+    x : array_like, shape (n_dof,)
+        State the correspondences are searched from (m, rad).
+    lengths : array_like, shape (n_lengths,)
+        Segment lengths (m).
+    settings : ContourFitSettings
+    templates : sequence of TemplateAttachment
+        Foot templates to include (empty: cones only).
+
+    Returns
+    -------
+    list of ContourObservations
+        One per camera.
+    """
+    x = np.asarray(x, dtype=float)
+    lengths = np.asarray(lengths, dtype=float)
+    world = _world_shapes(model, cones, templates, x, lengths, settings.n_per_line)
+    meshes = shape_meshes(model, cones, x, lengths, templates=templates) if settings.visibility else None
+    out = []
+    for cam, mask in zip(cameras, masks, strict=True):
+        cp = _project_contours(
+            world, cones, templates, cam, len(model.dofs), settings.n_per_line, method=settings.method
+        )
+        if meshes is not None:
+            labels = shape_label_image(cam, meshes)
+            keep = visible_contour_points(cp, labels, hip_zone=settings.hip_zone)
+        else:
+            keep = cp.valid.copy()
+            if settings.hip_zone > 0:
+                hip = np.isin(np.asarray(cp.shapes, dtype=object)[cp.label], ["thigh_l", "thigh_r"])
+                keep &= ~(hip & (cp.u < settings.hip_zone))
+        idx = np.flatnonzero(keep)
+        if idx.size:
+            em = search_edges(
+                mask, cp.p[idx], cp.normals[idx], settings.radius_px, settings.step_px, expected="in_to_out"
+            )
+            found = em.found
+        else:
+            found = np.zeros(0, bool)
+            em = None
+        sel = idx[found]
+        targets = em.targets[found] if em is not None else np.zeros((0, 2))
+        out.append(ContourObservations(sel, targets, cp.normals[sel], len(cp), int(idx.size)))
+    return out
+
+
+def _is_rotation(model: BodyModel) -> NDArray:
+    return np.array([d.kind == "rotation" for d in model.dofs])
+
+
+def contour_fit_frame(
+    model: BodyModel,
+    cones: Sequence[Cone],
+    cameras: Sequence[Camera],
+    masks: Sequence[NDArray],
+    x0: ArrayLike,
+    lengths: ArrayLike,
+    settings: ContourFitSettings = ContourFitSettings(),
+    *,
+    templates: Sequence[TemplateAttachment] = (),
+    keypoints: tuple[NDArray, NDArray] | None = None,
+    joints: Sequence[str] = FIT_JOINTS,
+    return_info: bool = False,
+) -> tuple[AdjustmentResult, list] | tuple[AdjustmentResult, list, ContourFitInfo]:
+    """Fit one frame (12 DOFs, lengths fixed) to the silhouette masks of all cameras (6.8–6.10).
+
+    Outer loop: model contours and their visibility at the current state, edge search along the
+    normals on every mask (fixed edge points z_i), then a robust adjustment of the scalar rows
+    n_iᵀ·∂p/∂x·Δx = n_iᵀ(z_i − p_i(x)) (6.10, :func:`gaitfit.estimation.contour_rows`,
+    σ = ``settings.sigma_px``), the joint limits kept by the keypoint fit's guard. The edges are
+    searched again from the new state until the state changes less than the tolerance.
+
+    Parameters
+    ----------
+    model : BodyModel
+    cones : sequence of Cone
+    cameras : sequence of Camera, length K
+    masks : sequence of ndarray, shape (H_k, W_k), bool
+        Foreground masks of the K cameras.
+    x0 : array_like, shape (n_dof,)
+        Starting values (e.g. the keypoint fit or the previous frame), m and rad.
+    lengths : array_like, shape (n_lengths,)
+        Segment lengths (m).
+    settings : ContourFitSettings
+    templates : sequence of TemplateAttachment
+        Foot templates; used only with ``settings.use_feet``.
+    keypoints : (xy (K, J, 2), confidence (K, J)), optional
+        2D keypoints added as rows (6.7) with weight ``settings.keypoint_weight``.
+    joints : sequence of str
+        Landmark names of the keypoints' axis J.
+    return_info : bool
+        Also return the :class:`ContourFitInfo` diagnostics.
+
+    Returns
+    -------
+    result : AdjustmentResult
+        The last adjustment (σ̂0, σ̂, rank, condition, undetermined DOFs).
+    violations : list of LimitViolation
+        Joint limits still pushed beyond by the last step (non-empty means a failed fit, R3.7).
+    info : ContourFitInfo
+        Only with ``return_info``: rounds, iterations, point counts, residual RMS, time.
+    """
+    t_start = time.perf_counter()
+    if len(masks) != len(cameras):
+        raise ValueError(f"{len(cameras)} cameras but {len(masks)} masks")
+    lengths = np.asarray(lengths, dtype=float)
+    tpls = tuple(templates) if settings.use_feet else ()
+    n_dof = len(model.dofs)
+    rot = _is_rotation(model)
+    tol = np.where(rot, settings.tol_rad, settings.tol_m)
+    kp_settings = settings.keypoints
+    if keypoints is not None and settings.keypoint_weight != 1.0:
+        kp_settings = replace(kp_settings, sigma_px=kp_settings.sigma_px / np.sqrt(settings.keypoint_weight))
+    x = np.asarray(x0, dtype=float).copy()
+    guard = _LimitGuard(model)
+    result: AdjustmentResult | None = None
+    iterations = 0
+    converged = False
+    rounds = 0
+    obs: list[ContourObservations] = []
+    for rounds in range(1, settings.max_rounds + 1):
+        obs = contour_observations(model, cones, cameras, masks, x, lengths, settings, tpls)
+
+        def evaluate(z: NDArray, obs: list[ContourObservations] = obs) -> list[RowBlock]:
+            blocks = []
+            world = _world_shapes(model, cones, tpls, z, lengths, settings.n_per_line)
+            for k, (cam, o) in enumerate(zip(cameras, obs, strict=True)):
+                if o.index.size == 0:
+                    continue
+                cp = _project_contours(
+                    world, cones, tpls, cam, n_dof, settings.n_per_line, method=settings.method
+                )
+                p, J = cp.p[o.index], cp.dp_dx[o.index]
+                ok = np.all(np.isfinite(p), axis=1)
+                if not ok.any():
+                    continue
+                blocks.append(
+                    contour_rows(
+                        p[ok], J[ok], o.targets[ok], o.normals[ok], settings.sigma_px,
+                        np.arange(len(model.dofs)), group=k,
+                    )
+                )  # fmt: skip
+            if keypoints is not None:
+                blocks += keypoint_rows(
+                    model, cameras, z, lengths, keypoints[0], keypoints[1], kp_settings, joints=joints
+                )
+            return blocks
+
+        result = adjust(
+            evaluate,
+            x,
+            model.dof_names,
+            max_iterations=settings.max_iterations,
+            tol=1e-8,
+            robust=settings.robust,
+            update=guard,
+            rank_tol=1.0 / settings.max_condition,
+        )
+        iterations += result.iterations
+        step = np.abs(result.x - x)
+        x = np.array(result.x, dtype=float)
+        log.debug(
+            "round %d: %d iterations, largest change %.3g (%s)",
+            rounds,
+            result.iterations,
+            float(np.max(step / tol)),
+            model.dof_names[int(np.argmax(step / tol))],
+        )
+        if np.all(step <= tol):
+            converged = True
+            break
+    assert result is not None
+    rms = np.full(len(cameras), np.nan)
+    res = np.asarray(result.residuals)
+    kinds = np.asarray(result.kinds)
+    groups = np.asarray(result.groups)
+    for k in range(len(cameras)):
+        m = (kinds == "contour") & (groups == k)
+        if m.any():
+            rms[k] = float(np.sqrt(np.mean(res[m] ** 2)))
+    info = ContourFitInfo(
+        rounds=rounds,
+        iterations=iterations,
+        converged=converged,
+        n_points=np.array([o.n_points for o in obs]),
+        n_visible=np.array([o.n_visible for o in obs]),
+        n_found=np.array([o.index.size for o in obs]),
+        residual_rms_px=rms,
+        time_s=time.perf_counter() - t_start,
+    )
+    if not converged:
+        log.debug("contour fit: state still changing after %d rounds", rounds)
+    if return_info:
+        return result, guard.last_violations, info
+    return result, guard.last_violations

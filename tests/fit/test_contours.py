@@ -1,0 +1,262 @@
+"""Contour observations and the per-frame contour fit (issue 4 items 3 and 5; R4.5, R6.3, R7.6, R10.1)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from gaitfit.body import load_model
+from gaitfit.camera import Camera
+from gaitfit.estimation.numdiff import check_jacobian
+from gaitfit.fit.contours import (
+    ContourFitSettings,
+    contour_fit_frame,
+    contour_observations,
+    model_contours,
+    shape_label_image,
+    shape_meshes,
+    visible_contour_points,
+)
+from gaitfit.render import render
+from gaitfit.shape import cones_from_model, templates_from_model
+from gaitfit.synth.trial import SynthOptions, synthesize
+
+HEIGHT = 1.75  # SynthOptions default subject height
+PERTURB_DEG = 4.0
+
+
+@dataclass
+class Trial:
+    model: object
+    cones: list
+    templates: list
+    cameras: list
+    x: np.ndarray
+    lengths: np.ndarray
+    folder: Path
+
+    def masks(self, frame: int) -> list[np.ndarray]:
+        return [
+            cv2.imread(str(self.folder / "ground_truth" / "masks" / c.name / f"{frame:06d}.png"), 0) > 127
+            for c in self.cameras
+        ]
+
+
+@pytest.fixture(scope="module")
+def trial(tmp_path_factory: pytest.TempPathFactory) -> Trial:
+    folder = tmp_path_factory.mktemp("contour_trial")
+    res = synthesize(folder, SynthOptions(frames=4, width=320, height=240, seed=3, force=True))
+    model = load_model("legs_cones")
+    assert model.dof_names == load_model("legs").dof_names
+    cones = cones_from_model(model, res.lengths, HEIGHT)
+    templates = templates_from_model(model, HEIGHT)
+    return Trial(model, cones, templates, list(res.cameras), res.x, res.lengths, folder)
+
+
+def _perturbed(model, x: np.ndarray, seed: int) -> np.ndarray:  # noqa: ANN001
+    rng = np.random.default_rng(seed)
+    x0 = x.copy()
+    rot = [i for i, d in enumerate(model.dofs) if d.kind == "rotation" and d.name != "pelvis_rz"]
+    x0[rot] += np.radians(PERTURB_DEG) * rng.choice([-1.0, 1.0], len(rot))
+    x0[model.dof_index("pelvis_tx")] += 0.02
+    x0[model.dof_index("pelvis_tz")] += 0.02
+    return x0
+
+
+# --------------------------------------------------------------------------- model contours
+def test_model_contours_points_and_normals(trial: Trial) -> None:
+    cam = trial.cameras[0]
+    n = 10
+    cp = model_contours(
+        trial.model, trial.cones, cam, trial.x[0], trial.lengths, n, templates=trial.templates
+    )
+    S = len(trial.cones) + len(trial.templates)
+    assert cp.shapes == tuple(c.name for c in trial.cones) + tuple(t.name for t in trial.templates)
+    assert len(cp) == 2 * n * S
+    assert cp.p.shape == (2 * n * S, 2) and cp.dp_dx.shape == (2 * n * S, 2, 12)
+    assert cp.valid.all()  # a side camera sees every cone and both foot outlines
+    np.testing.assert_allclose(np.linalg.norm(cp.normals, axis=1), 1.0, atol=1e-12)
+    # cone normals point away from the projected axis
+    for s, cone in enumerate(trial.cones):
+        wo, wu = cone.axis_points(trial.model, trial.x[0], trial.lengths)
+        m = cp.label == s
+        wa = (1 - cp.u[m])[:, None] * wo + cp.u[m][:, None] * wu
+        assert np.all(np.sum((cp.p[m] - cam.project(wa)) * cp.normals[m], axis=1) > 0)
+    # the sole's normal points down in the image (rows grow downwards), the upper contour's up
+    foot = cp.label == len(trial.cones)
+    assert np.all(cp.normals[foot & (cp.side == 1), 1] > 0.5)
+    mid = foot & (cp.side == 0) & (cp.u > 0.2) & (cp.u < 0.6)
+    assert np.all(cp.normals[mid, 1] < 0)
+    # the projected generator points lie on the rendered silhouette's border of the cone
+    labels = shape_label_image(cam, shape_meshes(trial.model, trial.cones, trial.x[0], trial.lengths))
+    cones_only = cp.label < len(trial.cones)
+    inside = labels[tuple(np.rint(cp.p[cones_only] - 1.5 * cp.normals[cones_only])[:, ::-1].astype(int).T)]
+    assert np.mean(inside >= 0) > 0.95
+
+
+@pytest.mark.parametrize("method", ["exact", "calow"])
+@pytest.mark.parametrize("cam_index", [0, 2])
+def test_model_contours_jacobian(trial: Trial, method: str, cam_index: int) -> None:
+    cam = trial.cameras[cam_index]
+    x = trial.x[1]
+
+    def contours(z: np.ndarray):  # noqa: ANN202
+        return model_contours(
+            trial.model, trial.cones, cam, z, trial.lengths, 8, templates=trial.templates, method=method
+        )
+
+    err = check_jacobian(lambda z: contours(z).p, lambda z: contours(z).dp_dx, x)
+    assert err < 1e-6
+
+
+def test_model_contours_without_shapes(trial: Trial) -> None:
+    cp = model_contours(trial.model, [], trial.cameras[0], trial.x[0], trial.lengths)
+    assert len(cp) == 0 and cp.dp_dx.shape == (0, 2, 12)
+    with pytest.raises(ValueError, match="n_per_line"):
+        model_contours(trial.model, trial.cones, trial.cameras[0], trial.x[0], trial.lengths, 1)
+
+
+# --------------------------------------------------------------------------- visibility
+def test_visibility_drops_far_leg_behind_near_leg(trial: Trial) -> None:
+    model = trial.model
+    # side view from the subject's right (−y): the right leg is near, the left leg far
+    cam = Camera(
+        name="side", width=320, height=240, c=-500.0, h=np.array([159.5, 119.5]), s_y=1.0,
+        position=np.array([0.0, -3.0, 0.5]), rotation=np.array([0.0, 0.0, np.pi]),
+    )  # fmt: skip
+    x = model.default_state()
+    x[model.dof_index("hip_flex_l")] = np.radians(25)
+    x[model.dof_index("hip_flex_r")] = np.radians(-20)
+    x[model.dof_index("knee_flex_l")] = np.radians(5)
+    x[model.dof_index("knee_flex_r")] = np.radians(40)  # the right shank crosses the left one
+    cp = model_contours(model, trial.cones, cam, x, trial.lengths, 24, templates=trial.templates)
+    meshes = shape_meshes(model, trial.cones, x, trial.lengths, templates=trial.templates)
+    keep = visible_contour_points(cp, shape_label_image(cam, meshes), hip_zone=0.0)
+
+    # independent reference: the near (right) leg rendered alone
+    names = np.array(cp.shapes)
+    near = np.isin(names[meshes.face_label], ["thigh_r", "shank_r", "foot_r"])
+    near_sil = render(cam, meshes.vertices, meshes.faces[near]).silhouette
+    dist_to_near = cv2.distanceTransform((~near_sil).astype(np.uint8), cv2.DIST_L2, 3)
+    far = np.isin(names[cp.label], ["thigh_l", "shank_l"])
+    ij = np.rint(cp.p).astype(int)
+    d = dist_to_near[ij[:, 1], ij[:, 0]]
+    hidden = far & (d == 0)  # far-leg contour points covered by the near leg
+    clear = far & (d > 3)
+    assert hidden.sum() >= 5, "the test pose must make the legs cross"
+    assert not keep[hidden].any()
+    assert keep[clear].mean() > 0.9
+    # the near leg's cones stay visible except where the far leg lies just outside them
+    near_pts = np.isin(names[cp.label], ["thigh_r", "shank_r"])
+    assert keep[near_pts].mean() > 0.6
+    # the thigh-top zone is dropped on request (ch. 10.2)
+    keep_hz = visible_contour_points(cp, shape_label_image(cam, meshes), hip_zone=0.3)
+    thighs = np.isin(names[cp.label], ["thigh_l", "thigh_r"]) & (cp.u < 0.3)
+    assert not keep_hz[thighs].any()
+
+
+def test_observations_match_mask_edges_at_truth(trial: Trial) -> None:
+    settings = ContourFitSettings()
+    obs = contour_observations(
+        trial.model, trial.cones, trial.cameras, trial.masks(0), trial.x[0], trial.lengths, settings,
+        trial.templates,
+    )  # fmt: skip
+    for cam, o in zip(trial.cameras, obs, strict=True):
+        cp = model_contours(
+            trial.model,
+            trial.cones,
+            cam,
+            trial.x[0],
+            trial.lengths,
+            settings.n_per_line,
+            templates=trial.templates,
+        )
+        assert o.index.size >= 0.4 * o.n_points
+        a = np.sum((o.targets - cp.p[o.index]) * o.normals, axis=1)
+        # the cone model is not the clothed synthetic body: edges within a few pixels, most within 2
+        assert np.median(np.abs(a)) < 1.5
+        assert np.mean(np.abs(a) < 3) > 0.8
+
+
+# --------------------------------------------------------------------------- the fit
+@pytest.mark.parametrize("frame", [0, 2])
+def test_contour_fit_moves_towards_truth(trial: Trial, frame: int) -> None:
+    model = trial.model
+    xt = trial.x[frame]
+    x0 = _perturbed(model, xt, seed=frame)
+    res, violations, info = contour_fit_frame(
+        model, trial.cones, trial.cameras, trial.masks(frame), x0, trial.lengths, ContourFitSettings(),
+        templates=trial.templates, return_info=True,
+    )  # fmt: skip
+    joints = slice(4, 12)
+    before = np.degrees(np.abs(x0 - xt))[joints]
+    after = np.degrees(np.abs(res.x - xt))[joints]
+    tr = [model.dof_index(d) for d in ("pelvis_tx", "pelvis_ty", "pelvis_tz")]
+    print(
+        f"frame {frame}: joint angle error RMS {np.sqrt(np.mean(before**2)):.2f}° -> "
+        f"{np.sqrt(np.mean(after**2)):.2f}° (max {after.max():.2f}°), pelvis translation error "
+        f"{1000 * np.abs(x0 - xt)[tr].max():.0f} -> {1000 * np.abs(res.x - xt)[tr].max():.1f} mm, "
+        f"{info.rounds} rounds / {info.iterations} iterations, {info.time_s:.2f} s, "
+        f"residual RMS {np.round(info.residual_rms_px, 2)} px, cond {res.condition:.0f}"
+    )
+    assert res.success and not violations and not res.undetermined
+    assert np.sqrt(np.mean(after**2)) < 0.6 * np.sqrt(np.mean(before**2))
+    assert after.max() < before.max() + 1.0
+    assert np.abs(res.x - xt)[tr].max() < 0.012
+    assert np.all(info.residual_rms_px < 1.5)
+    assert np.all(info.n_found > 40)
+
+
+def _fit_sd(trial: Trial, use_feet: bool) -> tuple[float, float, tuple[str, ...], float]:
+    model = trial.model
+    xt = trial.x[0]
+    res, _ = contour_fit_frame(
+        model, trial.cones, trial.cameras, trial.masks(0), _perturbed(model, xt, seed=7), trial.lengths,
+        ContourFitSettings(use_feet=use_feet), templates=trial.templates,
+    )  # fmt: skip
+    i = model.dof_index("pelvis_tz")
+    return float(res.sd[i]), float(abs(res.x[i] - xt[i])), res.undetermined, res.condition
+
+
+def test_feet_determine_pelvis_height_in_double_support(trial: Trial) -> None:
+    """R10.1 / R4.5: with cones only the height is poorly determined in double support."""
+    from gaitfit.body import landmark_positions
+
+    z = landmark_positions(trial.model, trial.x[0], trial.lengths, ["heel_l", "toe_r"])[:, 2]
+    assert np.all(z < 0.01)  # left heel and right toe on the floor: double support
+    sd_cones, err_cones, undet_cones, cond_cones = _fit_sd(trial, use_feet=False)
+    sd_feet, err_feet, undet_feet, cond_feet = _fit_sd(trial, use_feet=True)
+    print(
+        f"pelvis_tz: cones only σ̂ {1000 * sd_cones:.1f} mm, error {1000 * err_cones:.1f} mm, "
+        f"undetermined {undet_cones}, cond {cond_cones:.3g}; with feet σ̂ {1000 * sd_feet:.1f} mm, "
+        f"error {1000 * err_feet:.1f} mm, undetermined {undet_feet}, cond {cond_feet:.3g}"
+    )
+    assert set(undet_cones) >= {"ankle_flex_l", "ankle_flex_r"}  # nothing sees the feet
+    assert not undet_feet
+    assert sd_cones > 2.0 * sd_feet
+    assert err_feet < 0.005 and err_feet < err_cones
+
+
+def test_contour_fit_with_keypoints_and_bad_input(trial: Trial) -> None:
+    from gaitfit.body import landmark_positions
+    from gaitfit.fit.keypoints import FIT_JOINTS
+
+    model = trial.model
+    xt = trial.x[1]
+    w = landmark_positions(model, xt, trial.lengths, FIT_JOINTS)
+    xy = np.stack([c.project(w) for c in trial.cameras])
+    conf = np.ones(xy.shape[:2])
+    x0 = _perturbed(model, xt, seed=11)
+    res, violations = contour_fit_frame(
+        model, trial.cones, trial.cameras, trial.masks(1), x0, trial.lengths,
+        ContourFitSettings(keypoint_weight=4.0), templates=trial.templates, keypoints=(xy, conf),
+    )  # fmt: skip
+    assert res.success and not violations
+    assert set(np.unique(res.kinds)) == {"contour", "point2d"}
+    assert np.degrees(np.abs(res.x - xt))[4:].max() < PERTURB_DEG
+    with pytest.raises(ValueError, match="masks"):
+        contour_fit_frame(model, trial.cones, trial.cameras, trial.masks(1)[:2], x0, trial.lengths)
