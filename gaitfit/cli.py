@@ -133,6 +133,43 @@ def fit_keypoints(
 
 
 @app.command()
+def analyze(
+    trial: Annotated[Path, typer.Argument(help="Trial folder (DESIGN §4).")],
+    out: Annotated[Path, typer.Option("--out", help="Results folder.")],
+    motion_model: Annotated[
+        str, typer.Option(help="none (per-frame fit); fourier is a later issue.")
+    ] = "none",
+    observations: Annotated[
+        str, typer.Option(help="contours, keypoints or contours+keypoints.")
+    ] = "contours",
+    keypoints: Annotated[
+        Path | None, typer.Option(help="Keypoint folders (default TRIAL/keypoints).")
+    ] = None,
+    init: Annotated[Path | None, typer.Option(help="Starting values from an angles.csv.")] = None,
+    force: Annotated[bool, typer.Option(help="Overwrite existing results.")] = False,
+) -> None:
+    """Measure a trial from its camera images: segmentation, search rays, contour fit (6.13).
+
+    Example: gaitfit analyze trials/walk01 --out results-walk01 --motion-model none
+    """
+    from gaitfit.pipeline.analyze import AnalyzeOptions, run_analyze
+
+    options = AnalyzeOptions(motion_model=motion_model, observations=observations, keypoints_dir=keypoints,
+                             init=init, force=force)  # fmt: skip
+    with _progress_bar("analysing frames") as bar:
+        task = bar.add_task("analyze", total=None)
+        summary = run_analyze(
+            trial, out, options, progress=lambda d, t: bar.update(task, completed=d, total=t)
+        )
+    frames = summary["frames"]
+    per_camera = ", ".join(f"{c} {v:.2f}" for c, v in summary["residual_rms_px"].items() if v is not None)
+    typer.echo(f"fitted {frames['fitted']}/{frames['total']} frames; residual RMS (px): {per_camera}")
+    if frames["failed"]:
+        typer.echo(f"{len(frames['failed'])} frames not fitted (see fit.json)", err=True)
+    typer.echo(f"results: {out.resolve()}")
+
+
+@app.command()
 def synth(
     out: Annotated[Path, typer.Argument(help="Trial folder to write.")],
     cameras: Annotated[int, typer.Option("--cameras", help="Number of cameras of the default rig.")] = 4,

@@ -784,7 +784,7 @@ def contour_fit_frame(
             x,
             model.dof_names,
             max_iterations=settings.max_iterations,
-            tol=1e-8,
+            tol=1e-6,  # µm and µrad: the robust weights change step by step (as the keypoint fit)
             robust=settings.robust,
             update=guard,
             rank_tol=1.0 / settings.max_condition,

@@ -1,0 +1,80 @@
+"""``gaitfit analyze`` on a small synthetic trial: silhouettes → contour fit → results folder."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gaitfit.body import load_model
+from gaitfit.io.results import read_angles_csv
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def gaitfit(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "gaitfit.cli", *args], capture_output=True, text=True, timeout=900
+    )
+
+
+@pytest.fixture(scope="module")
+def trial(tmp_path_factory):
+    out = tmp_path_factory.mktemp("an") / "walk"
+    proc = gaitfit(
+        "synth", str(out), "--frames", "5", "--fps", "25", "--width", "320", "--height", "240", "--seed", "5"
+    )
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+def test_analyze_writes_results_and_beats_the_keypoint_start(trial, tmp_path):
+    out = tmp_path / "res"
+    proc = gaitfit("analyze", str(trial), "--out", str(out), "--motion-model", "none")
+    assert proc.returncode == 0, proc.stderr
+    assert f"results: {out.resolve()}" in proc.stdout
+    legs = load_model("legs")
+    truth = read_angles_csv(trial / "ground_truth" / "angles.csv", legs)["x"]
+    got = read_angles_csv(out / "angles.csv", legs)
+    assert np.all(np.isfinite(got["x"])) and np.all(np.isfinite(got["sd"][:, 4:]))
+    fit = json.loads((out / "fit.json").read_text())
+    assert fit["frames"]["fitted"] == 5 and fit["observations"] == "contours"
+    assert all(v is not None and v < 3.0 for v in fit["residual_rms_px"].values())
+    assert len(list((out / "overlays").glob("*.png"))) == 3 * 4
+    kp = tmp_path / "kp"
+    assert gaitfit("analyze", str(trial), "--out", str(kp), "--observations", "keypoints").returncode == 0
+    kp_x = read_angles_csv(kp / "angles.csv", legs)["x"]
+    rmse = lambda x: np.sqrt(np.mean(np.degrees(x[:, 4:] - truth[:, 4:]) ** 2))  # noqa: E731
+    assert rmse(got["x"]) < rmse(kp_x)
+    checker = REPO.parent / "shared" / "tools" / "check_folder.py"
+    if checker.exists():
+        check = subprocess.run(
+            [sys.executable, str(checker), "results", str(out)], capture_output=True, text=True
+        )
+        assert check.returncode == 0, check.stdout
+
+
+@pytest.mark.parametrize(
+    ("args", "fragment"),
+    [(("--motion-model", "fourier"), "--motion-model"), (("--observations", "edges"), "--observations")],
+)
+def test_bad_options(trial, tmp_path, args, fragment):
+    proc = gaitfit("analyze", str(trial), "--out", str(tmp_path / "r"), *args)
+    assert proc.returncode == 2 and fragment in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_not_a_trial_and_a_missing_video(trial, tmp_path):
+    proc = gaitfit("analyze", str(tmp_path), "--out", str(tmp_path / "r"))
+    assert proc.returncode == 2 and "not a trial folder" in proc.stderr
+    import shutil
+
+    broken = tmp_path / "broken"
+    shutil.copytree(trial, broken)
+    (broken / "video" / "cam2.mp4").unlink()
+    proc = gaitfit("analyze", str(broken), "--out", str(tmp_path / "r2"))
+    assert proc.returncode == 2 and "cam2" in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "r2" / "angles.csv").exists()
