@@ -35,13 +35,17 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gaitfit.body import BodyModel, landmark_jacobian
+from gaitfit.body import BodyModel
+from gaitfit.body.kinematics import _landmark_local
 from gaitfit.camera import Camera
 from gaitfit.estimation import AdjustmentResult, RowBlock, adjust, contour_rows
 from gaitfit.fit.keypoints import FIT_JOINTS, KeypointFitSettings, _LimitGuard, keypoint_rows
+from gaitfit.geometry import elementary, elementary_derivative
 from gaitfit.image import search_edges
 from gaitfit.render import render
-from gaitfit.shape import Cone, TemplateAttachment, cone_surface_points, silhouette_points
+from gaitfit.shape import Cone, TemplateAttachment, cone_surface_points
+from gaitfit.shape.cones import _silhouette_arrays
+from gaitfit.shape.templates import ContourTemplate
 
 __all__ = [
     "ContourFitInfo",
@@ -111,22 +115,22 @@ def _image_normals(p: NDArray, hint: NDArray) -> tuple[NDArray, NDArray]:
 
     Parameters
     ----------
-    p : ndarray, shape (L, n, 2)
-        L polylines of n image points each.
-    hint : ndarray, shape (L, n, 2)
+    p : ndarray, shape (..., n, 2)
+        Polylines of n image points each (any leading axes).
+    hint : ndarray, shape (..., n, 2)
         Image directions of the outward 3D direction (∂p/∂w · o).
 
     Returns
     -------
-    normals : ndarray, shape (L, n, 2)
-    ok : ndarray of bool, shape (L, n)
+    normals : ndarray, shape (..., n, 2)
+    ok : ndarray of bool, shape (..., n)
     """
-    t = np.gradient(p, axis=1) if p.shape[1] > 1 else np.zeros_like(p)
+    t = np.gradient(p, axis=-2) if p.shape[-2] > 1 else np.zeros_like(p)
     nrm = np.stack([-t[..., 1], t[..., 0]], axis=-1)
-    ln = np.linalg.norm(nrm, axis=-1)
+    ln = np.sqrt(nrm[..., 0] ** 2 + nrm[..., 1] ** 2)
     ok = np.isfinite(ln) & (ln > 1e-9)
     nrm = np.where(ok[..., None], nrm / np.where(ok, ln, 1.0)[..., None], np.nan)
-    sign = np.sign(np.sum(nrm * hint, axis=-1))
+    sign = np.sign(nrm[..., 0] * hint[..., 0] + nrm[..., 1] * hint[..., 1])
     sign = np.where(sign == 0, 1.0, sign)
     return nrm * sign[..., None], ok
 
@@ -144,6 +148,46 @@ class _WorldShapes:
     template_dp_dx: NDArray  # (T, 2, n, 3, n_dof)
 
 
+def _bone_jacobians(model: BodyModel, x: NDArray, lengths: NDArray) -> dict[str, tuple[NDArray, NDArray]]:
+    """T_world_bone (4, 4) of every bone and its derivatives ∂T/∂x_i (n_dof, 4, 4), one state.
+
+    The same product (3.26, E.1) as :func:`gaitfit.body.point_jacobian`, but accumulated once
+    down the tree for all bones: T_0b = T_0a·E_1⋯E_p and
+    ∂T_0b/∂x_i = ∂T_0a/∂x_i·E_1⋯E_p + Σ_q T_0a·E_1⋯∂E_q/∂x_i⋯E_p.
+    """
+    n_dof = len(model.dofs)
+    out: dict[str, tuple[NDArray, NDArray]] = {}
+    for bone in model.bones:  # parents come first
+        if bone.parent is None:
+            T, dT = np.eye(4), np.zeros((n_dof, 4, 4))
+        else:
+            T, dT = out[bone.parent]
+        for op in bone.ops:
+            if op.dof is not None:
+                i = model.dof_index(op.dof)
+                arg = op.sign * x[i]
+            elif op.length is not None:
+                arg = op.sign * lengths[model.length_index(op.length)]
+            else:
+                arg = op.value
+            E = elementary(op.op, arg)
+            dT = dT @ E
+            if op.dof is not None:
+                dT[i] += op.sign * (T @ elementary_derivative(op.op, arg))
+            T = T @ E
+        out[bone.name] = (T, dT)
+    return out
+
+
+def _same_template(a: ContourTemplate, b: ContourTemplate) -> bool:
+    return a is b or (
+        a.degree == b.degree
+        and np.array_equal(a.left, b.left)
+        and np.array_equal(a.right, b.right)
+        and np.array_equal(a.knots, b.knots)
+    )
+
+
 def _world_shapes(
     model: BodyModel,
     cones: Sequence[Cone],
@@ -152,21 +196,56 @@ def _world_shapes(
     lengths: NDArray,
     n: int,
 ) -> _WorldShapes:
+    """Axis points, template contours and their ∂/∂x at state x, for all shapes at once.
+
+    One pass down the skeleton for the landmarks of all cones and templates (as
+    :func:`gaitfit.body.landmark_jacobian`); the foot templates are
+    evaluated as :meth:`TemplateAttachment.evaluate` does, batched over templates that share
+    the same control points.
+    """
     n_dof = len(model.dofs)
     C, T = len(cones), len(templates)
-    if C:
-        names = [lm for c in cones for lm in (c.top, c.bottom)]
-        lj = landmark_jacobian(model, x, lengths, names)
-        w = lj.w.reshape(C, 2, 3)
-        dw = lj.dw_dx.reshape(C, 2, 3, n_dof)
-    else:
-        w, dw = np.zeros((0, 2, 3)), np.zeros((0, 2, 3, n_dof))
+    names = [lm for c in cones for lm in (c.top, c.bottom)]
+    names += [lm for tpl in templates for lm in (tpl.start, tpl.end)]
+    frames = _bone_jacobians(model, x, lengths) if names else {}
+    w_all = np.zeros((len(names), 3))
+    dw_all = np.zeros((len(names), 3, n_dof))
+    for j, name in enumerate(names):
+        bone, local, _ = _landmark_local(model, name, lengths)
+        Tb, dTb = frames[bone]
+        w_all[j] = Tb[:3, :3] @ local + Tb[:3, 3]
+        dw_all[j] = (dTb[:, :3, :3] @ local + dTb[:, :3, 3]).T
+    w = w_all[: 2 * C].reshape(C, 2, 3)
+    dw = dw_all[: 2 * C].reshape(C, 2, 3, n_dof)
     tp = np.zeros((T, 2, n, 3))
     tn = np.zeros((T, 2, n, 3))
     tj = np.zeros((T, 2, n, 3, n_dof))
-    for t, tpl in enumerate(templates):
-        c, d = tpl.evaluate(model, x, lengths, n)
-        tp[t], tn[t], tj[t] = c.points, c.normals, d
+    if T:
+        pk, pf = w_all[2 * C :: 2], w_all[2 * C + 1 :: 2]  # (T, 3)
+        dpk, dpf = dw_all[2 * C :: 2], dw_all[2 * C + 1 :: 2]  # (T, 3, n_dof)
+        # the side vector is the difference of two points fixed on the bone
+        side = np.zeros((T, 3))
+        dside = np.zeros((T, 3, n_dof))
+        for t, tpl in enumerate(templates):
+            Tb, dTb = frames[tpl.bone]
+            side[t] = Tb[:3, :3] @ tpl.side
+            dside[t] = (dTb[:, :3, :3] @ tpl.side).T
+        groups: list[tuple[ContourTemplate, list[int]]] = []
+        for t, tpl in enumerate(templates):
+            for g in groups:
+                if _same_template(g[0], tpl.template):
+                    g[1].append(t)
+                    break
+            else:
+                groups.append((tpl.template, [t]))
+        for template, idx in groups:
+            c = template.evaluate(pk[idx], pf[idx], n, side=side[idx])
+            tp[idx], tn[idx] = c.points, c.normals
+            tj[idx] = (
+                c.dp_dpk @ dpk[idx][:, None, None]
+                + c.dp_dpf @ dpf[idx][:, None, None]
+                + c.dp_dside @ dside[idx][:, None, None]
+            )
     return _WorldShapes(w[:, 0], w[:, 1], dw[:, 0], dw[:, 1], tp, tn, tj)
 
 
@@ -239,6 +318,13 @@ def model_contours(
     )
 
 
+def _empty_contours(n_dof: int) -> ContourPoints:
+    return ContourPoints(
+        (), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2, n_dof)), np.zeros((0, 3)),
+        np.zeros(0, int), np.zeros(0, int), np.zeros(0), np.zeros(0, bool),
+    )  # fmt: skip
+
+
 def _project_contours(
     world: _WorldShapes,
     cones: Sequence[Cone],
@@ -251,67 +337,101 @@ def _project_contours(
     min_foreshortening: float = 0.25,
 ) -> ContourPoints:
     """The camera-dependent part of :func:`model_contours`."""
-    centre = np.asarray(camera.position, dtype=float)
-    names: list[str] = []
-    ps, ns, js, ws, oks = [], [], [], [], []
-    uu = np.linspace(0.0, 1.0, n)
-    for i, cone in enumerate(cones):
-        names.append(cone.name)
-        try:
-            sil = silhouette_points(world.w_o[i], world.w_u[i], cone.r_o, cone.r_u, centre, n, method=method)
-        except ValueError:  # camera on the axis or inside the cone: no outline
-            ps.append(np.full((2, n, 2), np.nan))
-            ns.append(np.full((2, n, 2), np.nan))
-            js.append(np.zeros((2, n, 2, n_dof)))
-            ws.append(np.full((2, n, 3), np.nan))
-            oks.append(np.zeros((2, n), bool))
-            continue
-        dl, dr = sil.chain(world.dwo_dx[i], world.dwu_dx[i])
-        w = np.stack([sil.w_l, sil.w_r])  # (2, n, 3)
-        dw = np.stack([dl, dr])  # (2, n, 3, n_dof)
-        wa = (1.0 - uu)[:, None] * world.w_o[i] + uu[:, None] * world.w_u[i]
-        p, dp_dw = camera.project_jacobian(w)  # (2, n, 2), (2, n, 2, 3)
-        hint = np.einsum("lnij,lnj->lni", dp_dw, w - wa[None])
-        nrm, ok = _image_normals(p, hint)
-        ok &= camera.in_front(w)
-        ps.append(p)
-        ns.append(nrm)
-        js.append(dp_dw @ dw)
-        ws.append(w)
-        oks.append(ok)
-    for t, tpl in enumerate(templates):
-        names.append(tpl.name)
-        w = world.template_points[t]
-        p, dp_dw = camera.project_jacobian(w)
-        hint = np.einsum("lnij,lnj->lni", dp_dw, world.template_normals[t])
-        nrm, ok = _image_normals(p, hint)
-        depth = camera.world_to_camera(w)[..., 2]
-        scale = abs(camera.c) / np.where(depth > 0, depth, np.inf)
-        ok &= (np.linalg.norm(hint, axis=-1) >= min_foreshortening * scale) & (depth > 0)
-        ps.append(p)
-        ns.append(nrm)
-        js.append(dp_dw @ world.template_dp_dx[t])
-        ws.append(w)
-        oks.append(ok)
-    S = len(names)
+    return _project_all(
+        world, cones, templates, [camera], n_dof, n, method=method, min_foreshortening=min_foreshortening
+    )[0]
+
+
+def _project_all(
+    world: _WorldShapes,
+    cones: Sequence[Cone],
+    templates: Sequence[TemplateAttachment],
+    cameras: Sequence[Camera],
+    n_dof: int,
+    n: int,
+    *,
+    method: str = "exact",
+    min_foreshortening: float = 0.25,
+) -> list[ContourPoints]:
+    """:func:`_project_contours` for several cameras, the cone silhouettes of all at once."""
+    K, C, T = len(cameras), len(cones), len(templates)
+    S = C + T
     if S == 0:
-        return ContourPoints(
-            (), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 2, n_dof)), np.zeros((0, 3)),
-            np.zeros(0, int), np.zeros(0, int), np.zeros(0), np.zeros(0, bool),
-        )  # fmt: skip
-    p = np.concatenate(ps).reshape(-1, 2)
-    valid = np.concatenate(oks).reshape(-1) & np.all(np.isfinite(p), axis=1)
-    return ContourPoints(
-        shapes=tuple(names),
-        p=p,
-        normals=np.concatenate(ns).reshape(-1, 2),
-        dp_dx=np.concatenate(js).reshape(-1, 2, n_dof),
-        w=np.concatenate(ws).reshape(-1, 3),
-        label=np.repeat(np.arange(S), 2 * n),
-        side=np.tile(np.repeat([0, 1], n), S),
-        u=np.tile(uu, 2 * S),
-        valid=valid,
-    )
+        return [_empty_contours(n_dof) for _ in range(K)]
+    if K == 0:
+        return []
+    names = tuple([c.name for c in cones] + [t.name for t in templates])
+    uu = np.linspace(0.0, 1.0, n)
+    if C:
+        centres = np.stack([np.asarray(cam.position, dtype=float).reshape(3) for cam in cameras])
+        ro = np.array([c.r_o for c in cones], dtype=float)
+        ru = np.array([c.r_u for c in cones], dtype=float)
+        sil = _silhouette_arrays(world.w_o, world.w_u, ro, ru, centres[:, None, :], uu, method)
+        bad = sil.bad  # (K, C): camera on the axis or inside the cone: no outline
+        w_cone = np.stack([sil.w_l, sil.w_r], axis=2)  # (K, C, 2, n, 3)
+        dw8 = np.stack([sil.dw_l, sil.dw_r], axis=2)[..., 0:6]  # (K, C, 2, n, 3, 6)
+        d_axis = np.concatenate([world.dwo_dx, world.dwu_dx], axis=1)  # (C, 6, n_dof)
+        wa = (1.0 - uu)[:, None] * world.w_o[:, None, :] + uu[:, None] * world.w_u[:, None, :]  # (C, n, 3)
+        out_cone = w_cone - wa[None, :, None]
+        if bad.any():
+            w_cone = np.where(bad[..., None, None, None], np.nan, w_cone)
+            out_cone = np.where(bad[..., None, None, None], 0.0, out_cone)
+            dw8 = np.where(bad[..., None, None, None, None], 0.0, dw8)
+    else:
+        bad = np.zeros((K, 0), bool)
+    P = np.empty((K, S, 2, n, 2))
+    H = np.empty((K, S, 2, n, 2))
+    J = np.empty((K, S, 2, n, 2, n_dof))
+    Wp = np.empty((K, S, 2, n, 3))
+    depth = np.empty((K, S, 2, n))
+    for k, cam in enumerate(cameras):
+        w = np.concatenate([w_cone[k], world.template_points]) if C else world.template_points
+        o = np.concatenate([out_cone[k], world.template_normals]) if C else world.template_normals
+        with np.errstate(invalid="ignore"):
+            p, dp_dw = cam.project_jacobian(w)  # (S, 2, n, 2), (S, 2, n, 2, 3)
+            depth[k] = cam.world_to_camera(w)[..., 2]
+        P[k] = p
+        H[k] = (dp_dw @ o[..., None])[..., 0]
+        Wp[k] = w
+        if C:
+            J[k, :C] = (dp_dw[:C] @ dw8[k]) @ d_axis[:, None, None]
+        if T:
+            J[k, C:] = dp_dw[C:] @ world.template_dp_dx
+    with np.errstate(invalid="ignore"):
+        nrm, ok = _image_normals(P, H)  # (K, S, 2, n, ·)
+        ok[:, :C] &= depth[:, :C] > 0.0
+        if T:
+            dt = depth[:, C:]
+            cs = np.array([abs(cam.c) for cam in cameras], dtype=float)[:, None, None, None]
+            scale = cs / np.where(dt > 0, dt, np.inf)
+            hn = np.sqrt(H[:, C:, ..., 0] ** 2 + H[:, C:, ..., 1] ** 2)
+            ok[:, C:] &= (hn >= min_foreshortening * scale) & (dt > 0)
+    if bad.any():
+        b4 = bad[..., None, None]
+        ok[:, :C] &= ~b4
+        P[:, :C] = np.where(b4[..., None], np.nan, P[:, :C])
+        nrm[:, :C] = np.where(b4[..., None], np.nan, nrm[:, :C])
+        J[:, :C] = np.where(b4[..., None, None], 0.0, J[:, :C])
+    label = np.repeat(np.arange(S), 2 * n)
+    side = np.tile(np.repeat([0, 1], n), S)
+    u_all = np.tile(uu, 2 * S)
+    out = []
+    for k in range(K):
+        p = P[k].reshape(-1, 2)
+        out.append(
+            ContourPoints(
+                shapes=names,
+                p=p,
+                normals=nrm[k].reshape(-1, 2),
+                dp_dx=J[k].reshape(-1, 2, n_dof),
+                w=Wp[k].reshape(-1, 3),
+                label=label,
+                side=side,
+                u=u_all,
+                valid=ok[k].reshape(-1) & np.all(np.isfinite(p), axis=1),
+            )
+        )
+    return out
 
 
 @dataclass(frozen=True)
@@ -649,11 +769,11 @@ def contour_observations(
     lengths = np.asarray(lengths, dtype=float)
     world = _world_shapes(model, cones, templates, x, lengths, settings.n_per_line)
     meshes = shape_meshes(model, cones, x, lengths, templates=templates) if settings.visibility else None
+    projected = _project_all(
+        world, cones, templates, cameras, len(model.dofs), settings.n_per_line, method=settings.method
+    )
     out = []
-    for cam, mask in zip(cameras, masks, strict=True):
-        cp = _project_contours(
-            world, cones, templates, cam, len(model.dofs), settings.n_per_line, method=settings.method
-        )
+    for cam, mask, cp in zip(cameras, masks, projected, strict=True):
         if meshes is not None:
             labels = shape_label_image(cam, meshes)
             keep = visible_contour_points(cp, labels, hip_zone=settings.hip_zone)
@@ -757,12 +877,12 @@ def contour_fit_frame(
         def evaluate(z: NDArray, obs: list[ContourObservations] = obs) -> list[RowBlock]:
             blocks = []
             world = _world_shapes(model, cones, tpls, z, lengths, settings.n_per_line)
-            for k, (cam, o) in enumerate(zip(cameras, obs, strict=True)):
+            projected = _project_all(
+                world, cones, tpls, cameras, n_dof, settings.n_per_line, method=settings.method
+            )
+            for k, (cp, o) in enumerate(zip(projected, obs, strict=True)):
                 if o.index.size == 0:
                     continue
-                cp = _project_contours(
-                    world, cones, tpls, cam, n_dof, settings.n_per_line, method=settings.method
-                )
                 p, J = cp.p[o.index], cp.dp_dx[o.index]
                 ok = np.all(np.isfinite(p), axis=1)
                 if not ok.any():

@@ -116,7 +116,123 @@ class ConeSilhouette:
 
 def _cross(a: NDArray, b: NDArray) -> NDArray:
     """Cross product over axis −2 of tangent stacks (..., 3, k) or of vectors (..., 3, 1)."""
-    return np.cross(a, b, axis=-2)
+    a0, a1, a2 = a[..., 0, :], a[..., 1, :], a[..., 2, :]
+    b0, b1, b2 = b[..., 0, :], b[..., 1, :], b[..., 2, :]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-2)
+
+
+def _cross3(a: NDArray, b: NDArray) -> NDArray:
+    """Cross product over the last axis of (broadcastable) vector stacks (..., 3)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
+@dataclass(frozen=True)
+class _SilhouetteArrays:
+    """Unchecked result of :func:`_silhouette_arrays`, with per-cone failure flags (shape batch)."""
+
+    w_l: NDArray
+    w_r: NDArray
+    dw_l: NDArray
+    dw_r: NDArray
+    d_mn: NDArray
+    zero_axis: NDArray
+    on_axis: NDArray
+    inside: NDArray
+
+    @property
+    def bad(self) -> NDArray:
+        """Cones without an outline (any of the failure flags)."""
+        return self.zero_axis | self.on_axis | self.inside
+
+
+def _silhouette_arrays(
+    wo: NDArray, wu: NDArray, ro: NDArray, ru: NDArray, c: NDArray, uu: NDArray, method: str
+) -> _SilhouetteArrays:
+    """The computation of :func:`silhouette_points` for all cones of a batch at once.
+
+    Does not raise for degenerate cones: their outputs are meaningless and flagged instead.
+    ``wo``, ``wu``, ``c`` have shape (..., 3) and ``ro``, ``ru`` shape (...), broadcastable.
+    """
+    batch = np.broadcast_shapes(wo.shape[:-1], wu.shape[:-1], c.shape[:-1], ro.shape, ru.shape)
+    nb = len(batch)
+    n = uu.size
+    wo = np.broadcast_to(wo, batch + (3,))[..., None, :]  # (..., 1, 3)
+    wu = np.broadcast_to(wu, batch + (3,))[..., None, :]
+    c = np.broadcast_to(c, batch + (3,))[..., None, :]
+    ro = np.broadcast_to(ro, batch)[..., None]  # (..., 1)
+    ru = np.broadcast_to(ru, batch)[..., None]
+    uc = uu.reshape((1,) * nb + (-1,))  # (..., n)
+    I3 = np.eye(3)
+
+    a = wu - wo  # (..., 1, 3)
+    # da/dp = [−I, I, 0] for p = [w_o, w_u, r_o, r_u]
+    da = np.zeros((3, _N_PARAM))
+    da[:, 0:3] = -I3
+    da[:, 3:6] = I3
+    L = np.sqrt(np.sum(a * a, axis=-1))  # (..., 1)
+    zero_axis = L[..., 0] <= 0
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        ah = a / L[..., None]
+        dL = ah @ da  # (..., 1, 8)
+        dah = (da - ah[..., :, None] * dL[..., None, :]) / L[..., None, None]  # (..., 1, 3, 8)
+
+        wa = (1.0 - uc)[..., None] * wo + uc[..., None] * wu  # (..., n, 3)
+        dwa = np.zeros((n, 3, _N_PARAM))
+        dwa[:, :, 0:3] = (1.0 - uu)[:, None, None] * I3
+        dwa[:, :, 3:6] = uu[:, None, None] * I3
+        r = (1.0 - uc) * ro + uc * ru  # (..., n)
+        dr = np.zeros((n, _N_PARAM))
+        dr[:, 6] = 1.0 - uu
+        dr[:, 7] = uu
+        k = (ru - ro) / L  # (..., 1)
+        dk_raw = np.zeros(_N_PARAM)
+        dk_raw[6], dk_raw[7] = -1.0, 1.0
+        dk = (dk_raw - k[..., None] * dL) / L[..., None]  # (..., 1, 8)
+
+        v = wa - c  # (..., n, 3)
+        dv = dwa  # (n, 3, 8)
+        s = np.sum(v * ah, axis=-1)  # (..., n)
+        ds = (ah[..., None, :] @ dv)[..., 0, :] + v @ dah[..., 0, :, :]  # (..., n, 8)
+        vp = v - s[..., None] * ah
+        dvp = dv - ah[..., :, None] * ds[..., None, :] - s[..., None, None] * dah  # (..., n, 3, 8)
+        D = np.sqrt(np.sum(vp * vp, axis=-1))  # (..., n)
+        on_axis = np.any(D <= 1e-12 * np.maximum(L, 1.0), axis=-1) & ~zero_axis
+        dD = (vp[..., None, :] @ dvp)[..., 0, :] / D[..., None]  # (..., n, 8)
+        e1 = -vp / D[..., None]
+        de1 = -dvp / D[..., None, None] + vp[..., :, None] * dD[..., None, :] / (D**2)[..., None, None]
+        cr = _cross3(ah, vp)
+        dcr = _cross(dah, vp[..., :, None]) + _cross(ah[..., :, None], dvp)
+        e2 = cr / D[..., None]  # d_mn (4.19)
+        de2 = dcr / D[..., None, None] - e2[..., :, None] * dD[..., None, :] / D[..., None, None]
+
+        if method == "exact":
+            q = (r - k * s) / D  # cos θ
+            inside = np.any(np.abs(q) >= 1.0, axis=-1) & ~zero_axis & ~on_axis
+            dq = (dr - dk * s[..., None] - k[..., None] * ds) / D[..., None]
+            dq = dq - q[..., None] * dD / D[..., None]
+            p = np.sqrt(1.0 - q**2)  # sin θ
+            dp = -q[..., None] * dq / p[..., None]
+        else:
+            inside = np.zeros(batch, bool)
+            q = np.zeros_like(r)
+            dq = np.zeros(r.shape + (_N_PARAM,))
+            p = np.ones_like(r)
+            dp = np.zeros(r.shape + (_N_PARAM,))
+
+        qe1 = q[..., None] * e1
+        pe2 = p[..., None] * e2
+        radial_l = qe1 + pe2
+        radial_r = qe1 - pe2
+        d1 = e1[..., :, None] * dq[..., None, :] + q[..., None, None] * de1
+        d2 = e2[..., :, None] * dp[..., None, :] + p[..., None, None] * de2
+        rr = r[..., None, None]
+        w_l = wa + r[..., None] * radial_l
+        w_r = wa + r[..., None] * radial_r
+        dw_l = dwa + radial_l[..., :, None] * dr[..., None, :] + rr * (d1 + d2)
+        dw_r = dwa + radial_r[..., :, None] * dr[..., None, :] + rr * (d1 - d2)
+    return _SilhouetteArrays(w_l, w_r, dw_l, dw_r, e2, zero_axis, on_axis, inside)
 
 
 def silhouette_points(
@@ -185,87 +301,14 @@ def silhouette_points(
     uu = np.linspace(0.0, 1.0, int(n)) if u is None else np.asarray(u, dtype=float).reshape(-1)
     if uu.size == 0:
         raise ValueError("need at least one axis parameter u")
-
-    # broadcast everything to (..., n, ·); tangents carry a trailing axis of the 8 parameters
-    batch = np.broadcast_shapes(wo.shape[:-1], wu.shape[:-1], c.shape[:-1], ro.shape, ru.shape)
-    wo = np.broadcast_to(wo, batch + (3,))[..., None, :]
-    wu = np.broadcast_to(wu, batch + (3,))[..., None, :]
-    c = np.broadcast_to(c, batch + (3,))[..., None, :]
-    ro = np.broadcast_to(ro, batch)[..., None]
-    ru = np.broadcast_to(ru, batch)[..., None]
-    uc = uu.reshape((1,) * len(batch) + (-1,))
-    I3 = np.eye(3)
-    zeros32 = np.zeros((3, 2))
-
-    a = wu - wo  # (..., 1, 3)
-    da = np.concatenate([-I3, I3, zeros32], axis=1)  # (3, 8)
-    L = np.linalg.norm(a, axis=-1)
-    if np.any(L <= 0):
+    out = _silhouette_arrays(wo, wu, ro, ru, c, uu, method)
+    if np.any(out.zero_axis):
         raise ValueError("w_o and w_u must differ (the cone axis has zero length)")
-    ah = a / L[..., None]
-    dL = np.einsum("...i,ij->...j", ah, da)  # (..., 1, 8)
-    dah = (da - ah[..., :, None] * dL[..., None, :]) / L[..., None, None]  # (..., 1, 3, 8)
-
-    wa = (1.0 - uc)[..., None] * wo + uc[..., None] * wu  # (..., n, 3)
-    dwa = np.concatenate(
-        [(1.0 - uu)[:, None, None] * I3, uu[:, None, None] * I3, np.broadcast_to(zeros32, (uu.size, 3, 2))],
-        axis=2,
-    )  # (n, 3, 8)
-    r = (1.0 - uc) * ro + uc * ru  # (..., n)
-    dr = np.zeros((uu.size, _N_PARAM))
-    dr[:, 6] = 1.0 - uu
-    dr[:, 7] = uu
-    k = (ru - ro) / L  # (..., 1)
-    dk_raw = np.zeros(_N_PARAM)
-    dk_raw[6], dk_raw[7] = -1.0, 1.0
-    dk = (dk_raw - k[..., None] * dL) / L[..., None]  # (..., 1, 8)
-
-    v = wa - c
-    dv = dwa
-    s = np.sum(v * ah, axis=-1)  # (..., n)
-    ds = np.einsum("...ij,...i->...j", dv, ah) + np.einsum("...i,...ij->...j", v, dah)
-    vp = v - s[..., None] * ah
-    dvp = dv - ah[..., :, None] * ds[..., None, :] - s[..., None, None] * dah
-    D = np.linalg.norm(vp, axis=-1)
-    if np.any(D <= 1e-12 * np.maximum(L, 1.0)):
+    if np.any(out.on_axis):
         raise ValueError("camera_centre lies on the cone axis; the silhouette is undefined")
-    dD = np.einsum("...i,...ij->...j", vp, dvp) / D[..., None]
-    e1 = -vp / D[..., None]
-    de1 = -dvp / D[..., None, None] + vp[..., :, None] * dD[..., None, :] / (D**2)[..., None, None]
-    cr = np.cross(ah, vp)
-    dcr = _cross(np.broadcast_to(dah, dvp.shape), np.broadcast_to(vp[..., :, None], dvp.shape))
-    dcr = dcr + _cross(np.broadcast_to(ah[..., :, None], dvp.shape), dvp)
-    e2 = cr / D[..., None]  # d_mn (4.19)
-    de2 = dcr / D[..., None, None] - e2[..., :, None] * dD[..., None, :] / D[..., None, None]
-
-    if method == "exact":
-        q = (r - k * s) / D  # cos θ
-        if np.any(np.abs(q) >= 1.0):
-            raise ValueError("camera_centre lies inside the cone; it has no outline from there")
-        dq = (dr - dk * s[..., None] - k[..., None] * ds) / D[..., None] - q[..., None] * dD / D[..., None]
-        p = np.sqrt(1.0 - q**2)  # sin θ
-        dp = -q[..., None] * dq / p[..., None]
-    else:
-        q = np.zeros_like(r)
-        dq = np.zeros(r.shape + (_N_PARAM,))
-        p = np.ones_like(r)
-        dp = np.zeros(r.shape + (_N_PARAM,))
-
-    radial_l = q[..., None] * e1 + p[..., None] * e2
-    radial_r = q[..., None] * e1 - p[..., None] * e2
-    dradial_l = (
-        e1[..., :, None] * dq[..., None, :] + q[..., None, None] * de1
-        + e2[..., :, None] * dp[..., None, :] + p[..., None, None] * de2
-    )  # fmt: skip
-    dradial_r = (
-        e1[..., :, None] * dq[..., None, :] + q[..., None, None] * de1
-        - e2[..., :, None] * dp[..., None, :] - p[..., None, None] * de2
-    )  # fmt: skip
-    w_l = wa + r[..., None] * radial_l
-    w_r = wa + r[..., None] * radial_r
-    dw_l = dwa + radial_l[..., :, None] * dr[..., None, :] + r[..., None, None] * dradial_l
-    dw_r = dwa + radial_r[..., :, None] * dr[..., None, :] + r[..., None, None] * dradial_r
-    return ConeSilhouette(u=uu, w_l=w_l, w_r=w_r, dw_l=dw_l, dw_r=dw_r, d_mn=e2)
+    if np.any(out.inside):
+        raise ValueError("camera_centre lies inside the cone; it has no outline from there")
+    return ConeSilhouette(u=uu, w_l=out.w_l, w_r=out.w_r, dw_l=out.dw_l, dw_r=out.dw_r, d_mn=out.d_mn)
 
 
 def cone_surface_points(

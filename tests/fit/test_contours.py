@@ -260,3 +260,54 @@ def test_contour_fit_with_keypoints_and_bad_input(trial: Trial) -> None:
     assert np.degrees(np.abs(res.x - xt))[4:].max() < PERTURB_DEG
     with pytest.raises(ValueError, match="masks"):
         contour_fit_frame(model, trial.cones, trial.cameras, trial.masks(1)[:2], x0, trial.lengths)
+
+
+# --------------------------------------------------------------------------- shared world shapes
+def test_world_shapes_match_per_shape_evaluation(trial: Trial) -> None:
+    from gaitfit.body import landmark_jacobian
+    from gaitfit.fit.contours import _world_shapes
+
+    x = trial.x[2]
+    world = _world_shapes(trial.model, trial.cones, trial.templates, x, trial.lengths, 9)
+    for i, cone in enumerate(trial.cones):
+        lj = landmark_jacobian(trial.model, x, trial.lengths, (cone.top, cone.bottom))
+        np.testing.assert_allclose(world.w_o[i], lj.w[0], atol=1e-12)
+        np.testing.assert_allclose(world.w_u[i], lj.w[1], atol=1e-12)
+        np.testing.assert_allclose(world.dwo_dx[i], lj.dw_dx[0], atol=1e-12)
+        np.testing.assert_allclose(world.dwu_dx[i], lj.dw_dx[1], atol=1e-12)
+    for t, tpl in enumerate(trial.templates):
+        c, d = tpl.evaluate(trial.model, x, trial.lengths, 9)
+        np.testing.assert_allclose(world.template_points[t], c.points, atol=1e-12)
+        np.testing.assert_allclose(world.template_normals[t], c.normals, atol=1e-12)
+        np.testing.assert_allclose(world.template_dp_dx[t], d, atol=1e-10)
+
+
+def test_all_cameras_at_once_match_one_by_one(trial: Trial) -> None:
+    from gaitfit.fit.contours import _project_all, _world_shapes
+    from gaitfit.shape import silhouette_points
+
+    model, x = trial.model, trial.x[1]
+    world = _world_shapes(model, trial.cones, trial.templates, x, trial.lengths, 7)
+    # a camera inside the first cone: that cone has no outline, the others do
+    w_mid = 0.5 * (world.w_o[0] + world.w_u[0])
+    inside = trial.cameras[0].replace(position=w_mid + [0.001, 0.0, 0.0])
+    cams = [*trial.cameras, inside]
+    together = _project_all(world, trial.cones, trial.templates, cams, len(model.dofs), 7)
+    for cam, cp in zip(cams, together, strict=True):
+        one = model_contours(model, trial.cones, cam, x, trial.lengths, 7, templates=trial.templates)
+        np.testing.assert_array_equal(cp.valid, one.valid)
+        np.testing.assert_allclose(cp.p, one.p, atol=1e-9)
+        np.testing.assert_allclose(cp.normals, one.normals, atol=1e-12)
+        np.testing.assert_allclose(cp.dp_dx, one.dp_dx, atol=1e-8)
+        ok = np.all(np.isfinite(cp.p), axis=1) & cam.in_front(cp.w)
+        np.testing.assert_allclose(cp.p[ok], cam.project(cp.w[ok]), atol=1e-9)
+        for i, cone in enumerate(trial.cones):  # the per-cone reference of the generator points
+            rows = cp.label == i
+            try:
+                sil = silhouette_points(world.w_o[i], world.w_u[i], cone.r_o, cone.r_u, cam.position, 7)
+            except ValueError:
+                assert np.all(np.isnan(cp.p[rows])) and not cp.valid[rows].any()
+                assert np.all(cp.dp_dx[rows] == 0)
+                continue
+            np.testing.assert_allclose(cp.w[rows], np.concatenate([sil.w_l, sil.w_r]), atol=1e-12)
+    assert np.all(np.isnan(together[-1].p[together[-1].label == 0]))

@@ -142,3 +142,19 @@ def test_string_radii_accepted(tmp_path):
     )
     (cone,) = cones_from_model(model, lengths_from_height(model, 2.0), 2.0)
     assert cone.r_u == pytest.approx(0.06)
+
+
+def test_batched_over_cameras_and_cones():
+    wo = np.stack([WO, WO + 0.1, WO - 0.05])
+    wu = np.stack([WU, WU + 0.2, WU + 0.03])
+    cams = np.stack([C, C + [0.5, -1.0, 0.2]])[:, None, :]  # (2, 1, 3) with cones (3,)
+    radii_o, radii_u = np.array([0.07, 0.06, 0.05]), np.array([0.05, 0.05, 0.04])
+    sil = silhouette_points(wo, wu, radii_o, radii_u, cams, 6)
+    assert sil.dw_r.shape == (2, 3, 6, 3, 8)
+    for k in range(2):
+        for i in range(3):
+            one = silhouette_points(wo[i], wu[i], radii_o[i], radii_u[i], cams[k, 0], 6)
+            np.testing.assert_allclose(sil.w_l[k, i], one.w_l, atol=1e-14)
+            np.testing.assert_allclose(sil.dw_r[k, i], one.dw_r, atol=1e-12)
+    with pytest.raises(ValueError, match="inside"):  # one bad cone of the batch fails the call
+        silhouette_points(wo, wu, radii_o, radii_u, np.stack([C, (WO + WU) / 2 + [0.02, 0, 0]])[:, None], 4)
