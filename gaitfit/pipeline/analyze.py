@@ -29,6 +29,7 @@ from gaitfit.errors import InputError, MeasurementError
 from gaitfit.fit.contours import ContourFitSettings, contour_fit_frame, contour_observations, model_contours
 from gaitfit.image import BackgroundModel, ColourSegmenter, open_trial_streams
 from gaitfit.io.atomic import atomic_write_bytes
+from gaitfit.io.images import png_bytes
 from gaitfit.io.results import JOINT_NAMES, read_angles_csv, write_angles_csv, write_joints_csv, write_json
 from gaitfit.pipeline.fit_keypoints import (
     RESULT_NAMES,
@@ -79,13 +80,12 @@ def _trial(trial_dir: Path) -> dict[str, Any]:
 
 def _overlay(image: np.ndarray, points: np.ndarray, targets: np.ndarray) -> bytes:
     """Model contour points (green) and matched edge points (red) on the camera image, as PNG."""
-    out = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
+    out = image.copy()
     for x, y in np.rint(points).astype(int):
         cv2.circle(out, (int(x), int(y)), 1, (0, 220, 0), -1)
     for x, y in np.rint(targets).astype(int):
-        cv2.circle(out, (int(x), int(y)), 1, (0, 0, 255), -1)
-    ok, buf = cv2.imencode(".png", out)
-    return buf.tobytes()
+        cv2.circle(out, (int(x), int(y)), 1, (255, 0, 0), -1)
+    return png_bytes(out)
 
 
 def run_analyze(

@@ -29,6 +29,7 @@ from gaitfit.body import BodyModel, landmark_positions, lengths_from_height, loa
 from gaitfit.camera import Camera, read_cameras, write_cameras_toml
 from gaitfit.errors import InputError
 from gaitfit.io.atomic import atomic_write_bytes, atomic_write_text
+from gaitfit.io.images import png_bytes
 from gaitfit.io.results import JOINT_NAMES, write_angles_csv, write_joints_csv, write_json
 from gaitfit.io.video import VideoWriter
 from gaitfit.synth.detector import DetectorErrors, body25_points, detect, visible_points
@@ -187,13 +188,6 @@ def _preview(
     return np.vstack(rows)
 
 
-def _png(img: NDArray) -> bytes:
-    ok, buf = cv2.imencode(".png", cv2.cvtColor(img, cv2.COLOR_RGB2BGR) if img.ndim == 3 else img)
-    if not ok:
-        raise RuntimeError("PNG encoding failed")
-    return buf.tobytes()
-
-
 def synthesize(
     out: str | Path, opts: SynthOptions = SynthOptions(), progress: Callable[[int, int], None] | None = None
 ) -> SynthResult:
@@ -255,7 +249,7 @@ def synthesize(
     for sub in ("video", "background", "ground_truth"):
         (root / sub).mkdir(parents=True, exist_ok=True)
     for c in cameras:
-        atomic_write_bytes(root / "background" / f"{c.name}.png", _png(backgrounds[c.name]))
+        atomic_write_bytes(root / "background" / f"{c.name}.png", png_bytes(backgrounds[c.name]))
         (root / "ground_truth" / "masks" / c.name).mkdir(parents=True, exist_ok=True)
         (root / "keypoints" / c.name).mkdir(parents=True, exist_ok=True)
 
@@ -298,7 +292,7 @@ def synthesize(
                 writers[c.name].write(frame)
                 atomic_write_bytes(
                     root / "ground_truth" / "masks" / c.name / f"{f:06d}.png",
-                    _png(body.silhouette.astype(np.uint8) * 255),
+                    png_bytes(body.silhouette.astype(np.uint8) * 255),
                 )
                 if f in preview_frames:
                     preview[c.name].append(frame)
@@ -382,7 +376,7 @@ def synthesize(
         meta["synth"]["events_vs_recorded"] = {k: v for k, v in events_check.items() if v == v}  # drop nan
     atomic_write_text(root / "trial.toml", tomli_w.dumps(meta))
     atomic_write_bytes(
-        root / "preview.png", _png(_preview(preview, [c.name for c in cameras], preview_frames))
+        root / "preview.png", png_bytes(_preview(preview, [c.name for c in cameras], preview_frames))
     )
     timings["total_s"] = time.perf_counter() - t0
     log.info(
