@@ -38,7 +38,7 @@ from numpy.typing import ArrayLike, NDArray
 from gaitfit.body import BodyModel
 from gaitfit.body.kinematics import _landmark_local
 from gaitfit.camera import Camera
-from gaitfit.estimation import AdjustmentResult, RowBlock, adjust, contour_rows
+from gaitfit.estimation import AdjustmentResult, RowBlock, adjust, contour_rows, prior_rows
 from gaitfit.fit.keypoints import FIT_JOINTS, KeypointFitSettings, _LimitGuard, keypoint_rows
 from gaitfit.geometry import elementary, elementary_derivative
 from gaitfit.image import search_edges
@@ -53,7 +53,9 @@ __all__ = [
     "ContourObservations",
     "ContourPoints",
     "ShapeMeshes",
+    "ShapeFit",
     "contour_fit_frame",
+    "contour_fit_shape",
     "contour_observations",
     "model_contours",
     "shape_label_image",
@@ -148,31 +150,39 @@ class _WorldShapes:
     template_dp_dx: NDArray  # (T, 2, n, 3, n_dof)
 
 
-def _bone_jacobians(model: BodyModel, x: NDArray, lengths: NDArray) -> dict[str, tuple[NDArray, NDArray]]:
+def _bone_jacobians(
+    model: BodyModel, x: NDArray, lengths: NDArray, with_lengths: bool = False
+) -> dict[str, tuple[NDArray, NDArray]]:
     """T_world_bone (4, 4) of every bone and its derivatives ∂T/∂x_i (n_dof, 4, 4), one state.
 
     The same product (3.26, E.1) as :func:`gaitfit.body.point_jacobian`, but accumulated once
     down the tree for all bones: T_0b = T_0a·E_1⋯E_p and
     ∂T_0b/∂x_i = ∂T_0a/∂x_i·E_1⋯E_p + Σ_q T_0a·E_1⋯∂E_q/∂x_i⋯E_p.
+    With ``with_lengths`` the segment lengths follow the DOFs as further parameters: the
+    derivative axis has n_dof + n_lengths entries (app. E, a length in several operations adds up).
     """
     n_dof = len(model.dofs)
+    n_par = n_dof + (len(model.length_names) if with_lengths else 0)
     out: dict[str, tuple[NDArray, NDArray]] = {}
     for bone in model.bones:  # parents come first
         if bone.parent is None:
-            T, dT = np.eye(4), np.zeros((n_dof, 4, 4))
+            T, dT = np.eye(4), np.zeros((n_par, 4, 4))
         else:
             T, dT = out[bone.parent]
         for op in bone.ops:
+            i = None
             if op.dof is not None:
                 i = model.dof_index(op.dof)
                 arg = op.sign * x[i]
             elif op.length is not None:
+                if with_lengths:
+                    i = n_dof + model.length_index(op.length)
                 arg = op.sign * lengths[model.length_index(op.length)]
             else:
                 arg = op.value
             E = elementary(op.op, arg)
             dT = dT @ E
-            if op.dof is not None:
+            if i is not None:
                 dT[i] += op.sign * (T @ elementary_derivative(op.op, arg))
             T = T @ E
         out[bone.name] = (T, dT)
@@ -195,26 +205,32 @@ def _world_shapes(
     x: NDArray,
     lengths: NDArray,
     n: int,
+    with_lengths: bool = False,
 ) -> _WorldShapes:
     """Axis points, template contours and their ∂/∂x at state x, for all shapes at once.
+
+    With ``with_lengths`` the derivatives are with respect to (x, lengths): n_dof + n_lengths
+    columns.
 
     One pass down the skeleton for the landmarks of all cones and templates (as
     :func:`gaitfit.body.landmark_jacobian`); the foot templates are
     evaluated as :meth:`TemplateAttachment.evaluate` does, batched over templates that share
     the same control points.
     """
-    n_dof = len(model.dofs)
+    n_dof = len(model.dofs) + (len(model.length_names) if with_lengths else 0)
     C, T = len(cones), len(templates)
     names = [lm for c in cones for lm in (c.top, c.bottom)]
     names += [lm for tpl in templates for lm in (tpl.start, tpl.end)]
-    frames = _bone_jacobians(model, x, lengths) if names else {}
+    frames = _bone_jacobians(model, x, lengths, with_lengths) if names else {}
     w_all = np.zeros((len(names), 3))
     dw_all = np.zeros((len(names), 3, n_dof))
     for j, name in enumerate(names):
-        bone, local, _ = _landmark_local(model, name, lengths)
+        bone, local, dlocal = _landmark_local(model, name, lengths)
         Tb, dTb = frames[bone]
         w_all[j] = Tb[:3, :3] @ local + Tb[:3, 3]
         dw_all[j] = (dTb[:, :3, :3] @ local + dTb[:, :3, 3]).T
+        if with_lengths:
+            dw_all[j, :, len(model.dofs) :] += Tb[:3, :3] @ dlocal
     w = w_all[: 2 * C].reshape(C, 2, 3)
     dw = dw_all[: 2 * C].reshape(C, 2, 3, n_dof)
     tp = np.zeros((T, 2, n, 3))
@@ -352,8 +368,14 @@ def _project_all(
     *,
     method: str = "exact",
     min_foreshortening: float = 0.25,
+    radius_cols: Sequence[tuple[int, int]] | None = None,
 ) -> list[ContourPoints]:
-    """:func:`_project_contours` for several cameras, the cone silhouettes of all at once."""
+    """:func:`_project_contours` for several cameras, the cone silhouettes of all at once.
+
+    ``radius_cols`` gives, per cone, the columns of ∂p/∂x (of n_dof in all) that its radii r_o,
+    r_u are (shape estimation, 4.12 with the radius derivatives of 4.22–4.29); cones sharing
+    columns share the radii.
+    """
     K, C, T = len(cameras), len(cones), len(templates)
     S = C + T
     if S == 0:
@@ -369,14 +391,20 @@ def _project_all(
         sil = _silhouette_arrays(world.w_o, world.w_u, ro, ru, centres[:, None, :], uu, method)
         bad = sil.bad  # (K, C): camera on the axis or inside the cone: no outline
         w_cone = np.stack([sil.w_l, sil.w_r], axis=2)  # (K, C, 2, n, 3)
-        dw8 = np.stack([sil.dw_l, sil.dw_r], axis=2)[..., 0:6]  # (K, C, 2, n, 3, 6)
-        d_axis = np.concatenate([world.dwo_dx, world.dwu_dx], axis=1)  # (C, 6, n_dof)
+        dw_all = np.stack([sil.dw_l, sil.dw_r], axis=2)
+        dw8 = dw_all[..., 0:6]  # (K, C, 2, n, 3, 6)
+        dw_r = dw_all[..., 6:8] if radius_cols is not None else None  # (K, C, 2, n, 3, 2)
+        d_axis = np.concatenate([world.dwo_dx, world.dwu_dx], axis=1)  # (C, 6, n_world)
+        if d_axis.shape[-1] < n_dof:  # radius columns follow the world parameters
+            d_axis = np.concatenate([d_axis, np.zeros((C, 6, n_dof - d_axis.shape[-1]))], axis=-1)
         wa = (1.0 - uu)[:, None] * world.w_o[:, None, :] + uu[:, None] * world.w_u[:, None, :]  # (C, n, 3)
         out_cone = w_cone - wa[None, :, None]
         if bad.any():
             w_cone = np.where(bad[..., None, None, None], np.nan, w_cone)
             out_cone = np.where(bad[..., None, None, None], 0.0, out_cone)
             dw8 = np.where(bad[..., None, None, None, None], 0.0, dw8)
+            if dw_r is not None:
+                dw_r = np.where(bad[..., None, None, None, None], 0.0, dw_r)
     else:
         bad = np.zeros((K, 0), bool)
     P = np.empty((K, S, 2, n, 2))
@@ -395,8 +423,14 @@ def _project_all(
         Wp[k] = w
         if C:
             J[k, :C] = (dp_dw[:C] @ dw8[k]) @ d_axis[:, None, None]
+            if dw_r is not None:
+                dp_dr = dp_dw[:C] @ dw_r[k]  # (C, 2, n, 2, 2)
+                for c, (i_o, i_u) in enumerate(radius_cols):
+                    J[k, c, ..., i_o] += dp_dr[c, ..., 0]
+                    J[k, c, ..., i_u] += dp_dr[c, ..., 1]
         if T:
-            J[k, C:] = dp_dw[C:] @ world.template_dp_dx
+            J[k, C:] = 0.0
+            J[k, C:, ..., : world.template_dp_dx.shape[-1]] = dp_dw[C:] @ world.template_dp_dx
     with np.errstate(invalid="ignore"):
         nrm, ok = _image_normals(P, H)  # (K, S, 2, n, ·)
         ok[:, :C] &= depth[:, :C] > 0.0
@@ -946,3 +980,208 @@ def contour_fit_frame(
     if return_info:
         return result, guard.last_violations, info
     return result, guard.last_violations
+
+
+@dataclass(frozen=True)
+class ShapeFit:
+    """Outcome of :func:`contour_fit_shape`.
+
+    Attributes
+    ----------
+    lengths : ndarray, shape (n_lengths,)
+        All segment lengths (m): the free ones estimated, the others as given.
+    lengths_sd : ndarray, shape (n_lengths,)
+        σ̂ of the estimated lengths (m); 0 for the fixed ones.
+    cones : tuple of Cone
+        The cones with the estimated radii.
+    radii : dict of str to (float, float)
+        Estimated [r_o, r_u] per radius group (m).
+    radii_sd : dict of str to (float, float)
+        Their σ̂ (m).
+    free : tuple of str
+        Names of the estimated lengths.
+    x : ndarray, shape (F, n_dof)
+        States of the frames used, adjusted together with the shape.
+    result : AdjustmentResult
+        The last joint adjustment (parameters ``dof@frame``, the free lengths, ``group.r_o`` …).
+    rounds : int
+        Correspondence searches done.
+    """
+
+    lengths: NDArray
+    lengths_sd: NDArray
+    cones: tuple[Cone, ...]
+    radii: dict[str, tuple[float, float]]
+    radii_sd: dict[str, tuple[float, float]]
+    free: tuple[str, ...]
+    x: NDArray
+    result: AdjustmentResult
+    rounds: int
+
+
+def contour_fit_shape(
+    model: BodyModel,
+    cones: Sequence[Cone],
+    cameras: Sequence[Camera],
+    masks: Sequence[Sequence[NDArray]],
+    x0: ArrayLike,
+    lengths: ArrayLike,
+    settings: ContourFitSettings = ContourFitSettings(),
+    *,
+    templates: Sequence[TemplateAttachment] = (),
+    free: Sequence[str] = ("hip_half_width", "thigh", "shank"),
+    radius_groups: dict[str, Sequence[str]] | None = None,
+    prior_sd_rel: float = 0.1,
+    radius_prior_sd_rel: float = 0.2,
+    max_rounds: int = 4,
+) -> ShapeFit:
+    """Segment lengths and cone radii as common unknowns of several frames fitted together (4.12).
+
+    The per-frame fit keeps lengths and radii fixed. Lengths are only weakly fixed by 2D keypoints
+    whose hips sit off the joint centres (OpenPose's hips are 30–50 mm above and lateral of
+    them), and radii scaled from body height fit no particular subject; both bias every frame.
+    Over frames with the legs apart the contours determine them: the states of F frames, the
+    ``free`` lengths (∂w/∂L by app. E) and the radii [r_o, r_u] of each group of cones (4.22–4.29;
+    cones of a group, e.g. both thighs, share them) are adjusted in one system of (6.10) rows,
+    each shape parameter with a weak prior at its starting value (σ = ``prior_sd_rel`` resp.
+    ``radius_prior_sd_rel`` times it). Correspondences are searched again from the new states
+    and shape, up to ``max_rounds`` times.
+
+    Parameters
+    ----------
+    masks : sequence of F sequences of K masks
+        Foreground masks of the F frames used, per camera.
+    x0 : array_like, shape (F, n_dof)
+        Starting states of those frames (e.g. per-frame contour fits).
+    lengths : array_like, shape (n_lengths,)
+        Starting segment lengths (m).
+    free : sequence of str
+        Lengths to estimate.
+    radius_groups : dict of str to sequence of str, optional
+        Cone names whose radii are estimated together; default none.
+
+    Returns
+    -------
+    ShapeFit
+
+    Raises
+    ------
+    ValueError
+        Mismatched frame counts, an unknown length or cone name.
+    """
+    X = np.array(x0, dtype=float, ndmin=2)
+    F, n_dof = X.shape
+    if len(masks) != F:
+        raise ValueError(f"{F} starting states but masks of {len(masks)} frames")
+    L = np.asarray(lengths, dtype=float).copy()
+    unknown = [nm for nm in free if nm not in model.length_names]
+    if unknown:
+        raise ValueError(f"unknown length {unknown[0]!r}; the model has {', '.join(model.length_names)}")
+    groups = {g: tuple(members) for g, members in (radius_groups or {}).items()}
+    by_name = {c.name: c for c in cones}
+    for g, members in groups.items():
+        for m in members:
+            if m not in by_name:
+                raise ValueError(f"radius group {g!r}: no cone {m!r}; the cones are {', '.join(by_name)}")
+    li = np.array([model.length_index(nm) for nm in free], dtype=int)
+    nl, ng = li.size, len(groups)
+    tpls = tuple(templates) if settings.use_feet else ()
+    gnames = list(groups)
+    group_of = {m: j for j, g in enumerate(gnames) for m in groups[g]}
+    # columns of the full per-frame Jacobian: DOFs, all lengths, 2 radii per group, a scratch column
+    n_cols = n_dof + L.size + 2 * ng
+    radius_cols = [
+        (n_dof + L.size + 2 * group_of[c.name], n_dof + L.size + 2 * group_of[c.name] + 1)
+        if c.name in group_of
+        else (n_cols, n_cols)
+        for c in cones
+    ]
+    take = np.concatenate([np.arange(n_dof), n_dof + li, n_dof + L.size + np.arange(2 * ng)])
+    r0 = np.array([[by_name[groups[g][0]].r_o, by_name[groups[g][0]].r_u] for g in gnames]).reshape(-1)
+    names = [f"{d}@{f}" for f in range(F) for d in model.dof_names] + list(free)
+    names += [f"{g}.{r}" for g in gnames for r in ("r_o", "r_u")]
+    shape_cols = F * n_dof + np.arange(nl + 2 * ng)
+    prior = np.concatenate([L[li], r0])
+    prior_sd = np.concatenate([prior_sd_rel * L[li], radius_prior_sd_rel * r0])
+    guard = _LimitGuard(model, F)
+    z = np.concatenate([X.ravel(), prior])
+
+    def unpack(v: NDArray) -> tuple[NDArray, list[Cone]]:
+        Lv = L.copy()
+        Lv[li] = v[F * n_dof : F * n_dof + nl]
+        r = v[F * n_dof + nl :].reshape(ng, 2)
+        cv = [
+            replace(c, r_o=float(r[group_of[c.name], 0]), r_u=float(r[group_of[c.name], 1]))
+            if c.name in group_of
+            else c
+            for c in cones
+        ]
+        return Lv, cv
+
+    result: AdjustmentResult | None = None
+    rounds = 0
+    for rounds in range(1, max_rounds + 1):
+        Lz, cz = unpack(z)
+        obs = [
+            contour_observations(model, cz, cameras, masks[f], z[f * n_dof : (f + 1) * n_dof], Lz, settings, tpls)
+            for f in range(F)
+        ]
+
+        def evaluate(v: NDArray, obs: list[list[ContourObservations]] = obs) -> list[RowBlock]:
+            Lv, cv = unpack(v)
+            blocks = []
+            for f in range(F):
+                cols = np.concatenate([f * n_dof + np.arange(n_dof), shape_cols])
+                world = _world_shapes(model, cv, tpls, v[f * n_dof : (f + 1) * n_dof], Lv, settings.n_per_line, True)
+                projected = _project_all(
+                    world, cv, tpls, cameras, n_cols + 1, settings.n_per_line,
+                    method=settings.method, radius_cols=radius_cols,
+                )  # fmt: skip
+                for k, (cp, o) in enumerate(zip(projected, obs[f], strict=True)):
+                    if o.index.size == 0:
+                        continue
+                    p = cp.p[o.index]
+                    J = cp.dp_dx[o.index][..., take]
+                    ok = np.all(np.isfinite(p), axis=1)
+                    if ok.any():
+                        blocks.append(
+                            contour_rows(p[ok], J[ok], o.targets[ok], o.normals[ok], settings.sigma_px, cols, k)
+                        )
+            blocks.append(prior_rows(v, prior, prior_sd, shape_cols))
+            return blocks
+
+        result = adjust(
+            evaluate,
+            z,
+            names,
+            max_iterations=settings.max_iterations,
+            tol=1e-6,
+            robust=settings.robust,
+            robust_kinds=("contour",),
+            update=guard,
+            rank_tol=1.0 / settings.max_condition,
+            sparse=False,
+        )
+        step = np.abs(np.asarray(result.x) - z)
+        z = np.array(result.x, dtype=float)
+        log.debug("shape fit round %d: %s", rounds, np.round(z[F * n_dof :], 4))
+        if np.max(step[F * n_dof :], initial=0.0) < settings.tol_m:
+            break
+    assert result is not None
+    Lz, cz = unpack(z)
+    sd = np.asarray(result.sd)[F * n_dof :]
+    lengths_sd = np.zeros(L.size)
+    lengths_sd[li] = sd[:nl]
+    rz = z[F * n_dof + nl :].reshape(ng, 2)
+    rsd = sd[nl:].reshape(ng, 2)
+    return ShapeFit(
+        lengths=Lz,
+        lengths_sd=lengths_sd,
+        cones=tuple(cz),
+        radii={g: (float(rz[j, 0]), float(rz[j, 1])) for j, g in enumerate(gnames)},
+        radii_sd={g: (float(rsd[j, 0]), float(rsd[j, 1])) for j, g in enumerate(gnames)},
+        free=tuple(free),
+        x=z[: F * n_dof].reshape(F, n_dof),
+        result=result,
+        rounds=rounds,
+    )
