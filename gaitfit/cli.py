@@ -146,6 +146,15 @@ def analyze(
         Path | None, typer.Option(help="Keypoint folders (default TRIAL/keypoints).")
     ] = None,
     init: Annotated[Path | None, typer.Option(help="Starting values from an angles.csv.")] = None,
+    estimate_shape: Annotated[
+        bool, typer.Option(help="Estimate hip width, thigh and shank lengths and cone radii first (4.12).")
+    ] = True,
+    floor_sd: Annotated[
+        float | None, typer.Option(help="σ (m) of 'the lowest sole point is on the floor'; 0 = off.")
+    ] = 0.003,
+    jobs: Annotated[
+        int, typer.Option(help="Worker processes for the per-frame fits (0 = one per core).")
+    ] = 0,
     force: Annotated[bool, typer.Option(help="Overwrite existing results.")] = False,
 ) -> None:
     """Measure a trial from its camera images: segmentation, search rays, contour fit (6.13).
@@ -155,7 +164,8 @@ def analyze(
     from gaitfit.pipeline.analyze import AnalyzeOptions, run_analyze
 
     options = AnalyzeOptions(motion_model=motion_model, observations=observations, keypoints_dir=keypoints,
-                             init=init, force=force)  # fmt: skip
+                             init=init, estimate_shape=estimate_shape, floor_sd_m=floor_sd or None,
+                             jobs=jobs, force=force)  # fmt: skip
     with _progress_bar("analysing frames") as bar:
         task = bar.add_task("analyze", total=None)
         summary = run_analyze(

@@ -683,7 +683,9 @@ class ContourFitSettings:
         Gauss–Newton iterations per adjustment (fixed edge points).
     tol_rad, tol_m : float
         Convergence of the outer loop: largest change of a rotation (rad) and of a translation
-        (m) between two rounds.
+        (m) between two rounds …
+    converge_sd : float
+        … or, if larger, this many standard deviations σ̂ of the DOF.
     max_condition : float
         Singular values of the column-scaled normal matrix below 1/max_condition of the largest
         count as zero; the DOFs of those directions are reported as undetermined (app. B).
@@ -691,6 +693,9 @@ class ContourFitSettings:
         Keypoint rows (when keypoints are given) use σ = ``keypoints.sigma_px / √(c·weight)``.
     keypoints : KeypointFitSettings
         Settings of the keypoint rows.
+    floor_sd_m : float or None
+        σ (m) of the floor condition :func:`floor_contact_rows` (walking: a foot is always on the
+        floor); None leaves it out.
     """
 
     n_per_line: int = 12
@@ -703,12 +708,14 @@ class ContourFitSettings:
     visibility: bool = True
     robust: str | None = "huber"
     max_rounds: int = 8
-    max_iterations: int = 10
+    max_iterations: int = 3
     tol_rad: float = 3e-3
     tol_m: float = 1e-3
     max_condition: float = 1e4
     keypoint_weight: float = 1.0
     keypoints: KeypointFitSettings = field(default_factory=KeypointFitSettings)
+    floor_sd_m: float | None = None
+    converge_sd: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -831,6 +838,23 @@ def contour_observations(
     return out
 
 
+def floor_contact_rows(
+    world: _WorldShapes, sigma_m: float, cols: NDArray, take: NDArray | None = None
+) -> RowBlock:
+    """Walking keeps a foot on the floor: the lowest sole point at z = 0, one row of σ = ``sigma_m``.
+
+    The sole is the second contour of the foot templates (the line heel–toe); its lowest sample
+    point w over all templates gives the row z(w) + ∂z/∂x·Δx = 0, a condition like (3.15), in
+    metres. ``take`` selects the columns of the world derivatives that ``cols`` name.
+    """
+    soles = world.template_points[:, 1].reshape(-1, 3)
+    j = int(np.argmin(soles[:, 2]))
+    J = world.template_dp_dx[:, 1].reshape(-1, 3, world.template_dp_dx.shape[-1])[j, 2]
+    if take is not None:
+        J = J[take]
+    return RowBlock(np.asarray(cols), J[None, :], np.array([-soles[j, 2]]), np.array([sigma_m]), "floor")
+
+
 def _is_rotation(model: BodyModel) -> NDArray:
     return np.array([d.kind == "rotation" for d in model.dofs])
 
@@ -931,6 +955,8 @@ def contour_fit_frame(
                 blocks += keypoint_rows(
                     model, cameras, z, lengths, keypoints[0], keypoints[1], kp_settings, joints=joints
                 )
+            if settings.floor_sd_m is not None and tpls:
+                blocks.append(floor_contact_rows(world, settings.floor_sd_m, np.arange(n_dof)))
             return blocks
 
         result = adjust(
@@ -940,6 +966,7 @@ def contour_fit_frame(
             max_iterations=settings.max_iterations,
             tol=1e-6,  # µm and µrad: the robust weights change step by step (as the keypoint fit)
             robust=settings.robust,
+            robust_kinds=("contour", "point2d"),  # the floor condition is not an outlier candidate
             update=guard,
             rank_tol=1.0 / settings.max_condition,
         )
@@ -953,7 +980,10 @@ def contour_fit_frame(
             float(np.max(step / tol)),
             model.dof_names[int(np.argmax(step / tol))],
         )
-        if np.all(step <= tol):
+        # a change below its standard deviation is noise of the correspondences (edges and
+        # visibility flip between rounds), not progress
+        sd = np.nan_to_num(np.asarray(result.sd), nan=0.0)
+        if np.all(step <= np.maximum(tol, settings.converge_sd * sd)):
             converged = True
             break
     assert result is not None
@@ -1034,6 +1064,7 @@ def contour_fit_shape(
     prior_sd_rel: float = 0.1,
     radius_prior_sd_rel: float = 0.2,
     max_rounds: int = 4,
+    max_iterations: int = 8,
 ) -> ShapeFit:
     """Segment lengths and cone radii as common unknowns of several frames fitted together (4.12).
 
@@ -1059,6 +1090,8 @@ def contour_fit_shape(
         Lengths to estimate.
     radius_groups : dict of str to sequence of str, optional
         Cone names whose radii are estimated together; default none.
+    max_rounds, max_iterations : int
+        Correspondence searches, and Gauss–Newton iterations of the joint system per search.
 
     Returns
     -------
@@ -1123,7 +1156,9 @@ def contour_fit_shape(
     for rounds in range(1, max_rounds + 1):
         Lz, cz = unpack(z)
         obs = [
-            contour_observations(model, cz, cameras, masks[f], z[f * n_dof : (f + 1) * n_dof], Lz, settings, tpls)
+            contour_observations(
+                model, cz, cameras, masks[f], z[f * n_dof : (f + 1) * n_dof], Lz, settings, tpls
+            )
             for f in range(F)
         ]
 
@@ -1132,7 +1167,9 @@ def contour_fit_shape(
             blocks = []
             for f in range(F):
                 cols = np.concatenate([f * n_dof + np.arange(n_dof), shape_cols])
-                world = _world_shapes(model, cv, tpls, v[f * n_dof : (f + 1) * n_dof], Lv, settings.n_per_line, True)
+                world = _world_shapes(
+                    model, cv, tpls, v[f * n_dof : (f + 1) * n_dof], Lv, settings.n_per_line, True
+                )
                 projected = _project_all(
                     world, cv, tpls, cameras, n_cols + 1, settings.n_per_line,
                     method=settings.method, radius_cols=radius_cols,
@@ -1145,8 +1182,14 @@ def contour_fit_shape(
                     ok = np.all(np.isfinite(p), axis=1)
                     if ok.any():
                         blocks.append(
-                            contour_rows(p[ok], J[ok], o.targets[ok], o.normals[ok], settings.sigma_px, cols, k)
+                            contour_rows(
+                                p[ok], J[ok], o.targets[ok], o.normals[ok], settings.sigma_px, cols, k
+                            )
                         )
+                if settings.floor_sd_m is not None and tpls:
+                    blocks.append(
+                        floor_contact_rows(world, settings.floor_sd_m, cols[: n_dof + nl], take[: n_dof + nl])
+                    )
             blocks.append(prior_rows(v, prior, prior_sd, shape_cols))
             return blocks
 
@@ -1154,7 +1197,7 @@ def contour_fit_shape(
             evaluate,
             z,
             names,
-            max_iterations=settings.max_iterations,
+            max_iterations=max_iterations,
             tol=1e-6,
             robust=settings.robust,
             robust_kinds=("contour",),

@@ -10,11 +10,13 @@ values come from the keypoint fit of the trial's ``keypoints/`` (or ``--keypoint
 from __future__ import annotations
 
 import logging
+import multiprocessing
 import os
 import tempfile
 import time
 import tomllib
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,10 +25,16 @@ import cv2
 import numpy as np
 
 import gaitfit
-from gaitfit.body import landmark_positions, lengths_from_height, load_model
-from gaitfit.camera import read_cameras
+from gaitfit.body import BodyModel, landmark_positions, lengths_from_height, load_model
+from gaitfit.camera import Camera, read_cameras
 from gaitfit.errors import InputError, MeasurementError
-from gaitfit.fit.contours import ContourFitSettings, contour_fit_frame, contour_observations, model_contours
+from gaitfit.fit.contours import (
+    ContourFitSettings,
+    contour_fit_frame,
+    contour_fit_shape,
+    contour_observations,
+    model_contours,
+)
 from gaitfit.image import BackgroundModel, ColourSegmenter, open_trial_streams
 from gaitfit.io.atomic import atomic_write_bytes
 from gaitfit.io.images import png_bytes
@@ -44,6 +52,156 @@ __all__ = ["AnalyzeOptions", "run_analyze"]
 log = logging.getLogger(__name__)
 
 OBSERVATIONS = ("contours", "keypoints", "contours+keypoints")
+# cones that share their radii in the shape fit (4.12): left and right are one person
+RADIUS_GROUPS = {"thigh": ("thigh_l", "thigh_r"), "shank": ("shank_l", "shank_r")}
+CHUNK = 4  # frames per task of the per-frame fit (a failed frame restarts from the one before)
+MAX_JOBS = 8
+
+
+def subject_boxes(
+    model: BodyModel, cameras: Sequence[Camera], x: np.ndarray, lengths: np.ndarray, height_m: float
+) -> list[tuple[int, int, int, int] | None]:
+    """Image boxes (x0, y0, x1, y1) px that hold the whole subject at state x, one per camera.
+
+    The projection of a body-sized box around the pelvis: ±0.8 m horizontally (arms swinging,
+    a foot a step ahead), from 0.1 m below the floor to 1.2 body heights, plus 8 px. None
+    for a camera the box reaches behind (segment the whole image there).
+    """
+    p = landmark_positions(model, x, lengths, ("pelvis",))[0]
+    dx = np.array([-0.8, 0.8])
+    corners = np.array(
+        [[p[0] + a, p[1] + b, z] for a in dx for b in dx for z in (-0.1, 1.2 * height_m)], dtype=float
+    )
+    out: list[tuple[int, int, int, int] | None] = []
+    for cam in cameras:
+        if np.any(cam.world_to_camera(corners)[:, 2] <= 0.05):
+            out.append(None)
+            continue
+        q = cam.project(corners)
+        x0, y0 = np.floor(q.min(axis=0)).astype(int) - 8
+        x1, y1 = np.ceil(q.max(axis=0)).astype(int) + 8
+        x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, cam.width), min(y1, cam.height)
+        out.append((int(x0), int(y0), int(x1), int(y1)) if x1 > x0 and y1 > y0 else None)
+    return out
+
+
+def _keypoints_per_frame(
+    kp_dir: Path, cameras: Sequence[str], n_frames: int
+) -> list[tuple[np.ndarray, np.ndarray] | None]:
+    """2D keypoints (xy (K, J, 2), confidence (K, J)) per frame for the contour+keypoint fit."""
+    from gaitfit.io.keypoints import read_keypoints_dir
+    from gaitfit.pipeline.fit_keypoints import candidates_from_sequences
+
+    seqs = read_keypoints_dir(kp_dir)
+    missing = [c for c in cameras if c not in seqs]
+    if missing:
+        raise InputError(f"{kp_dir}: no keypoint folder for camera {missing[0]!r}")
+    cand = candidates_from_sequences([seqs[c] for c in cameras])
+    J = len(cand.joints)
+    out: list[tuple[np.ndarray, np.ndarray] | None] = [None] * n_frames
+    for i, f in enumerate(cand.frames):
+        if 0 <= f < n_frames:
+            people = cand.people[i]
+            xy = np.stack([p[0, :, :2] if len(p) else np.full((J, 2), np.nan) for p in people])
+            conf = np.stack([p[0, :, 2] if len(p) else np.zeros(J) for p in people])
+            out[f] = (xy, conf)
+    return out
+
+
+@dataclass(frozen=True)
+class _FitContext:
+    """What every per-frame fit shares (sent once to each worker process)."""
+
+    model: BodyModel
+    cones: tuple
+    cameras: tuple
+    lengths: np.ndarray
+    settings: ContourFitSettings
+    templates: tuple
+    shapes: list[tuple[int, int]]
+
+
+@dataclass(frozen=True)
+class _FrameResult:
+    x: np.ndarray | None = None
+    sd: np.ndarray | None = None
+    sigma0: float = float("nan")
+    redundancy: int = 0
+    iterations: int = 0
+    rms: np.ndarray | None = None
+    n_found: np.ndarray | None = None
+    failure: str | None = None
+
+
+_CONTEXT: _FitContext | None = None
+
+
+def frame_failure(res: Any, violations: list, info: Any) -> str | None:
+    """Why a per-frame contour fit is not a measurement (R3.7, app. B), or None when it is."""
+    if res.rank_defect:
+        return res.message
+    if res.status == "diverged":
+        return res.message
+    if not info.converged:
+        return f"not converged after {info.rounds} rounds of edge search"
+    if violations:
+        return "joint limit at convergence: " + "; ".join(str(v) for v in violations)
+    return None
+
+
+def _init_worker(context: _FitContext) -> None:
+    global _CONTEXT
+    _CONTEXT = context
+
+
+def _fit_chunk(task: tuple) -> list[tuple[int, _FrameResult]]:
+    """Fit consecutive frames; a frame without starting values starts from the one before."""
+    ctx = _CONTEXT
+    assert ctx is not None
+    frames, packed, starts, keypoints = task
+    out = []
+    previous = None
+    for f, pk, start, kp in zip(frames, packed, starts, keypoints, strict=True):
+        if not np.all(np.isfinite(start)):
+            if previous is None:
+                out.append(
+                    (f, _FrameResult(failure="no starting values (the keypoint fit failed in this frame)"))
+                )
+                continue
+            start = previous
+        masks = [
+            np.unpackbits(m, count=h * w).reshape(h, w).astype(bool)
+            for m, (h, w) in zip(pk, ctx.shapes, strict=True)
+        ]
+        res, violations, info = contour_fit_frame(
+            ctx.model, ctx.cones, ctx.cameras, masks, start, ctx.lengths, ctx.settings,
+            templates=ctx.templates, keypoints=kp, return_info=True,
+        )  # fmt: skip
+        failure = frame_failure(res, violations, info)
+        if failure is not None:
+            out.append((f, _FrameResult(failure=failure)))
+        else:
+            previous = np.asarray(res.x)
+            fr = _FrameResult(
+                np.asarray(res.x), np.asarray(res.sd), float(res.sigma0), int(res.redundancy),
+                int(info.iterations), info.residual_rms_px, info.n_found,
+            )  # fmt: skip
+            out.append((f, fr))
+    return out
+
+
+def _map_chunks(context: _FitContext, tasks: list, jobs: int) -> Iterator[list[tuple[int, _FrameResult]]]:
+    """Results of :func:`_fit_chunk` per task, in completion order; in this process for one job."""
+    if jobs <= 1:
+        _init_worker(context)
+        for task in tasks:
+            yield _fit_chunk(task)
+        return
+    ctx = multiprocessing.get_context("fork")
+    with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker, initargs=(context,)) as pool:
+        futures = [pool.submit(_fit_chunk, t) for t in tasks]
+        for fut in as_completed(futures):
+            yield fut.result()
 
 
 @dataclass(frozen=True)
@@ -55,6 +213,10 @@ class AnalyzeOptions:
     keypoints_dir: str | Path | None = None
     init: str | Path | None = None
     overlay_frames: int = 3
+    estimate_shape: bool = True
+    shape_frames: int = 12
+    floor_sd_m: float | None = 0.003
+    jobs: int = 0
     force: bool = False
 
     def __post_init__(self) -> None:
@@ -66,6 +228,10 @@ class AnalyzeOptions:
             raise InputError(
                 f"--observations: expected one of {', '.join(OBSERVATIONS)}, got {self.observations!r}"
             )
+        if self.jobs < 0:
+            raise InputError(f"--jobs: expected 0 (automatic) or more, got {self.jobs}")
+        if self.floor_sd_m is not None and not self.floor_sd_m > 0:
+            raise InputError(f"--floor-sd: expected a σ > 0 in metres, got {self.floor_sd_m}")
 
 
 def _trial(trial_dir: Path) -> dict[str, Any]:
@@ -151,11 +317,16 @@ def run_analyze(
                 kp_dir, trial / "cameras.toml", tmp, FitKeypointsOptions(fps=fps, height_m=height)
             )
             x0 = read_angles_csv(Path(tmp) / "angles.csv", legs)["x"]
-            lengths = np.array([kp_summary["segment_lengths_m"][n]["value"] for n in legs.length_names])
+            kp_lengths = kp_summary["segment_lengths_m"]
+            lengths = np.array([kp_lengths[n]["value"] for n in legs.length_names])
+            lengths_sd = np.array([kp_lengths[n].get("sd") or 0.0 for n in legs.length_names])
+            lengths_source = {n: kp_lengths[n].get("estimated_in", "keypoint fit") for n in legs.length_names}
         if options.init is not None:
             x0 = read_angles_csv(options.init, legs)["x"]
             if kp_summary is None:
                 lengths = lengths_from_height(legs, height)
+                lengths_sd = np.zeros(len(legs.length_names))
+                lengths_source = {n: "body height" for n in legs.length_names}
     if x0.shape[0] != len(streams):
         source = options.init or kp_dir
         raise InputError(f"{source}: {x0.shape[0]} frames of starting values, the videos have {len(streams)}")
@@ -164,86 +335,124 @@ def run_analyze(
     model = load_model("legs_cones")
     cones = cones_from_model(model, lengths, height)
     templates = templates_from_model(model, height)
-    settings = ContourFitSettings()
+    settings = ContourFitSettings(floor_sd_m=options.floor_sd_m)
     use_keypoints = "keypoints" in options.observations
-    keypoint_xy = None
+    F, K = len(streams), len(cameras)
+    kp_all: list[tuple[np.ndarray, np.ndarray] | None] = [None] * F
     if use_keypoints:
-        from gaitfit.io.keypoints import read_keypoints_dir
-        from gaitfit.pipeline.fit_keypoints import candidates_from_sequences
+        kp_all = _keypoints_per_frame(kp_dir, streams.cameras, F)
 
-        seqs = read_keypoints_dir(kp_dir)
-        missing = [c for c in streams.cameras if c not in seqs]
-        if missing:
-            raise InputError(f"{kp_dir}: no keypoint folder for camera {missing[0]!r}")
-        keypoint_xy = candidates_from_sequences([seqs[c] for c in streams.cameras])
+    # pass 1: segmentation of every camera image inside the subject's box, masks kept bit-packed
+    t2 = time.perf_counter()
+    legs_lengths = lengths
+    overlay_at = set(np.linspace(0, F - 1, min(options.overlay_frames, F)).astype(int).tolist())
+    overlay_images: dict[int, dict[str, np.ndarray]] = {}
+    packed: list[list[np.ndarray]] = []
+    shapes = [(cam.height, cam.width) for cam in cameras]
+    segmenter = ColourSegmenter()
+    for f, images in streams.frames():
+        boxes = (
+            subject_boxes(legs, cameras, x0[f], legs_lengths, height)
+            if np.all(np.isfinite(x0[f]))
+            else [None] * K
+        )
+        packed.append(
+            [np.packbits(segmenter.segment(images[c], backgrounds[c], roi=boxes[k]).mask_)
+             for k, c in enumerate(streams.cameras)]
+        )  # fmt: skip
+        if f in overlay_at:
+            overlay_images[f] = {c: images[c] for c in streams.cameras}
+        if progress is not None:
+            progress(f + 1, 2 * F)
+    timings["segmentation_s"] = time.perf_counter() - t2
 
-    F, n = len(streams), len(model.dofs)
+    def masks_of(f: int) -> list[np.ndarray]:
+        return [
+            np.unpackbits(packed[f][k], count=h * w).reshape(h, w).astype(bool)
+            for k, (h, w) in enumerate(shapes)
+        ]
+
+    # segment lengths and cone radii from a few frames spread over the trial (4.12)
+    t3 = time.perf_counter()
+    shape_summary = None
+    starts_ok = np.flatnonzero(np.all(np.isfinite(x0), axis=1))
+    if options.estimate_shape and starts_ok.size >= 3:
+        sel = starts_ok[
+            np.unique(
+                np.linspace(0, starts_ok.size - 1, min(options.shape_frames, starts_ok.size)).astype(int)
+            )
+        ]
+        xs, used = [], []
+        for f in sel:
+            res, viol, info = contour_fit_frame(
+                model, cones, cameras, masks_of(f), x0[f], lengths, settings, templates=templates,
+                return_info=True,
+            )  # fmt: skip
+            if frame_failure(res, viol, info) is None:
+                xs.append(res.x)
+                used.append(int(f))
+        if len(used) >= 3:
+            sf = contour_fit_shape(
+                model, cones, cameras, [masks_of(f) for f in used], np.array(xs), lengths, settings,
+                templates=templates, radius_groups=RADIUS_GROUPS,
+            )  # fmt: skip
+            if sf.result.rank_defect:
+                log.warning(
+                    "shape fit: rank defect (%s); keeping the starting lengths and radii",
+                    ", ".join(sf.result.undetermined),
+                )
+            else:
+                lengths, cones = sf.lengths, list(sf.cones)
+                shape_summary = {
+                    "frames": used,
+                    "rounds": sf.rounds,
+                    "sigma0": float(sf.result.sigma0),
+                    "radii_m": {
+                        g: {"r_o": r[0], "r_u": r[1], "sd": list(sf.radii_sd[g])} for g, r in sf.radii.items()
+                    },
+                }
+                lengths_sd = np.where(sf.lengths_sd > 0, sf.lengths_sd, lengths_sd)
+                lengths_source.update({nm: "shape fit" for nm in sf.free})
+    timings["shape_s"] = time.perf_counter() - t3
+
+    # pass 2: the per-frame fits, in chunks over worker processes
+    t4 = time.perf_counter()
+    n = len(model.dofs)
     x_all, sd_all = np.full((F, n), np.nan), np.full((F, n), np.nan)
     failed: dict[int, str] = {}
-    rms = np.full((F, len(cameras)), np.nan)
-    n_obs = np.zeros((F, len(cameras)), int)
+    rms = np.full((F, K), np.nan)
+    n_obs = np.zeros((F, K), int)
     sigma0, redundancy, iterations = [], 0, 0
-    overlay_at = set(np.linspace(0, F - 1, min(options.overlay_frames, F)).astype(int).tolist())
-    overlays: dict[str, bytes] = {}
-    segmenter = ColourSegmenter()
-    seg_s = fit_s = 0.0
-    for f, images in streams.frames():
-        ts = time.perf_counter()
-        masks = [segmenter.segment(images[c], backgrounds[c]).mask_.copy() for c in streams.cameras]
-        seg_s += time.perf_counter() - ts
-        start = (
-            x0[f]
-            if np.all(np.isfinite(x0[f]))
-            else (x_all[f - 1] if f and np.all(np.isfinite(x_all[f - 1])) else None)
-        )
-        if start is None:
-            failed[f] = "no starting values (the keypoint fit failed in this frame)"
-            continue
-        tf = time.perf_counter()
-        kp = None
-        if keypoint_xy is not None:
-            people = keypoint_xy.people[f]
-            kp_xy = np.stack(
-                [p[0, :, :2] if len(p) else np.full((len(keypoint_xy.joints), 2), np.nan) for p in people]
-            )
-            kp_c = np.stack([p[0, :, 2] if len(p) else np.zeros(len(keypoint_xy.joints)) for p in people])
-            kp = (kp_xy, kp_c)
-        res, violations, info = contour_fit_frame(
-            model,
-            cones,
-            cameras,
-            masks,
-            start,
-            lengths,
-            settings,
-            templates=templates,
-            keypoints=kp,
-            return_info=True,
-        )
-        fit_s += time.perf_counter() - tf
-        if res.rank_defect or res.status == "diverged" or not (res.success or info.converged):
-            failed[f] = (
-                res.message if not res.success else f"not converged after {info.rounds} rounds of edge search"
-            )
-        elif violations:
-            failed[f] = "joint limit at convergence: " + "; ".join(str(v) for v in violations)
-        else:
-            x_all[f], sd_all[f] = res.x, res.sd
-            sigma0.append(res.sigma0)
-            redundancy += res.redundancy
-            iterations = max(iterations, info.iterations)
-            rms[f] = info.residual_rms_px
-            n_obs[f] = info.n_found
-        if f in overlay_at and np.all(np.isfinite(x_all[f])):
-            obs = contour_observations(model, cones, cameras, masks, x_all[f], lengths, settings, templates)
-            for k, c in enumerate(streams.cameras):
-                cp = model_contours(
-                    model, cones, cameras[k], x_all[f], lengths, settings.n_per_line, templates=templates
-                )
-                overlays[f"{c}_{f:06d}.png"] = _overlay(images[c], cp.p[cp.valid], obs[k].targets)
+    context = _FitContext(model, tuple(cones), tuple(cameras), lengths, settings, tuple(templates), shapes)
+    chunks = [list(range(a, min(a + CHUNK, F))) for a in range(0, F, CHUNK)]
+    tasks = [(c, [packed[f] for f in c], x0[c], [kp_all[f] for f in c]) for c in chunks]
+    jobs = min(options.jobs or (os.cpu_count() or 1), len(chunks), MAX_JOBS)
+    done = 0
+    for outcome in _map_chunks(context, tasks, jobs):
+        for f, fr in outcome:
+            done += 1
+            if fr.failure is not None:
+                failed[f] = fr.failure
+                continue
+            x_all[f], sd_all[f] = fr.x, fr.sd
+            sigma0.append(fr.sigma0)
+            redundancy += fr.redundancy
+            iterations = max(iterations, fr.iterations)
+            rms[f] = fr.rms
+            n_obs[f] = fr.n_found
         if progress is not None:
-            progress(f + 1, F)
-    timings["segmentation_s"], timings["fit_s"] = seg_s, fit_s
+            progress(F + done, 2 * F)
+    timings["fit_s"] = time.perf_counter() - t4
+    overlays: dict[str, bytes] = {}
+    for f, images in overlay_images.items():
+        if not np.all(np.isfinite(x_all[f])):
+            continue
+        obs = contour_observations(model, cones, cameras, masks_of(f), x_all[f], lengths, settings, templates)
+        for k, c in enumerate(streams.cameras):
+            cp = model_contours(
+                model, cones, cameras[k], x_all[f], lengths, settings.n_per_line, templates=templates
+            )
+            overlays[f"{c}_{f:06d}.png"] = _overlay(images[c], cp.p[cp.valid], obs[k].targets)
     fitted = np.all(np.isfinite(x_all), axis=1)
     if not fitted.any():
         raise MeasurementError(
@@ -274,7 +483,13 @@ def run_analyze(
         "observations": options.observations,
         "motion_model": options.motion_model,
         "starting_values": str(options.init) if options.init else f"keypoint fit of {kp_dir}",
-        "segment_lengths_m": {nm: float(lengths[i]) for i, nm in enumerate(model.length_names)},
+        "segment_lengths_m": {
+            nm: {"value": float(lengths[i]), "sd": float(lengths_sd[i]), "estimated_in": lengths_source[nm]}
+            for i, nm in enumerate(model.length_names)
+        },
+        "shape_fit": shape_summary,
+        "floor_contact_sd_m": options.floor_sd_m,
+        "jobs": jobs,
         "timings_s": timings,
     }
     out.mkdir(parents=True, exist_ok=True)

@@ -203,7 +203,7 @@ def test_contour_fit_moves_towards_truth(trial: Trial, frame: int) -> None:
         f"{info.rounds} rounds / {info.iterations} iterations, {info.time_s:.2f} s, "
         f"residual RMS {np.round(info.residual_rms_px, 2)} px, cond {res.condition:.0f}"
     )
-    assert res.success and not violations and not res.undetermined
+    assert info.converged and not res.rank_defect and not violations and not res.undetermined
     assert np.sqrt(np.mean(after**2)) < 0.6 * np.sqrt(np.mean(before**2))
     assert after.max() < before.max() + 1.0
     assert np.abs(res.x - xt)[tr].max() < 0.012
@@ -251,11 +251,12 @@ def test_contour_fit_with_keypoints_and_bad_input(trial: Trial) -> None:
     xy = np.stack([c.project(w) for c in trial.cameras])
     conf = np.ones(xy.shape[:2])
     x0 = _perturbed(model, xt, seed=11)
-    res, violations = contour_fit_frame(
+    res, violations, info = contour_fit_frame(
         model, trial.cones, trial.cameras, trial.masks(1), x0, trial.lengths,
         ContourFitSettings(keypoint_weight=4.0), templates=trial.templates, keypoints=(xy, conf),
+        return_info=True,
     )  # fmt: skip
-    assert res.success and not violations
+    assert info.converged and not res.rank_defect and not violations
     assert set(np.unique(res.kinds)) == {"contour", "point2d"}
     assert np.degrees(np.abs(res.x - xt))[4:].max() < PERTURB_DEG
     with pytest.raises(ValueError, match="masks"):
