@@ -39,6 +39,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_synth.py
 	$(BIN)/python bench/bench_segmentation.py
 	$(BIN)/python bench/bench_search_rays.py
+	$(BIN)/python bench/bench_analyze.py bench-analyze
 
 clean:
-	rm -rf $(VENV) demo-results .pytest_cache
+	rm -rf $(VENV) demo-results bench-analyze .pytest_cache

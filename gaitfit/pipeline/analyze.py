@@ -54,6 +54,7 @@ log = logging.getLogger(__name__)
 OBSERVATIONS = ("contours", "keypoints", "contours+keypoints")
 # cones that share their radii in the shape fit (4.12): left and right are one person
 RADIUS_GROUPS = {"thigh": ("thigh_l", "thigh_r"), "shank": ("shank_l", "shank_r")}
+SHAPE_LENGTHS = ("hip_half_width", "thigh", "shank")  # the lengths the shape fit estimates
 CHUNK = 4  # frames per task of the per-frame fit (a failed frame restarts from the one before)
 MAX_JOBS = 8
 
@@ -392,25 +393,36 @@ def run_analyze(
                 xs.append(res.x)
                 used.append(int(f))
         if len(used) >= 3:
-            sf = contour_fit_shape(
-                model, cones, cameras, [masks_of(f) for f in used], np.array(xs), lengths, settings,
-                templates=templates, radius_groups=RADIUS_GROUPS,
-            )  # fmt: skip
+            free = list(SHAPE_LENGTHS)
+            dropped: list[str] = []
+            while True:
+                sf = contour_fit_shape(
+                    model, cones, cameras, [masks_of(f) for f in used], np.array(xs), lengths, settings,
+                    templates=templates, free=free, radius_groups=RADIUS_GROUPS,
+                )  # fmt: skip
+                drop = [nm for nm in free if nm in sf.result.undetermined]
+                if not sf.result.rank_defect or not drop:
+                    break
+                # e.g. a few frames of one pose do not fix the thigh length: keep its start value
+                log.warning("shape fit: %s undetermined over frames %s; kept as given", ", ".join(drop), used)
+                dropped += drop
+                free = [nm for nm in free if nm not in drop]
+            shape_summary = {"frames": used, "rounds": sf.rounds, "not_determined": dropped}
             if sf.result.rank_defect:
                 log.warning(
                     "shape fit: rank defect (%s); keeping the starting lengths and radii",
                     ", ".join(sf.result.undetermined),
                 )
+                shape_summary["status"] = f"rank defect ({', '.join(sf.result.undetermined)}); not used"
             else:
                 lengths, cones = sf.lengths, list(sf.cones)
-                shape_summary = {
-                    "frames": used,
-                    "rounds": sf.rounds,
-                    "sigma0": float(sf.result.sigma0),
-                    "radii_m": {
+                shape_summary.update(
+                    status="estimated",
+                    sigma0=float(sf.result.sigma0),
+                    radii_m={
                         g: {"r_o": r[0], "r_u": r[1], "sd": list(sf.radii_sd[g])} for g, r in sf.radii.items()
                     },
-                }
+                )
                 lengths_sd = np.where(sf.lengths_sd > 0, sf.lengths_sd, lengths_sd)
                 lengths_source.update({nm: "shape fit" for nm in sf.free})
     timings["shape_s"] = time.perf_counter() - t3

@@ -78,3 +78,44 @@ def test_not_a_trial_and_a_missing_video(trial, tmp_path):
     proc = gaitfit("analyze", str(broken), "--out", str(tmp_path / "r2"))
     assert proc.returncode == 2 and "cam2" in proc.stderr and "Traceback" not in proc.stderr
     assert not (tmp_path / "r2" / "angles.csv").exists()
+
+
+def test_worker_processes_give_the_same_results(trial, tmp_path):
+    from gaitfit.pipeline.analyze import AnalyzeOptions, run_analyze
+
+    one = run_analyze(trial, tmp_path / "one", AnalyzeOptions(jobs=1, overlay_frames=0))
+    two = run_analyze(trial, tmp_path / "two", AnalyzeOptions(jobs=2, overlay_frames=0))
+    assert one["jobs"] == 1 and two["jobs"] == 2
+    legs = load_model("legs")
+    a = read_angles_csv(tmp_path / "one" / "angles.csv", legs)
+    b = read_angles_csv(tmp_path / "two" / "angles.csv", legs)
+    np.testing.assert_array_equal(a["x"], b["x"])
+    np.testing.assert_array_equal(a["sd"], b["sd"])
+    # five frames (0.2 s) of one pose do not determine the thigh length: reported, kept as given
+    shape = one["shape_fit"]
+    assert shape["frames"] == [0, 1, 2, 3, 4] and shape["status"] == "estimated"
+    assert shape["not_determined"] == ["thigh"]
+    assert one["segment_lengths_m"]["thigh"]["estimated_in"] == "keypoint fit"
+    assert one["segment_lengths_m"]["hip_half_width"]["estimated_in"] == "shape fit"
+
+
+def test_subject_boxes_hold_the_whole_silhouette(trial):
+    import cv2
+
+    from gaitfit.body import lengths_from_height
+    from gaitfit.camera import read_cameras
+    from gaitfit.pipeline.analyze import subject_boxes
+
+    legs = load_model("legs")
+    cams = list(read_cameras(trial / "cameras.toml").values())
+    truth = read_angles_csv(trial / "ground_truth" / "angles.csv", legs)["x"]
+    area = []
+    for f in range(len(truth)):
+        boxes = subject_boxes(legs, cams, truth[f], lengths_from_height(legs, 1.75), 1.75)
+        for cam, box in zip(cams, boxes, strict=True):
+            mask = cv2.imread(str(trial / "ground_truth" / "masks" / cam.name / f"{f:06d}.png"), 0) > 0
+            ys, xs = np.nonzero(mask)
+            x0, y0, x1, y1 = box
+            assert x0 <= xs.min() and xs.max() < x1 and y0 <= ys.min() and ys.max() < y1
+            area.append((x1 - x0) * (y1 - y0) / mask.size)
+    assert np.mean(area) < 0.7  # and fewer pixels to segment (the near cameras see the subject large)

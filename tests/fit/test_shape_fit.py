@@ -1,0 +1,130 @@
+"""Shape estimation (4.12): lengths and cone radii from contours, the floor condition (issue 4)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from gaitfit.body import landmark_positions, lengths_from_height, load_model
+from gaitfit.estimation.numdiff import check_jacobian
+from gaitfit.fit.contours import (
+    ContourFitSettings,
+    _project_all,
+    _world_shapes,
+    contour_fit_shape,
+    floor_contact_rows,
+    shape_label_image,
+    shape_meshes,
+)
+from gaitfit.shape import cones_from_model, templates_from_model
+from gaitfit.synth import default_rig, mean_gait
+
+HEIGHT = 1.75
+GROUPS = {"thigh": ("thigh_l", "thigh_r"), "shank": ("shank_l", "shank_r")}
+
+
+@pytest.fixture(scope="module")
+def scene():  # noqa: ANN201
+    model = load_model("legs_cones")
+    lengths = lengths_from_height(model, HEIGHT)
+    cams = default_rig(np.array([[-1.5, 0.0], [1.5, 0.0]]), 4, width=320, height=240)
+    x = mean_gait(25, 25.0).x[[2, 8, 14, 20]]
+    x[:, model.dof_index("pelvis_tx")] -= x[:, model.dof_index("pelvis_tx")].mean()
+    cones = cones_from_model(model, lengths, HEIGHT)
+    return model, lengths, cams, x, cones, templates_from_model(model, HEIGHT)
+
+
+def _masks(model, cones, cams, x, lengths, templates):  # noqa: ANN001, ANN202
+    """Silhouettes of the fitting model itself: no model error, so the shape must come back."""
+    meshes = shape_meshes(model, cones, x, lengths, templates=templates)
+    return [shape_label_image(cam, meshes) >= 0 for cam in cams]
+
+
+def test_length_and_radius_columns_against_central_differences(scene) -> None:  # noqa: ANN001
+    model, lengths, cams, x, cones, templates = scene
+    n_dof, n_len = len(model.dofs), len(lengths)
+    order = [c.name for c in cones]
+    groups = [0 if n.startswith("thigh") else 1 for n in order]  # thigh radii, then shank radii
+    radius_cols = [(n_dof + n_len + 2 * g, n_dof + n_len + 2 * g + 1) for g in groups]
+    r0 = np.array([cones[order.index("thigh_l")].r_o, cones[order.index("thigh_l")].r_u,
+                   cones[order.index("shank_l")].r_o, cones[order.index("shank_l")].r_u])  # fmt: skip
+
+    def split(z: np.ndarray):  # noqa: ANN202
+        L = z[n_dof : n_dof + n_len]
+        r = z[n_dof + n_len :].reshape(2, 2)
+        cz = [replace(c, r_o=r[0 if c.name.startswith("thigh") else 1, 0],
+                      r_u=r[0 if c.name.startswith("thigh") else 1, 1]) for c in cones]  # fmt: skip
+        return z[:n_dof], L, cz
+
+    def project(z: np.ndarray):  # noqa: ANN202
+        xz, L, cz = split(z)
+        world = _world_shapes(model, cz, templates, xz, L, 7, True)
+        return _project_all(world, cz, templates, cams[:2], n_dof + n_len + 4, 7, radius_cols=radius_cols)
+
+    z = np.concatenate([x[1], lengths, r0])
+    p = lambda v: np.stack([c.p for c in project(v)])  # noqa: E731
+    J = lambda v: np.stack([c.dp_dx for c in project(v)])  # noqa: E731
+    assert np.all(np.isfinite(p(z)))
+    err = check_jacobian(p, J, z)
+    assert err < 1e-6
+    assert np.abs(J(z)[..., n_dof:]).max(axis=(0, 1, 2)).min() > 0.1  # each length and radius moves them
+
+
+def test_floor_row_is_the_lowest_sole_point(scene) -> None:  # noqa: ANN001
+    model, lengths, _, x, cones, templates = scene
+    state = x[0].copy()
+    state[model.dof_index("pelvis_tz")] += 0.02  # lifted: the row pulls it down by 2 cm
+    world = _world_shapes(model, cones, templates, state, lengths, 12)
+    row = floor_contact_rows(world, 0.003, np.arange(len(model.dofs)))
+    soles = landmark_positions(model, state, lengths, ("heel_l", "toe_l", "heel_r", "toe_r"))
+    assert row.r[0] == pytest.approx(-soles[:, 2].min(), abs=1e-9)
+    assert row.sigma[0] == 0.003 and row.kind == "floor"
+
+    def lowest(z: np.ndarray) -> np.ndarray:
+        w = _world_shapes(model, cones, templates, z, lengths, 12)
+        return np.array([w.template_points[:, 1].reshape(-1, 3)[:, 2].min()])
+
+    assert check_jacobian(lowest, row.J, state) < 1e-6
+
+
+def test_shape_fit_recovers_lengths_and_radii(scene) -> None:  # noqa: ANN001
+    model, lengths, cams, x, cones, templates = scene
+    true_cones = [replace(c, r_o=c.r_o * 1.12, r_u=c.r_u * 0.92) for c in cones]
+    masks = [_masks(model, true_cones, cams, xf, lengths, templates) for xf in x]
+    start = lengths.copy()
+    for name, d in (("hip_half_width", 0.025), ("thigh", 0.026), ("shank", -0.015)):
+        start[model.length_index(name)] += d
+    settings = ContourFitSettings(floor_sd_m=0.003)
+    fit = contour_fit_shape(
+        model, cones, cams, masks, x, start, settings, templates=templates, radius_groups=GROUPS
+    )
+    assert not fit.result.rank_defect, fit.result.message
+    # the thigh is the weakest: its top (u < 0.3) is not observed, and its length trades off
+    # against the top radius (σ̂ 3–7 mm; within 3σ̂ of the truth on these noise-free masks)
+    for name, tol in (("hip_half_width", 0.003), ("thigh", 0.012), ("shank", 0.005)):
+        i = model.length_index(name)
+        err = abs(fit.lengths[i] - lengths[i])
+        sd = fit.lengths_sd[i]
+        print(f"{name}: start {start[i]:.4f} fit {fit.lengths[i]:.4f} ± {sd:.4f}, true {lengths[i]:.4f}")
+        assert err < tol and err < 0.5 * abs(start[i] - lengths[i])
+        assert 0 < sd < 0.01
+    for g, members in GROUPS.items():
+        c = next(c for c in true_cones if c.name == members[0])
+        assert fit.radii[g][0] == pytest.approx(c.r_o, abs=0.004)
+        assert fit.radii[g][1] == pytest.approx(c.r_u, abs=0.003)
+    fixed = model.length_index("foot")
+    assert fit.lengths[fixed] == start[fixed] and fit.lengths_sd[fixed] == 0
+    assert np.degrees(np.abs(fit.x - x)[:, 4:]).max() < 2.5
+
+
+def test_shape_fit_bad_input(scene) -> None:  # noqa: ANN001
+    model, lengths, cams, x, cones, templates = scene
+    masks = [_masks(model, cones, cams, xf, lengths, templates) for xf in x[:2]]
+    with pytest.raises(ValueError, match="masks of 2 frames"):
+        contour_fit_shape(model, cones, cams, masks, x, lengths)
+    with pytest.raises(ValueError, match="unknown length 'arm'"):
+        contour_fit_shape(model, cones, cams, masks, x[:2], lengths, free=("arm",))
+    with pytest.raises(ValueError, match="no cone 'calf'"):
+        contour_fit_shape(model, cones, cams, masks, x[:2], lengths, radius_groups={"c": ("calf",)})
