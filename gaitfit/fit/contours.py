@@ -855,6 +855,29 @@ def floor_contact_rows(
     return RowBlock(np.asarray(cols), J[None, :], np.array([-soles[j, 2]]), np.array([sigma_m]), "floor")
 
 
+def _contour_blocks(
+    projected: Sequence[ContourPoints],
+    obs: Sequence[ContourObservations],
+    sigma_px: float,
+    cols: NDArray,
+    take: NDArray | None = None,
+) -> list[RowBlock]:
+    """The (6.10) rows of every camera's fixed correspondences, grouped by camera.
+
+    ``take`` selects the columns of ∂p/∂x that the state columns ``cols`` are (all by default).
+    """
+    blocks = []
+    for k, (cp, o) in enumerate(zip(projected, obs, strict=True)):
+        if o.index.size == 0:
+            continue
+        p = cp.p[o.index]
+        J = cp.dp_dx[o.index] if take is None else cp.dp_dx[o.index][..., take]
+        ok = np.all(np.isfinite(p), axis=1)
+        if ok.any():
+            blocks.append(contour_rows(p[ok], J[ok], o.targets[ok], o.normals[ok], sigma_px, cols, group=k))
+    return blocks
+
+
 def _is_rotation(model: BodyModel) -> NDArray:
     return np.array([d.kind == "rotation" for d in model.dofs])
 
@@ -938,19 +961,7 @@ def contour_fit_frame(
             projected = _project_all(
                 world, cones, tpls, cameras, n_dof, settings.n_per_line, method=settings.method
             )
-            for k, (cp, o) in enumerate(zip(projected, obs, strict=True)):
-                if o.index.size == 0:
-                    continue
-                p, J = cp.p[o.index], cp.dp_dx[o.index]
-                ok = np.all(np.isfinite(p), axis=1)
-                if not ok.any():
-                    continue
-                blocks.append(
-                    contour_rows(
-                        p[ok], J[ok], o.targets[ok], o.normals[ok], settings.sigma_px,
-                        np.arange(len(model.dofs)), group=k,
-                    )
-                )  # fmt: skip
+            blocks += _contour_blocks(projected, obs, settings.sigma_px, np.arange(n_dof))
             if keypoints is not None:
                 blocks += keypoint_rows(
                     model, cameras, z, lengths, keypoints[0], keypoints[1], kp_settings, joints=joints
@@ -1174,18 +1185,7 @@ def contour_fit_shape(
                     world, cv, tpls, cameras, n_cols + 1, settings.n_per_line,
                     method=settings.method, radius_cols=radius_cols,
                 )  # fmt: skip
-                for k, (cp, o) in enumerate(zip(projected, obs[f], strict=True)):
-                    if o.index.size == 0:
-                        continue
-                    p = cp.p[o.index]
-                    J = cp.dp_dx[o.index][..., take]
-                    ok = np.all(np.isfinite(p), axis=1)
-                    if ok.any():
-                        blocks.append(
-                            contour_rows(
-                                p[ok], J[ok], o.targets[ok], o.normals[ok], settings.sigma_px, cols, k
-                            )
-                        )
+                blocks += _contour_blocks(projected, obs[f], settings.sigma_px, cols, take)
                 if settings.floor_sd_m is not None and tpls:
                     blocks.append(
                         floor_contact_rows(world, settings.floor_sd_m, cols[: n_dof + nl], take[: n_dof + nl])

@@ -137,6 +137,14 @@ class _FrameResult:
 _CONTEXT: _FitContext | None = None
 
 
+def unpack_masks(packed: Sequence[np.ndarray], shapes: Sequence[tuple[int, int]]) -> list[np.ndarray]:
+    """The bool masks of one frame from their ``np.packbits`` form, one per camera (h, w)."""
+    return [
+        np.unpackbits(m, count=h * w).reshape(h, w).astype(bool)
+        for m, (h, w) in zip(packed, shapes, strict=True)
+    ]
+
+
 def frame_failure(res: Any, violations: list, info: Any) -> str | None:
     """Why a per-frame contour fit is not a measurement (R3.7, app. B), or None when it is."""
     if res.rank_defect:
@@ -170,10 +178,7 @@ def _fit_chunk(task: tuple) -> list[tuple[int, _FrameResult]]:
                 )
                 continue
             start = previous
-        masks = [
-            np.unpackbits(m, count=h * w).reshape(h, w).astype(bool)
-            for m, (h, w) in zip(pk, ctx.shapes, strict=True)
-        ]
+        masks = unpack_masks(pk, ctx.shapes)
         res, violations, info = contour_fit_frame(
             ctx.model, ctx.cones, ctx.cameras, masks, start, ctx.lengths, ctx.settings,
             templates=ctx.templates, keypoints=kp, return_info=True,
@@ -368,10 +373,7 @@ def run_analyze(
     timings["segmentation_s"] = time.perf_counter() - t2
 
     def masks_of(f: int) -> list[np.ndarray]:
-        return [
-            np.unpackbits(packed[f][k], count=h * w).reshape(h, w).astype(bool)
-            for k, (h, w) in enumerate(shapes)
-        ]
+        return unpack_masks(packed[f], shapes)
 
     # segment lengths and cone radii from a few frames spread over the trial (4.12)
     t3 = time.perf_counter()
