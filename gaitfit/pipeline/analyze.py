@@ -17,12 +17,14 @@ import time
 import tomllib
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 import gaitfit
 from gaitfit.body import BodyModel, landmark_positions, lengths_from_height, load_model
@@ -45,7 +47,7 @@ from gaitfit.pipeline.fit_keypoints import (
     _refuse_existing_results,
     run_fit_keypoints,
 )
-from gaitfit.shape import cones_from_model, templates_from_model
+from gaitfit.shape import Cone, cones_from_model, templates_from_model
 
 __all__ = ["AnalyzeOptions", "run_analyze"]
 
@@ -111,15 +113,17 @@ def _keypoints_per_frame(
 
 @dataclass(frozen=True)
 class _FitContext:
-    """What every per-frame fit shares (sent once to each worker process)."""
+    """What every per-frame fit of a trial shares; workers inherit it when they are forked."""
 
     model: BodyModel
-    cones: tuple
     cameras: tuple
-    lengths: np.ndarray
     settings: ContourFitSettings
     templates: tuple
     shapes: list[tuple[int, int]]
+
+
+# set by _worker_pool before it forks, so the workers inherit it (a BodyModel does not pickle)
+_CONTEXT: _FitContext | None = None
 
 
 @dataclass(frozen=True)
@@ -132,9 +136,6 @@ class _FrameResult:
     rms: np.ndarray | None = None
     n_found: np.ndarray | None = None
     failure: str | None = None
-
-
-_CONTEXT: _FitContext | None = None
 
 
 def unpack_masks(packed: Sequence[np.ndarray], shapes: Sequence[tuple[int, int]]) -> list[np.ndarray]:
@@ -158,16 +159,16 @@ def frame_failure(res: Any, violations: list, info: Any) -> str | None:
     return None
 
 
-def _init_worker(context: _FitContext) -> None:
-    global _CONTEXT
-    _CONTEXT = context
+def _init_worker() -> None:
+    # the fits' normal matrices are small (12–150 unknowns): BLAS threads only contend for the cores
+    threadpool_limits(limits=1, user_api="blas")
 
 
 def _fit_chunk(task: tuple) -> list[tuple[int, _FrameResult]]:
     """Fit consecutive frames; a frame without starting values starts from the one before."""
     ctx = _CONTEXT
     assert ctx is not None
-    frames, packed, starts, keypoints = task
+    cones, lengths, frames, packed, starts, keypoints = task
     out = []
     previous = None
     for f, pk, start, kp in zip(frames, packed, starts, keypoints, strict=True):
@@ -180,7 +181,7 @@ def _fit_chunk(task: tuple) -> list[tuple[int, _FrameResult]]:
             start = previous
         masks = unpack_masks(pk, ctx.shapes)
         res, violations, info = contour_fit_frame(
-            ctx.model, ctx.cones, ctx.cameras, masks, start, ctx.lengths, ctx.settings,
+            ctx.model, cones, ctx.cameras, masks, start, lengths, ctx.settings,
             templates=ctx.templates, keypoints=kp, return_info=True,
         )  # fmt: skip
         failure = frame_failure(res, violations, info)
@@ -196,18 +197,96 @@ def _fit_chunk(task: tuple) -> list[tuple[int, _FrameResult]]:
     return out
 
 
-def _map_chunks(context: _FitContext, tasks: list, jobs: int) -> Iterator[list[tuple[int, _FrameResult]]]:
-    """Results of :func:`_fit_chunk` per task, in completion order; in this process for one job."""
+def _fit_frames(
+    pool: ProcessPoolExecutor | None,
+    cones: Sequence[Cone],
+    lengths: np.ndarray,
+    frames: Sequence[int],
+    packed: Sequence[list[np.ndarray]],
+    starts: np.ndarray,
+    keypoints: Sequence[tuple[np.ndarray, np.ndarray] | None],
+    *,
+    chunk: int = CHUNK,
+    progress: Callable[[int], None] | None = None,
+) -> dict[int, _FrameResult]:
+    """Per-frame fits of ``frames`` (indices into the per-frame sequences), in ``pool`` or here.
+
+    Chunks of ``chunk`` consecutive frames are the tasks; results do not depend on the pool.
+    """
+    frames = list(frames)
+    chunks = [frames[a : a + chunk] for a in range(0, len(frames), chunk)]
+    cones = tuple(cones)
+    tasks = [
+        (cones, lengths, c, [packed[f] for f in c], starts[c], [keypoints[f] for f in c]) for c in chunks
+    ]
+    if pool is None:
+        outcomes: Iterator[list[tuple[int, _FrameResult]]] = (_fit_chunk(t) for t in tasks)
+    else:
+        outcomes = (fut.result() for fut in as_completed([pool.submit(_fit_chunk, t) for t in tasks]))
+    out: dict[int, _FrameResult] = {}
+    for outcome in outcomes:
+        out.update(outcome)
+        if progress is not None:
+            progress(len(out))
+    return out
+
+
+def _worker_pool(jobs: int, context: _FitContext) -> AbstractContextManager[ProcessPoolExecutor | None]:
+    """``jobs`` forked worker processes sharing ``context``, or None (work here) for one job."""
+    global _CONTEXT
+    _CONTEXT = context
     if jobs <= 1:
-        _init_worker(context)
-        for task in tasks:
-            yield _fit_chunk(task)
-        return
-    ctx = multiprocessing.get_context("fork")
-    with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker, initargs=(context,)) as pool:
-        futures = [pool.submit(_fit_chunk, t) for t in tasks]
-        for fut in as_completed(futures):
-            yield fut.result()
+        return nullcontext(None)
+    return ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("fork"), initializer=_init_worker)
+
+
+def _shape(
+    model: BodyModel,
+    cones: list,
+    cameras: Sequence[Camera],
+    masks: list[list[np.ndarray]],
+    frames: list[int],
+    xs: np.ndarray,
+    lengths: np.ndarray,
+    lengths_sd: np.ndarray,
+    lengths_source: dict[str, str],
+    settings: ContourFitSettings,
+    templates: Sequence,
+) -> tuple[dict[str, Any], np.ndarray, np.ndarray, list]:
+    """The shape fit (4.12) of analyze; returns its fit.json entry, lengths, their σ̂ and the cones.
+
+    Lengths the frames leave undetermined (named by the rank check) are dropped from the unknowns
+    and kept as given; ``lengths_source`` is updated for those estimated.
+    """
+    free = list(SHAPE_LENGTHS)
+    dropped: list[str] = []
+    while True:
+        sf = contour_fit_shape(
+            model, cones, cameras, masks, xs, lengths, settings,
+            templates=templates, free=free, radius_groups=RADIUS_GROUPS,
+        )  # fmt: skip
+        drop = [nm for nm in free if nm in sf.result.undetermined]
+        if not sf.result.rank_defect or not drop:
+            break
+        # e.g. a few frames of one pose do not fix the thigh length: keep its start value
+        log.warning("shape fit: %s undetermined over frames %s; kept as given", ", ".join(drop), frames)
+        dropped += drop
+        free = [nm for nm in free if nm not in drop]
+    summary: dict[str, Any] = {"frames": frames, "rounds": sf.rounds, "not_determined": dropped}
+    if sf.result.rank_defect:
+        log.warning(
+            "shape fit: rank defect (%s); keeping the starting lengths and radii",
+            ", ".join(sf.result.undetermined),
+        )
+        summary["status"] = f"rank defect ({', '.join(sf.result.undetermined)}); not used"
+        return summary, lengths, lengths_sd, cones
+    summary.update(
+        status="estimated",
+        sigma0=float(sf.result.sigma0),
+        radii_m={g: {"r_o": r[0], "r_u": r[1], "sd": list(sf.radii_sd[g])} for g, r in sf.radii.items()},
+    )
+    lengths_source.update({nm: "shape fit" for nm in sf.free})
+    return summary, sf.lengths, np.where(sf.lengths_sd > 0, sf.lengths_sd, lengths_sd), list(sf.cones)
 
 
 @dataclass(frozen=True)
@@ -372,91 +451,54 @@ def run_analyze(
             progress(f + 1, 2 * F)
     timings["segmentation_s"] = time.perf_counter() - t2
 
-    def masks_of(f: int) -> list[np.ndarray]:
-        return unpack_masks(packed[f], shapes)
-
-    # segment lengths and cone radii from a few frames spread over the trial (4.12)
-    t3 = time.perf_counter()
-    shape_summary = None
-    starts_ok = np.flatnonzero(np.all(np.isfinite(x0), axis=1))
-    if options.estimate_shape and starts_ok.size >= 3:
-        sel = starts_ok[
-            np.unique(
-                np.linspace(0, starts_ok.size - 1, min(options.shape_frames, starts_ok.size)).astype(int)
-            )
-        ]
-        xs, used = [], []
-        for f in sel:
-            res, viol, info = contour_fit_frame(
-                model, cones, cameras, masks_of(f), x0[f], lengths, settings, templates=templates,
-                return_info=True,
-            )  # fmt: skip
-            if frame_failure(res, viol, info) is None:
-                xs.append(res.x)
-                used.append(int(f))
-        if len(used) >= 3:
-            free = list(SHAPE_LENGTHS)
-            dropped: list[str] = []
-            while True:
-                sf = contour_fit_shape(
-                    model, cones, cameras, [masks_of(f) for f in used], np.array(xs), lengths, settings,
-                    templates=templates, free=free, radius_groups=RADIUS_GROUPS,
-                )  # fmt: skip
-                drop = [nm for nm in free if nm in sf.result.undetermined]
-                if not sf.result.rank_defect or not drop:
-                    break
-                # e.g. a few frames of one pose do not fix the thigh length: keep its start value
-                log.warning("shape fit: %s undetermined over frames %s; kept as given", ", ".join(drop), used)
-                dropped += drop
-                free = [nm for nm in free if nm not in drop]
-            shape_summary = {"frames": used, "rounds": sf.rounds, "not_determined": dropped}
-            if sf.result.rank_defect:
-                log.warning(
-                    "shape fit: rank defect (%s); keeping the starting lengths and radii",
-                    ", ".join(sf.result.undetermined),
-                )
-                shape_summary["status"] = f"rank defect ({', '.join(sf.result.undetermined)}); not used"
-            else:
-                lengths, cones = sf.lengths, list(sf.cones)
-                shape_summary.update(
-                    status="estimated",
-                    sigma0=float(sf.result.sigma0),
-                    radii_m={
-                        g: {"r_o": r[0], "r_u": r[1], "sd": list(sf.radii_sd[g])} for g, r in sf.radii.items()
-                    },
-                )
-                lengths_sd = np.where(sf.lengths_sd > 0, sf.lengths_sd, lengths_sd)
-                lengths_source.update({nm: "shape fit" for nm in sf.free})
-    timings["shape_s"] = time.perf_counter() - t3
-
-    # pass 2: the per-frame fits, in chunks over worker processes
-    t4 = time.perf_counter()
+    # segment lengths and cone radii from a few frames spread over the trial (4.12), then the
+    # per-frame fits; one pool of workers for both
     n = len(model.dofs)
+    jobs = min(options.jobs or (os.cpu_count() or 1), max(1, -(-F // CHUNK)), MAX_JOBS)
+    context = _FitContext(model, tuple(cameras), settings, tuple(templates), shapes)
+    with threadpool_limits(limits=1, user_api="blas"), _worker_pool(jobs, context) as pool:
+        t3 = time.perf_counter()
+        shape_summary = None
+        starts_ok = np.flatnonzero(np.all(np.isfinite(x0), axis=1))
+        if options.estimate_shape and starts_ok.size >= 3:
+            pick = np.linspace(0, starts_ok.size - 1, min(options.shape_frames, starts_ok.size)).astype(int)
+            sel = starts_ok[np.unique(pick)].tolist()
+            # each chosen frame on its own (a failed one does not start from a neighbour)
+            fits = _fit_frames(pool, cones, lengths, sel, packed, x0, kp_all, chunk=1)
+            used = [f for f in sel if fits[f].failure is None]
+            if len(used) >= 3:
+                xs = np.array([fits[f].x for f in used])
+                shape_summary, lengths, lengths_sd, cones = _shape(
+                    model, cones, cameras, [unpack_masks(packed[f], shapes) for f in used], used, xs,
+                    lengths, lengths_sd, lengths_source, settings, templates,
+                )  # fmt: skip
+        timings["shape_s"] = time.perf_counter() - t3
+
+        t4 = time.perf_counter()
+        results = _fit_frames(
+            pool, cones, lengths, range(F), packed, x0, kp_all,
+            progress=(lambda d: progress(F + d, 2 * F)) if progress is not None else None,
+        )  # fmt: skip
+        timings["fit_s"] = time.perf_counter() - t4
     x_all, sd_all = np.full((F, n), np.nan), np.full((F, n), np.nan)
     failed: dict[int, str] = {}
     rms = np.full((F, K), np.nan)
     n_obs = np.zeros((F, K), int)
     sigma0, redundancy, iterations = [], 0, 0
-    context = _FitContext(model, tuple(cones), tuple(cameras), lengths, settings, tuple(templates), shapes)
-    chunks = [list(range(a, min(a + CHUNK, F))) for a in range(0, F, CHUNK)]
-    tasks = [(c, [packed[f] for f in c], x0[c], [kp_all[f] for f in c]) for c in chunks]
-    jobs = min(options.jobs or (os.cpu_count() or 1), len(chunks), MAX_JOBS)
-    done = 0
-    for outcome in _map_chunks(context, tasks, jobs):
-        for f, fr in outcome:
-            done += 1
-            if fr.failure is not None:
-                failed[f] = fr.failure
-                continue
-            x_all[f], sd_all[f] = fr.x, fr.sd
-            sigma0.append(fr.sigma0)
-            redundancy += fr.redundancy
-            iterations = max(iterations, fr.iterations)
-            rms[f] = fr.rms
-            n_obs[f] = fr.n_found
-        if progress is not None:
-            progress(F + done, 2 * F)
-    timings["fit_s"] = time.perf_counter() - t4
+    for f, fr in sorted(results.items()):
+        if fr.failure is not None:
+            failed[f] = fr.failure
+            continue
+        x_all[f], sd_all[f] = fr.x, fr.sd
+        sigma0.append(fr.sigma0)
+        redundancy += fr.redundancy
+        iterations = max(iterations, fr.iterations)
+        rms[f] = fr.rms
+        n_obs[f] = fr.n_found
+
+    def masks_of(f: int) -> list[np.ndarray]:
+        return unpack_masks(packed[f], shapes)
+
     overlays: dict[str, bytes] = {}
     for f, images in overlay_images.items():
         if not np.all(np.isfinite(x_all[f])):

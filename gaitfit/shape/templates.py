@@ -195,6 +195,7 @@ class ContourTemplate:
     right: NDArray
     degree: int = 3
     knots: NDArray = field(init=False, repr=False)
+    _grids: dict = field(init=False, repr=False, compare=False, default_factory=dict)
 
     def __post_init__(self) -> None:
         cl = np.array(self.left, dtype=float).reshape(-1)
@@ -243,6 +244,16 @@ class ContourTemplate:
                 spl = spl.derivative(derivative)
             out.append(np.nan_to_num(spl(np.clip(uu, 0.0, 1.0))))
         return np.stack(out)
+
+    def _on_grid(self, uu: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+        """d(u) (2, n), d'(u) (2, n) and the basis (n, N) on the even grid of n points, cached."""
+        hit = self._grids.get(uu.size)
+        if hit is None:
+            hit = (self.distance(uu), self.distance(uu, derivative=1), self.basis(uu))
+            for a in hit:
+                a.setflags(write=False)
+            self._grids[uu.size] = hit
+        return hit
 
     def evaluate(
         self,
@@ -315,9 +326,9 @@ class ContourTemplate:
             dna_da = Pn @ dg_dah @ da_hat
             dside = Pn @ P
 
-        d = self.distance(uu)  # (2, n)
-        dd = self.distance(uu, derivative=1)
-        B = self.basis(uu)  # (n, N)
+        d, dd, B = (
+            self._on_grid(uu) if u is None else (self.distance(uu), self.distance(uu, 1), self.basis(uu))
+        )
         sigma = np.array([1.0, -1.0])
         one_u = (1.0 - uu)[:, None]
         pm = one_u * pk[..., None, :] + uu[:, None] * pf[..., None, :]  # (..., n, D)
