@@ -58,6 +58,7 @@ __all__ = [
     "contour_fit_shape",
     "contour_observations",
     "model_contours",
+    "shape_label_crop",
     "shape_label_image",
     "shape_meshes",
     "visible_contour_points",
@@ -577,6 +578,32 @@ def shape_meshes(
     return ShapeMeshes(np.concatenate(verts), np.concatenate(faces), np.concatenate(labels))
 
 
+def shape_label_crop(camera: Camera, meshes: ShapeMeshes) -> tuple[NDArray, tuple[int, int]]:
+    """:func:`shape_label_image` inside the box of the projected meshes only, and its origin.
+
+    The fitting model covers a small part of the image; rendering with the camera cropped to
+    that box (principal point shifted) gives the same index buffer there at a fraction of the
+    cost. Returns the labels (h, w) and the image position (x0, y0) of their first pixel.
+    """
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ok = camera.world_to_camera(meshes.vertices)[:, 2] > 1e-3
+        q = camera.project(meshes.vertices[ok])
+    q = q[np.all(np.isfinite(q), axis=1)]
+    if q.size == 0:
+        return np.full((0, 0), -1, dtype=np.int64), (0, 0)
+    x0, y0 = (max(int(v), 0) for v in np.floor(q.min(axis=0)) - 2)
+    x1, y1 = np.ceil(q.max(axis=0)).astype(int) + 3
+    x1, y1 = min(int(x1), camera.width), min(int(y1), camera.height)
+    if x1 <= x0 or y1 <= y0:
+        return np.full((0, 0), -1, dtype=np.int64), (0, 0)
+    crop = replace(camera, width=x1 - x0, height=y1 - y0, h=camera.h - np.array([x0, y0], dtype=float))
+    index = np.asarray(render(crop, meshes.vertices, meshes.faces).index)
+    out = np.full(index.shape, -1, dtype=np.int64)
+    fg = index > 0
+    out[fg] = meshes.face_label[index[fg] - 1]
+    return out, (x0, y0)
+
+
 def shape_label_image(camera: Camera, meshes: ShapeMeshes) -> NDArray:
     """Shape label per pixel from the index buffer of the rendered fitting model (ch. 5.3, R5.5).
 
@@ -591,22 +618,30 @@ def shape_label_image(camera: Camera, meshes: ShapeMeshes) -> NDArray:
     ndarray of int64, shape (height, width)
         Index of the visible shape per pixel (order of :attr:`ContourPoints.shapes`), −1 = background.
     """
-    r = render(camera, meshes.vertices, meshes.faces)
-    index = np.asarray(r.index)
-    out = np.full(index.shape, -1, dtype=np.int64)
-    fg = index > 0
-    out[fg] = meshes.face_label[index[fg] - 1]
+    crop, (x0, y0) = shape_label_crop(camera, meshes)
+    out = np.full((camera.height, camera.width), -1, dtype=np.int64)
+    out[y0 : y0 + crop.shape[0], x0 : x0 + crop.shape[1]] = crop
     return out
 
 
-def _sample_labels(labels: NDArray, q: NDArray) -> NDArray:
-    """Labels at the nearest pixels of image points q (M, 2); −2 outside the image or non-finite."""
+def _sample_labels(
+    labels: NDArray, q: NDArray, origin: tuple[int, int] = (0, 0), image: tuple[int, int] | None = None
+) -> NDArray:
+    """Labels at the nearest pixels of image points q (M, 2); −2 outside the image or non-finite.
+
+    ``labels`` may be a crop whose first pixel is at ``origin`` of an image of size ``image``
+    (width, height); pixels of the image outside the crop are background (−1).
+    """
     H, W = labels.shape
+    iw, ih = (W, H) if image is None else image
     out = np.full(q.shape[0], -2, dtype=np.int64)
     ok = np.all(np.isfinite(q), axis=1)
     c = np.rint(np.where(ok[:, None], q, -10)).astype(np.int64)
-    ok &= (c[:, 0] >= 0) & (c[:, 0] < W) & (c[:, 1] >= 0) & (c[:, 1] < H)
-    out[ok] = labels[c[ok, 1], c[ok, 0]]
+    ok &= (c[:, 0] >= 0) & (c[:, 0] < iw) & (c[:, 1] >= 0) & (c[:, 1] < ih)
+    out[ok] = -1
+    cx, cy = c[:, 0] - origin[0], c[:, 1] - origin[1]
+    inside = ok & (cx >= 0) & (cx < W) & (cy >= 0) & (cy < H)
+    out[inside] = labels[cy[inside], cx[inside]]
     return out
 
 
@@ -619,6 +654,8 @@ def visible_contour_points(
     require_background_outside: bool = True,
     hip_zone: float = 0.3,
     hip_zone_shapes: Sequence[str] = ("thigh_l", "thigh_r"),
+    origin: tuple[int, int] = (0, 0),
+    image: tuple[int, int] | None = None,
 ) -> NDArray:
     """Which contour points are silhouette edges of their own shape (R5.5, R7.6).
 
@@ -636,6 +673,9 @@ def visible_contour_points(
         Shape label per pixel, −1 = background (the index buffer mapped to shapes).
     hip_zone_shapes : sequence of str
         Shapes whose proximal part is left out.
+    origin, image : optional
+        ``labels`` is a crop (:func:`shape_label_crop`) at ``origin`` (x0, y0) of an image of
+        size ``image`` (width, height).
 
     Returns
     -------
@@ -643,12 +683,12 @@ def visible_contour_points(
     """
     p, n = contours.p, contours.normals
     own = contours.label
-    inner = _sample_labels(labels, p - inside_px * n)
-    inner2 = _sample_labels(labels, p - (inside_px + 1.0) * n)
+    inner = _sample_labels(labels, p - inside_px * n, origin, image)
+    inner2 = _sample_labels(labels, p - (inside_px + 1.0) * n, origin, image)
     inner = np.where(inner == -1, inner2, inner)
     keep = contours.valid & (inner == own)
     if require_background_outside:
-        keep &= _sample_labels(labels, p + outside_px * n) == -1
+        keep &= _sample_labels(labels, p + outside_px * n, origin, image) == -1
     if hip_zone > 0:
         hip = np.isin(np.asarray(contours.shapes, dtype=object)[own], list(hip_zone_shapes))
         keep &= ~(hip & (contours.u < hip_zone))
@@ -816,8 +856,10 @@ def contour_observations(
     out = []
     for cam, mask, cp in zip(cameras, masks, projected, strict=True):
         if meshes is not None:
-            labels = shape_label_image(cam, meshes)
-            keep = visible_contour_points(cp, labels, hip_zone=settings.hip_zone)
+            labels, origin = shape_label_crop(cam, meshes)
+            keep = visible_contour_points(
+                cp, labels, hip_zone=settings.hip_zone, origin=origin, image=(cam.width, cam.height)
+            )
         else:
             keep = cp.valid.copy()
             if settings.hip_zone > 0:

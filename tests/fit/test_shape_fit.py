@@ -15,6 +15,7 @@ from gaitfit.fit.contours import (
     _world_shapes,
     contour_fit_shape,
     floor_contact_rows,
+    shape_label_crop,
     shape_label_image,
     shape_meshes,
 )
@@ -128,3 +129,19 @@ def test_shape_fit_bad_input(scene) -> None:  # noqa: ANN001
         contour_fit_shape(model, cones, cams, masks, x[:2], lengths, free=("arm",))
     with pytest.raises(ValueError, match="no cone 'calf'"):
         contour_fit_shape(model, cones, cams, masks, x[:2], lengths, radius_groups={"c": ("calf",)})
+
+
+def test_label_crop_is_the_full_index_buffer(scene) -> None:  # noqa: ANN001
+    from gaitfit.render import render
+
+    model, lengths, cams, x, cones, templates = scene
+    meshes = shape_meshes(model, cones, x[1], lengths, templates=templates)
+    for cam in cams:
+        index = np.asarray(render(cam, meshes.vertices, meshes.faces).index)
+        full = np.where(index > 0, meshes.face_label[np.maximum(index, 1) - 1], -1)
+        crop, (x0, y0) = shape_label_crop(cam, meshes)
+        assert crop.size < 0.5 * full.size and (full >= 0).sum() > 500
+        got = shape_label_image(cam, meshes)
+        # the same pixels up to a rounding flip on a triangle edge (principal point shifted by whole px)
+        assert np.sum(got != full) <= 3
+        assert np.array_equal(got[y0 : y0 + crop.shape[0], x0 : x0 + crop.shape[1]], crop)
