@@ -553,31 +553,42 @@ class ColourSegmenter(Segmenter):
         if not 0.0 <= float(refine_alpha_min) <= float(highlight_alpha_max):
             raise InputError(f"refine_alpha_min: must be in [0, highlight_alpha_max], got {refine_alpha_min}")
         self.refine_alpha_min = float(refine_alpha_min)
-        self._cache: (
-            tuple[object, Roi, tuple[float, float, float], tuple[NDArray, NDArray, NDArray]] | None
-        ) = None
+        # per background model (camera): (model, settings key, full-image weights)
+        self._cache: dict[
+            int, tuple[object, tuple[float, float, float], tuple[NDArray, NDArray, NDArray]]
+        ] = {}
 
     def _weights(self, bg: _CroppedBackground) -> tuple[NDArray, NDArray, NDArray]:
-        """Per-pixel E/s² (h, w, 3), 1/s² (h, w, 3) and ||E/s||² (h, w), cached per background."""
+        """Per-pixel E/s² (h, w, 3), 1/s² (h, w, 3) and ||E/s||² (h, w) in the ROI.
+
+        Computed once per background model for the whole image (one entry per camera) and cut
+        to the ROI, which changes from frame to frame.
+        """
         key = (self.spread_floor_dn, self.spread_max_dn, self.edge_spread_px)
-        c = self._cache
-        if c is not None and c[0] is bg.model and c[1] == bg.roi and c[2] == key:
-            return c[3]
-        s = np.clip(bg.spread, self.spread_floor_dn, self.spread_max_dn)
-        if self.edge_spread_px > 0:
-            # at background edges a sub-pixel shift or blur (compression, camera jitter) changes the
-            # colour by about |grad E| per px of shift, so those pixels get a larger spread
-            mean = np.ascontiguousarray(bg.mean)
-            gx = cv2.Sobel(mean, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
-            gy = cv2.Sobel(mean, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
-            g2 = (gx * gx + gy * gy).sum(axis=2, keepdims=True) / 3.0
-            s = np.sqrt(s * s + np.float32(self.edge_spread_px**2) * g2)
-        w = (1.0 / (s * s)).astype(np.float32)
-        ew = bg.mean * w
-        d = np.maximum((bg.mean * ew).sum(axis=2), np.float32(1e-6)).astype(np.float32)
-        out = (np.ascontiguousarray(ew), np.ascontiguousarray(w), d)
-        self._cache = (bg.model, bg.roi, key, out)
-        return out
+        hit = self._cache.get(id(bg.model))
+        if hit is None or hit[0] is not bg.model or hit[1] != key:
+            m = bg.model
+            s = np.clip(m.spread, self.spread_floor_dn, self.spread_max_dn)
+            if self.edge_spread_px > 0:
+                # at background edges a sub-pixel shift or blur (compression, camera jitter) changes
+                # the colour by about |grad E| per px of shift, so those pixels get a larger spread
+                mean = np.ascontiguousarray(m.mean)
+                gx = cv2.Sobel(mean, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
+                gy = cv2.Sobel(mean, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
+                g2 = (gx * gx + gy * gy).sum(axis=2, keepdims=True) / 3.0
+                s = np.sqrt(s * s + np.float32(self.edge_spread_px**2) * g2)
+            w = (1.0 / (s * s)).astype(np.float32)
+            ew = m.mean * w
+            d = np.maximum((m.mean * ew).sum(axis=2), np.float32(1e-6)).astype(np.float32)
+            hit = (m, key, (ew, w, d))
+            self._cache[id(m)] = hit
+        x0, y0, x1, y1 = bg.roi
+        ew, w, d = hit[2]
+        return (
+            np.ascontiguousarray(ew[y0:y1, x0:x1]),
+            np.ascontiguousarray(w[y0:y1, x0:x1]),
+            np.ascontiguousarray(d[y0:y1, x0:x1]),
+        )
 
     def _raw(self, image: NDArray, background: _CroppedBackground | None) -> tuple[NDArray, NDArray]:
         if background is None:  # segment() checks this; kept for direct callers

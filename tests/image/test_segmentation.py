@@ -78,6 +78,19 @@ def test_largest_or_nearest_component_and_roi():
     assert not roi.mask_[:, 75:].any() and roi.roi_ == (0, 0, 75, 120)
 
 
+def test_one_segmenter_for_several_cameras_and_rois():
+    """The weights cached per background model give what a fresh segmenter gives, in any order."""
+    scenes = [_scene(np.random.default_rng(k)) for k in (2, 3)]
+    models = [BackgroundModel.from_images(bg) for bg, _, _ in scenes]
+    shared = ColourSegmenter(edge_spread_px=0.5)
+    for k, roi in [(0, None), (1, (40, 10, 120, 110)), (0, (50, 15, 100, 105)), (1, None)]:
+        got = shared.segment(scenes[k][1], models[k], roi=roi)
+        fresh = ColourSegmenter(edge_spread_px=0.5).segment(scenes[k][1], models[k], roi=roi)
+        np.testing.assert_array_equal(got.mask_, fresh.mask_)
+        np.testing.assert_array_equal(got.score_, fresh.score_)
+        assert iou(got.mask_, scenes[k][2]) > 0.95
+
+
 def test_small_holes_filled_large_kept():
     rng = np.random.default_rng(2)
     bg, img, truth = _scene(rng, shadow=False)
