@@ -207,18 +207,26 @@ def _world_shapes(
     lengths: NDArray,
     n: int,
     with_lengths: bool = False,
+    control_cols: Sequence[NDArray | None] | None = None,
 ) -> _WorldShapes:
     """Axis points, template contours and their ∂/∂x at state x, for all shapes at once.
 
     With ``with_lengths`` the derivatives are with respect to (x, lengths): n_dof + n_lengths
-    columns.
+    columns. ``control_cols`` (per template an int array (2, N) or None) adds the derivatives
+    with respect to the templates' control points (4.11) in further columns: left and right
+    control point j of template t are columns ``base + control_cols[t][0|1, j]`` (base = the
+    columns before); templates sharing columns share their control points (4.12, 4.14).
 
     One pass down the skeleton for the landmarks of all cones and templates (as
     :func:`gaitfit.body.landmark_jacobian`); the foot templates are
     evaluated as :meth:`TemplateAttachment.evaluate` does, batched over templates that share
     the same control points.
     """
-    n_dof = len(model.dofs) + (len(model.length_names) if with_lengths else 0)
+    base = len(model.dofs) + (len(model.length_names) if with_lengths else 0)
+    extra = 0
+    if control_cols is not None:
+        extra = 1 + max((int(np.max(c)) for c in control_cols if c is not None), default=-1)
+    n_dof = base + extra
     C, T = len(cones), len(templates)
     names = [lm for c in cones for lm in (c.top, c.bottom)]
     names += [lm for tpl in templates for lm in (tpl.start, tpl.end)]
@@ -229,9 +237,9 @@ def _world_shapes(
         bone, local, dlocal = _landmark_local(model, name, lengths)
         Tb, dTb = frames[bone]
         w_all[j] = Tb[:3, :3] @ local + Tb[:3, 3]
-        dw_all[j] = (dTb[:, :3, :3] @ local + dTb[:, :3, 3]).T
+        dw_all[j, :, :base] = (dTb[:, :3, :3] @ local + dTb[:, :3, 3]).T
         if with_lengths:
-            dw_all[j, :, len(model.dofs) :] += Tb[:3, :3] @ dlocal
+            dw_all[j, :, len(model.dofs) : base] += Tb[:3, :3] @ dlocal
     w = w_all[: 2 * C].reshape(C, 2, 3)
     dw = dw_all[: 2 * C].reshape(C, 2, 3, n_dof)
     tp = np.zeros((T, 2, n, 3))
@@ -246,7 +254,7 @@ def _world_shapes(
         for t, tpl in enumerate(templates):
             Tb, dTb = frames[tpl.bone]
             side[t] = Tb[:3, :3] @ tpl.side
-            dside[t] = (dTb[:, :3, :3] @ tpl.side).T
+            dside[t, :, :base] = (dTb[:, :3, :3] @ tpl.side).T
         groups: list[tuple[ContourTemplate, list[int]]] = []
         for t, tpl in enumerate(templates):
             for g in groups:
@@ -263,6 +271,13 @@ def _world_shapes(
                 + c.dp_dpf @ dpf[idx][:, None, None]
                 + c.dp_dside @ dside[idx][:, None, None]
             )
+            if control_cols is not None:
+                for i, t in enumerate(idx):
+                    cc = control_cols[t]
+                    if cc is None:
+                        continue
+                    for side_i in (0, 1):
+                        tj[t, side_i][..., base + np.asarray(cc[side_i])] += c.dp_dc[i, side_i]
     return _WorldShapes(w[:, 0], w[:, 1], dw[:, 0], dw[:, 1], tp, tn, tj)
 
 
@@ -1081,6 +1096,10 @@ class ShapeFit:
         Estimated [r_o, r_u] per radius group (m).
     radii_sd : dict of str to (float, float)
         Their σ̂ (m).
+    templates : tuple of TemplateAttachment
+        The templates with the estimated control points.
+    control_points, control_points_sd : dict of str to list of float
+        Estimated upper-contour control points per template group (m) and their σ̂.
     free : tuple of str
         Names of the estimated lengths.
     x : ndarray, shape (F, n_dof)
@@ -1096,6 +1115,9 @@ class ShapeFit:
     cones: tuple[Cone, ...]
     radii: dict[str, tuple[float, float]]
     radii_sd: dict[str, tuple[float, float]]
+    templates: tuple[TemplateAttachment, ...]
+    control_points: dict[str, list[float]]
+    control_points_sd: dict[str, list[float]]
     free: tuple[str, ...]
     x: NDArray
     result: AdjustmentResult
@@ -1114,8 +1136,10 @@ def contour_fit_shape(
     templates: Sequence[TemplateAttachment] = (),
     free: Sequence[str] = ("hip_half_width", "thigh", "shank"),
     radius_groups: dict[str, Sequence[str]] | None = None,
+    template_groups: dict[str, Sequence[str]] | None = None,
     prior_sd_rel: float = 0.1,
     radius_prior_sd_rel: float = 0.2,
+    control_prior_sd_m: float = 0.01,
     max_rounds: int = 4,
     max_iterations: int = 8,
 ) -> ShapeFit:
@@ -1143,6 +1167,10 @@ def contour_fit_shape(
         Lengths to estimate.
     radius_groups : dict of str to sequence of str, optional
         Cone names whose radii are estimated together; default none.
+    template_groups : dict of str to sequence of str, optional
+        Template names whose upper-contour control points (4.11) are estimated together (4.12,
+        4.14), each with a prior σ of ``control_prior_sd_m`` at its start; the sole stays as
+        given (it carries the floor condition). Default none.
     max_rounds, max_iterations : int
         Correspondence searches, and Gauss–Newton iterations of the joint system per search.
 
@@ -1169,69 +1197,108 @@ def contour_fit_shape(
         for m in members:
             if m not in by_name:
                 raise ValueError(f"radius group {g!r}: no cone {m!r}; the cones are {', '.join(by_name)}")
+    tpls = tuple(templates) if settings.use_feet else ()
+    tgroups = {g: tuple(members) for g, members in (template_groups or {}).items()}
+    t_by_name = {t.name: t for t in tpls}
+    for g, members in tgroups.items():
+        for m in members:
+            if m not in t_by_name:
+                raise ValueError(
+                    f"template group {g!r}: no template {m!r}; the templates are {', '.join(t_by_name)}"
+                )
     li = np.array([model.length_index(nm) for nm in free], dtype=int)
     nl, ng = li.size, len(groups)
-    tpls = tuple(templates) if settings.use_feet else ()
-    gnames = list(groups)
+    gnames, tnames = list(groups), list(tgroups)
     group_of = {m: j for j, g in enumerate(gnames) for m in groups[g]}
-    # columns of the full per-frame Jacobian: DOFs, all lengths, 2 radii per group, a scratch column
-    n_cols = n_dof + L.size + 2 * ng
+    tgroup_of = {m: j for j, g in enumerate(tnames) for m in tgroups[g]}
+    # estimated control points of a template group: the upper contour (side 0), N of them
+    n_ctrl = [t_by_name[tgroups[g][0]].template.n_control for g in tnames]
+    c_start = np.concatenate([[0], np.cumsum(n_ctrl)]).astype(int)
+    nc = int(c_start[-1])
+    fixed_side = nc + np.arange(max(n_ctrl, default=0))  # columns of the sole: derivatives unused
+    control_cols = [
+        np.stack(
+            [c_start[tgroup_of[t.name]] + np.arange(t.template.n_control), fixed_side[: t.template.n_control]]
+        )
+        if t.name in tgroup_of
+        else None
+        for t in tpls
+    ]
+    n_world = n_dof + L.size + nc + max(n_ctrl, default=0)
+    # columns of the full per-frame Jacobian: DOFs, all lengths, control points, the sole's
+    # (scratch), 2 radii per group, a scratch column
+    r_base = n_world
+    n_cols = r_base + 2 * ng
     radius_cols = [
-        (n_dof + L.size + 2 * group_of[c.name], n_dof + L.size + 2 * group_of[c.name] + 1)
+        (r_base + 2 * group_of[c.name], r_base + 2 * group_of[c.name] + 1)
         if c.name in group_of
         else (n_cols, n_cols)
         for c in cones
     ]
-    take = np.concatenate([np.arange(n_dof), n_dof + li, n_dof + L.size + np.arange(2 * ng)])
+    take = np.concatenate(
+        [np.arange(n_dof), n_dof + li, n_dof + L.size + np.arange(nc), r_base + np.arange(2 * ng)]
+    )
     r0 = np.array([[by_name[groups[g][0]].r_o, by_name[groups[g][0]].r_u] for g in gnames]).reshape(-1)
+    c0 = np.concatenate([t_by_name[tgroups[g][0]].template.left for g in tnames]) if tnames else np.zeros(0)
     names = [f"{d}@{f}" for f in range(F) for d in model.dof_names] + list(free)
+    names += [f"{g}.c{j}" for g, n in zip(tnames, n_ctrl, strict=True) for j in range(n)]
     names += [f"{g}.{r}" for g in gnames for r in ("r_o", "r_u")]
-    shape_cols = F * n_dof + np.arange(nl + 2 * ng)
-    prior = np.concatenate([L[li], r0])
-    prior_sd = np.concatenate([prior_sd_rel * L[li], radius_prior_sd_rel * r0])
+    shape_cols = F * n_dof + np.arange(nl + nc + 2 * ng)
+    prior = np.concatenate([L[li], c0, r0])
+    prior_sd = np.concatenate(
+        [prior_sd_rel * L[li], np.full(nc, control_prior_sd_m), radius_prior_sd_rel * r0]
+    )
     guard = _LimitGuard(model, F)
     z = np.concatenate([X.ravel(), prior])
+    o_len, o_ctrl, o_rad = F * n_dof, F * n_dof + nl, F * n_dof + nl + nc
 
-    def unpack(v: NDArray) -> tuple[NDArray, list[Cone]]:
+    def unpack(v: NDArray) -> tuple[NDArray, list[Cone], list[TemplateAttachment]]:
         Lv = L.copy()
-        Lv[li] = v[F * n_dof : F * n_dof + nl]
-        r = v[F * n_dof + nl :].reshape(ng, 2)
+        Lv[li] = v[o_len:o_ctrl]
+        r = v[o_rad:].reshape(ng, 2)
         cv = [
             replace(c, r_o=float(r[group_of[c.name], 0]), r_u=float(r[group_of[c.name], 1]))
             if c.name in group_of
             else c
             for c in cones
         ]
-        return Lv, cv
+        tv = []
+        for t in tpls:
+            if t.name in tgroup_of:
+                j = tgroup_of[t.name]
+                left = v[o_ctrl + c_start[j] : o_ctrl + c_start[j + 1]]
+                t = replace(t, template=t.template.replace_control_points(left, t.template.right))
+            tv.append(t)
+        return Lv, cv, tv
 
     result: AdjustmentResult | None = None
     rounds = 0
     for rounds in range(1, max_rounds + 1):
-        Lz, cz = unpack(z)
+        Lz, cz, tz = unpack(z)
         obs = [
             contour_observations(
-                model, cz, cameras, masks[f], z[f * n_dof : (f + 1) * n_dof], Lz, settings, tpls
+                model, cz, cameras, masks[f], z[f * n_dof : (f + 1) * n_dof], Lz, settings, tz
             )
             for f in range(F)
         ]
 
         def evaluate(v: NDArray, obs: list[list[ContourObservations]] = obs) -> list[RowBlock]:
-            Lv, cv = unpack(v)
+            Lv, cv, tv = unpack(v)
             blocks = []
             for f in range(F):
                 cols = np.concatenate([f * n_dof + np.arange(n_dof), shape_cols])
                 world = _world_shapes(
-                    model, cv, tpls, v[f * n_dof : (f + 1) * n_dof], Lv, settings.n_per_line, True
-                )
+                    model, cv, tv, v[f * n_dof : (f + 1) * n_dof], Lv, settings.n_per_line, True,
+                    control_cols if nc else None,
+                )  # fmt: skip
                 projected = _project_all(
-                    world, cv, tpls, cameras, n_cols + 1, settings.n_per_line,
+                    world, cv, tv, cameras, n_cols + 1, settings.n_per_line,
                     method=settings.method, radius_cols=radius_cols,
                 )  # fmt: skip
                 blocks += _contour_blocks(projected, obs[f], settings.sigma_px, cols, take)
-                if settings.floor_sd_m is not None and tpls:
-                    blocks.append(
-                        floor_contact_rows(world, settings.floor_sd_m, cols[: n_dof + nl], take[: n_dof + nl])
-                    )
+                if settings.floor_sd_m is not None and tv:
+                    k = n_dof + nl + nc  # the floor row does not depend on the radii
+                    blocks.append(floor_contact_rows(world, settings.floor_sd_m, cols[:k], take[:k]))
             blocks.append(prior_rows(v, prior, prior_sd, shape_cols))
             return blocks
 
@@ -1253,18 +1320,25 @@ def contour_fit_shape(
         if np.max(step[F * n_dof :], initial=0.0) < settings.tol_m:
             break
     assert result is not None
-    Lz, cz = unpack(z)
+    Lz, cz, tz = unpack(z)
     sd = np.asarray(result.sd)[F * n_dof :]
     lengths_sd = np.zeros(L.size)
     lengths_sd[li] = sd[:nl]
-    rz = z[F * n_dof + nl :].reshape(ng, 2)
-    rsd = sd[nl:].reshape(ng, 2)
+    rz = z[o_rad:].reshape(ng, 2)
+    rsd = sd[nl + nc :].reshape(ng, 2)
     return ShapeFit(
         lengths=Lz,
         lengths_sd=lengths_sd,
         cones=tuple(cz),
         radii={g: (float(rz[j, 0]), float(rz[j, 1])) for j, g in enumerate(gnames)},
         radii_sd={g: (float(rsd[j, 0]), float(rsd[j, 1])) for j, g in enumerate(gnames)},
+        templates=tuple(tz),
+        control_points={
+            g: z[o_ctrl + c_start[j] : o_ctrl + c_start[j + 1]].tolist() for j, g in enumerate(tnames)
+        },
+        control_points_sd={
+            g: sd[nl + c_start[j] : nl + c_start[j + 1]].tolist() for j, g in enumerate(tnames)
+        },
         free=tuple(free),
         x=z[: F * n_dof].reshape(F, n_dof),
         result=result,

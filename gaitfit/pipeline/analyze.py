@@ -47,7 +47,7 @@ from gaitfit.pipeline.fit_keypoints import (
     _refuse_existing_results,
     run_fit_keypoints,
 )
-from gaitfit.shape import Cone, cones_from_model, templates_from_model
+from gaitfit.shape import Cone, TemplateAttachment, cones_from_model, templates_from_model
 
 __all__ = ["AnalyzeOptions", "run_analyze"]
 
@@ -56,6 +56,7 @@ log = logging.getLogger(__name__)
 OBSERVATIONS = ("contours", "keypoints", "contours+keypoints")
 # cones that share their radii in the shape fit (4.12): left and right are one person
 RADIUS_GROUPS = {"thigh": ("thigh_l", "thigh_r"), "shank": ("shank_l", "shank_r")}
+TEMPLATE_GROUPS = {"foot": ("foot_l", "foot_r")}  # feet whose upper contour the shape fit estimates
 SHAPE_LENGTHS = ("hip_half_width", "thigh", "shank")  # the lengths the shape fit estimates
 CHUNK = 4  # frames per task of the per-frame fit (a failed frame restarts from the one before)
 MAX_JOBS = 8
@@ -118,7 +119,6 @@ class _FitContext:
     model: BodyModel
     cameras: tuple
     settings: ContourFitSettings
-    templates: tuple
     shapes: list[tuple[int, int]]
 
 
@@ -168,7 +168,7 @@ def _fit_chunk(task: tuple) -> list[tuple[int, _FrameResult]]:
     """Fit consecutive frames; a frame without starting values starts from the one before."""
     ctx = _CONTEXT
     assert ctx is not None
-    cones, lengths, frames, packed, starts, keypoints = task
+    cones, templates, lengths, frames, packed, starts, keypoints = task
     out = []
     previous = None
     for f, pk, start, kp in zip(frames, packed, starts, keypoints, strict=True):
@@ -182,7 +182,7 @@ def _fit_chunk(task: tuple) -> list[tuple[int, _FrameResult]]:
         masks = unpack_masks(pk, ctx.shapes)
         res, violations, info = contour_fit_frame(
             ctx.model, cones, ctx.cameras, masks, start, lengths, ctx.settings,
-            templates=ctx.templates, keypoints=kp, return_info=True,
+            templates=templates, keypoints=kp, return_info=True,
         )  # fmt: skip
         failure = frame_failure(res, violations, info)
         if failure is not None:
@@ -200,6 +200,7 @@ def _fit_chunk(task: tuple) -> list[tuple[int, _FrameResult]]:
 def _fit_frames(
     pool: ProcessPoolExecutor | None,
     cones: Sequence[Cone],
+    templates: Sequence[TemplateAttachment],
     lengths: np.ndarray,
     frames: Sequence[int],
     packed: Sequence[list[np.ndarray]],
@@ -215,9 +216,10 @@ def _fit_frames(
     """
     frames = list(frames)
     chunks = [frames[a : a + chunk] for a in range(0, len(frames), chunk)]
-    cones = tuple(cones)
+    cones, templates = tuple(cones), tuple(templates)
     tasks = [
-        (cones, lengths, c, [packed[f] for f in c], starts[c], [keypoints[f] for f in c]) for c in chunks
+        (cones, templates, lengths, c, [packed[f] for f in c], starts[c], [keypoints[f] for f in c])
+        for c in chunks
     ]
     if pool is None:
         outcomes: Iterator[list[tuple[int, _FrameResult]]] = (_fit_chunk(t) for t in tasks)
@@ -252,8 +254,8 @@ def _shape(
     lengths_source: dict[str, str],
     settings: ContourFitSettings,
     templates: Sequence,
-) -> tuple[dict[str, Any], np.ndarray, np.ndarray, list]:
-    """The shape fit (4.12) of analyze; returns its fit.json entry, lengths, their σ̂ and the cones.
+) -> tuple[dict[str, Any], np.ndarray, np.ndarray, list, list]:
+    """The shape fit (4.12) of analyze: its fit.json entry, lengths, their σ̂, cones and templates.
 
     Lengths the frames leave undetermined (named by the rank check) are dropped from the unknowns
     and kept as given; ``lengths_source`` is updated for those estimated.
@@ -263,7 +265,7 @@ def _shape(
     while True:
         sf = contour_fit_shape(
             model, cones, cameras, masks, xs, lengths, settings,
-            templates=templates, free=free, radius_groups=RADIUS_GROUPS,
+            templates=templates, free=free, radius_groups=RADIUS_GROUPS, template_groups=TEMPLATE_GROUPS,
         )  # fmt: skip
         drop = [nm for nm in free if nm in sf.result.undetermined]
         if not sf.result.rank_defect or not drop:
@@ -279,14 +281,18 @@ def _shape(
             ", ".join(sf.result.undetermined),
         )
         summary["status"] = f"rank defect ({', '.join(sf.result.undetermined)}); not used"
-        return summary, lengths, lengths_sd, cones
+        return summary, lengths, lengths_sd, cones, list(templates)
     summary.update(
         status="estimated",
         sigma0=float(sf.result.sigma0),
         radii_m={g: {"r_o": r[0], "r_u": r[1], "sd": list(sf.radii_sd[g])} for g, r in sf.radii.items()},
+        foot_upper_contour_m={
+            g: {"control_points": c, "sd": sf.control_points_sd[g]} for g, c in sf.control_points.items()
+        },
     )
     lengths_source.update({nm: "shape fit" for nm in sf.free})
-    return summary, sf.lengths, np.where(sf.lengths_sd > 0, sf.lengths_sd, lengths_sd), list(sf.cones)
+    lengths_sd = np.where(sf.lengths_sd > 0, sf.lengths_sd, lengths_sd)
+    return summary, sf.lengths, lengths_sd, list(sf.cones), list(sf.templates)
 
 
 @dataclass(frozen=True)
@@ -455,7 +461,7 @@ def run_analyze(
     # per-frame fits; one pool of workers for both
     n = len(model.dofs)
     jobs = min(options.jobs or (os.cpu_count() or 1), max(1, -(-F // CHUNK)), MAX_JOBS)
-    context = _FitContext(model, tuple(cameras), settings, tuple(templates), shapes)
+    context = _FitContext(model, tuple(cameras), settings, shapes)
     with threadpool_limits(limits=1, user_api="blas"), _worker_pool(jobs, context) as pool:
         t3 = time.perf_counter()
         shape_summary = None
@@ -464,11 +470,11 @@ def run_analyze(
             pick = np.linspace(0, starts_ok.size - 1, min(options.shape_frames, starts_ok.size)).astype(int)
             sel = starts_ok[np.unique(pick)].tolist()
             # each chosen frame on its own (a failed one does not start from a neighbour)
-            fits = _fit_frames(pool, cones, lengths, sel, packed, x0, kp_all, chunk=1)
+            fits = _fit_frames(pool, cones, templates, lengths, sel, packed, x0, kp_all, chunk=1)
             used = [f for f in sel if fits[f].failure is None]
             if len(used) >= 3:
                 xs = np.array([fits[f].x for f in used])
-                shape_summary, lengths, lengths_sd, cones = _shape(
+                shape_summary, lengths, lengths_sd, cones, templates = _shape(
                     model, cones, cameras, [unpack_masks(packed[f], shapes) for f in used], used, xs,
                     lengths, lengths_sd, lengths_source, settings, templates,
                 )  # fmt: skip
@@ -476,7 +482,7 @@ def run_analyze(
 
         t4 = time.perf_counter()
         results = _fit_frames(
-            pool, cones, lengths, range(F), packed, x0, kp_all,
+            pool, cones, templates, lengths, range(F), packed, x0, kp_all,
             progress=(lambda d: progress(F + d, 2 * F)) if progress is not None else None,
         )  # fmt: skip
         timings["fit_s"] = time.perf_counter() - t4

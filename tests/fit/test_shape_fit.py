@@ -145,3 +145,41 @@ def test_label_crop_is_the_full_index_buffer(scene) -> None:  # noqa: ANN001
         # the same pixels up to a rounding flip on a triangle edge (principal point shifted by whole px)
         assert np.sum(got != full) <= 3
         assert np.array_equal(got[y0 : y0 + crop.shape[0], x0 : x0 + crop.shape[1]], crop)
+
+
+def test_control_point_columns_against_central_differences(scene) -> None:  # noqa: ANN001
+    model, lengths, cams, x, cones, templates = scene
+    n_dof, n_len = len(model.dofs), len(lengths)
+    N = templates[0].template.n_control
+    # both feet share the upper contour's control points (columns 0..N-1); the soles are N..2N-1
+    cc = np.stack([np.arange(N), N + np.arange(N)])
+    c0 = np.array(templates[0].template.left)
+
+    def world(z: np.ndarray):  # noqa: ANN202
+        tz = [replace(t, template=t.template.replace_control_points(z[n_dof + n_len :], t.template.right))
+              for t in templates]  # fmt: skip
+        return _world_shapes(model, cones, tz, z[:n_dof], z[n_dof : n_dof + n_len], 7, True, [cc, cc])
+
+    z = np.concatenate([x[2], lengths, c0])
+    J = world(z).template_dp_dx[..., : n_dof + n_len + N]
+    assert check_jacobian(lambda v: world(v).template_points, J, z) < 1e-6
+    assert np.abs(world(z).template_dp_dx[..., n_dof + n_len + N :]).max() > 0  # the soles' columns
+
+
+def test_shape_fit_recovers_the_foot_outline(scene) -> None:  # noqa: ANN001
+    model, lengths, cams, x, cones, templates = scene
+    up = np.array(templates[0].template.left) * 1.4 + 0.01  # a higher shoe than the model's
+    true_t = [replace(t, template=t.template.replace_control_points(up, t.template.right)) for t in templates]
+    masks = [_masks(model, cones, cams, xf, lengths, true_t) for xf in x]
+    fit = contour_fit_shape(
+        model, cones, cams, masks, x, lengths, ContourFitSettings(floor_sd_m=0.003), templates=templates,
+        free=(), template_groups={"foot": ("foot_l", "foot_r")}, control_prior_sd_m=0.05,
+    )  # fmt: skip
+    got, sd = np.array(fit.control_points["foot"]), np.array(fit.control_points_sd["foot"])
+    start = np.array(templates[0].template.left)
+    print(f"foot upper contour: start {start.round(3)} fit {got.round(3)}, truth {up.round(3)}")
+    # the masks are of the feet's prisms (the outline extruded sideways), which oblique cameras see
+    # taller than the planar outline: every control point moves most of the way, none all of it
+    assert np.all(np.abs(got - up) < 0.6 * np.abs(start - up))
+    assert np.all(sd > 0) and np.all(sd < 0.01)
+    assert fit.templates[0].template.left.tolist() == got.tolist()
