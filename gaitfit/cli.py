@@ -147,7 +147,7 @@ def analyze(
     ] = None,
     init: Annotated[Path | None, typer.Option(help="Starting values from an angles.csv.")] = None,
     estimate_shape: Annotated[
-        bool, typer.Option(help="Estimate hip width, thigh and shank lengths and cone radii first (4.12).")
+        bool, typer.Option(help="First estimate hip width, thigh, shank, cone radii, foot outline (4.12).")
     ] = True,
     floor_sd: Annotated[
         float | None, typer.Option(help="σ (m) of 'the lowest sole point is on the floor'; 0 = off.")

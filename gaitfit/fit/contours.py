@@ -1140,8 +1140,8 @@ def contour_fit_shape(
     prior_sd_rel: float = 0.1,
     radius_prior_sd_rel: float = 0.2,
     control_prior_sd_m: float = 0.01,
-    max_rounds: int = 4,
-    max_iterations: int = 8,
+    max_rounds: int = 3,
+    max_iterations: int = 5,
 ) -> ShapeFit:
     """Segment lengths and cone radii as common unknowns of several frames fitted together (4.12).
 
@@ -1149,11 +1149,12 @@ def contour_fit_shape(
     whose hips sit off the joint centres (OpenPose's hips are 30–50 mm above and lateral of
     them), and radii scaled from body height fit no particular subject; both bias every frame.
     Over frames with the legs apart the contours determine them: the states of F frames, the
-    ``free`` lengths (∂w/∂L by app. E) and the radii [r_o, r_u] of each group of cones (4.22–4.29;
-    cones of a group, e.g. both thighs, share them) are adjusted in one system of (6.10) rows,
+    ``free`` lengths (∂w/∂L by app. E), the radii [r_o, r_u] of each group of cones (4.22–4.29;
+    cones of a group, e.g. both thighs, share them) and the upper-contour control points of each
+    group of templates (4.11) are adjusted in one system of (6.10) rows and floor conditions,
     each shape parameter with a weak prior at its starting value (σ = ``prior_sd_rel`` resp.
     ``radius_prior_sd_rel`` times it). Correspondences are searched again from the new states
-    and shape, up to ``max_rounds`` times.
+    and shape, up to ``max_rounds`` times (more rounds move the shape by less than its σ̂).
 
     Parameters
     ----------
