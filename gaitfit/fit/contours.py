@@ -1140,7 +1140,7 @@ def contour_fit_shape(
     prior_sd_rel: float = 0.1,
     radius_prior_sd_rel: float = 0.2,
     control_prior_sd_m: float = 0.01,
-    max_rounds: int = 3,
+    max_rounds: int = 6,
     max_iterations: int = 5,
 ) -> ShapeFit:
     """Segment lengths and cone radii as common unknowns of several frames fitted together (4.12).
@@ -1154,7 +1154,7 @@ def contour_fit_shape(
     group of templates (4.11) are adjusted in one system of (6.10) rows and floor conditions,
     each shape parameter with a weak prior at its starting value (σ = ``prior_sd_rel`` resp.
     ``radius_prior_sd_rel`` times it). Correspondences are searched again from the new states
-    and shape, up to ``max_rounds`` times (more rounds move the shape by less than its σ̂).
+    and shape until no shape parameter changes by more than 1 mm or its σ̂, at most ``max_rounds`` times.
 
     Parameters
     ----------
@@ -1318,7 +1318,9 @@ def contour_fit_shape(
         step = np.abs(np.asarray(result.x) - z)
         z = np.array(result.x, dtype=float)
         log.debug("shape fit round %d: %s", rounds, np.round(z[F * n_dof :], 4))
-        if np.max(step[F * n_dof :], initial=0.0) < settings.tol_m:
+        # as in the per-frame fit: a change below its σ̂ is the correspondences' noise
+        sd_shape = np.nan_to_num(np.asarray(result.sd)[F * n_dof :], nan=0.0)
+        if np.all(step[F * n_dof :] <= np.maximum(settings.tol_m, settings.converge_sd * sd_shape)):
             break
     assert result is not None
     Lz, cz, tz = unpack(z)
