@@ -34,6 +34,7 @@ __all__ = [
     "FIT_JOINTS",
     "KeypointCandidates",
     "KeypointFitSettings",
+    "choose_subject",
     "KeypointObservations",
     "TrialFit",
     "fit_frame",
@@ -357,7 +358,7 @@ def reprojection_errors(
     return out
 
 
-def _choose(
+def choose_subject(
     people: Sequence[NDArray],
     predicted: NDArray | None,
     cameras: Sequence[Camera],
@@ -472,7 +473,7 @@ def fit_trial(
         if previous is not None:
             w = landmark_positions(model, previous, lengths, cand.joints)
             predicted = np.stack([cam.project(w) for cam in cameras])
-        xy, conf = _choose(cand.people[f], predicted, cameras, cand.joints, settings.min_confidence)
+        xy, conf = choose_subject(cand.people[f], predicted, cameras, cand.joints, settings.min_confidence)
         xy_all[f], conf_all[f] = xy, conf
         start = initial_state(model, cameras, lengths, xy, conf, settings, cand.joints)
         if start is None:

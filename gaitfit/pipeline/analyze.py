@@ -37,6 +37,7 @@ from gaitfit.fit.contours import (
     contour_observations,
     model_contours,
 )
+from gaitfit.fit.keypoints import choose_subject
 from gaitfit.image import BackgroundModel, ColourSegmenter, open_trial_streams
 from gaitfit.io.atomic import atomic_write_bytes
 from gaitfit.io.images import png_bytes
@@ -89,26 +90,37 @@ def subject_boxes(
     return out
 
 
-def _keypoints_per_frame(
-    kp_dir: Path, cameras: Sequence[str], n_frames: int
+def subject_keypoints(
+    kp_dir: Path,
+    cameras: Sequence[Camera],
+    n_frames: int,
+    model: BodyModel,
+    x0: np.ndarray,
+    lengths: np.ndarray,
+    min_confidence: float,
 ) -> list[tuple[np.ndarray, np.ndarray] | None]:
-    """2D keypoints (xy (K, J, 2), confidence (K, J)) per frame for the contour+keypoint fit."""
+    """The subject's 2D keypoints (xy (K, J, 2), confidence (K, J)) per frame, for contours+keypoints.
+
+    In every camera the person nearest the projection of the frame's starting state (the keypoint
+    fit) is taken, as the keypoint fit chooses (:func:`gaitfit.fit.keypoints.choose_subject`).
+    """
     from gaitfit.io.keypoints import read_keypoints_dir
     from gaitfit.pipeline.fit_keypoints import candidates_from_sequences
 
     seqs = read_keypoints_dir(kp_dir)
-    missing = [c for c in cameras if c not in seqs]
+    missing = [c.name for c in cameras if c.name not in seqs]
     if missing:
         raise InputError(f"{kp_dir}: no keypoint folder for camera {missing[0]!r}")
-    cand = candidates_from_sequences([seqs[c] for c in cameras])
-    J = len(cand.joints)
+    cand = candidates_from_sequences([seqs[c.name] for c in cameras])
     out: list[tuple[np.ndarray, np.ndarray] | None] = [None] * n_frames
     for i, f in enumerate(cand.frames):
-        if 0 <= f < n_frames:
-            people = cand.people[i]
-            xy = np.stack([p[0, :, :2] if len(p) else np.full((J, 2), np.nan) for p in people])
-            conf = np.stack([p[0, :, 2] if len(p) else np.zeros(J) for p in people])
-            out[f] = (xy, conf)
+        if not 0 <= f < n_frames:
+            continue
+        predicted = None
+        if np.all(np.isfinite(x0[f])):
+            w = landmark_positions(model, x0[f], lengths, cand.joints)
+            predicted = np.stack([cam.project(w) for cam in cameras])
+        out[f] = choose_subject(cand.people[i], predicted, cameras, cand.joints, min_confidence)
     return out
 
 
@@ -431,7 +443,9 @@ def run_analyze(
     F, K = len(streams), len(cameras)
     kp_all: list[tuple[np.ndarray, np.ndarray] | None] = [None] * F
     if use_keypoints:
-        kp_all = _keypoints_per_frame(kp_dir, streams.cameras, F)
+        kp_all = subject_keypoints(
+            kp_dir, cameras, F, legs, x0, lengths, settings.keypoints.min_confidence
+        )
 
     # pass 1: segmentation of every camera image inside the subject's box, masks kept bit-packed
     t2 = time.perf_counter()

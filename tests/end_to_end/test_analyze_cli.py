@@ -119,3 +119,38 @@ def test_subject_boxes_hold_the_whole_silhouette(trial):
             assert x0 <= xs.min() and xs.max() < x1 and y0 <= ys.min() and ys.max() < y1
             area.append((x1 - x0) * (y1 - y0) / mask.size)
     assert np.mean(area) < 0.7  # and fewer pixels to segment (the near cameras see the subject large)
+
+
+def test_contours_and_keypoints_take_the_subject_not_a_bystander(trial, tmp_path):
+    """A bystander listed first in every keypoint file (surer, 150 px aside) is not the one fitted."""
+    import shutil
+
+    from gaitfit.body import lengths_from_height
+    from gaitfit.camera import read_cameras
+    from gaitfit.pipeline.analyze import subject_keypoints
+
+    crowd = tmp_path / "crowd"
+    shutil.copytree(trial, crowd)
+    for path in (crowd / "keypoints").rglob("*_keypoints.json"):
+        doc = json.loads(path.read_text())
+        kp = np.array(doc["people"][0]["pose_keypoints_2d"], float).reshape(-1, 3)
+        other = kp.copy()
+        other[:, 0] += 150.0
+        other[:, 2] = np.where(kp[:, 2] > 0, 1.0, 0.0)
+        doc["people"].insert(0, {"person_id": [-1], "pose_keypoints_2d": other.ravel().tolist()})
+        path.write_text(json.dumps(doc))
+    legs = load_model("legs")
+    cams = list(read_cameras(trial / "cameras.toml").values())
+    truth = read_angles_csv(trial / "ground_truth" / "angles.csv", legs)["x"]
+    L = lengths_from_height(legs, 1.75)
+    plain = subject_keypoints(trial / "keypoints", cams, len(truth), legs, truth, L, 0.3)
+    picked = subject_keypoints(crowd / "keypoints", cams, len(truth), legs, truth, L, 0.3)
+    for (xy0, c0), (xy1, c1) in zip(plain, picked, strict=True):
+        np.testing.assert_array_equal(xy1, xy0)
+        np.testing.assert_array_equal(c1, c0)
+    out = tmp_path / "both"
+    proc = gaitfit("analyze", str(crowd), "--out", str(out), "--observations", "contours+keypoints")
+    assert proc.returncode == 0, proc.stderr
+    got = read_angles_csv(out / "angles.csv", legs)["x"]
+    assert np.all(np.isfinite(got))
+    assert np.degrees(np.sqrt(np.mean((got[:, 4:] - truth[:, 4:]) ** 2))) < 4.0
