@@ -20,6 +20,7 @@ __all__ = [
     "LandmarkJacobian",
     "bone_transforms",
     "landmark_jacobian",
+    "landmark_local",
     "landmark_positions",
     "point_jacobian",
 ]
@@ -82,7 +83,7 @@ def bone_transforms(model: BodyModel, x: ArrayLike, lengths: ArrayLike) -> dict[
     return world
 
 
-def _landmark_local(model: BodyModel, name: str, L: NDArray) -> tuple[str, NDArray, NDArray]:
+def landmark_local(model: BodyModel, name: str, L: NDArray) -> tuple[str, NDArray, NDArray]:
     """Bone, local coordinates (3,) and d(local)/d(lengths) (3, n_lengths) of a landmark."""
     lm = model.landmark(name)
     local = np.zeros(3)
@@ -105,7 +106,7 @@ def landmark_positions(
     L = np.asarray(lengths, dtype=float)
     out = []
     for name in names:
-        bone, local, _ = _landmark_local(model, name, L)
+        bone, local, _ = landmark_local(model, name, L)
         Tb = T[bone]
         out.append(np.einsum("...ij,j->...i", Tb[..., :3, :3], local) + Tb[..., :3, 3])
     return np.stack(out, axis=-2)
@@ -206,7 +207,7 @@ def landmark_jacobian(
     dw_dx = np.zeros(batch + (len(names), 3, n_dof))
     dw_dL = np.zeros(batch + (len(names), 3, n_len))
     by_bone: dict[str, list[int]] = {}
-    parts = [_landmark_local(model, name, L) for name in names]
+    parts = [landmark_local(model, name, L) for name in names]
     for j, (bone, _, _) in enumerate(parts):
         by_bone.setdefault(bone, []).append(j)
     for bone, idx in by_bone.items():

@@ -36,7 +36,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gaitfit.body import BodyModel
-from gaitfit.body.kinematics import _landmark_local
+from gaitfit.body.kinematics import landmark_local
 from gaitfit.camera import Camera
 from gaitfit.estimation import AdjustmentResult, RowBlock, adjust, contour_rows, prior_rows
 from gaitfit.fit.keypoints import FIT_JOINTS, KeypointFitSettings, _LimitGuard, keypoint_rows
@@ -44,7 +44,7 @@ from gaitfit.geometry import elementary, elementary_derivative
 from gaitfit.image import search_edges
 from gaitfit.render import render
 from gaitfit.shape import Cone, TemplateAttachment, cone_surface_points
-from gaitfit.shape.cones import _silhouette_arrays
+from gaitfit.shape.cones import silhouette_arrays
 from gaitfit.shape.templates import ContourTemplate
 
 __all__ = [
@@ -234,7 +234,7 @@ def _world_shapes(
     w_all = np.zeros((len(names), 3))
     dw_all = np.zeros((len(names), 3, n_dof))
     for j, name in enumerate(names):
-        bone, local, dlocal = _landmark_local(model, name, lengths)
+        bone, local, dlocal = landmark_local(model, name, lengths)
         Tb, dTb = frames[bone]
         w_all[j] = Tb[:3, :3] @ local + Tb[:3, 3]
         dw_all[j, :, :base] = (dTb[:, :3, :3] @ local + dTb[:, :3, 3]).T
@@ -404,7 +404,7 @@ def _project_all(
         centres = np.stack([np.asarray(cam.position, dtype=float).reshape(3) for cam in cameras])
         ro = np.array([c.r_o for c in cones], dtype=float)
         ru = np.array([c.r_u for c in cones], dtype=float)
-        sil = _silhouette_arrays(world.w_o, world.w_u, ro, ru, centres[:, None, :], uu, method)
+        sil = silhouette_arrays(world.w_o, world.w_u, ro, ru, centres[:, None, :], uu, method)
         bad = sil.bad  # (K, C): camera on the axis or inside the cone: no outline
         w_cone = np.stack([sil.w_l, sil.w_r], axis=2)  # (K, C, 2, n, 3)
         dw_all = np.stack([sil.dw_l, sil.dw_r], axis=2)

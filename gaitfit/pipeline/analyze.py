@@ -45,7 +45,7 @@ from gaitfit.io.results import JOINT_NAMES, read_angles_csv, write_angles_csv, w
 from gaitfit.pipeline.fit_keypoints import (
     RESULT_NAMES,
     FitKeypointsOptions,
-    _refuse_existing_results,
+    refuse_existing_results,
     run_fit_keypoints,
 )
 from gaitfit.shape import Cone, TemplateAttachment, cones_from_model, templates_from_model
@@ -375,7 +375,7 @@ def run_analyze(
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     trial, out = Path(trial_dir), Path(out_dir)
-    _refuse_existing_results(out, options.force)
+    refuse_existing_results(out, options.force)
     meta = _trial(trial)
     if options.observations == "keypoints":  # the keypoint fit alone is fit-keypoints
         kp = Path(options.keypoints_dir) if options.keypoints_dir else trial / "keypoints"

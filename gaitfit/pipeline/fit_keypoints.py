@@ -29,7 +29,7 @@ from gaitfit.io.atomic import prepare_output_dir
 from gaitfit.io.keypoints import KeypointSequence, layout_indices, match_cameras, read_keypoints_dir
 from gaitfit.io.results import JOINT_NAMES, write_angles_csv, write_joints_csv, write_json
 
-__all__ = ["FitKeypointsOptions", "candidates_from_sequences", "run_fit_keypoints"]
+__all__ = ["FitKeypointsOptions", "candidates_from_sequences", "refuse_existing_results", "run_fit_keypoints"]
 
 log = logging.getLogger(__name__)
 
@@ -166,7 +166,7 @@ def _digest(paths: Sequence[Path]) -> str:
 RESULT_NAMES = ("angles.csv", "joints.csv", "fit.json")
 
 
-def _refuse_existing_results(out: Path, force: bool) -> None:
+def refuse_existing_results(out: Path, force: bool) -> None:
     """Fail before any work when ``out`` holds results and ``force`` is not given."""
     if out.exists() and not out.is_dir():
         raise InputError(f"{out}: exists and is not a folder")
@@ -226,7 +226,7 @@ def run_fit_keypoints(
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     kp_dir, cam_path, out = Path(keypoints_dir), Path(cameras_path), Path(out_dir)
-    _refuse_existing_results(out, options.force)
+    refuse_existing_results(out, options.force)
     model = _leg_model(options.model)
     cameras_by_name = read_cameras(cam_path)
     cams, cand, mapping, how = _read_keypoints(kp_dir, cameras_by_name, options.layout)

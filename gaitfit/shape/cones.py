@@ -28,7 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from gaitfit.body import BodyModel, landmark_jacobian, landmark_positions
 
-__all__ = ["Cone", "ConeSilhouette", "cone_surface_points", "silhouette_points"]
+__all__ = ["Cone", "ConeSilhouette", "cone_surface_points", "silhouette_arrays", "silhouette_points"]
 
 _N_PARAM = 8  # w_o (3), w_u (3), r_o, r_u
 
@@ -130,7 +130,7 @@ def _cross3(a: NDArray, b: NDArray) -> NDArray:
 
 @dataclass(frozen=True)
 class _SilhouetteArrays:
-    """Unchecked result of :func:`_silhouette_arrays`, with per-cone failure flags (shape batch)."""
+    """Unchecked result of :func:`silhouette_arrays`, with per-cone failure flags (shape batch)."""
 
     w_l: NDArray
     w_r: NDArray
@@ -147,7 +147,7 @@ class _SilhouetteArrays:
         return self.zero_axis | self.on_axis | self.inside
 
 
-def _silhouette_arrays(
+def silhouette_arrays(
     wo: NDArray, wu: NDArray, ro: NDArray, ru: NDArray, c: NDArray, uu: NDArray, method: str
 ) -> _SilhouetteArrays:
     """The computation of :func:`silhouette_points` for all cones of a batch at once.
@@ -301,7 +301,7 @@ def silhouette_points(
     uu = np.linspace(0.0, 1.0, int(n)) if u is None else np.asarray(u, dtype=float).reshape(-1)
     if uu.size == 0:
         raise ValueError("need at least one axis parameter u")
-    out = _silhouette_arrays(wo, wu, ro, ru, c, uu, method)
+    out = silhouette_arrays(wo, wu, ro, ru, c, uu, method)
     if np.any(out.zero_axis):
         raise ValueError("w_o and w_u must differ (the cone axis has zero length)")
     if np.any(out.on_axis):
