@@ -667,11 +667,12 @@ class ColourSegmenter(Segmenter):
 
 
 if _numba is not None:
-
-    @_numba.njit(parallel=True, cache=True, fastmath=True)
+    # serial on purpose: a numba thread pool started in a process hangs the processes forked from it
+    # (gaitfit analyze segments in forked workers, one per core)
+    @_numba.njit(cache=True, fastmath=True)
     def _horprasert(img, ew, w, d, score, inv_cd, bd_thr, a_min, a_max):  # noqa: ANN001, ANN202
         H, W = score.shape
-        for y in _numba.prange(H):
+        for y in range(H):
             for x in range(W):
                 i0, i1, i2 = np.float32(img[y, x, 0]), np.float32(img[y, x, 1]), np.float32(img[y, x, 2])
                 num = i0 * ew[y, x, 0] + i1 * ew[y, x, 1] + i2 * ew[y, x, 2]

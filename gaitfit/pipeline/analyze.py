@@ -23,7 +23,6 @@ from pathlib import Path
 from typing import Any
 
 import cv2
-import numba
 import numpy as np
 from threadpoolctl import threadpool_limits
 
@@ -40,7 +39,6 @@ from gaitfit.fit.contours import (
 )
 from gaitfit.fit.keypoints import choose_subject
 from gaitfit.image import BackgroundModel, ColourSegmenter, open_trial_streams
-from gaitfit.image.streams import SyncedStreams
 from gaitfit.io.atomic import atomic_write_bytes
 from gaitfit.io.images import png_bytes
 from gaitfit.io.results import JOINT_NAMES, read_angles_csv, write_angles_csv, write_joints_csv, write_json
@@ -128,19 +126,12 @@ def subject_keypoints(
 
 @dataclass(frozen=True)
 class _FitContext:
-    """What the segmentation and the per-frame fits of a trial share; forked workers inherit it."""
+    """What every per-frame fit of a trial shares; workers inherit it when they are forked."""
 
     model: BodyModel
     cameras: tuple
     settings: ContourFitSettings
     shapes: list[tuple[int, int]]
-    streams: SyncedStreams
-    backgrounds: dict[str, BackgroundModel]
-    starts: np.ndarray  # starting states (the subject's boxes)
-    legs: BodyModel
-    legs_lengths: np.ndarray
-    height_m: float
-    overlay_at: frozenset[int]
 
 
 # set by _worker_pool before it forks, so the workers inherit it (a BodyModel does not pickle)
@@ -181,57 +172,12 @@ def frame_failure(res: Any, violations: list, info: Any) -> str | None:
 
 
 def _init_worker() -> None:
-    # one thread per worker: the fits' normal matrices are small (12–150 unknowns) and the
-    # segmentation kernel is short, so more threads only contend for the cores
+    # One thread per worker. The fits' normal matrices are small (12–150 unknowns), so BLAS threads
+    # only contend for the cores; and a thread pool the parent started (OpenCV's) does not exist in
+    # a forked child: a parallel call there would wait for it for ever. (For the same reason the
+    # workers never decode video: FFmpeg's scaler hangs in a child of a process that used it.)
     threadpool_limits(limits=1, user_api="blas")
-    numba.set_num_threads(1)
-
-
-def _segment_chunk(task: tuple[int, int]) -> list[tuple[int, list[np.ndarray], dict | None]]:
-    """Pass 1 for frames start … stop−1: bit-packed masks per camera, and the images to overlay."""
-    ctx = _CONTEXT
-    assert ctx is not None
-    start, stop = task
-    segmenter = ColourSegmenter()
-    names = ctx.streams.cameras
-    out = []
-    for f, images in ctx.streams.frames(start, stop):
-        x = ctx.starts[f]
-        boxes = (
-            subject_boxes(ctx.legs, ctx.cameras, x, ctx.legs_lengths, ctx.height_m)
-            if np.all(np.isfinite(x))
-            else [None] * len(names)
-        )
-        masks = [
-            np.packbits(segmenter.segment(images[c], ctx.backgrounds[c], roi=boxes[k]).mask_)
-            for k, c in enumerate(names)
-        ]
-        out.append((f, masks, images if f in ctx.overlay_at else None))
-    return out
-
-
-def _segment_frames(
-    pool: ProcessPoolExecutor | None, n_frames: int, jobs: int, progress: Callable[[int], None] | None = None
-) -> tuple[list[list[np.ndarray]], dict[int, dict[str, np.ndarray]]]:
-    """Pass 1 over all frames, in ``jobs`` contiguous parts (each decodes its videos from the start)."""
-    edges = np.linspace(0, n_frames, max(1, jobs) + 1).astype(int)
-    tasks = [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
-    if pool is None:
-        outcomes: Iterator[list] = (_segment_chunk(t) for t in tasks)
-    else:
-        outcomes = (fut.result() for fut in as_completed([pool.submit(_segment_chunk, t) for t in tasks]))
-    packed: list[list[np.ndarray] | None] = [None] * n_frames
-    overlay_images: dict[int, dict[str, np.ndarray]] = {}
-    done = 0
-    for outcome in outcomes:
-        for f, masks, images in outcome:
-            packed[f] = masks
-            if images is not None:
-                overlay_images[f] = images
-        done += len(outcome)
-        if progress is not None:
-            progress(done)
-    return packed, overlay_images  # type: ignore[return-value]
+    cv2.setNumThreads(0)
 
 
 def _fit_chunk(task: tuple) -> list[tuple[int, _FrameResult]]:
@@ -501,24 +447,40 @@ def run_analyze(
     F, K = len(streams), len(cameras)
     kp_all: list[tuple[np.ndarray, np.ndarray] | None] = [None] * F
     if use_keypoints:
-        kp_all = subject_keypoints(kp_dir, cameras, F, legs, x0, lengths, settings.keypoints.min_confidence)
+        kp_all = subject_keypoints(
+            kp_dir, cameras, F, legs, x0, lengths, settings.keypoints.min_confidence
+        )
 
-    # pass 1: segmentation of every camera image inside the subject's box, masks kept bit-packed;
-    # the shape fit (4.12) on a few frames spread over the trial; pass 2: the per-frame fits.
-    # One pool of worker processes for all three.
+    # pass 1: segmentation of every camera image inside the subject's box, masks kept bit-packed
+    t2 = time.perf_counter()
+    legs_lengths = lengths
+    overlay_at = set(np.linspace(0, F - 1, min(options.overlay_frames, F)).astype(int).tolist())
+    overlay_images: dict[int, dict[str, np.ndarray]] = {}
+    packed: list[list[np.ndarray]] = []
+    shapes = [(cam.height, cam.width) for cam in cameras]
+    segmenter = ColourSegmenter()
+    for f, images in streams.frames():
+        boxes = (
+            subject_boxes(legs, cameras, x0[f], legs_lengths, height)
+            if np.all(np.isfinite(x0[f]))
+            else [None] * K
+        )
+        packed.append(
+            [np.packbits(segmenter.segment(images[c], backgrounds[c], roi=boxes[k]).mask_)
+             for k, c in enumerate(streams.cameras)]
+        )  # fmt: skip
+        if f in overlay_at:
+            overlay_images[f] = {c: images[c] for c in streams.cameras}
+        if progress is not None:
+            progress(f + 1, 2 * F)
+    timings["segmentation_s"] = time.perf_counter() - t2
+
+    # segment lengths and cone radii from a few frames spread over the trial (4.12), then the
+    # per-frame fits; one pool of workers for both
     n = len(model.dofs)
     jobs = min(options.jobs or (os.cpu_count() or 1), max(1, -(-F // CHUNK)), MAX_JOBS)
-    shapes = [(cam.height, cam.width) for cam in cameras]
-    overlay_at = frozenset(np.linspace(0, F - 1, min(options.overlay_frames, F)).astype(int).tolist())
-    context = _FitContext(
-        model, tuple(cameras), settings, shapes, streams, backgrounds, x0, legs, lengths, height, overlay_at
-    )
+    context = _FitContext(model, tuple(cameras), settings, shapes)
     with threadpool_limits(limits=1, user_api="blas"), _worker_pool(jobs, context) as pool:
-        t2 = time.perf_counter()
-        packed, overlay_images = _segment_frames(
-            pool, F, jobs, (lambda d: progress(d, 2 * F)) if progress is not None else None
-        )
-        timings["segmentation_s"] = time.perf_counter() - t2
         t3 = time.perf_counter()
         shape_summary = None
         starts_ok = np.flatnonzero(np.all(np.isfinite(x0), axis=1))
