@@ -173,9 +173,9 @@ def frame_failure(res: Any, violations: list, info: Any) -> str | None:
 
 def _init_worker() -> None:
     # One thread per worker. The fits' normal matrices are small (12–150 unknowns), so BLAS threads
-    # only contend for the cores; and a thread pool the parent started (OpenCV's) does not exist in
-    # a forked child: a parallel call there would wait for it for ever. (For the same reason the
-    # workers never decode video: FFmpeg's scaler hangs in a child of a process that used it.)
+    # only contend for the cores; OpenCV runs without its thread pool, whose threads a forked child
+    # does not inherit (a precaution). The workers never decode video: PyAV's frame conversion hung
+    # in a child forked from a process that had decoded before.
     threadpool_limits(limits=1, user_api="blas")
     cv2.setNumThreads(0)
 
@@ -453,7 +453,6 @@ def run_analyze(
 
     # pass 1: segmentation of every camera image inside the subject's box, masks kept bit-packed
     t2 = time.perf_counter()
-    legs_lengths = lengths
     overlay_at = set(np.linspace(0, F - 1, min(options.overlay_frames, F)).astype(int).tolist())
     overlay_images: dict[int, dict[str, np.ndarray]] = {}
     packed: list[list[np.ndarray]] = []
@@ -461,7 +460,7 @@ def run_analyze(
     segmenter = ColourSegmenter()
     for f, images in streams.frames():
         boxes = (
-            subject_boxes(legs, cameras, x0[f], legs_lengths, height)
+            subject_boxes(legs, cameras, x0[f], lengths, height)
             if np.all(np.isfinite(x0[f]))
             else [None] * K
         )
