@@ -137,8 +137,8 @@ def analyze(
     trial: Annotated[Path, typer.Argument(help="Trial folder (DESIGN §4).")],
     out: Annotated[Path, typer.Option("--out", help="Results folder.")],
     motion_model: Annotated[
-        str, typer.Option(help="none (per-frame fit); fourier is a later issue.")
-    ] = "none",
+        str, typer.Option(help="fourier (all frames with the gait-cycle model, ch. 8) or none (per frame).")
+    ] = "fourier",
     observations: Annotated[
         str, typer.Option(help="contours, keypoints or contours+keypoints.")
     ] = "contours",
@@ -155,17 +155,35 @@ def analyze(
     jobs: Annotated[
         int, typer.Option(help="Worker processes for the per-frame fits (0 = one per core).")
     ] = 0,
+    harmonics: Annotated[
+        int | None, typer.Option(help="Fourier harmonics K per cyclic DOF (default: chosen by BIC).")
+    ] = None,
+    timing: Annotated[
+        str, typer.Option(help="phase (θ per frame, 8.25), period (one T, 8.16) or fixed (θ = t/T).")
+    ] = "phase",
+    phase_smoothness: Annotated[
+        float, typer.Option(help="σ of θ's second difference (cycles/s², 8.28); smaller = steadier cadence.")
+    ] = 0.05,
+    symmetric: Annotated[
+        bool, typer.Option(help="Left and right flexion share one curve, half a cycle apart (R8.3).")
+    ] = False,
+    period_multiple: Annotated[
+        int, typer.Option(help="Fourier series over this many strides (8.22), for stride-to-stride change.")
+    ] = 1,
     force: Annotated[bool, typer.Option(help="Overwrite existing results.")] = False,
 ) -> None:
-    """Measure a trial from its camera images: segmentation, search rays, contour fit (6.13).
+    """Measure a trial from its images: segmentation, search rays, contour fit (6.13), motion model (8.14).
 
-    Example: gaitfit analyze trials/walk01 --out results-walk01 --motion-model none
+    Example: gaitfit analyze trials/walk01 --out results-walk01
     """
     from gaitfit.pipeline.analyze import AnalyzeOptions, run_analyze
+    from gaitfit.pipeline.motion_fit import MotionModelOptions
 
+    motion = MotionModelOptions(harmonics=harmonics, timing=timing, phase_sd=phase_smoothness,
+                                symmetric=symmetric, period_multiple=period_multiple)  # fmt: skip
     options = AnalyzeOptions(motion_model=motion_model, observations=observations, keypoints_dir=keypoints,
                              init=init, estimate_shape=estimate_shape, floor_sd_m=floor_sd or None,
-                             jobs=jobs, force=force)  # fmt: skip
+                             jobs=jobs, motion=motion, force=force)  # fmt: skip
     with _progress_bar("analysing frames") as bar:
         task = bar.add_task("analyze", total=None)
         summary = run_analyze(
@@ -174,6 +192,12 @@ def analyze(
     frames = summary["frames"]
     per_camera = ", ".join(f"{c} {v:.2f}" for c, v in summary["residual_rms_px"].items() if v is not None)
     typer.echo(f"fitted {frames['fitted']}/{frames['total']} frames; residual RMS (px): {per_camera}")
+    if summary.get("motion"):
+        m = summary["motion"]
+        typer.echo(
+            f"motion model: K = {m['harmonics']}, stride {m['stride_period_s']:.3f} s "
+            f"(cadence {m['cadence_steps_per_min']:.1f} steps/min), {m['status']}"
+        )
     if frames["failed"]:
         typer.echo(f"{len(frames['failed'])} frames not fitted (see fit.json)", err=True)
     typer.echo(f"results: {out.resolve()}")

@@ -6,6 +6,7 @@ information.
 """
 
 from gaitfit.estimation.adjustment import AdjustmentResult, Status, adjust
+from gaitfit.estimation.normal import NormalBlock, normal_block, robust_scale
 from gaitfit.estimation.numdiff import central_difference, check_jacobian
 from gaitfit.estimation.observations import (
     RowBlock,
@@ -19,6 +20,7 @@ from gaitfit.estimation.observations import (
 
 __all__ = [
     "AdjustmentResult",
+    "NormalBlock",
     "RowBlock",
     "Status",
     "adjust",
@@ -27,7 +29,9 @@ __all__ = [
     "contour_rows",
     "distance_rows",
     "linear_rows",
+    "normal_block",
     "point2d_rows",
     "point3d_rows",
     "prior_rows",
+    "robust_scale",
 ]

@@ -57,7 +57,10 @@ __all__ = [
     "contour_fit_frame",
     "contour_fit_shape",
     "contour_observations",
+    "contour_serial_sums",
+    "frame_rows",
     "model_contours",
+    "serial_variance_factor",
     "shape_label_crop",
     "shape_label_image",
     "shape_meshes",
@@ -791,6 +794,8 @@ class ContourFitInfo:
         RMS of the contour residuals per camera at the solution (px).
     time_s : float
         Wall time of the fit.
+    serial_sums : (float, float, int)
+        :func:`contour_serial_sums` at the solution (for the trial's serial correlation).
     """
 
     rounds: int
@@ -801,6 +806,7 @@ class ContourFitInfo:
     n_found: NDArray
     residual_rms_px: NDArray
     time_s: float
+    serial_sums: tuple[float, float, int] = (0.0, 0.0, 0)
 
 
 @dataclass(frozen=True)
@@ -863,11 +869,8 @@ def contour_observations(
     """
     x = np.asarray(x, dtype=float)
     lengths = np.asarray(lengths, dtype=float)
-    world = _world_shapes(model, cones, templates, x, lengths, settings.n_per_line)
+    _, projected = _shapes_in_cameras(model, cones, templates, cameras, x, lengths, settings)
     meshes = shape_meshes(model, cones, x, lengths, templates=templates) if settings.visibility else None
-    projected = _project_all(
-        world, cones, templates, cameras, len(model.dofs), settings.n_per_line, method=settings.method
-    )
     out = []
     for cam, mask, cp in zip(cameras, masks, projected, strict=True):
         if meshes is not None:
@@ -935,6 +938,105 @@ def _contour_blocks(
     return blocks
 
 
+def _shapes_in_cameras(
+    model: BodyModel,
+    cones: Sequence[Cone],
+    templates: Sequence[TemplateAttachment],
+    cameras: Sequence[Camera],
+    x: NDArray,
+    lengths: NDArray,
+    settings: ContourFitSettings,
+) -> tuple[_WorldShapes, list[ContourPoints]]:
+    """The shapes' contour points in the world at x and projected into every camera, with ∂/∂x."""
+    world = _world_shapes(model, cones, templates, x, lengths, settings.n_per_line)
+    n_dof = len(model.dofs)
+    return world, _project_all(
+        world, cones, templates, cameras, n_dof, settings.n_per_line, method=settings.method
+    )
+
+
+def frame_rows(
+    model: BodyModel,
+    cones: Sequence[Cone],
+    cameras: Sequence[Camera],
+    x: NDArray,
+    lengths: NDArray,
+    obs: Sequence[ContourObservations],
+    settings: ContourFitSettings,
+    templates: Sequence[TemplateAttachment] = (),
+    keypoints: tuple[NDArray, NDArray] | None = None,
+    joints: Sequence[str] = FIT_JOINTS,
+    keypoint_settings: KeypointFitSettings | None = None,
+) -> list[RowBlock]:
+    """One frame's rows at state x with fixed correspondences: (6.10) per camera, keypoints, floor.
+
+    The rows of the per-frame fit (:func:`contour_fit_frame`) and, chained through the motion
+    model, of the sequence adjustment: contour rows of ``obs`` (σ = ``settings.sigma_px``, group =
+    camera), the keypoint rows (6.7) when ``keypoints`` are given (``keypoint_settings``, default
+    ``settings.keypoints``) and the floor condition when ``settings.floor_sd_m`` is set and there
+    are foot templates. Columns are the n_dof state columns.
+    """
+    n_dof = len(model.dofs)
+    world, projected = _shapes_in_cameras(model, cones, templates, cameras, x, lengths, settings)
+    blocks = _contour_blocks(projected, obs, settings.sigma_px, np.arange(n_dof))
+    if keypoints is not None:
+        kp_settings = settings.keypoints if keypoint_settings is None else keypoint_settings
+        blocks += keypoint_rows(
+            model, cameras, x, lengths, keypoints[0], keypoints[1], kp_settings, joints=joints
+        )
+    if settings.floor_sd_m is not None and templates:
+        blocks.append(floor_contact_rows(world, settings.floor_sd_m, np.arange(n_dof)))
+    return blocks
+
+
+def contour_serial_sums(
+    model: BodyModel,
+    cones: Sequence[Cone],
+    cameras: Sequence[Camera],
+    x: NDArray,
+    lengths: NDArray,
+    obs: Sequence[ContourObservations],
+    settings: ContourFitSettings,
+    templates: Sequence[TemplateAttachment] = (),
+) -> tuple[float, float, int]:
+    """Lag-one products of the contour residuals of neighbouring points on the same line.
+
+    Returns (Σ e_i·e_{i+1}, Σ (e_i² + e_{i+1}²)/2, pairs) over every pair of consecutive sample
+    points of one generator line or foot contour that both have an edge, e = a_i/σ clipped at
+    three MAD scales (a wrong edge is not a correlation). Pooled over frames, ρ = Σe_ie_{i+1} /
+    Σ(e_i² + e_{i+1}²)/2 is the residuals' serial correlation along the contours: a clothing fold
+    or a shape error moves a run of neighbours together, so n rows carry the information of about
+    n·(1 − ρ)/(1 + ρ) independent ones and the covariance from the rows is too small by
+    (1 + ρ)/(1 − ρ) (the variance of a mean of an AR(1) series).
+    """
+    _, projected = _shapes_in_cameras(model, cones, templates, cameras, x, lengths, settings)
+    idx, res = [], []
+    for k, (cp, o) in enumerate(zip(projected, obs, strict=True)):
+        if o.index.size < 2:
+            continue
+        r = np.sum(o.normals * (o.targets - cp.p[o.index]), axis=1) / settings.sigma_px
+        ok = np.isfinite(r)
+        idx.append(o.index[ok] + k * (len(cp) + settings.n_per_line))  # no pair across cameras
+        res.append(r[ok])
+    if not idx:
+        return 0.0, 0.0, 0
+    i, e = np.concatenate(idx), np.concatenate(res)
+    mad = 1.4826 * float(np.median(np.abs(e)))
+    if mad > 0:
+        e = np.clip(e, -3.0 * mad, 3.0 * mad)
+    pair = (np.diff(i) == 1) & (i[:-1] // settings.n_per_line == i[1:] // settings.n_per_line)
+    a, b = e[:-1][pair], e[1:][pair]
+    return float(a @ b), float(0.5 * (a @ a + b @ b)), int(pair.sum())
+
+
+def serial_variance_factor(sums: Sequence[tuple[float, float, int]]) -> tuple[float, float]:
+    """(ρ, (1 + ρ)/(1 − ρ)) from pooled :func:`contour_serial_sums`; ρ clipped to [0, 0.9]."""
+    sxy = sum(s[0] for s in sums)
+    sxx = sum(s[1] for s in sums)
+    rho = float(np.clip(sxy / sxx, 0.0, 0.9)) if sxx > 0 else 0.0
+    return rho, (1.0 + rho) / (1.0 - rho)
+
+
 def _is_rotation(model: BodyModel) -> NDArray:
     return np.array([d.kind == "rotation" for d in model.dofs])
 
@@ -996,7 +1098,6 @@ def contour_fit_frame(
         raise ValueError(f"{len(cameras)} cameras but {len(masks)} masks")
     lengths = np.asarray(lengths, dtype=float)
     tpls = tuple(templates) if settings.use_feet else ()
-    n_dof = len(model.dofs)
     rot = _is_rotation(model)
     tol = np.where(rot, settings.tol_rad, settings.tol_m)
     kp_settings = settings.keypoints
@@ -1013,19 +1114,9 @@ def contour_fit_frame(
         obs = contour_observations(model, cones, cameras, masks, x, lengths, settings, tpls)
 
         def evaluate(z: NDArray, obs: list[ContourObservations] = obs) -> list[RowBlock]:
-            blocks = []
-            world = _world_shapes(model, cones, tpls, z, lengths, settings.n_per_line)
-            projected = _project_all(
-                world, cones, tpls, cameras, n_dof, settings.n_per_line, method=settings.method
+            return frame_rows(
+                model, cones, cameras, z, lengths, obs, settings, tpls, keypoints, joints, kp_settings
             )
-            blocks += _contour_blocks(projected, obs, settings.sigma_px, np.arange(n_dof))
-            if keypoints is not None:
-                blocks += keypoint_rows(
-                    model, cameras, z, lengths, keypoints[0], keypoints[1], kp_settings, joints=joints
-                )
-            if settings.floor_sd_m is not None and tpls:
-                blocks.append(floor_contact_rows(world, settings.floor_sd_m, np.arange(n_dof)))
-            return blocks
 
         result = adjust(
             evaluate,
@@ -1072,6 +1163,7 @@ def contour_fit_frame(
         n_found=np.array([o.index.size for o in obs]),
         residual_rms_px=rms,
         time_s=time.perf_counter() - t_start,
+        serial_sums=contour_serial_sums(model, cones, cameras, x, lengths, obs, settings, tpls),
     )
     if not converged:
         log.debug("contour fit: state still changing after %d rounds", rounds)

@@ -18,7 +18,7 @@ import tomllib
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import AbstractContextManager, nullcontext
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -30,23 +30,35 @@ import gaitfit
 from gaitfit.body import BodyModel, landmark_positions, lengths_from_height, load_model
 from gaitfit.camera import Camera, read_cameras
 from gaitfit.errors import InputError, MeasurementError
+from gaitfit.estimation.normal import NormalBlock, normal_block, robust_scale
 from gaitfit.fit.contours import (
     ContourFitSettings,
     contour_fit_frame,
     contour_fit_shape,
     contour_observations,
+    contour_serial_sums,
+    frame_rows,
     model_contours,
+    serial_variance_factor,
 )
 from gaitfit.fit.keypoints import choose_subject
 from gaitfit.image import BackgroundModel, ColourSegmenter, open_trial_streams
 from gaitfit.io.atomic import atomic_write_bytes
 from gaitfit.io.images import png_bytes
 from gaitfit.io.results import JOINT_NAMES, read_angles_csv, write_angles_csv, write_joints_csv, write_json
+from gaitfit.motion import SequenceResult
 from gaitfit.pipeline.fit_keypoints import (
     RESULT_NAMES,
     FitKeypointsOptions,
     refuse_existing_results,
     run_fit_keypoints,
+)
+from gaitfit.pipeline.motion_fit import (
+    MotionModelOptions,
+    fit_motion_model,
+    heel_strike_phase,
+    initial_motion,
+    search_range,
 )
 from gaitfit.shape import Cone, TemplateAttachment, cones_from_model, templates_from_model
 
@@ -132,6 +144,8 @@ class _FitContext:
     cameras: tuple
     settings: ContourFitSettings
     shapes: list[tuple[int, int]]
+    packed: list[list[np.ndarray]]  # every frame's bit-packed masks, one per camera
+    keypoints: list[tuple[np.ndarray, np.ndarray] | None]  # every frame's keypoint rows' data, or None
 
 
 # set by _worker_pool before it forks, so the workers inherit it (a BodyModel does not pickle)
@@ -148,6 +162,7 @@ class _FrameResult:
     rms: np.ndarray | None = None
     n_found: np.ndarray | None = None
     failure: str | None = None
+    serial: tuple[float, float, int] = (0.0, 0.0, 0)
 
 
 def unpack_masks(packed: Sequence[np.ndarray], shapes: Sequence[tuple[int, int]]) -> list[np.ndarray]:
@@ -184,10 +199,11 @@ def _fit_chunk(task: tuple) -> list[tuple[int, _FrameResult]]:
     """Fit consecutive frames; a frame without starting values starts from the one before."""
     ctx = _CONTEXT
     assert ctx is not None
-    cones, templates, lengths, frames, packed, starts, keypoints = task
+    cones, templates, lengths, frames, starts = task
     out = []
     previous = None
-    for f, pk, start, kp in zip(frames, packed, starts, keypoints, strict=True):
+    for f, start in zip(frames, starts, strict=True):
+        kp = ctx.keypoints[f]
         if not np.all(np.isfinite(start)):
             if previous is None:
                 out.append(
@@ -195,7 +211,7 @@ def _fit_chunk(task: tuple) -> list[tuple[int, _FrameResult]]:
                 )
                 continue
             start = previous
-        masks = unpack_masks(pk, ctx.shapes)
+        masks = unpack_masks(ctx.packed[f], ctx.shapes)
         res, violations, info = contour_fit_frame(
             ctx.model, cones, ctx.cameras, masks, start, lengths, ctx.settings,
             templates=templates, keypoints=kp, return_info=True,
@@ -207,10 +223,68 @@ def _fit_chunk(task: tuple) -> list[tuple[int, _FrameResult]]:
             previous = np.asarray(res.x)
             fr = _FrameResult(
                 np.asarray(res.x), np.asarray(res.sd), float(res.sigma0), int(res.redundancy),
-                int(info.iterations), info.residual_rms_px, info.n_found,
+                int(info.iterations), info.residual_rms_px, info.n_found, serial=info.serial_sums,
             )  # fmt: skip
             out.append((f, fr))
     return out
+
+
+ROBUST_KINDS = ("contour", "point2d")  # the floor condition is not an outlier candidate
+
+
+def _normal(rows: list, scale: float | None, n: int) -> NormalBlock | None:
+    return normal_block(rows, n, scale=scale, robust_kinds=ROBUST_KINDS) if rows else None
+
+
+def _search_chunk(task: tuple) -> list[tuple[int, tuple]]:
+    """Correspondences, robust scale and normal equations of consecutive frames at given states."""
+    ctx = _CONTEXT
+    assert ctx is not None
+    cones, templates, lengths, frames, states = task
+    out = []
+    for f, x in zip(frames, states, strict=True):
+        masks = unpack_masks(ctx.packed[f], ctx.shapes)
+        obs = contour_observations(ctx.model, cones, ctx.cameras, masks, x, lengths, ctx.settings, templates)
+        rows = frame_rows(
+            ctx.model, cones, ctx.cameras, x, lengths, obs, ctx.settings, templates, ctx.keypoints[f]
+        )
+        scale = robust_scale(rows, ROBUST_KINDS) if ctx.settings.robust else None
+        out.append((f, ((obs, scale), _normal(rows, scale, len(ctx.model.dofs)))))
+    return out
+
+
+def _normal_chunk(task: tuple) -> list[tuple[int, NormalBlock | None]]:
+    """Each frame's rows at its state with fixed correspondences, reduced to normal equations."""
+    ctx = _CONTEXT
+    assert ctx is not None
+    cones, templates, lengths, frames, states, corr = task
+    out: list[tuple[int, NormalBlock | None]] = []
+    for f, x, (obs, scale) in zip(frames, states, corr, strict=True):
+        rows = frame_rows(
+            ctx.model, cones, ctx.cameras, x, lengths, obs, ctx.settings, templates, ctx.keypoints[f]
+        )
+        out.append((f, _normal(rows, scale, len(ctx.model.dofs))))
+    return out
+
+
+def _serial_chunk(task: tuple) -> list[tuple[int, tuple[float, float, int]]]:
+    """:func:`contour_serial_sums` of consecutive frames at their states and correspondences."""
+    ctx = _CONTEXT
+    assert ctx is not None
+    cones, templates, lengths, frames, states, corr = task
+    return [
+        (f, contour_serial_sums(ctx.model, cones, ctx.cameras, x, lengths, obs, ctx.settings, templates))
+        for f, x, (obs, _) in zip(frames, states, corr, strict=True)
+    ]
+
+
+def _run_chunks(
+    pool: ProcessPoolExecutor | None, fn: Callable[[tuple], list], tasks: Sequence[tuple]
+) -> Iterator[list]:
+    """``fn`` of every task, in ``pool`` (as they complete) or here (in order)."""
+    if pool is None:
+        return (fn(t) for t in tasks)
+    return (fut.result() for fut in as_completed([pool.submit(fn, t) for t in tasks]))
 
 
 def _fit_frames(
@@ -219,9 +293,7 @@ def _fit_frames(
     templates: Sequence[TemplateAttachment],
     lengths: np.ndarray,
     frames: Sequence[int],
-    packed: Sequence[list[np.ndarray]],
     starts: np.ndarray,
-    keypoints: Sequence[tuple[np.ndarray, np.ndarray] | None],
     *,
     chunk: int = CHUNK,
     progress: Callable[[int], None] | None = None,
@@ -233,16 +305,9 @@ def _fit_frames(
     frames = list(frames)
     chunks = [frames[a : a + chunk] for a in range(0, len(frames), chunk)]
     cones, templates = tuple(cones), tuple(templates)
-    tasks = [
-        (cones, templates, lengths, c, [packed[f] for f in c], starts[c], [keypoints[f] for f in c])
-        for c in chunks
-    ]
-    if pool is None:
-        outcomes: Iterator[list[tuple[int, _FrameResult]]] = (_fit_chunk(t) for t in tasks)
-    else:
-        outcomes = (fut.result() for fut in as_completed([pool.submit(_fit_chunk, t) for t in tasks]))
+    tasks = [(cones, templates, lengths, c, starts[c]) for c in chunks]
     out: dict[int, _FrameResult] = {}
-    for outcome in outcomes:
+    for outcome in _run_chunks(pool, _fit_chunk, tasks):
         out.update(outcome)
         if progress is not None:
             progress(len(out))
@@ -311,11 +376,104 @@ def _shape(
     return summary, sf.lengths, lengths_sd, list(sf.cones), list(sf.templates)
 
 
+def _comparison(
+    model: BodyModel, x_frames: np.ndarray, sd_frames: np.ndarray, x_seq: np.ndarray, sd_seq: np.ndarray
+) -> dict:
+    """Per DOF: mean σ̂ per frame vs with the motion model, and their RMS difference (deg / mm)."""
+    out = {}
+    for i, d in enumerate(model.dofs):
+        scale = np.degrees(1.0) if d.kind == "rotation" else 1000.0
+        ok = np.isfinite(x_frames[:, i]) & np.isfinite(x_seq[:, i])
+        out[d.name] = {
+            "mean_sd_per_frame": float(np.nanmean(sd_frames[:, i]) * scale) if ok.any() else None,
+            "mean_sd_sequence": float(np.nanmean(sd_seq[:, i]) * scale),
+            "rms_difference": float(np.sqrt(np.mean((x_frames[ok, i] - x_seq[ok, i]) ** 2)) * scale)
+            if ok.any()
+            else None,
+        }
+    out["units"] = "deg for rotations, mm for translations"
+    return out
+
+
+def _sequence(
+    pool: ProcessPoolExecutor | None,
+    model: BodyModel,
+    cones: Sequence[Cone],
+    templates: Sequence[TemplateAttachment],
+    lengths: np.ndarray,
+    x_frames: np.ndarray,
+    fps: float,
+    options: MotionModelOptions,
+    sd_scale: float,
+) -> tuple[SequenceResult, dict[str, Any]]:
+    """The motion model (ch. 8) started from the per-frame fits ``x_frames``; edge search in ``pool``."""
+    F = x_frames.shape[0]
+    chunks = [list(range(a, min(F, a + CHUNK))) for a in range(0, F, CHUNK)]
+    cones, templates = tuple(cones), tuple(templates)
+    layout, v0, summary = initial_motion(x_frames, fps, model.dof_names, options)
+
+    def gather(fn: Callable[[tuple], list], tasks: list[tuple]) -> list:
+        out: dict[int, Any] = {}
+        for outcome in _run_chunks(pool, fn, tasks):
+            out.update(outcome)
+        return [out[f] for f in range(F)]
+
+    last: list = []
+
+    def search(X: np.ndarray) -> tuple[list, list[NormalBlock | None]]:
+        found = gather(_search_chunk, [(cones, templates, lengths, c, X[c]) for c in chunks])
+        last[:] = [corr for corr, _ in found]
+        return list(last), [nb for _, nb in found]
+
+    def normals(X: np.ndarray, corr: list) -> list[NormalBlock | None]:
+        return gather(
+            _normal_chunk, [(cones, templates, lengths, c, X[c], [corr[f] for f in c]) for c in chunks]
+        )
+
+    seq, info = fit_motion_model(
+        layout, v0, [d.kind for d in model.dofs], search, normals, options, sd_scale=sd_scale
+    )
+    summary.update(info)
+    # the phase written: strides since a right heel strike (0 there, +1 per stride)
+    origin = heel_strike_phase(model, lengths, layout, seq.v)
+    summary["phase"] = {
+        "origin": "right heel strike: heel furthest ahead of the pelvis on the periodic model (Zeni 2008)",
+        "theta_at_right_heel_strike": origin,
+    }
+    summary["phase_strides"] = ((seq.theta - origin) * options.period_multiple).tolist()
+    serial = gather(
+        _serial_chunk, [(cones, templates, lengths, c, seq.x[c], [last[f] for f in c]) for c in chunks]
+    )
+    summary["serial_sums"] = serial
+    summary.update(
+        timing=options.timing,
+        cyclic=list(layout.cyclic),
+        sequence_variable=[model.dof_names[i] for i in layout.variable_index],
+        symmetric=[list(p) for p in layout.symmetric],
+        period_multiple=options.period_multiple,
+        phase_smoothness_sd_cycles_s2=options.phase_sd,
+        variable_smoothness_sd=None if options.variable_sd is None else {
+            "translation_m_s2": options.variable_sd[0], "rotation_rad_s2": options.variable_sd[1]
+        },
+        period_s=seq.period_s,
+        period_sd_s=seq.period_sd,
+        stride_period_s=seq.period_s / options.period_multiple,
+        cadence_steps_per_min=120.0 * options.period_multiple / seq.period_s,
+        unknowns=layout.u,
+        status=(
+            "rank defect" if seq.status == "rank_defect"
+            else "converged" if info["converged"] else f"not converged after {info['rounds']} rounds"
+        ),
+        undetermined=list(seq.undetermined),
+    )  # fmt: skip
+    return seq, summary
+
+
 @dataclass(frozen=True)
 class AnalyzeOptions:
     """Options of ``gaitfit analyze`` (DESIGN §1)."""
 
-    motion_model: str = "none"
+    motion_model: str = "fourier"
     observations: str = "contours"
     keypoints_dir: str | Path | None = None
     init: str | Path | None = None
@@ -324,13 +482,12 @@ class AnalyzeOptions:
     shape_frames: int = 12
     floor_sd_m: float | None = 0.003
     jobs: int = 0
+    motion: MotionModelOptions = field(default_factory=MotionModelOptions)
     force: bool = False
 
     def __post_init__(self) -> None:
         if self.motion_model not in ("none", "fourier"):
             raise InputError(f"--motion-model: expected none or fourier, got {self.motion_model!r}")
-        if self.motion_model == "fourier":
-            raise InputError("--motion-model fourier: the motion model of ch. 8 is not built yet; use none")
         if self.observations not in OBSERVATIONS:
             raise InputError(
                 f"--observations: expected one of {', '.join(OBSERVATIONS)}, got {self.observations!r}"
@@ -397,6 +554,8 @@ def run_analyze(
     fps = float(streams.fps or meta.get("fps") or 0) or None
     if fps is None:
         raise InputError(f"{trial}: frame rate unknown (trial.toml [trial] fps)")
+    if options.motion_model == "fourier":
+        search_range(len(streams), fps, options.motion)  # fail before the work, not after
     backgrounds = {}
     for c in streams.cameras:
         png = trial / "background" / f"{c}.png"
@@ -447,9 +606,7 @@ def run_analyze(
     F, K = len(streams), len(cameras)
     kp_all: list[tuple[np.ndarray, np.ndarray] | None] = [None] * F
     if use_keypoints:
-        kp_all = subject_keypoints(
-            kp_dir, cameras, F, legs, x0, lengths, settings.keypoints.min_confidence
-        )
+        kp_all = subject_keypoints(kp_dir, cameras, F, legs, x0, lengths, settings.keypoints.min_confidence)
 
     # pass 1: segmentation of every camera image inside the subject's box, masks kept bit-packed
     t2 = time.perf_counter()
@@ -460,9 +617,7 @@ def run_analyze(
     segmenter = ColourSegmenter()
     for f, images in streams.frames():
         boxes = (
-            subject_boxes(legs, cameras, x0[f], lengths, height)
-            if np.all(np.isfinite(x0[f]))
-            else [None] * K
+            subject_boxes(legs, cameras, x0[f], lengths, height) if np.all(np.isfinite(x0[f])) else [None] * K
         )
         packed.append(
             [np.packbits(segmenter.segment(images[c], backgrounds[c], roi=boxes[k]).mask_)
@@ -478,7 +633,7 @@ def run_analyze(
     # per-frame fits; one pool of workers for both
     n = len(model.dofs)
     jobs = min(options.jobs or (os.cpu_count() or 1), max(1, -(-F // CHUNK)), MAX_JOBS)
-    context = _FitContext(model, tuple(cameras), settings, shapes)
+    context = _FitContext(model, tuple(cameras), settings, shapes, packed, kp_all)
     with threadpool_limits(limits=1, user_api="blas"), _worker_pool(jobs, context) as pool:
         t3 = time.perf_counter()
         shape_summary = None
@@ -487,7 +642,7 @@ def run_analyze(
             pick = np.linspace(0, starts_ok.size - 1, min(options.shape_frames, starts_ok.size)).astype(int)
             sel = starts_ok[np.unique(pick)].tolist()
             # each chosen frame on its own (a failed one does not start from a neighbour)
-            fits = _fit_frames(pool, cones, templates, lengths, sel, packed, x0, kp_all, chunk=1)
+            fits = _fit_frames(pool, cones, templates, lengths, sel, x0, chunk=1)
             used = [f for f in sel if fits[f].failure is None]
             if len(used) >= 3:
                 xs = np.array([fits[f].x for f in used])
@@ -499,10 +654,24 @@ def run_analyze(
 
         t4 = time.perf_counter()
         results = _fit_frames(
-            pool, cones, templates, lengths, range(F), packed, x0, kp_all,
+            pool, cones, templates, lengths, range(F), x0,
             progress=(lambda d: progress(F + d, 2 * F)) if progress is not None else None,
         )  # fmt: skip
         timings["fit_s"] = time.perf_counter() - t4
+        rho, factor = serial_variance_factor(
+            [fr.serial for _, fr in sorted(results.items()) if fr.failure is None]
+        )
+        seq, motion_summary = None, None
+        if options.motion_model == "fourier":
+            t5 = time.perf_counter()
+            x_frames = np.full((F, n), np.nan)
+            for f, fr in results.items():
+                if fr.failure is None:
+                    x_frames[f] = fr.x
+            seq, motion_summary = _sequence(
+                pool, model, cones, templates, lengths, x_frames, fps, options.motion, float(np.sqrt(factor))
+            )
+            timings["sequence_s"] = time.perf_counter() - t5
     x_all, sd_all = np.full((F, n), np.nan), np.full((F, n), np.nan)
     failed: dict[int, str] = {}
     rms = np.full((F, K), np.nan)
@@ -518,6 +687,33 @@ def run_analyze(
         iterations = max(iterations, fr.iterations)
         rms[f] = fr.rms
         n_obs[f] = fr.n_found
+    sd_all *= np.sqrt(factor)
+    uncertainty = {
+        "residual_serial_correlation": rho,
+        "sd_inflation": float(np.sqrt(factor)),
+        "note": "σ̂ from the rows times sqrt((1 + ρ)/(1 − ρ)), ρ the lag-one correlation of the "
+        "contour residuals along each line (docs/motion-model.md)",
+    }
+    phase = None
+    per_frame_failed = failed
+    if seq is not None and motion_summary is not None:
+        rho_s, factor_s = serial_variance_factor(motion_summary.pop("serial_sums"))
+        sd_seq = seq.sd * np.sqrt(factor_s)
+        uncertainty.update(residual_serial_correlation=rho_s, sd_inflation=float(np.sqrt(factor_s)))
+        motion_summary["per_frame_vs_sequence"] = _comparison(model, x_all, sd_all, seq.x, sd_seq)
+        x_all, sd_all, phase = seq.x.copy(), sd_seq, np.array(motion_summary.pop("phase_strides"))
+        sigma0, redundancy = [seq.sigma0], seq.redundancy
+        iterations = motion_summary["iterations"]
+        rms[:], n_obs[:] = np.nan, 0
+        failed = {}
+        for f, nb in enumerate(seq.frame_blocks):
+            if nb is None or not nb.group_ss:
+                failed[f] = "no contour observations in any camera"
+                continue
+            for k, (ss, c) in nb.group_ss.items():
+                rms[f, k], n_obs[f, k] = np.sqrt(ss / c), c
+        for f in failed:  # a state the model interpolates is not a measurement of that frame
+            x_all[f], sd_all[f] = np.nan, np.nan
 
     def masks_of(f: int) -> list[np.ndarray]:
         return unpack_masks(packed[f], shapes)
@@ -543,11 +739,20 @@ def run_analyze(
     summary = {
         "software": "gaitfit",
         "software_version": gaitfit.__version__,
-        "method": f"per-frame fit of the cone-and-foot model to {options.observations} (Calow 2005, 6.13)",
+        "method": (
+            f"sequence adjustment with the Fourier motion model (Calow 2005, 8.14, 8.25) of the "
+            f"cone-and-foot model fitted to {options.observations} (6.13)"
+            if seq is not None
+            else f"per-frame fit of the cone-and-foot model to {options.observations} (Calow 2005, 6.13)"
+        ),
         "sigma0": float(np.sqrt(np.mean(np.square(sigma0)))) if sigma0 else None,
         "redundancy": int(redundancy),
         "iterations": int(iterations),
-        "rank_defect": int(sum("rank defect" in m for m in failed.values())),
+        "rank_defect": (
+            len(seq.undetermined)
+            if seq is not None
+            else int(sum("rank defect" in m for m in failed.values()))
+        ),
         "residual_rms_px": {
             c: float(np.sqrt(np.nanmean(rms[:, k] ** 2))) if np.isfinite(rms[:, k]).any() else None
             for k, c in enumerate(streams.cameras)
@@ -558,6 +763,8 @@ def run_analyze(
             "fitted": int(fitted.sum()),
             "failed": {str(k): v for k, v in sorted(failed.items())},
         },
+        "motion": motion_summary,
+        "per_frame_failed": {str(k): v for k, v in sorted(per_frame_failed.items())},
         "fps": fps,
         "observations": options.observations,
         "motion_model": options.motion_model,
@@ -568,13 +775,14 @@ def run_analyze(
         },
         "shape_fit": shape_summary,
         "floor_contact_sd_m": options.floor_sd_m,
+        "uncertainty": uncertainty,
         "jobs": jobs,
         "timings_s": timings,
     }
     out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=out, prefix=".gaitfit-") as tmp:
         staged = Path(tmp)
-        write_angles_csv(staged / "angles.csv", model, frames, fps, x_all, sd_all)
+        write_angles_csv(staged / "angles.csv", model, frames, fps, x_all, sd_all, phase)
         write_joints_csv(staged / "joints.csv", frames, fps, joints)
         write_json(staged / "fit.json", summary)
         for name in RESULT_NAMES:

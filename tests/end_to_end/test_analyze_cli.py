@@ -60,7 +60,13 @@ def test_analyze_writes_results_and_beats_the_keypoint_start(trial, tmp_path):
 
 @pytest.mark.parametrize(
     ("args", "fragment"),
-    [(("--motion-model", "fourier"), "--motion-model"), (("--observations", "edges"), "--observations")],
+    [
+        (("--motion-model", "kalman"), "--motion-model"),
+        (("--observations", "edges"), "--observations"),
+        (("--timing", "daily"), "--timing"),
+        (("--harmonics", "0"), "--harmonics"),
+        (("--phase-smoothness", "0"), "--phase-smoothness"),
+    ],
 )
 def test_bad_options(trial, tmp_path, args, fragment):
     proc = gaitfit("analyze", str(trial), "--out", str(tmp_path / "r"), *args)
@@ -83,8 +89,8 @@ def test_not_a_trial_and_a_missing_video(trial, tmp_path):
 def test_worker_processes_give_the_same_results(trial, tmp_path):
     from gaitfit.pipeline.analyze import AnalyzeOptions, run_analyze
 
-    one = run_analyze(trial, tmp_path / "one", AnalyzeOptions(jobs=1, overlay_frames=0))
-    two = run_analyze(trial, tmp_path / "two", AnalyzeOptions(jobs=2, overlay_frames=0))
+    one = run_analyze(trial, tmp_path / "one", AnalyzeOptions(motion_model="none", jobs=1, overlay_frames=0))
+    two = run_analyze(trial, tmp_path / "two", AnalyzeOptions(motion_model="none", jobs=2, overlay_frames=0))
     assert one["jobs"] == 1 and two["jobs"] == 2
     legs = load_model("legs")
     a = read_angles_csv(tmp_path / "one" / "angles.csv", legs)
@@ -149,8 +155,25 @@ def test_contours_and_keypoints_take_the_subject_not_a_bystander(trial, tmp_path
         np.testing.assert_array_equal(xy1, xy0)
         np.testing.assert_array_equal(c1, c0)
     out = tmp_path / "both"
-    proc = gaitfit("analyze", str(crowd), "--out", str(out), "--observations", "contours+keypoints")
+    proc = gaitfit(
+        "analyze",
+        str(crowd),
+        "--out",
+        str(out),
+        "--observations",
+        "contours+keypoints",
+        "--motion-model",
+        "none",
+    )
     assert proc.returncode == 0, proc.stderr
     got = read_angles_csv(out / "angles.csv", legs)["x"]
     assert np.all(np.isfinite(got))
     assert np.degrees(np.sqrt(np.mean((got[:, 4:] - truth[:, 4:]) ** 2))) < 4.0
+
+
+def test_motion_model_needs_a_stride(trial, tmp_path):
+    """Five frames (0.2 s) hold no gait cycle: a clear error, nothing written."""
+    proc = gaitfit("analyze", str(trial), "--out", str(tmp_path / "r"))
+    assert proc.returncode != 0 and "Traceback" not in proc.stderr
+    assert "motion model" in proc.stderr and "--motion-model none" in proc.stderr
+    assert not (tmp_path / "r" / "angles.csv").exists()

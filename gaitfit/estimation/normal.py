@@ -1,0 +1,126 @@
+"""One frame's rows reduced to its normal equations, for adjustments over many frames (ch. 8.1, C.5).
+
+A sequence adjustment (8.14) links every frame's rows A_t to the common unknowns through a small
+map M_t = ∂x_t/∂v, so it needs only N_t = A_tᵀP_tW_tA_t and n_t = A_tᵀP_tW_t·Δy_t of each frame
+(n_dof × n_dof): Σ_t M_tᵀN_tM_t is the sequence's normal matrix. Reducing in the process that
+computed the rows keeps the hundreds of rows per frame where they are.
+
+Robust weights (R2.6) are Huber's, of the normalised residuals e = Δy/σ divided by a *fixed*
+scale s (the caller keeps s constant while it iterates, e.g. from :func:`robust_scale` at the
+start of a round of correspondences), so the cost 2s²·Σρ(e/s) is one function of the state and
+a damped step can be accepted or rejected on it; without down-weighting it is vᵀPv.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gaitfit.errors import InputError
+from gaitfit.estimation.observations import RowBlock
+
+__all__ = ["NormalBlock", "normal_block", "robust_scale"]
+
+HUBER_K = 1.345
+
+
+@dataclass(frozen=True)
+class NormalBlock:
+    """Normal equations of a set of rows over u parameters.
+
+    Attributes
+    ----------
+    N : ndarray, shape (u, u)
+        AᵀPWA.
+    b : ndarray, shape (u,)
+        AᵀPW·Δy.
+    cost : float
+        2s²·Σρ(e/s) (vᵀPv without robust weights).
+    wss : float
+        Σ w·e², the numerator of σ̂0² (C.5 (7)).
+    n_rows : int
+        Rows of non-zero weight.
+    group_ss : dict of int to (float, int)
+        Per group of ``kind_for_groups`` rows: Σ Δy² and count (for residual RMS per camera).
+    """
+
+    N: NDArray
+    b: NDArray
+    cost: float
+    wss: float
+    n_rows: int
+    group_ss: dict[int, tuple[float, int]] = field(default_factory=dict)
+
+
+def robust_scale(blocks: Sequence[RowBlock], kinds: Sequence[str]) -> float:
+    """1.4826·median|Δy/σ| of the rows of ``kinds`` (the MAD scale of the normalised residuals); 1 if none."""
+    e = [b.r / b.sigma for b in blocks if b.kind in kinds]
+    if not e or sum(x.size for x in e) == 0:
+        return 1.0
+    s = 1.4826 * float(np.median(np.abs(np.concatenate(e))))
+    return s if s > 0 else 1.0
+
+
+def normal_block(
+    blocks: Sequence[RowBlock],
+    u: int,
+    *,
+    scale: float | None = None,
+    robust_kinds: Sequence[str] = (),
+    kind_for_groups: str = "contour",
+) -> NormalBlock:
+    """Reduce rows to their normal equations, rows of ``robust_kinds`` Huber-weighted at ``scale``.
+
+    Parameters
+    ----------
+    blocks : sequence of RowBlock
+        Rows whose columns lie in [0, u).
+    u : int
+        Parameters.
+    scale : float, optional
+        Robust scale s of the normalised residuals; None: no robust weights.
+    robust_kinds : sequence of str
+        Row kinds that are re-weighted.
+    kind_for_groups : str
+        Row kind whose Σ Δy² per group is returned.
+
+    Returns
+    -------
+    NormalBlock
+    """
+    if scale is not None and not scale > 0:
+        raise InputError(f"scale must be > 0, got {scale}")
+    N = np.zeros((u, u))
+    b = np.zeros(u)
+    cost = wss = 0.0
+    n_rows = 0
+    group_ss: dict[int, tuple[float, int]] = {}
+    for blk in blocks:
+        if blk.n_rows == 0:
+            continue
+        if blk.cols.size and int(blk.cols.max()) >= u:
+            raise InputError(f"a {blk.kind!r} block has column {int(blk.cols.max())} but u = {u}")
+        e = blk.r / blk.sigma
+        if scale is not None and blk.kind in robust_kinds:
+            t = np.abs(e) / scale
+            k = HUBER_K
+            w = np.minimum(1.0, k / np.maximum(t, 1e-300))
+            rho = np.where(t <= k, 0.5 * t**2, k * t - 0.5 * k**2)
+            cost += 2.0 * scale**2 * float(rho.sum())
+        else:
+            w = np.ones_like(e)
+            cost += float(e @ e)
+        wss += float(np.sum(w * e**2))
+        n_rows += int(np.count_nonzero(w > 0))
+        Aw = blk.J * (np.sqrt(w) / blk.sigma)[:, None]
+        N[np.ix_(blk.cols, blk.cols)] += Aw.T @ Aw
+        b[blk.cols] += Aw.T @ (np.sqrt(w) * e)
+        if blk.kind == kind_for_groups and blk.group is not None:
+            for g in np.unique(blk.group):
+                m = blk.group == g
+                ss, c = group_ss.get(int(g), (0.0, 0))
+                group_ss[int(g)] = (ss + float(np.sum(blk.r[m] ** 2)), c + int(m.sum()))
+    return NormalBlock(N, b, cost, wss, n_rows, group_ss)

@@ -1,0 +1,177 @@
+"""The normal equations of a sequence adjustment in their natural structure (an arrowhead matrix).
+
+Ordered as [global | frame 0 | frame 1 | …] — global: the Fourier coefficients (and the period T);
+frame t: its per-frame unknowns and θ_t — the normal matrix of (8.14) is
+
+    N = [[A, B], [Bᵀ, D]]
+
+with A (g × g) dense, B (g × F·L) dense and D banded: a frame's unknowns meet only its own rows
+and, through the second-difference conditions (8.28–8.30), the frames up to two away, so D has a
+lower bandwidth of 3L − 1. Steps are solved by the Schur complement S = A − B·D⁻¹·Bᵀ with a
+banded Cholesky factor of D (LAPACK ``pbtrf``): time and memory grow linearly with the frames.
+The covariance blocks a frame's σ needs — Q_gg, Q_gl,t, the diagonal block Q_ll,tt — come from
+S⁻¹ and the band of D⁻¹ by the Takahashi recursion on the Cholesky factor, never from the full
+inverse. A frame that has no θ column (the fixed frame) keeps a dummy slot: unit diagonal, no
+coupling, zero step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+from numpy.typing import NDArray
+
+__all__ = ["ArrowSystem", "band_inverse_blocks"]
+
+
+@dataclass
+class ArrowSystem:
+    """N = [[A, B], [Bᵀ, D]] and n = [b_g, b_l]; D in LAPACK lower band form ``Db[k, i] = D[i + k, i]``.
+
+    Attributes
+    ----------
+    A : ndarray, shape (g, g)
+    B : ndarray, shape (g, F·L)
+    Db : ndarray, shape (3L, F·L)
+    bg : ndarray, shape (g,)
+    bl : ndarray, shape (F·L,)
+    L : int
+        Unknowns per frame.
+    dummy : ndarray of bool, shape (F·L,)
+        Local slots that are not unknowns (held fixed).
+    """
+
+    A: NDArray
+    B: NDArray
+    Db: NDArray
+    bg: NDArray
+    bl: NDArray
+    L: int
+    dummy: NDArray
+
+    @classmethod
+    def zeros(cls, g: int, F: int, L: int, dummy: NDArray) -> ArrowSystem:
+        """An empty system of g global unknowns and F frames of L unknowns."""
+        nl = F * L
+        return cls(
+            np.zeros((g, g)),
+            np.zeros((g, nl)),
+            np.zeros((max(3 * L, 1), nl)),
+            np.zeros(g),
+            np.zeros(nl),
+            L,
+            dummy,
+        )
+
+    @property
+    def bandwidth(self) -> int:
+        """Lower bandwidth of D."""
+        return self.Db.shape[0] - 1
+
+    def add_frame_blocks(self, Ag: NDArray, Bgl: NDArray, Dll: NDArray, bg: NDArray, bl: NDArray) -> None:
+        """Add every frame's Mᵀ·N_t·M split into (g, g) (summed), (F, g, L), (F, L, L), (g,), (F, L)."""
+        L = self.L
+        F = Dll.shape[0]
+        self.A += Ag
+        self.B += Bgl.transpose(1, 0, 2).reshape(self.B.shape[0], F * L)
+        p, q = np.tril_indices(L)
+        cols = (np.arange(F) * L)[:, None] + q[None, :]
+        self.Db[np.broadcast_to(p - q, cols.shape), cols] += Dll[:, p, q]
+        self.bg += bg
+        self.bl += bl.reshape(-1)
+
+    def add_band(self, i: NDArray, j: NDArray, value: NDArray) -> None:
+        """D[i, j] += value (and D[j, i]) for local indices with |i − j| within the band."""
+        lo, hi = np.minimum(i, j), np.maximum(i, j)
+        k = hi - lo
+        if np.any(k > self.bandwidth):
+            raise ValueError("entry outside the band")
+        np.add.at(self.Db, (k, lo), value)
+
+    def finish(self) -> None:
+        """Make the dummy slots inert: no coupling, unit diagonal, zero right-hand side."""
+        idx = np.flatnonzero(self.dummy)
+        if idx.size == 0:
+            return
+        self.B[:, idx] = 0.0
+        self.bl[idx] = 0.0
+        for k in range(self.bandwidth + 1):
+            self.Db[k, idx] = 0.0  # entries (i + k, i) with i a dummy
+            rows = idx - k
+            ok = rows >= 0
+            self.Db[k, rows[ok]] = 0.0  # entries (i, i − k)
+        self.Db[0, idx] = 1.0
+
+    def scales(self) -> tuple[NDArray, NDArray]:
+        """Column scales sqrt(diag N) (1 where the diagonal is 0)."""
+        dg, dl = np.diag(self.A), self.Db[0]
+        sg = np.where(dg > 0, np.sqrt(np.where(dg > 0, dg, 1.0)), 1.0)
+        sl = np.where(dl > 0, np.sqrt(np.where(dl > 0, dl, 1.0)), 1.0)
+        return sg, sl
+
+    def scaled(self, mu: float) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray]:
+        """The column-scaled system plus μ on the diagonal: A_s, B_s, Db_s, scales."""
+        sg, sl = self.scales()
+        As = self.A / np.outer(sg, sg) + mu * np.eye(sg.size)
+        Bs = self.B / (sg[:, None] * sl[None, :])
+        Dbs = self.Db.copy()
+        n = sl.size
+        for k in range(Dbs.shape[0]):
+            Dbs[k, : n - k] /= sl[k:] * sl[: n - k]
+            Dbs[k, n - k :] = 0.0
+        Dbs[0] += mu
+        Dbs[0, self.dummy] = 1.0
+        return As, Bs, Dbs, sg, sl
+
+    def solve(self, mu: float) -> tuple[NDArray, NDArray]:
+        """Step (Δ_g, Δ_l) of (N_s + μI)·y = n_s, Δ = y/s (B.12); raises LinAlgError if not SPD."""
+        As, Bs, Dbs, sg, sl = self.scaled(mu)
+        if sl.size == 0:
+            return sla.cho_solve(sla.cho_factor(As), self.bg / sg) / sg, np.zeros(0)
+        c = sla.cholesky_banded(Dbs, lower=True)
+        W = sla.cho_solve_banded((c, True), Bs.T)  # D⁻¹Bᵀ
+        z = sla.cho_solve_banded((c, True), self.bl / sl)
+        S = As - Bs @ W
+        yg = sla.cho_solve(sla.cho_factor(S), self.bg / sg - Bs @ z)
+        yl = z - W @ yg
+        yl[self.dummy] = 0.0
+        return yg / sg, yl / sl
+
+
+def band_inverse_blocks(c: NDArray, L: int) -> NDArray:
+    """Diagonal L × L blocks of (C·Cᵀ)⁻¹ from a lower band Cholesky factor (Takahashi recursion).
+
+    ``c`` is :func:`scipy.linalg.cholesky_banded` output (lower form, bandwidth w = rows − 1 ≥
+    L − 1). Z = (CCᵀ)⁻¹ satisfies, for j from the last index down,
+    Z_ij = −(1/C_jj)·Σ_k C_kj·Z_ik (i > j) and Z_jj = 1/C_jj² − (1/C_jj)·Σ_k C_kj·Z_kj,
+    k over the band below j; only a w × w window of Z is ever needed. O(n·w²).
+
+    Returns
+    -------
+    ndarray, shape (n // L, L, L)
+    """
+    w = c.shape[0] - 1
+    n = c.shape[1]
+    if n == 0:
+        return np.zeros((0 if L == 0 else n // L, L, L))
+    Z = np.zeros((w + 1, w + 1))  # window Z[j : j + w + 1, j : j + w + 1], shifted each step
+    out = np.zeros((n // L, L, L))
+    for j in range(n - 1, -1, -1):
+        m = min(w, n - 1 - j)
+        cj = c[0, j]
+        lk = c[1 : m + 1, j]
+        # shift the window down-right by one
+        Z[1:, 1:] = Z[:-1, :-1]
+        inner = Z[1 : m + 1, 1 : m + 1]
+        zc = -(inner @ lk) / cj
+        Z[1 : m + 1, 0] = zc
+        Z[0, 1 : m + 1] = zc
+        Z[0, 0] = 1.0 / cj**2 - (lk @ zc) / cj
+        if m < w:
+            Z[m + 1 :, :] = 0.0
+            Z[:, m + 1 :] = 0.0
+        if j % L == 0:
+            out[j // L] = Z[:L, :L]
+    return out

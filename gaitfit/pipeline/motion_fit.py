@@ -1,0 +1,351 @@
+"""The motion-model stage of ``gaitfit analyze --motion-model fourier`` (Calow 2005, ch. 8).
+
+From the per-frame fits: a full search over the period (fig. 8.6) on the flexion angles, the number
+of harmonics by BIC (fig. 8.7), θ_t = t/T (8.23) and the Fourier coefficients of the cyclic DOFs by
+linear least squares (8.8) as starting values; then rounds of correspondence search at every
+frame's model state x_t = x(v) and a sequence adjustment of all frames together (8.14) with a gait
+phase per frame (8.25–8.30). The image work is done by the caller's ``search`` and ``normals``
+(in worker processes), so this module only wires the motion model to them.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gaitfit.body import BodyModel, landmark_positions
+from gaitfit.errors import InputError, MeasurementError
+from gaitfit.estimation.normal import NormalBlock
+from gaitfit.motion import SequenceLayout, SequenceResult, basis, choose_harmonics, fit_series, period_search
+from gaitfit.motion.sequence import sequence_adjust
+
+__all__ = [
+    "CYCLIC",
+    "MotionModelOptions",
+    "fit_motion_model",
+    "heel_strike_phase",
+    "initial_motion",
+    "search_range",
+]
+
+log = logging.getLogger(__name__)
+
+#: The source's split (ch. 8.1.1): these DOFs are Fourier series, the others one value per frame.
+CYCLIC = (
+    "pelvis_tz",
+    "hip_flex_l",
+    "knee_flex_l",
+    "ankle_flex_l",
+    "hip_flex_r",
+    "knee_flex_r",
+    "ankle_flex_r",
+)
+#: Left/right pairs of the symmetric variant (R8.3): right(θ) = left(θ + ½).
+SYMMETRIC_PAIRS = (
+    ("hip_flex_l", "hip_flex_r"),
+    ("knee_flex_l", "knee_flex_r"),
+    ("ankle_flex_l", "ankle_flex_r"),
+)
+#: Series of the period search: the large, clean flexion curves.
+PERIOD_SERIES = ("hip_flex_l", "knee_flex_l", "hip_flex_r", "knee_flex_r")
+
+
+@dataclass(frozen=True)
+class MotionModelOptions:
+    """Options of the motion model (``gaitfit analyze --motion-model fourier``).
+
+    Attributes
+    ----------
+    harmonics : int or None
+        K of every cyclic DOF; None chooses it by BIC on the per-frame fits (at most ``max_harmonics``).
+    max_harmonics : int
+    timing : {"phase", "period", "fixed"}
+        A gait phase θ_t per frame (8.25), one period T (8.16), or θ = t/T fixed.
+    symmetric : bool
+        Left and right flexion share coefficients half a cycle apart (R8.3).
+    cyclic : tuple of str
+        Cyclic DOFs; the others are sequence-variable.
+    phase_sd : float
+        σ of θ's second difference (cycles/s², 8.28–8.30); smaller is smoother.
+    variable_sd : (float, float) or None
+        σ of the second difference of sequence-variable translations (m/s²) and rotations
+        (rad/s²), a weak smoothness condition; None: none.
+    period_range_s : (float, float)
+        Range of the period search (s).
+    period_multiple : int
+        Fourier series over this many strides (8.22): sub-harmonics for stride-to-stride variation.
+    aperiodic_sd : (float, float) or None
+        Per-frame corrections of the cyclic DOFs (ch. 8.2.1) held small with this σ for rotations
+        (rad) and translations (m) — by default 2° and 10 mm, about the stride-to-stride variation
+        of healthy gait; None: purely periodic.
+    max_rounds, max_iterations : int
+        Correspondence searches, and Gauss–Newton steps per search.
+    converge_sd : float
+        Rounds stop when no state moves more than the per-frame tolerance or this many σ̂.
+    """
+
+    harmonics: int | None = None
+    max_harmonics: int = 6
+    timing: str = "phase"
+    symmetric: bool = False
+    cyclic: tuple[str, ...] = CYCLIC
+    phase_sd: float = 0.05
+    variable_sd: tuple[float, float] | None = (5.0, 10.0)
+    period_range_s: tuple[float, float] = (0.6, 2.0)
+    period_multiple: int = 1
+    aperiodic_sd: tuple[float, float] | None = (float(np.radians(2.0)), 0.01)
+    max_rounds: int = 6
+    max_iterations: int = 2
+    converge_sd: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.harmonics is not None and not 1 <= self.harmonics <= 20:
+            raise InputError(f"--harmonics: expected 1 … 20, got {self.harmonics}")
+        if self.timing not in ("phase", "period", "fixed"):
+            raise InputError(f"--timing: expected phase, period or fixed, got {self.timing!r}")
+        if not self.phase_sd > 0:
+            raise InputError(f"--phase-smoothness: expected a σ > 0 (cycles/s²), got {self.phase_sd}")
+        if not 1 <= self.period_multiple <= 4:
+            raise InputError(f"--period-multiple: expected 1 … 4, got {self.period_multiple}")
+        lo, hi = self.period_range_s
+        if not 0 < lo < hi:
+            raise InputError(f"period range must be 0 < min < max, got {self.period_range_s}")
+
+
+def _fill(x: NDArray) -> NDArray:
+    """Per-frame values with nan frames interpolated linearly (held constant beyond the ends)."""
+    out = x.copy()
+    t = np.arange(x.shape[0])
+    for j in range(x.shape[1]):
+        ok = np.isfinite(x[:, j])
+        out[:, j] = np.interp(t, t[ok], x[ok, j])
+    return out
+
+
+def search_range(n_frames: int, fps: float, options: MotionModelOptions) -> tuple[float, float]:
+    """The stride periods the search may find (s): ``options.period_range_s`` up to the trial's length.
+
+    Raises
+    ------
+    MeasurementError
+        The trial is shorter than the shortest stride searched.
+    """
+    lo, hi = options.period_range_s
+    hi = min(hi, n_frames / fps)  # a period longer than the trial cannot be found
+    if hi <= lo + 0.02:
+        raise MeasurementError(
+            f"motion model: the trial lasts {n_frames / fps:.2f} s, shorter than the shortest stride "
+            f"searched ({lo:.2f} s); use --motion-model none"
+        )
+    return lo, hi
+
+
+def initial_motion(
+    x: NDArray, fps: float, dof_names: Sequence[str], options: MotionModelOptions
+) -> tuple[SequenceLayout, NDArray, dict[str, Any]]:
+    """Starting values of the motion model from per-frame states x (F, n_dof), nan where not fitted.
+
+    Returns the layout, v0 and a summary (period search, K, BIC) for ``fit.json``.
+
+    Raises
+    ------
+    MeasurementError
+        Too few fitted frames, or the trial is shorter than one stride of the period found.
+    """
+    names = tuple(dof_names)
+    F = x.shape[0]
+    t = np.arange(F) / fps
+    lo, hi = search_range(F, fps, options)
+    ok = np.all(np.isfinite(x), axis=1)
+    if ok.sum() < 8:
+        raise MeasurementError(
+            f"motion model: only {int(ok.sum())} frames could be fitted one by one to start it "
+            "(8 or more needed); use --motion-model none"
+        )
+    series = [names.index(n) for n in PERIOD_SERIES if n in names and n in options.cyclic]
+    if not series:
+        series = [names.index(n) for n in options.cyclic]
+    periods = np.arange(lo, hi + 1e-9, 0.01)
+    if periods.size < 3:
+        periods = np.linspace(lo, hi, 3)
+    stride_s, cost = period_search(t, x[:, series], 2, periods)
+    i_best = int(np.argmin(cost))
+    if i_best in (0, periods.size - 1):
+        raise MeasurementError(
+            f"motion model: the period search over {lo:.2f}–{hi:.2f} s has its least cost at the "
+            f"{'shortest' if i_best == 0 else 'longest'} period, no minimum inside"
+            + (" (the trial may be shorter than a stride)" if i_best else "")
+            + "; use --motion-model none"
+        )
+    T = stride_s * options.period_multiple
+    if T > F / fps:
+        raise MeasurementError(
+            f"motion model: a series over {options.period_multiple} strides needs {T:.2f} s of walking, "
+            f"the trial lasts {F / fps:.2f} s; use a smaller --period-multiple"
+        )
+    theta0 = t / T
+    cyc = [names.index(c) for c in options.cyclic]
+    if options.harmonics is None:
+        K, bic = choose_harmonics(theta0, x[:, cyc], options.max_harmonics * options.period_multiple)
+        K = max(K, 2 * options.period_multiple)
+    else:
+        K, bic = options.harmonics * options.period_multiple, None
+    sym = SYMMETRIC_PAIRS if options.symmetric else ()
+    layout = SequenceLayout(
+        names, options.cyclic, K, theta0, timing=options.timing, fps=fps, symmetric=sym,
+        aperiodic=options.aperiodic_sd is not None,
+    )  # fmt: skip
+    blocks = layout.blocks
+    C = np.zeros((len(blocks), layout.n_basis))
+    for b, d in enumerate(blocks):
+        pair = next((p for p in sym if p[0] == d), None)
+        if pair is None:
+            C[b] = fit_series(theta0, x[:, names.index(d)], K).coefficients[0]
+        else:  # both sides at their phase: right(θ) = left(θ + ½)
+            th = np.concatenate([theta0, theta0 + 0.5])
+            xs = np.concatenate([x[:, names.index(pair[0])], x[:, names.index(pair[1])]])
+            C[b] = fit_series(th, xs, K).coefficients[0]
+    variable = _fill(x[:, layout.variable_index])
+    timing: Any = {"phase": theta0, "period": T, "fixed": None}[options.timing]
+    corrections = None
+    if layout.aperiodic:  # what the periodic part leaves of the per-frame fits
+        periodic = layout.states(layout.pack(C, variable, timing))[:, layout.cyclic_index]
+        corrections = np.nan_to_num(x[:, layout.cyclic_index] - periodic, nan=0.0)
+    v0 = layout.pack(C, variable, timing, corrections)
+    summary = {
+        "stride_period_search_s": {"best": stride_s, "grid": [float(periods[0]), float(periods[-1]), 0.01]},
+        "harmonics": K,
+        "harmonics_bic": None if bic is None else [float(b) if math.isfinite(b) else None for b in bic],
+    }
+    return layout, v0, summary
+
+
+def _variable_sd(layout: SequenceLayout, kinds: Sequence[str], options: MotionModelOptions) -> NDArray | None:
+    if options.variable_sd is None:
+        return None
+    trans, rot = options.variable_sd
+    return np.array([rot if kinds[i] == "rotation" else trans for i in layout.variable_index])
+
+
+def fit_motion_model(
+    layout: SequenceLayout,
+    v0: NDArray,
+    dof_kinds: Sequence[str],
+    search: Callable[[NDArray], tuple[list[Any], list[NormalBlock | None]]],
+    normals: Callable[[NDArray, list[Any]], list[NormalBlock | None]],
+    options: MotionModelOptions,
+    *,
+    tol_rad: float = 3e-3,
+    tol_m: float = 1e-3,
+    sd_scale: float = 1.0,
+    progress: Callable[[int], None] | None = None,
+) -> tuple[SequenceResult, dict[str, Any]]:
+    """Rounds of correspondence search and sequence adjustment until the states settle.
+
+    Parameters
+    ----------
+    layout, v0
+        From :func:`initial_motion`.
+    dof_kinds : sequence of {"rotation", "translation"}
+    search : callable
+        ``search(X (F, n_dof)) -> (correspondences, normal equations at X)`` per frame (edge search
+        at every frame's state; it also fixes each frame's robust scale).
+    normals : callable
+        ``normals(X, correspondences) -> [NormalBlock | None]`` per frame.
+    options : MotionModelOptions
+    tol_rad, tol_m : float
+        Rounds end when no state changes by more than these …
+    sd_scale : float
+        … or ``options.converge_sd`` σ̂, the adjustment's σ̂ times this (the serial-correlation
+        inflation of the residuals, :func:`gaitfit.fit.contours.serial_variance_factor`).
+
+    Returns
+    -------
+    result : SequenceResult
+        The last adjustment.
+    info : dict
+        Rounds, iterations, converged.
+    """
+    rot = np.array([k == "rotation" for k in dof_kinds])
+    tol = np.where(rot, tol_rad, tol_m)
+    var_sd = _variable_sd(layout, dof_kinds, options)
+    ap_sd = None
+    if options.aperiodic_sd is not None:
+        r_sd, t_sd = options.aperiodic_sd
+        ap_sd = np.array([r_sd if dof_kinds[i] == "rotation" else t_sd for i in layout.cyclic_index])
+    v = np.asarray(v0, dtype=float)
+    result: SequenceResult | None = None
+    converged = False
+    iterations = 0
+    rounds = 0
+    for rounds in range(1, options.max_rounds + 1):
+        X = layout.states(v)
+        corr, at_x = search(X)
+
+        def evaluate(Z: NDArray, corr: list[Any] = corr) -> list[NormalBlock | None]:
+            return normals(Z, corr)
+
+        result = sequence_adjust(
+            layout, v, evaluate, phase_sd=options.phase_sd, variable_sd=var_sd, aperiodic_sd=ap_sd,
+            max_iterations=options.max_iterations, tol_x=0.1 * tol, frames0=at_x,
+        )  # fmt: skip
+        iterations += result.iterations
+        step = np.abs(result.x - X)
+        v = result.v
+        if progress is not None:
+            progress(rounds)
+        sd = np.nan_to_num(result.sd, nan=0.0) * sd_scale
+        ratio = step / np.maximum(tol, options.converge_sd * sd)
+        worst = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+        log.info(
+            "motion model round %d: %d steps, largest change %.3g of its bound (%s at frame %d), σ̂0 %.3g; "
+            "%d values beyond",
+            rounds, result.iterations, float(ratio[worst]), layout.dof_names[worst[1]], worst[0],
+            result.sigma0, int(np.sum(ratio > 1)),
+        )  # fmt: skip
+        if np.all(ratio <= 1.0):
+            converged = True
+            break
+    assert result is not None
+    return result, {"rounds": rounds, "iterations": iterations, "converged": converged}
+
+
+def heel_strike_phase(
+    model: BodyModel,
+    lengths: NDArray,
+    layout: SequenceLayout,
+    v: NDArray,
+    side: str = "r",
+    samples: int = 400,
+) -> float:
+    """The phase θ* of a heel strike on the periodic part of the motion model (cycles, in [0, 1)).
+
+    The heel strikes about where it is furthest ahead of the pelvis (Zeni, Richards & Higginson
+    2008, *Gait & Posture* 27: the heel's anterior-most position relative to the sacrum; on the
+    synthetic trials' truth this comes about one frame at 25 Hz, 0.04 cycles, before contact).
+    The model is evaluated over one cycle with the sequence-variable DOFs at their means and the
+    heading 0, and θ* is the maximum of the heel's forward coordinate, refined by a parabola.
+    With a period of several strides (8.22) the first maximum is returned.
+    """
+    th = np.arange(samples) / samples
+    C = layout.coefficients(v)
+    X = np.tile(layout.states(v).mean(axis=0), (samples, 1))
+    for i, d in zip(layout.cyclic_index, layout.cyclic, strict=True):
+        blk, shift = layout.block_of(d)
+        X[:, i] = basis(th + shift, layout.K) @ C[blk]
+    names = layout.dof_names
+    for dof in ("pelvis_tx", "pelvis_ty", "pelvis_rz"):
+        if dof in names:
+            X[:, names.index(dof)] = 0.0
+    forward = landmark_positions(model, X, lengths, (f"heel_{side}",))[:, 0, 0]
+    i = int(np.argmax(forward))
+    c0, c1, c2 = forward[i - 1], forward[i], forward[(i + 1) % samples]
+    den = c0 - 2.0 * c1 + c2
+    frac = 0.5 * (c0 - c2) / den if den < 0 else 0.0
+    return float(((i + frac) / samples) % 1.0)

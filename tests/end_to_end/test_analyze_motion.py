@@ -1,0 +1,96 @@
+"""``gaitfit analyze --motion-model fourier`` on a small synthetic trial of more than one stride."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gaitfit.body import load_model
+from gaitfit.io.results import read_angles_csv
+
+REPO = Path(__file__).resolve().parents[2]
+JOINTS = slice(4, 12)  # the eight joint angles
+
+
+def gaitfit(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "gaitfit.cli", *args], capture_output=True, text=True, timeout=900
+    )
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """A 36-frame (1.4 s) trial, analysed with the motion model and frame by frame."""
+    root = tmp_path_factory.mktemp("motion")
+    trial = root / "walk"
+    proc = gaitfit("synth", str(trial), "--frames", "36", "--fps", "25", "--width", "320", "--height", "240",
+                   "--seed", "3")  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    out = {}
+    for name, extra in (("fourier", ()), ("none", ("--motion-model", "none"))):
+        proc = gaitfit("analyze", str(trial), "--out", str(root / name), *extra)
+        assert proc.returncode == 0, proc.stderr
+        out[name] = (root / name, proc.stdout)
+    return trial, out
+
+
+def truth_heel_strikes(trial: Path) -> np.ndarray:
+    with (trial / "ground_truth" / "events.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    return np.array([float(r["frame"]) for r in rows if r["side"] == "r" and r["event"] == "heel_strike"])
+
+
+def test_motion_model_results_folder(runs):
+    trial, out = runs
+    res, stdout = out["fourier"]
+    assert "motion model: K = " in stdout and "converged" in stdout
+    checker = REPO.parent / "shared" / "tools" / "check_folder.py"
+    if checker.exists():
+        check = subprocess.run(
+            [sys.executable, str(checker), "results", str(res)], capture_output=True, text=True
+        )
+        assert check.returncode == 0, check.stdout
+    fit = json.loads((res / "fit.json").read_text())
+    m = fit["motion"]
+    assert fit["motion_model"] == "fourier" and m["status"] == "converged"
+    assert m["cyclic"] == ["pelvis_tz", "hip_flex_l", "knee_flex_l", "ankle_flex_l", "hip_flex_r",
+                           "knee_flex_r", "ankle_flex_r"]  # fmt: skip
+    hs = truth_heel_strikes(trial)
+    stride = float(np.mean(np.diff(hs))) / 25.0
+    assert m["stride_period_s"] == pytest.approx(stride, rel=0.02)
+    assert m["cadence_steps_per_min"] == pytest.approx(120.0 / stride, rel=0.02)
+    # the motion model is surer than one frame on its own (R10.3, fig. 10.19)
+    cmp = m["per_frame_vs_sequence"]
+    for dof in ("hip_flex_l", "knee_flex_l", "hip_flex_r", "knee_flex_r", "pelvis_tz"):
+        assert cmp[dof]["mean_sd_sequence"] < cmp[dof]["mean_sd_per_frame"]
+    assert fit["uncertainty"]["sd_inflation"] > 1.0
+
+
+def test_motion_model_beats_per_frame_and_recovers_the_phase(runs):
+    trial, out = runs
+    legs = load_model("legs")
+    truth = read_angles_csv(trial / "ground_truth" / "angles.csv", legs)["x"]
+    seq = read_angles_csv(out["fourier"][0] / "angles.csv", legs)
+    per = read_angles_csv(out["none"][0] / "angles.csv", legs)
+    assert np.all(np.isfinite(seq["x"])) and np.all(np.isfinite(seq["sd"]))
+    rmse = lambda x: float(np.sqrt(np.nanmean(np.degrees(x[:, JOINTS] - truth[:, JOINTS]) ** 2)))  # noqa: E731
+    assert rmse(seq["x"]) < rmse(per["x"])
+    assert rmse(seq["x"]) < 3.0
+    # phase: strides since a right heel strike; against the truth's (0 at each strike, linear
+    # between) up to a constant — the origin's rule (heel furthest ahead) is about a frame early
+    phase = seq["phase"]
+    assert np.all(np.isfinite(phase)) and np.all(np.diff(phase) > 0)
+    assert np.all(np.isnan(per["phase"]))
+    hs = truth_heel_strikes(trial)
+    frames = np.arange(len(phase))
+    inside = (frames >= hs[0]) & (frames <= hs[-1])
+    d = phase[inside] - np.interp(frames[inside], hs, np.arange(hs.size))
+    d -= np.round(d)
+    assert np.max(np.abs(d - np.median(d))) < 0.02
+    assert abs(np.median(d)) < 0.08
