@@ -170,6 +170,9 @@ def analyze(
     period_multiple: Annotated[
         int, typer.Option(help="Fourier series over this many strides (8.22), for stride-to-stride change.")
     ] = 1,
+    window_strides: Annotated[
+        int, typer.Option(help="Long trials in overlapping windows of this many strides (8.2.2); 0 = off.")
+    ] = 5,
     force: Annotated[bool, typer.Option(help="Overwrite existing results.")] = False,
 ) -> None:
     """Measure a trial from its images: segmentation, search rays, contour fit (6.13), motion model (8.14).
@@ -180,7 +183,8 @@ def analyze(
     from gaitfit.pipeline.motion_fit import MotionModelOptions
 
     motion = MotionModelOptions(harmonics=harmonics, timing=timing, phase_sd=phase_smoothness,
-                                symmetric=symmetric, period_multiple=period_multiple)  # fmt: skip
+                                symmetric=symmetric, period_multiple=period_multiple,
+                                window_strides=window_strides or None)  # fmt: skip
     options = AnalyzeOptions(motion_model=motion_model, observations=observations, keypoints_dir=keypoints,
                              init=init, estimate_shape=estimate_shape, floor_sd_m=floor_sd or None,
                              jobs=jobs, motion=motion, force=force)  # fmt: skip

@@ -214,7 +214,8 @@ def read_c3d(path: str | os.PathLike[str]) -> JointTrajectories:
         if missing:
             raise _fail(
                 path,
-                "missing markers " + ", ".join(sorted(set(missing)))
+                "missing markers "
+                + ", ".join(sorted(set(missing)))
                 + f" (needs {S}FEP/{S}FEO/{S}TIO or LASI/RASI/SACR/{S}KNE/{S}ANK, and {S}HEE/{S}TOE)",
             )
         out[f"heel_{s}"], out[f"toe_{s}"] = get(f"{S}HEE"), get(f"{S}TOE")
@@ -469,7 +470,7 @@ _BVH_NAMES = {
 def _side_match(name: str, side: str, words: Sequence[str]) -> bool:
     n = name.lower().replace("_", "").replace(" ", "").replace(":", "")
     for pre in ("left", "l") if side == "l" else ("right", "r"):
-        if n.startswith(pre) and n[len(pre):] in words:
+        if n.startswith(pre) and n[len(pre) :] in words:
             return True
         if n.endswith(pre) and n[: -len(pre)] in words:
             return True

@@ -10,14 +10,11 @@ values come from the keypoint fit of the trial's ``keypoints/`` (or ``--keypoint
 from __future__ import annotations
 
 import logging
-import multiprocessing
 import os
 import tempfile
 import time
 import tomllib
-from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from contextlib import AbstractContextManager, nullcontext
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,14 +27,10 @@ import gaitfit
 from gaitfit.body import BodyModel, landmark_positions, lengths_from_height, load_model
 from gaitfit.camera import Camera, read_cameras
 from gaitfit.errors import InputError, MeasurementError
-from gaitfit.estimation.normal import NormalBlock, normal_block, robust_scale
 from gaitfit.fit.contours import (
     ContourFitSettings,
-    contour_fit_frame,
     contour_fit_shape,
     contour_observations,
-    contour_serial_sums,
-    frame_rows,
     model_contours,
     serial_variance_factor,
 )
@@ -46,7 +39,6 @@ from gaitfit.image import BackgroundModel, ColourSegmenter, open_trial_streams
 from gaitfit.io.atomic import atomic_write_bytes
 from gaitfit.io.images import png_bytes
 from gaitfit.io.results import JOINT_NAMES, read_angles_csv, write_angles_csv, write_joints_csv, write_json
-from gaitfit.motion import SequenceResult
 from gaitfit.pipeline.fit_keypoints import (
     RESULT_NAMES,
     FitKeypointsOptions,
@@ -55,12 +47,11 @@ from gaitfit.pipeline.fit_keypoints import (
 )
 from gaitfit.pipeline.motion_fit import (
     MotionModelOptions,
-    fit_motion_model,
-    heel_strike_phase,
-    initial_motion,
     search_range,
 )
-from gaitfit.shape import Cone, TemplateAttachment, cones_from_model, templates_from_model
+from gaitfit.pipeline.motion_stage import compare_per_frame, run_motion_model
+from gaitfit.pipeline.workers import CHUNK, MAX_JOBS, FitContext, fit_frames, unpack_masks, worker_pool
+from gaitfit.shape import cones_from_model, templates_from_model
 
 __all__ = ["AnalyzeOptions", "run_analyze"]
 
@@ -71,8 +62,6 @@ OBSERVATIONS = ("contours", "keypoints", "contours+keypoints")
 RADIUS_GROUPS = {"thigh": ("thigh_l", "thigh_r"), "shank": ("shank_l", "shank_r")}
 TEMPLATE_GROUPS = {"foot": ("foot_l", "foot_r")}  # feet whose upper contour the shape fit estimates
 SHAPE_LENGTHS = ("hip_half_width", "thigh", "shank")  # the lengths the shape fit estimates
-CHUNK = 4  # frames per task of the per-frame fit (a failed frame restarts from the one before)
-MAX_JOBS = 8
 
 
 def subject_boxes(
@@ -136,193 +125,6 @@ def subject_keypoints(
     return out
 
 
-@dataclass(frozen=True)
-class _FitContext:
-    """What every per-frame fit of a trial shares; workers inherit it when they are forked."""
-
-    model: BodyModel
-    cameras: tuple
-    settings: ContourFitSettings
-    shapes: list[tuple[int, int]]
-    packed: list[list[np.ndarray]]  # every frame's bit-packed masks, one per camera
-    keypoints: list[tuple[np.ndarray, np.ndarray] | None]  # every frame's keypoint rows' data, or None
-
-
-# set by _worker_pool before it forks, so the workers inherit it (a BodyModel does not pickle)
-_CONTEXT: _FitContext | None = None
-
-
-@dataclass(frozen=True)
-class _FrameResult:
-    x: np.ndarray | None = None
-    sd: np.ndarray | None = None
-    sigma0: float = float("nan")
-    redundancy: int = 0
-    iterations: int = 0
-    rms: np.ndarray | None = None
-    n_found: np.ndarray | None = None
-    failure: str | None = None
-    serial: tuple[float, float, int] = (0.0, 0.0, 0)
-
-
-def unpack_masks(packed: Sequence[np.ndarray], shapes: Sequence[tuple[int, int]]) -> list[np.ndarray]:
-    """The bool masks of one frame from their ``np.packbits`` form, one per camera (h, w)."""
-    return [
-        np.unpackbits(m, count=h * w).reshape(h, w).astype(bool)
-        for m, (h, w) in zip(packed, shapes, strict=True)
-    ]
-
-
-def frame_failure(res: Any, violations: list, info: Any) -> str | None:
-    """Why a per-frame contour fit is not a measurement (R3.7, app. B), or None when it is."""
-    if res.rank_defect:
-        return res.message
-    if res.status == "diverged":
-        return res.message
-    if not info.converged:
-        return f"not converged after {info.rounds} rounds of edge search"
-    if violations:
-        return "joint limit at convergence: " + "; ".join(str(v) for v in violations)
-    return None
-
-
-def _init_worker() -> None:
-    # One thread per worker. The fits' normal matrices are small (12–150 unknowns), so BLAS threads
-    # only contend for the cores; OpenCV runs without its thread pool, whose threads a forked child
-    # does not inherit (a precaution). The workers never decode video: PyAV's frame conversion hung
-    # in a child forked from a process that had decoded before.
-    threadpool_limits(limits=1, user_api="blas")
-    cv2.setNumThreads(0)
-
-
-def _fit_chunk(task: tuple) -> list[tuple[int, _FrameResult]]:
-    """Fit consecutive frames; a frame without starting values starts from the one before."""
-    ctx = _CONTEXT
-    assert ctx is not None
-    cones, templates, lengths, frames, starts = task
-    out = []
-    previous = None
-    for f, start in zip(frames, starts, strict=True):
-        kp = ctx.keypoints[f]
-        if not np.all(np.isfinite(start)):
-            if previous is None:
-                out.append(
-                    (f, _FrameResult(failure="no starting values (the keypoint fit failed in this frame)"))
-                )
-                continue
-            start = previous
-        masks = unpack_masks(ctx.packed[f], ctx.shapes)
-        res, violations, info = contour_fit_frame(
-            ctx.model, cones, ctx.cameras, masks, start, lengths, ctx.settings,
-            templates=templates, keypoints=kp, return_info=True,
-        )  # fmt: skip
-        failure = frame_failure(res, violations, info)
-        if failure is not None:
-            out.append((f, _FrameResult(failure=failure)))
-        else:
-            previous = np.asarray(res.x)
-            fr = _FrameResult(
-                np.asarray(res.x), np.asarray(res.sd), float(res.sigma0), int(res.redundancy),
-                int(info.iterations), info.residual_rms_px, info.n_found, serial=info.serial_sums,
-            )  # fmt: skip
-            out.append((f, fr))
-    return out
-
-
-ROBUST_KINDS = ("contour", "point2d")  # the floor condition is not an outlier candidate
-
-
-def _normal(rows: list, scale: float | None, n: int) -> NormalBlock | None:
-    return normal_block(rows, n, scale=scale, robust_kinds=ROBUST_KINDS) if rows else None
-
-
-def _search_chunk(task: tuple) -> list[tuple[int, tuple]]:
-    """Correspondences, robust scale and normal equations of consecutive frames at given states."""
-    ctx = _CONTEXT
-    assert ctx is not None
-    cones, templates, lengths, frames, states = task
-    out = []
-    for f, x in zip(frames, states, strict=True):
-        masks = unpack_masks(ctx.packed[f], ctx.shapes)
-        obs = contour_observations(ctx.model, cones, ctx.cameras, masks, x, lengths, ctx.settings, templates)
-        rows = frame_rows(
-            ctx.model, cones, ctx.cameras, x, lengths, obs, ctx.settings, templates, ctx.keypoints[f]
-        )
-        scale = robust_scale(rows, ROBUST_KINDS) if ctx.settings.robust else None
-        out.append((f, ((obs, scale), _normal(rows, scale, len(ctx.model.dofs)))))
-    return out
-
-
-def _normal_chunk(task: tuple) -> list[tuple[int, NormalBlock | None]]:
-    """Each frame's rows at its state with fixed correspondences, reduced to normal equations."""
-    ctx = _CONTEXT
-    assert ctx is not None
-    cones, templates, lengths, frames, states, corr = task
-    out: list[tuple[int, NormalBlock | None]] = []
-    for f, x, (obs, scale) in zip(frames, states, corr, strict=True):
-        rows = frame_rows(
-            ctx.model, cones, ctx.cameras, x, lengths, obs, ctx.settings, templates, ctx.keypoints[f]
-        )
-        out.append((f, _normal(rows, scale, len(ctx.model.dofs))))
-    return out
-
-
-def _serial_chunk(task: tuple) -> list[tuple[int, tuple[float, float, int]]]:
-    """:func:`contour_serial_sums` of consecutive frames at their states and correspondences."""
-    ctx = _CONTEXT
-    assert ctx is not None
-    cones, templates, lengths, frames, states, corr = task
-    return [
-        (f, contour_serial_sums(ctx.model, cones, ctx.cameras, x, lengths, obs, ctx.settings, templates))
-        for f, x, (obs, _) in zip(frames, states, corr, strict=True)
-    ]
-
-
-def _run_chunks(
-    pool: ProcessPoolExecutor | None, fn: Callable[[tuple], list], tasks: Sequence[tuple]
-) -> Iterator[list]:
-    """``fn`` of every task, in ``pool`` (as they complete) or here (in order)."""
-    if pool is None:
-        return (fn(t) for t in tasks)
-    return (fut.result() for fut in as_completed([pool.submit(fn, t) for t in tasks]))
-
-
-def _fit_frames(
-    pool: ProcessPoolExecutor | None,
-    cones: Sequence[Cone],
-    templates: Sequence[TemplateAttachment],
-    lengths: np.ndarray,
-    frames: Sequence[int],
-    starts: np.ndarray,
-    *,
-    chunk: int = CHUNK,
-    progress: Callable[[int], None] | None = None,
-) -> dict[int, _FrameResult]:
-    """Per-frame fits of ``frames`` (indices into the per-frame sequences), in ``pool`` or here.
-
-    Chunks of ``chunk`` consecutive frames are the tasks; results do not depend on the pool.
-    """
-    frames = list(frames)
-    chunks = [frames[a : a + chunk] for a in range(0, len(frames), chunk)]
-    cones, templates = tuple(cones), tuple(templates)
-    tasks = [(cones, templates, lengths, c, starts[c]) for c in chunks]
-    out: dict[int, _FrameResult] = {}
-    for outcome in _run_chunks(pool, _fit_chunk, tasks):
-        out.update(outcome)
-        if progress is not None:
-            progress(len(out))
-    return out
-
-
-def _worker_pool(jobs: int, context: _FitContext) -> AbstractContextManager[ProcessPoolExecutor | None]:
-    """``jobs`` forked worker processes sharing ``context``, or None (work here) for one job."""
-    global _CONTEXT
-    _CONTEXT = context
-    if jobs <= 1:
-        return nullcontext(None)
-    return ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("fork"), initializer=_init_worker)
-
-
 def _shape(
     model: BodyModel,
     cones: list,
@@ -374,99 +176,6 @@ def _shape(
     lengths_source.update({nm: "shape fit" for nm in sf.free})
     lengths_sd = np.where(sf.lengths_sd > 0, sf.lengths_sd, lengths_sd)
     return summary, sf.lengths, lengths_sd, list(sf.cones), list(sf.templates)
-
-
-def _comparison(
-    model: BodyModel, x_frames: np.ndarray, sd_frames: np.ndarray, x_seq: np.ndarray, sd_seq: np.ndarray
-) -> dict:
-    """Per DOF: mean σ̂ per frame vs with the motion model, and their RMS difference (deg / mm)."""
-    out = {}
-    for i, d in enumerate(model.dofs):
-        scale = np.degrees(1.0) if d.kind == "rotation" else 1000.0
-        ok = np.isfinite(x_frames[:, i]) & np.isfinite(x_seq[:, i])
-        out[d.name] = {
-            "mean_sd_per_frame": float(np.nanmean(sd_frames[:, i]) * scale) if ok.any() else None,
-            "mean_sd_sequence": float(np.nanmean(sd_seq[:, i]) * scale),
-            "rms_difference": float(np.sqrt(np.mean((x_frames[ok, i] - x_seq[ok, i]) ** 2)) * scale)
-            if ok.any()
-            else None,
-        }
-    out["units"] = "deg for rotations, mm for translations"
-    return out
-
-
-def _sequence(
-    pool: ProcessPoolExecutor | None,
-    model: BodyModel,
-    cones: Sequence[Cone],
-    templates: Sequence[TemplateAttachment],
-    lengths: np.ndarray,
-    x_frames: np.ndarray,
-    fps: float,
-    options: MotionModelOptions,
-    sd_scale: float,
-) -> tuple[SequenceResult, dict[str, Any]]:
-    """The motion model (ch. 8) started from the per-frame fits ``x_frames``; edge search in ``pool``."""
-    F = x_frames.shape[0]
-    chunks = [list(range(a, min(F, a + CHUNK))) for a in range(0, F, CHUNK)]
-    cones, templates = tuple(cones), tuple(templates)
-    layout, v0, summary = initial_motion(x_frames, fps, model.dof_names, options)
-
-    def gather(fn: Callable[[tuple], list], tasks: list[tuple]) -> list:
-        out: dict[int, Any] = {}
-        for outcome in _run_chunks(pool, fn, tasks):
-            out.update(outcome)
-        return [out[f] for f in range(F)]
-
-    last: list = []
-
-    def search(X: np.ndarray) -> tuple[list, list[NormalBlock | None]]:
-        found = gather(_search_chunk, [(cones, templates, lengths, c, X[c]) for c in chunks])
-        last[:] = [corr for corr, _ in found]
-        return list(last), [nb for _, nb in found]
-
-    def normals(X: np.ndarray, corr: list) -> list[NormalBlock | None]:
-        return gather(
-            _normal_chunk, [(cones, templates, lengths, c, X[c], [corr[f] for f in c]) for c in chunks]
-        )
-
-    seq, info = fit_motion_model(
-        layout, v0, [d.kind for d in model.dofs], search, normals, options, sd_scale=sd_scale
-    )
-    summary.update(info)
-    # the phase written: strides since a right heel strike (0 there, +1 per stride)
-    origin = heel_strike_phase(model, lengths, layout, seq.v)
-    summary["phase"] = {
-        "origin": "right heel strike: heel furthest ahead of the pelvis on the periodic model (Zeni 2008)",
-        "theta_at_right_heel_strike": origin,
-    }
-    summary["phase_strides"] = ((seq.theta - origin) * options.period_multiple).tolist()
-    serial = gather(
-        _serial_chunk, [(cones, templates, lengths, c, seq.x[c], [last[f] for f in c]) for c in chunks]
-    )
-    summary["serial_sums"] = serial
-    summary.update(
-        timing=options.timing,
-        cyclic=list(layout.cyclic),
-        sequence_variable=[model.dof_names[i] for i in layout.variable_index],
-        symmetric=[list(p) for p in layout.symmetric],
-        period_multiple=options.period_multiple,
-        phase_smoothness_sd_cycles_s2=options.phase_sd,
-        variable_smoothness_sd=None if options.variable_sd is None else {
-            "translation_m_s2": options.variable_sd[0], "rotation_rad_s2": options.variable_sd[1]
-        },
-        period_s=seq.period_s,
-        period_sd_s=seq.period_sd,
-        stride_period_s=seq.period_s / options.period_multiple,
-        cadence_steps_per_min=120.0 * options.period_multiple / seq.period_s,
-        unknowns=layout.u,
-        status=(
-            "rank defect" if seq.status == "rank_defect"
-            else "converged" if info["converged"] else f"not converged after {info['rounds']} rounds"
-        ),
-        undetermined=list(seq.undetermined),
-    )  # fmt: skip
-    return seq, summary
 
 
 @dataclass(frozen=True)
@@ -633,8 +342,8 @@ def run_analyze(
     # per-frame fits; one pool of workers for both
     n = len(model.dofs)
     jobs = min(options.jobs or (os.cpu_count() or 1), max(1, -(-F // CHUNK)), MAX_JOBS)
-    context = _FitContext(model, tuple(cameras), settings, shapes, packed, kp_all)
-    with threadpool_limits(limits=1, user_api="blas"), _worker_pool(jobs, context) as pool:
+    context = FitContext(model, tuple(cameras), settings, shapes, packed, kp_all)
+    with threadpool_limits(limits=1, user_api="blas"), worker_pool(jobs, context) as pool:
         t3 = time.perf_counter()
         shape_summary = None
         starts_ok = np.flatnonzero(np.all(np.isfinite(x0), axis=1))
@@ -642,7 +351,7 @@ def run_analyze(
             pick = np.linspace(0, starts_ok.size - 1, min(options.shape_frames, starts_ok.size)).astype(int)
             sel = starts_ok[np.unique(pick)].tolist()
             # each chosen frame on its own (a failed one does not start from a neighbour)
-            fits = _fit_frames(pool, cones, templates, lengths, sel, x0, chunk=1)
+            fits = fit_frames(pool, cones, templates, lengths, sel, x0, chunk=1)
             used = [f for f in sel if fits[f].failure is None]
             if len(used) >= 3:
                 xs = np.array([fits[f].x for f in used])
@@ -653,7 +362,7 @@ def run_analyze(
         timings["shape_s"] = time.perf_counter() - t3
 
         t4 = time.perf_counter()
-        results = _fit_frames(
+        results = fit_frames(
             pool, cones, templates, lengths, range(F), x0,
             progress=(lambda d: progress(F + d, 2 * F)) if progress is not None else None,
         )  # fmt: skip
@@ -668,9 +377,10 @@ def run_analyze(
             for f, fr in results.items():
                 if fr.failure is None:
                     x_frames[f] = fr.x
-            seq, motion_summary = _sequence(
+            seq = run_motion_model(
                 pool, model, cones, templates, lengths, x_frames, fps, options.motion, float(np.sqrt(factor))
             )
+            motion_summary = seq.summary
             timings["sequence_s"] = time.perf_counter() - t5
     x_all, sd_all = np.full((F, n), np.nan), np.full((F, n), np.nan)
     failed: dict[int, str] = {}
@@ -697,11 +407,11 @@ def run_analyze(
     phase = None
     per_frame_failed = failed
     if seq is not None and motion_summary is not None:
-        rho_s, factor_s = serial_variance_factor(motion_summary.pop("serial_sums"))
+        rho_s, factor_s = serial_variance_factor(seq.serial)
         sd_seq = seq.sd * np.sqrt(factor_s)
         uncertainty.update(residual_serial_correlation=rho_s, sd_inflation=float(np.sqrt(factor_s)))
-        motion_summary["per_frame_vs_sequence"] = _comparison(model, x_all, sd_all, seq.x, sd_seq)
-        x_all, sd_all, phase = seq.x.copy(), sd_seq, np.array(motion_summary.pop("phase_strides"))
+        motion_summary["per_frame_vs_sequence"] = compare_per_frame(model, x_all, sd_all, seq.x, sd_seq)
+        x_all, sd_all, phase = seq.x.copy(), sd_seq, seq.phase
         sigma0, redundancy = [seq.sigma0], seq.redundancy
         iterations = motion_summary["iterations"]
         rms[:], n_obs[:] = np.nan, 0

@@ -84,6 +84,11 @@ class MotionModelOptions:
         Per-frame corrections of the cyclic DOFs (ch. 8.2.1) held small with this σ for rotations
         (rad) and translations (m) — by default 2° and 10 mm, about the stride-to-stride variation
         of healthy gait; None: purely periodic.
+    window_strides : int or None
+        Trials longer than 1.5 × this many strides are processed in overlapping windows of it
+        (ch. 8.2.2), each with its own motion model; None: one model for the whole trial.
+    window_overlap_strides : float
+        Overlap of neighbouring windows (strides).
     max_rounds, max_iterations : int
         Correspondence searches, and Gauss–Newton steps per search.
     converge_sd : float
@@ -100,6 +105,8 @@ class MotionModelOptions:
     period_range_s: tuple[float, float] = (0.6, 2.0)
     period_multiple: int = 1
     aperiodic_sd: tuple[float, float] | None = (float(np.radians(2.0)), 0.01)
+    window_strides: int | None = 5
+    window_overlap_strides: float = 1.0
     max_rounds: int = 6
     max_iterations: int = 2
     converge_sd: float = 1.0
@@ -113,6 +120,12 @@ class MotionModelOptions:
             raise InputError(f"--phase-smoothness: expected a σ > 0 (cycles/s²), got {self.phase_sd}")
         if not 1 <= self.period_multiple <= 4:
             raise InputError(f"--period-multiple: expected 1 … 4, got {self.period_multiple}")
+        if self.window_strides is not None and self.window_strides < 2:
+            raise InputError(f"--window-strides: expected 2 or more, got {self.window_strides}")
+        if self.window_strides is not None and not 0 < self.window_overlap_strides < self.window_strides - 1:
+            raise InputError(
+                f"window overlap: expected (0, window_strides − 1) strides, got {self.window_overlap_strides}"
+            )
         lo, hi = self.period_range_s
         if not 0 < lo < hi:
             raise InputError(f"period range must be 0 < min < max, got {self.period_range_s}")

@@ -30,6 +30,7 @@ from gaitfit.synth.trial import full_body_states
 
 __all__ = ["SyntheticKeypointTrial", "write_keypoint_trial"]
 
+
 @dataclass(frozen=True)
 class SyntheticKeypointTrial:
     """What :func:`write_keypoint_trial` made: folder, cameras, true states and lengths."""

@@ -94,3 +94,41 @@ def test_motion_model_beats_per_frame_and_recovers_the_phase(runs):
     d -= np.round(d)
     assert np.max(np.abs(d - np.median(d))) < 0.02
     assert abs(np.median(d)) < 0.08
+
+
+def test_long_trial_in_windows(tmp_path):
+    """3.6 s (3.3 strides) in windows of 2 strides: one continuous phase, no seam in the angles."""
+    from gaitfit.pipeline.analyze import AnalyzeOptions, run_analyze
+    from gaitfit.pipeline.motion_fit import MotionModelOptions
+
+    trial = tmp_path / "walk"
+    proc = gaitfit("synth", str(trial), "--frames", "90", "--fps", "25", "--width", "320", "--height", "240",
+                   "--seed", "4")  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    motion = MotionModelOptions(window_strides=2, window_overlap_strides=0.6)
+    fit = run_analyze(trial, tmp_path / "res", AnalyzeOptions(overlay_frames=0, motion=motion))
+    wins = fit["motion"]["windows"]
+    assert len(wins) == 2 and wins[0]["frames"][0] == 0 and wins[-1]["frames"][1] == 90
+    assert wins[1]["frames"][0] < wins[0]["frames"][1]  # they overlap
+    assert all(w["status"] == "converged" for w in wins)
+    hs = truth_heel_strikes(trial)
+    stride = float(np.mean(np.diff(hs))) / 25.0
+    assert fit["motion"]["cadence_steps_per_min"] == pytest.approx(120.0 / stride, rel=0.02)
+    legs = load_model("legs")
+    got = read_angles_csv(tmp_path / "res" / "angles.csv", legs)
+    truth = read_angles_csv(trial / "ground_truth" / "angles.csv", legs)["x"]
+    phase = got["phase"]
+    assert np.all(np.diff(phase) > 0)
+    frames = np.arange(90)
+    inside = (frames >= hs[0]) & (frames <= hs[-1])
+    d = phase[inside] - np.interp(frames[inside], hs, np.arange(hs.size))
+    d -= np.round(d)
+    assert np.max(np.abs(d - np.median(d))) < 0.03
+    err = np.degrees(got["x"][:, JOINTS] - truth[:, JOINTS])
+    assert np.sqrt(np.mean(err**2)) < 4.0
+    # no seam: the error does not jump between neighbouring frames more than elsewhere
+    jumps = np.abs(np.diff(err, axis=0)).max(axis=1)
+    at_seam = np.zeros(jumps.size, bool)
+    at_seam[wins[1]["frames"][0] - 1 : wins[0]["frames"][1]] = True
+    assert jumps[at_seam].max() <= 1.5 * jumps[~at_seam].max() + 1.0
+    assert np.all(np.isfinite(got["sd"]))

@@ -1,0 +1,301 @@
+"""The motion-model stage of ``gaitfit analyze``: windows of strides, worker passes, blending.
+
+A trial longer than ``1.5 × window_strides`` strides (a treadmill recording) is processed in
+overlapping time windows (ch. 8.2.2, fig. 8.11): each window has its own motion model (Fourier
+coefficients, gait phase, period), started from the per-frame fits of its frames, and in the
+overlap of two windows the frames are weighted down towards each window's edge, linearly, so the
+results blend without a seam. Time and memory per frame do not grow with the trial's length.
+Shorter trials are one window. The image work of every window runs in the worker pool
+(:mod:`gaitfit.pipeline.workers`).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gaitfit.body import BodyModel
+from gaitfit.estimation.normal import NormalBlock
+from gaitfit.motion import period_search
+from gaitfit.pipeline.motion_fit import (
+    PERIOD_SERIES,
+    MotionModelOptions,
+    fit_motion_model,
+    heel_strike_phase,
+    initial_motion,
+    search_range,
+)
+from gaitfit.pipeline.workers import CHUNK, normal_chunk, run_chunks, search_chunk, serial_chunk
+from gaitfit.shape import Cone, TemplateAttachment
+
+__all__ = ["MotionResult", "compare_per_frame", "run_motion_model", "windows"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class MotionResult:
+    """The motion model's result over the whole trial (blended over windows).
+
+    Attributes
+    ----------
+    x, sd : ndarray, shape (F, n_dof)
+        States and σ̂ (σ̂ before the serial-correlation inflation).
+    phase : ndarray, shape (F,)
+        Strides since a right heel strike.
+    frame_blocks : list of NormalBlock or None
+        Each frame's last normal equations (from the window that weighs it most).
+    serial : list of (float, float, int)
+        Each frame's :func:`gaitfit.fit.contours.contour_serial_sums` at the solution.
+    sigma0 : float
+    redundancy : int
+    undetermined : list of str
+        Undetermined unknowns, with the window's first frame when there are several windows.
+    summary : dict
+        The ``fit.json`` ``motion`` entry.
+    """
+
+    x: NDArray
+    sd: NDArray
+    phase: NDArray
+    frame_blocks: list
+    serial: list
+    sigma0: float
+    redundancy: int
+    undetermined: list[str]
+    summary: dict[str, Any]
+
+
+def windows(n_frames: int, fps: float, stride_s: float, options: MotionModelOptions) -> list[tuple[int, int]]:
+    """Frame ranges [a, b) of the overlapping windows (one range when the trial is short enough)."""
+    if options.window_strides is None or n_frames / fps < 1.5 * options.window_strides * stride_s:
+        return [(0, n_frames)]
+    W = int(round(options.window_strides * stride_s * fps))
+    O = int(round(options.window_overlap_strides * stride_s * fps))  # noqa: E741
+    step = max(W - O, 1)
+    starts = list(range(0, max(n_frames - W, 0) + 1, step))
+    if starts[-1] + W < n_frames:
+        starts.append(n_frames - W)
+    return [(a, min(a + W, n_frames)) for a in starts]
+
+
+def _weights(ranges: list[tuple[int, int]], n_frames: int) -> NDArray:
+    """(n_windows, F) blending weights: 1 inside a window, a linear ramp across each overlap."""
+    w = np.zeros((len(ranges), n_frames))
+    for k, (a, b) in enumerate(ranges):
+        t = np.arange(a, b) + 0.5
+        up = np.ones(b - a) if k == 0 else np.clip((t - a) / max(ranges[k - 1][1] - a, 1), 0, 1)
+        down = (
+            np.ones(b - a) if k == len(ranges) - 1 else np.clip((b - t) / max(b - ranges[k + 1][0], 1), 0, 1)
+        )
+        w[k, a:b] = np.minimum(up, down)
+    return w
+
+
+def compare_per_frame(
+    model: BodyModel, x_frames: NDArray, sd_frames: NDArray, x_seq: NDArray, sd_seq: NDArray
+) -> dict:
+    """Per DOF: mean σ̂ per frame vs with the motion model, and their RMS difference (deg / mm)."""
+    out: dict[str, Any] = {}
+    for i, d in enumerate(model.dofs):
+        scale = np.degrees(1.0) if d.kind == "rotation" else 1000.0
+        ok = np.isfinite(x_frames[:, i]) & np.isfinite(x_seq[:, i])
+        out[d.name] = {
+            "mean_sd_per_frame": float(np.nanmean(sd_frames[:, i]) * scale) if ok.any() else None,
+            "mean_sd_sequence": float(np.nanmean(sd_seq[:, i]) * scale),
+            "rms_difference": (
+                float(np.sqrt(np.mean((x_frames[ok, i] - x_seq[ok, i]) ** 2)) * scale) if ok.any() else None
+            ),
+        }
+    out["units"] = "deg for rotations, mm for translations"
+    return out
+
+
+def _window(
+    pool: ProcessPoolExecutor | None,
+    model: BodyModel,
+    cones: tuple[Cone, ...],
+    templates: tuple[TemplateAttachment, ...],
+    lengths: NDArray,
+    frames: range,
+    x_frames: NDArray,
+    fps: float,
+    options: MotionModelOptions,
+    sd_scale: float,
+) -> tuple[Any, dict[str, Any], NDArray, list]:
+    """One window's motion model: (SequenceResult, summary, phase in strides, serial sums)."""
+    F = len(frames)
+    chunks = [list(frames[i : i + CHUNK]) for i in range(0, F, CHUNK)]
+    layout, v0, summary = initial_motion(x_frames[frames.start : frames.stop], fps, model.dof_names, options)
+
+    def gather(fn: Any, tasks: list[tuple]) -> list:
+        out: dict[int, Any] = {}
+        for outcome in run_chunks(pool, fn, tasks):
+            out.update(outcome)
+        return [out[f] for f in frames]
+
+    last: list = []
+
+    def local(X: NDArray, c: list[int]) -> NDArray:
+        return X[np.asarray(c) - frames.start]
+
+    def search(X: NDArray) -> tuple[list, list[NormalBlock | None]]:
+        found = gather(search_chunk, [(cones, templates, lengths, c, local(X, c)) for c in chunks])
+        last[:] = [corr for corr, _ in found]
+        return list(last), [nb for _, nb in found]
+
+    def normals(X: NDArray, corr: list) -> list[NormalBlock | None]:
+        tasks = [
+            (cones, templates, lengths, c, local(X, c), [corr[f - frames.start] for f in c]) for c in chunks
+        ]
+        return gather(normal_chunk, tasks)
+
+    seq, info = fit_motion_model(
+        layout, v0, [d.kind for d in model.dofs], search, normals, options, sd_scale=sd_scale
+    )
+    summary.update(info)
+    origin = heel_strike_phase(model, lengths, layout, seq.v)
+    serial = gather(
+        serial_chunk,
+        [
+            (cones, templates, lengths, c, local(seq.x, c), [last[f - frames.start] for f in c])
+            for c in chunks
+        ],
+    )
+    summary.update(
+        frames=[frames.start, frames.stop],
+        theta_at_right_heel_strike=origin,
+        period_s=seq.period_s,
+        period_sd_s=seq.period_sd,
+        stride_period_s=seq.period_s / options.period_multiple,
+        unknowns=layout.u,
+        status=(
+            "rank defect" if seq.status == "rank_defect"
+            else "converged" if info["converged"] else f"not converged after {info['rounds']} rounds"
+        ),
+        undetermined=list(seq.undetermined),
+        cyclic=list(layout.cyclic),
+        sequence_variable=[model.dof_names[i] for i in layout.variable_index],
+        symmetric=[list(p) for p in layout.symmetric],
+    )  # fmt: skip
+    return seq, summary, (seq.theta - origin) * options.period_multiple, serial
+
+
+def run_motion_model(
+    pool: ProcessPoolExecutor | None,
+    model: BodyModel,
+    cones: list[Cone],
+    templates: list[TemplateAttachment],
+    lengths: NDArray,
+    x_frames: NDArray,
+    fps: float,
+    options: MotionModelOptions,
+    sd_scale: float,
+) -> MotionResult:
+    """The motion model (ch. 8) over the trial, started from the per-frame fits ``x_frames`` (F, n)."""
+    F, n = x_frames.shape
+    lo, hi = search_range(F, fps, options)
+    series = [model.dof_names.index(s) for s in PERIOD_SERIES]
+    ok = np.all(np.isfinite(x_frames[:, series]), axis=1)
+    stride_s = (
+        period_search(np.arange(F)[ok] / fps, x_frames[ok][:, series], 2, np.arange(lo, hi + 1e-9, 0.01))[0]
+        if ok.sum() >= 8 and hi - lo >= 0.03
+        else hi
+    )
+    ranges = windows(F, fps, stride_s, options)
+    weights = _weights(ranges, F)
+    x = np.zeros((F, n))
+    var = np.zeros((F, n))
+    phase = np.zeros(F)
+    best = np.argmax(weights, axis=0)
+    blocks: list = [None] * F
+    serial: list = [(0.0, 0.0, 0)] * F
+    summaries, undetermined = [], []
+    s0_num = 0.0
+    redundancy = 0
+    previous: NDArray | None = None
+    for k, (a, b) in enumerate(ranges):
+        seq, summ, ph, ser = _window(
+            pool,
+            model,
+            tuple(cones),
+            tuple(templates),
+            lengths,
+            range(a, b),
+            x_frames,
+            fps,
+            options,
+            sd_scale,
+        )
+        if previous is not None:  # the same stride count as the window before, in their overlap
+            both = np.flatnonzero(weights[k - 1, a:b] > 0)
+            if both.size:
+                ph = ph + np.round(np.median(previous[a + both] - ph[both]))
+        full = np.full(F, np.nan)
+        full[a:b] = ph
+        previous = full
+        w = weights[k, a:b, None]
+        x[a:b] += w * seq.x
+        var[a:b] += w * seq.sd**2
+        phase[a:b] += weights[k, a:b] * ph
+        for f in range(a, b):
+            if best[f] == k:
+                blocks[f], serial[f] = seq.frame_blocks[f - a], ser[f - a]
+        if math.isfinite(seq.sigma0):
+            s0_num += seq.sigma0**2 * seq.redundancy
+            redundancy += seq.redundancy
+        undetermined += [f"{u} (window from frame {a})" if len(ranges) > 1 else u for u in seq.undetermined]
+        summaries.append(summ)
+    total = weights.sum(axis=0)[:, None]
+    x, sd, phase = x / total, np.sqrt(var / total), phase / total[:, 0]
+    t = np.arange(F) / fps
+    slope = float(np.polyfit(t, phase, 1)[0])
+    stride = 1.0 / slope if slope > 0 else math.nan
+    first = summaries[0]
+    summary: dict[str, Any] = {
+        "harmonics": first["harmonics"],
+        "harmonics_bic": first["harmonics_bic"],
+        "stride_period_search_s": first["stride_period_search_s"],
+        "rounds": max(s["rounds"] for s in summaries),
+        "iterations": sum(s["iterations"] for s in summaries),
+        "converged": all(s["converged"] for s in summaries),
+        "status": (
+            "rank defect" if any(s["status"] == "rank defect" for s in summaries)
+            else "converged" if all(s["status"] == "converged" for s in summaries)
+            else "; ".join(sorted({s["status"] for s in summaries if s["status"] != "converged"}))
+        ),
+        "undetermined": undetermined,
+        "timing": options.timing,
+        "cyclic": first["cyclic"],
+        "sequence_variable": first["sequence_variable"],
+        "symmetric": first["symmetric"],
+        "aperiodic_sd": None if options.aperiodic_sd is None else {
+            "rotation_deg": math.degrees(options.aperiodic_sd[0]), "translation_m": options.aperiodic_sd[1]
+        },
+        "period_multiple": options.period_multiple,
+        "phase_smoothness_sd_cycles_s2": options.phase_sd,
+        "variable_smoothness_sd": None if options.variable_sd is None else {
+            "translation_m_s2": options.variable_sd[0], "rotation_rad_s2": options.variable_sd[1]
+        },
+        "period_s": first["period_s"] if len(ranges) == 1 else stride * options.period_multiple,
+        "period_sd_s": first["period_sd_s"] if len(ranges) == 1 else None,
+        "stride_period_s": first["stride_period_s"] if len(ranges) == 1 else stride,
+        "cadence_steps_per_min": 120.0 / (first["stride_period_s"] if len(ranges) == 1 else stride),
+        "unknowns": sum(s["unknowns"] for s in summaries),
+        "phase": {
+            "origin": "right heel strike: heel furthest ahead of the pelvis, periodic model (Zeni 2008)",
+            "unit": "strides since a right heel strike",
+        },
+        "windows": [
+            {key: s[key] for key in ("frames", "stride_period_s", "harmonics", "rounds", "status")}
+            for s in summaries
+        ],
+    }  # fmt: skip
+    sigma0 = math.sqrt(s0_num / redundancy) if redundancy > 0 else math.nan
+    return MotionResult(x, sd, phase, blocks, serial, sigma0, redundancy, undetermined, summary)

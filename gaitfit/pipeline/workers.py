@@ -1,0 +1,243 @@
+"""Worker processes of ``gaitfit analyze``: what every frame's fit shares, and the per-frame tasks.
+
+The pool is forked after the segmentation, so the workers inherit the :class:`FitContext` —
+model, cameras, settings, every frame's bit-packed masks and keypoints — and tasks carry only
+frame indices, states and shapes. Workers never decode video: PyAV's frame conversion hung in a
+child forked from a process that had decoded before. Chunks of consecutive frames are the tasks;
+results never depend on the number of workers.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import AbstractContextManager, nullcontext
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from gaitfit.body import BodyModel
+from gaitfit.estimation.normal import NormalBlock, normal_block, robust_scale
+from gaitfit.fit.contours import (
+    ContourFitSettings,
+    contour_fit_frame,
+    contour_observations,
+    contour_serial_sums,
+    frame_rows,
+)
+from gaitfit.shape import Cone, TemplateAttachment
+
+__all__ = [
+    "CHUNK",
+    "MAX_JOBS",
+    "FitContext",
+    "FrameResult",
+    "fit_frames",
+    "frame_failure",
+    "normal_chunk",
+    "run_chunks",
+    "search_chunk",
+    "serial_chunk",
+    "unpack_masks",
+    "worker_pool",
+]
+
+CHUNK = 4  # frames per task of the per-frame fit (a failed frame restarts from the one before)
+MAX_JOBS = 8
+
+
+@dataclass(frozen=True)
+class FitContext:
+    """What every per-frame fit of a trial shares; workers inherit it when they are forked."""
+
+    model: BodyModel
+    cameras: tuple
+    settings: ContourFitSettings
+    shapes: list[tuple[int, int]]
+    packed: list[list[np.ndarray]]  # every frame's bit-packed masks, one per camera
+    keypoints: list[tuple[np.ndarray, np.ndarray] | None]  # every frame's keypoint rows' data, or None
+
+
+# set by worker_pool before it forks, so the workers inherit it (a BodyModel does not pickle)
+_CONTEXT: FitContext | None = None
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """One per-frame contour fit, or why it is not a measurement (``failure``).
+
+    State, σ̂, σ̂0, redundancy, iterations, per-camera residual RMS and matched edges, and the
+    serial sums of :func:`gaitfit.fit.contours.contour_serial_sums`.
+    """
+
+    x: np.ndarray | None = None
+    sd: np.ndarray | None = None
+    sigma0: float = float("nan")
+    redundancy: int = 0
+    iterations: int = 0
+    rms: np.ndarray | None = None
+    n_found: np.ndarray | None = None
+    failure: str | None = None
+    serial: tuple[float, float, int] = (0.0, 0.0, 0)
+
+
+def unpack_masks(packed: Sequence[np.ndarray], shapes: Sequence[tuple[int, int]]) -> list[np.ndarray]:
+    """The bool masks of one frame from their ``np.packbits`` form, one per camera (h, w)."""
+    return [
+        np.unpackbits(m, count=h * w).reshape(h, w).astype(bool)
+        for m, (h, w) in zip(packed, shapes, strict=True)
+    ]
+
+
+def frame_failure(res: Any, violations: list, info: Any) -> str | None:
+    """Why a per-frame contour fit is not a measurement (R3.7, app. B), or None when it is."""
+    if res.rank_defect:
+        return res.message
+    if res.status == "diverged":
+        return res.message
+    if not info.converged:
+        return f"not converged after {info.rounds} rounds of edge search"
+    if violations:
+        return "joint limit at convergence: " + "; ".join(str(v) for v in violations)
+    return None
+
+
+def _init_worker() -> None:
+    # One thread per worker. The fits' normal matrices are small (12–150 unknowns), so BLAS threads
+    # only contend for the cores; OpenCV runs without its thread pool, whose threads a forked child
+    # does not inherit (a precaution). The workers never decode video: PyAV's frame conversion hung
+    # in a child forked from a process that had decoded before.
+    threadpool_limits(limits=1, user_api="blas")
+    cv2.setNumThreads(0)
+
+
+def fit_chunk(task: tuple) -> list[tuple[int, FrameResult]]:
+    """Fit consecutive frames; a frame without starting values starts from the one before."""
+    ctx = _CONTEXT
+    assert ctx is not None
+    cones, templates, lengths, frames, starts = task
+    out = []
+    previous = None
+    for f, start in zip(frames, starts, strict=True):
+        kp = ctx.keypoints[f]
+        if not np.all(np.isfinite(start)):
+            if previous is None:
+                out.append(
+                    (f, FrameResult(failure="no starting values (the keypoint fit failed in this frame)"))
+                )
+                continue
+            start = previous
+        masks = unpack_masks(ctx.packed[f], ctx.shapes)
+        res, violations, info = contour_fit_frame(
+            ctx.model, cones, ctx.cameras, masks, start, lengths, ctx.settings,
+            templates=templates, keypoints=kp, return_info=True,
+        )  # fmt: skip
+        failure = frame_failure(res, violations, info)
+        if failure is not None:
+            out.append((f, FrameResult(failure=failure)))
+        else:
+            previous = np.asarray(res.x)
+            fr = FrameResult(
+                np.asarray(res.x), np.asarray(res.sd), float(res.sigma0), int(res.redundancy),
+                int(info.iterations), info.residual_rms_px, info.n_found, serial=info.serial_sums,
+            )  # fmt: skip
+            out.append((f, fr))
+    return out
+
+
+ROBUST_KINDS = ("contour", "point2d")  # the floor condition is not an outlier candidate
+
+
+def _normal(rows: list, scale: float | None, n: int) -> NormalBlock | None:
+    return normal_block(rows, n, scale=scale, robust_kinds=ROBUST_KINDS) if rows else None
+
+
+def search_chunk(task: tuple) -> list[tuple[int, tuple]]:
+    """Correspondences, robust scale and normal equations of consecutive frames at given states."""
+    ctx = _CONTEXT
+    assert ctx is not None
+    cones, templates, lengths, frames, states = task
+    out = []
+    for f, x in zip(frames, states, strict=True):
+        masks = unpack_masks(ctx.packed[f], ctx.shapes)
+        obs = contour_observations(ctx.model, cones, ctx.cameras, masks, x, lengths, ctx.settings, templates)
+        rows = frame_rows(
+            ctx.model, cones, ctx.cameras, x, lengths, obs, ctx.settings, templates, ctx.keypoints[f]
+        )
+        scale = robust_scale(rows, ROBUST_KINDS) if ctx.settings.robust else None
+        out.append((f, ((obs, scale), _normal(rows, scale, len(ctx.model.dofs)))))
+    return out
+
+
+def normal_chunk(task: tuple) -> list[tuple[int, NormalBlock | None]]:
+    """Each frame's rows at its state with fixed correspondences, reduced to normal equations."""
+    ctx = _CONTEXT
+    assert ctx is not None
+    cones, templates, lengths, frames, states, corr = task
+    out: list[tuple[int, NormalBlock | None]] = []
+    for f, x, (obs, scale) in zip(frames, states, corr, strict=True):
+        rows = frame_rows(
+            ctx.model, cones, ctx.cameras, x, lengths, obs, ctx.settings, templates, ctx.keypoints[f]
+        )
+        out.append((f, _normal(rows, scale, len(ctx.model.dofs))))
+    return out
+
+
+def serial_chunk(task: tuple) -> list[tuple[int, tuple[float, float, int]]]:
+    """:func:`contour_serial_sums` of consecutive frames at their states and correspondences."""
+    ctx = _CONTEXT
+    assert ctx is not None
+    cones, templates, lengths, frames, states, corr = task
+    return [
+        (f, contour_serial_sums(ctx.model, cones, ctx.cameras, x, lengths, obs, ctx.settings, templates))
+        for f, x, (obs, _) in zip(frames, states, corr, strict=True)
+    ]
+
+
+def run_chunks(
+    pool: ProcessPoolExecutor | None, fn: Callable[[tuple], list], tasks: Sequence[tuple]
+) -> Iterator[list]:
+    """``fn`` of every task, in ``pool`` (as they complete) or here (in order)."""
+    if pool is None:
+        return (fn(t) for t in tasks)
+    return (fut.result() for fut in as_completed([pool.submit(fn, t) for t in tasks]))
+
+
+def fit_frames(
+    pool: ProcessPoolExecutor | None,
+    cones: Sequence[Cone],
+    templates: Sequence[TemplateAttachment],
+    lengths: np.ndarray,
+    frames: Sequence[int],
+    starts: np.ndarray,
+    *,
+    chunk: int = CHUNK,
+    progress: Callable[[int], None] | None = None,
+) -> dict[int, FrameResult]:
+    """Per-frame fits of ``frames`` (indices into the per-frame sequences), in ``pool`` or here.
+
+    Chunks of ``chunk`` consecutive frames are the tasks; results do not depend on the pool.
+    """
+    frames = list(frames)
+    chunks = [frames[a : a + chunk] for a in range(0, len(frames), chunk)]
+    cones, templates = tuple(cones), tuple(templates)
+    tasks = [(cones, templates, lengths, c, starts[c]) for c in chunks]
+    out: dict[int, FrameResult] = {}
+    for outcome in run_chunks(pool, fit_chunk, tasks):
+        out.update(outcome)
+        if progress is not None:
+            progress(len(out))
+    return out
+
+
+def worker_pool(jobs: int, context: FitContext) -> AbstractContextManager[ProcessPoolExecutor | None]:
+    """``jobs`` forked worker processes sharing ``context``, or None (work here) for one job."""
+    global _CONTEXT
+    _CONTEXT = context
+    if jobs <= 1:
+        return nullcontext(None)
+    return ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("fork"), initializer=_init_worker)
