@@ -52,6 +52,8 @@ SYMMETRIC_PAIRS = (
     ("knee_flex_l", "knee_flex_r"),
     ("ankle_flex_l", "ankle_flex_r"),
 )
+#: Share of the state values that may still move (by < 3 bounds) when the rounds count as converged.
+FLIP_FRACTION = 0.01
 #: Series of the period search: the large, clean flexion curves.
 PERIOD_SERIES = ("hip_flex_l", "knee_flex_l", "hip_flex_r", "knee_flex_r")
 
@@ -92,7 +94,8 @@ class MotionModelOptions:
     max_rounds, max_iterations : int
         Correspondence searches, and Gauss–Newton steps per search.
     converge_sd : float
-        Rounds stop when no state moves more than the per-frame tolerance or this many σ̂.
+        Rounds stop when no state moves more than the per-frame tolerance or this many σ̂ (or
+        only ≤ 1 % of the values, by less than three times that).
     """
 
     harmonics: int | None = None
@@ -322,7 +325,9 @@ def fit_motion_model(
             rounds, result.iterations, float(ratio[worst]), layout.dof_names[worst[1]], worst[0],
             result.sigma0, int(np.sum(ratio > 1)),
         )  # fmt: skip
-        if np.all(ratio <= 1.0):
+        # converged: nothing moved beyond its bound, or only a few values (≤ 1 %) by less than
+        # three bounds — single frames whose edges flip between rounds (long trials always have some)
+        if np.all(ratio <= 1.0) or (np.mean(ratio > 1.0) <= FLIP_FRACTION and float(ratio[worst]) <= 3.0):
             converged = True
             break
     assert result is not None
