@@ -571,12 +571,13 @@ def _system(
     loc = layout.local_index()
     system = ArrowSystem.zeros(Mg.shape[2], F, L, (loc < 0).reshape(-1))
     NMl = Nt @ Ml
+    MgT, MlT = Mg.transpose(0, 2, 1), Ml.transpose(0, 2, 1)
     system.add_frame_blocks(
-        np.einsum("tji,tjk->ik", Mg, Nt @ Mg),
-        np.einsum("tji,tjk->tik", Mg, NMl),
-        np.einsum("tji,tjk->tik", Ml, NMl),
-        np.einsum("tji,tj->i", Mg, bt),
-        np.einsum("tji,tj->ti", Ml, bt),
+        (MgT @ (Nt @ Mg)).sum(axis=0),
+        MgT @ NMl,
+        MlT @ NMl,
+        (MgT @ bt[:, :, None]).sum(axis=0)[:, 0],
+        (MlT @ bt[:, :, None])[:, :, 0],
     )
     fi, fj, sl, val, rhs, c_cost, c_rows = layout._condition_entries(v, *conditions)
     system.add_band(fi * L + sl, fj * L + sl, val)
@@ -734,16 +735,16 @@ def _analyse(
     Zb = band_inverse_blocks(c, L) if L else np.zeros((F, 0, 0))
     Wt = W.reshape(F, L, sg.size)
     Qlg = -(Wt @ Qgg)  # (F, L, g)
-    Qll = Zb + np.einsum("tig,gh,tjh->tij", Wt, Qgg, Wt)
+    Qll = Zb - Qlg @ Wt.transpose(0, 2, 1)
     slt = sl.reshape(F, L)
     Qgg_u = Qgg / np.outer(sg, sg)
     Qlg_u = Qlg / (slt[:, :, None] * sg[None, None, :])
     Qll_u = Qll / (slt[:, :, None] * slt[:, None, :])
     Mg, Ml = layout.maps(v)
     var = (
-        np.einsum("tig,gh,tih->ti", Mg, Qgg_u, Mg)
-        + 2.0 * np.einsum("tig,tlg,til->ti", Mg, Qlg_u, Ml)
-        + np.einsum("til,tlm,tim->ti", Ml, Qll_u, Ml)
+        ((Mg @ Qgg_u) * Mg).sum(axis=-1)
+        + 2.0 * ((Mg @ Qlg_u.transpose(0, 2, 1)) * Ml).sum(axis=-1)
+        + ((Ml @ Qll_u) * Ml).sum(axis=-1)
     )
     sd = np.sqrt(np.maximum(var * s2, 0.0))
     bad_frames = sorted({int(j) // L for j in np.flatnonzero(small_local)})

@@ -54,6 +54,8 @@ SYMMETRIC_PAIRS = (
 )
 #: Share of the state values that may still move (by < 3 bounds) when the rounds count as converged.
 FLIP_FRACTION = 0.01
+#: A frame's edges are searched again once its state moved by more than this share of its bound.
+RESEARCH = 0.5
 #: Series of the period search: the large, clean flexion curves.
 PERIOD_SERIES = ("hip_flex_l", "knee_flex_l", "hip_flex_r", "knee_flex_r")
 
@@ -253,7 +255,7 @@ def fit_motion_model(
     layout: SequenceLayout,
     v0: NDArray,
     dof_kinds: Sequence[str],
-    search: Callable[[NDArray], tuple[list[Any], list[NormalBlock | None]]],
+    search: Callable[[NDArray, list[int]], dict[int, tuple[Any, NormalBlock | None]]],
     normals: Callable[[NDArray, list[Any]], list[NormalBlock | None]],
     options: MotionModelOptions,
     *,
@@ -270,8 +272,10 @@ def fit_motion_model(
         From :func:`initial_motion`.
     dof_kinds : sequence of {"rotation", "translation"}
     search : callable
-        ``search(X (F, n_dof)) -> (correspondences, normal equations at X)`` per frame (edge search
-        at every frame's state; it also fixes each frame's robust scale).
+        ``search(X (F, n_dof), frames) -> {frame: (correspondences, normal equations at X)}``: the
+        edge search at the states of the given frames (it also fixes each frame's robust scale).
+        After the first round only the frames whose state moved by more than half its bound since
+        their last search are searched again; the others keep their correspondences.
     normals : callable
         ``normals(X, correspondences) -> [NormalBlock | None]`` per frame.
     options : MotionModelOptions
@@ -300,9 +304,19 @@ def fit_motion_model(
     converged = False
     iterations = 0
     rounds = 0
+    F = layout.n_frames
+    corr: list[Any] = [None] * F
+    searched = np.full((F, layout.n_dof), np.nan)
+    bound = np.full((F, layout.n_dof), np.inf)
     for rounds in range(1, options.max_rounds + 1):
         X = layout.states(v)
-        corr, at_x = search(X)
+        moved = np.abs(X - searched) / bound
+        todo = [t for t in range(F) if not np.all(moved[t] <= RESEARCH)]  # nan (never searched) too
+        found = search(X, todo)
+        for t, (c, _) in found.items():
+            corr[t] = c
+            searched[t] = X[t]
+        at_x = [found[t][1] for t in range(F)] if len(todo) == F else None
 
         def evaluate(Z: NDArray, corr: list[Any] = corr) -> list[NormalBlock | None]:
             return normals(Z, corr)
@@ -317,12 +331,13 @@ def fit_motion_model(
         if progress is not None:
             progress(rounds)
         sd = np.nan_to_num(result.sd, nan=0.0) * sd_scale
-        ratio = step / np.maximum(tol, options.converge_sd * sd)
+        bound = np.maximum(tol, options.converge_sd * sd)
+        ratio = step / bound
         worst = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
         log.info(
-            "motion model round %d: %d steps, largest change %.3g of its bound (%s at frame %d), σ̂0 %.3g; "
-            "%d values beyond",
-            rounds, result.iterations, float(ratio[worst]), layout.dof_names[worst[1]], worst[0],
+            "motion model round %d: %d frames searched, %d steps, largest change %.3g of its bound "
+            "(%s at frame %d), σ̂0 %.3g; %d values beyond",
+            rounds, len(todo), result.iterations, float(ratio[worst]), layout.dof_names[worst[1]], worst[0],
             result.sigma0, int(np.sum(ratio > 1)),
         )  # fmt: skip
         # converged: nothing moved beyond its bound, or only a few values (≤ 1 %) by less than

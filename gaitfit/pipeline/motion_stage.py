@@ -140,15 +140,21 @@ def _window(
             out.update(outcome)
         return [out[f] for f in frames]
 
-    last: list = []
+    last: list = [None] * F
 
     def local(X: NDArray, c: list[int]) -> NDArray:
         return X[np.asarray(c) - frames.start]
 
-    def search(X: NDArray) -> tuple[list, list[NormalBlock | None]]:
-        found = gather(search_chunk, [(cones, templates, lengths, c, local(X, c)) for c in chunks])
-        last[:] = [corr for corr, _ in found]
-        return list(last), [nb for _, nb in found]
+    def search(X: NDArray, todo: list[int]) -> dict[int, tuple[Any, NormalBlock | None]]:
+        wanted = [frames.start + t for t in todo]
+        tasks = [(cones, templates, lengths, c, local(X, c)) for c in
+                 (wanted[i : i + CHUNK] for i in range(0, len(wanted), CHUNK))]  # fmt: skip
+        out: dict[int, tuple[Any, NormalBlock | None]] = {}
+        for outcome in run_chunks(pool, search_chunk, tasks):
+            out.update((f - frames.start, r) for f, r in outcome)
+        for t, (c, _) in out.items():
+            last[t] = c
+        return out
 
     def normals(X: NDArray, corr: list) -> list[NormalBlock | None]:
         tasks = [
