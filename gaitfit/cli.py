@@ -170,6 +170,12 @@ def analyze(
     period_multiple: Annotated[
         int, typer.Option(help="Fourier series over this many strides (8.22), for stride-to-stride change.")
     ] = 1,
+    cyclic: Annotated[
+        str | None,
+        typer.Option(
+            help="Comma-separated DOFs that are Fourier series (default: pelvis_tz and the flexions)."
+        ),
+    ] = None,
     window_strides: Annotated[
         int, typer.Option(help="Long trials in overlapping windows of this many strides (8.2.2); 0 = off.")
     ] = 5,
@@ -184,7 +190,9 @@ def analyze(
 
     motion = MotionModelOptions(harmonics=harmonics, timing=timing, phase_sd=phase_smoothness,
                                 symmetric=symmetric, period_multiple=period_multiple,
-                                window_strides=window_strides or None)  # fmt: skip
+                                window_strides=window_strides or None,
+                                **({"cyclic": tuple(c.strip() for c in cyclic.split(",") if c.strip())}
+                                   if cyclic else {}))  # fmt: skip
     options = AnalyzeOptions(motion_model=motion_model, observations=observations, keypoints_dir=keypoints,
                              init=init, estimate_shape=estimate_shape, floor_sd_m=floor_sd or None,
                              jobs=jobs, motion=motion, force=force)  # fmt: skip

@@ -263,8 +263,14 @@ def run_analyze(
     fps = float(streams.fps or meta.get("fps") or 0) or None
     if fps is None:
         raise InputError(f"{trial}: frame rate unknown (trial.toml [trial] fps)")
-    if options.motion_model == "fourier":
-        search_range(len(streams), fps, options.motion)  # fail before the work, not after
+    if options.motion_model == "fourier":  # fail before the work, not after
+        names = load_model("legs").dof_names
+        unknown = [c for c in options.motion.cyclic if c not in names] or (
+            [] if options.motion.cyclic else [""]
+        )
+        if unknown:
+            raise InputError(f"--cyclic: {unknown[0]!r} is not a DOF of {', '.join(names)}")
+        search_range(len(streams), fps, options.motion)
     backgrounds = {}
     for c in streams.cameras:
         png = trial / "background" / f"{c}.png"

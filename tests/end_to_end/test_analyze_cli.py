@@ -66,6 +66,7 @@ def test_analyze_writes_results_and_beats_the_keypoint_start(trial, tmp_path):
         (("--timing", "daily"), "--timing"),
         (("--harmonics", "0"), "--harmonics"),
         (("--phase-smoothness", "0"), "--phase-smoothness"),
+        (("--cyclic", "knee_flex_l,knee_bend"), "--cyclic"),
     ],
 )
 def test_bad_options(trial, tmp_path, args, fragment):
