@@ -955,6 +955,14 @@ def _shapes_in_cameras(
     )
 
 
+def keypoint_rows_settings(settings: ContourFitSettings) -> KeypointFitSettings:
+    """The keypoint settings of the contour fit's keypoint rows: σ = σ_px / √``keypoint_weight``."""
+    kp = settings.keypoints
+    if settings.keypoint_weight == 1.0:
+        return kp
+    return replace(kp, sigma_px=kp.sigma_px / np.sqrt(settings.keypoint_weight))
+
+
 def frame_rows(
     model: BodyModel,
     cones: Sequence[Cone],
@@ -980,7 +988,7 @@ def frame_rows(
     world, projected = _shapes_in_cameras(model, cones, templates, cameras, x, lengths, settings)
     blocks = _contour_blocks(projected, obs, settings.sigma_px, np.arange(n_dof))
     if keypoints is not None:
-        kp_settings = settings.keypoints if keypoint_settings is None else keypoint_settings
+        kp_settings = keypoint_rows_settings(settings) if keypoint_settings is None else keypoint_settings
         blocks += keypoint_rows(
             model, cameras, x, lengths, keypoints[0], keypoints[1], kp_settings, joints=joints
         )
@@ -1100,9 +1108,7 @@ def contour_fit_frame(
     tpls = tuple(templates) if settings.use_feet else ()
     rot = _is_rotation(model)
     tol = np.where(rot, settings.tol_rad, settings.tol_m)
-    kp_settings = settings.keypoints
-    if keypoints is not None and settings.keypoint_weight != 1.0:
-        kp_settings = replace(kp_settings, sigma_px=kp_settings.sigma_px / np.sqrt(settings.keypoint_weight))
+    kp_settings = keypoint_rows_settings(settings)
     x = np.asarray(x0, dtype=float).copy()
     guard = _LimitGuard(model)
     result: AdjustmentResult | None = None

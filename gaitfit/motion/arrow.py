@@ -6,8 +6,8 @@ frame t: its per-frame unknowns and θ_t — the normal matrix of (8.14) is
     N = [[A, B], [Bᵀ, D]]
 
 with A (g × g) dense, B (g × F·L) dense and D banded: a frame's unknowns meet only its own rows
-and, through the second-difference conditions (8.28–8.30), the frames up to two away, so D has a
-lower bandwidth of 3L − 1. Steps are solved by the Schur complement S = A − B·D⁻¹·Bᵀ with a
+and, through the second-difference conditions (8.28–8.30), the same unknown of the frames up to
+two away, so D has a lower bandwidth of 2L. Steps are solved by the Schur complement S = A − B·D⁻¹·Bᵀ with a
 banded Cholesky factor of D (LAPACK ``pbtrf``): time and memory grow linearly with the frames.
 The covariance blocks a frame's σ needs — Q_gg, Q_gl,t, the diagonal block Q_ll,tt — come from
 S⁻¹ and the band of D⁻¹ by the Takahashi recursion on the Cholesky factor, never from the full
@@ -34,7 +34,7 @@ class ArrowSystem:
     ----------
     A : ndarray, shape (g, g)
     B : ndarray, shape (g, F·L)
-    Db : ndarray, shape (3L, F·L)
+    Db : ndarray, shape (2L + 1, F·L)
     bg : ndarray, shape (g,)
     bl : ndarray, shape (F·L,)
     L : int
@@ -58,7 +58,7 @@ class ArrowSystem:
         return cls(
             np.zeros((g, g)),
             np.zeros((g, nl)),
-            np.zeros((max(3 * L, 1), nl)),
+            np.zeros((2 * L + 1, nl)),
             np.zeros(g),
             np.zeros(nl),
             L,

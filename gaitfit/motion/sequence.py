@@ -668,7 +668,7 @@ def sequence_adjust(
         while mu <= 1e12:
             try:
                 dv = _to_v(layout, *system.solve(mu))
-            except np.linalg.LinAlgError:
+            except (np.linalg.LinAlgError, ValueError):  # not positive definite, or not finite
                 mu *= 10.0
                 continue
             v_try = v + dv
@@ -749,8 +749,14 @@ def _analyse(
     sd = np.sqrt(np.maximum(var * s2, 0.0))
     bad_frames = sorted({int(j) // L for j in np.flatnonzero(small_local)})
     sd[bad_frames] = np.nan
-    if null_g.shape[1]:  # a coefficient (or T) is undetermined: no cyclic DOF has a σ
-        sd[:, layout.cyclic_index] = np.nan
+    if null_g.shape[1]:
+        # an undetermined direction of the coefficients (or T) reaches the frames' own unknowns
+        # through −D⁻¹Bᵀ: no σ for a DOF whose state moves along it
+        g_null = null_g / sg[:, None]
+        l_null = (-(W @ null_g) / sl[:, None]).reshape(F, L, -1)
+        moves = np.abs(Mg @ g_null[None] + Ml @ l_null)  # (F, n_dof, d)
+        scale = np.max(moves) if moves.size else 0.0
+        sd[np.any(moves > 1e-6 * scale, axis=-1)] = np.nan
     theta_sd = np.zeros(F)
     period_sd = math.nan
     if layout.timing == "phase":

@@ -417,7 +417,7 @@ def run_analyze(
         sd_seq = seq.sd * np.sqrt(factor_s)
         uncertainty.update(residual_serial_correlation=rho_s, sd_inflation=float(np.sqrt(factor_s)))
         motion_summary["per_frame_vs_sequence"] = compare_per_frame(model, x_all, sd_all, seq.x, sd_seq)
-        x_all, sd_all, phase = seq.x.copy(), sd_seq, seq.phase
+        x_all, sd_all, phase = seq.x.copy(), sd_seq, seq.phase.copy()
         sigma0, redundancy = [seq.sigma0], seq.redundancy
         iterations = motion_summary["iterations"]
         rms[:], n_obs[:] = np.nan, 0
@@ -429,7 +429,7 @@ def run_analyze(
             for k, (ss, c) in nb.group_ss.items():
                 rms[f, k], n_obs[f, k] = np.sqrt(ss / c), c
         for f in failed:  # a state the model interpolates is not a measurement of that frame
-            x_all[f], sd_all[f] = np.nan, np.nan
+            x_all[f], sd_all[f], phase[f] = np.nan, np.nan, np.nan
 
     def masks_of(f: int) -> list[np.ndarray]:
         return unpack_masks(packed[f], shapes)

@@ -127,10 +127,16 @@ class MotionModelOptions:
             raise InputError(f"--period-multiple: expected 1 … 4, got {self.period_multiple}")
         if self.window_strides is not None and self.window_strides < 2:
             raise InputError(f"--window-strides: expected 2 or more, got {self.window_strides}")
-        if self.window_strides is not None and not 0 < self.window_overlap_strides < self.window_strides - 1:
+        if self.window_strides is not None and not 0 < self.window_overlap_strides <= self.window_strides - 1:
             raise InputError(
-                f"window overlap: expected (0, window_strides − 1) strides, got {self.window_overlap_strides}"
+                f"window overlap: expected (0, window_strides − 1] strides, got {self.window_overlap_strides}"
             )
+        if len(set(self.cyclic)) != len(self.cyclic) or not self.cyclic:
+            raise InputError(f"--cyclic: expected distinct DOF names, got {', '.join(self.cyclic) or 'none'}")
+        if self.symmetric:
+            missing = [d for pair in SYMMETRIC_PAIRS for d in pair if d not in self.cyclic]
+            if missing:
+                raise InputError(f"--symmetric: {missing[0]} must be cyclic (see --cyclic)")
         lo, hi = self.period_range_s
         if not 0 < lo < hi:
             raise InputError(f"period range must be 0 < min < max, got {self.period_range_s}")
@@ -364,7 +370,8 @@ def heel_strike_phase(
     synthetic trials' truth this comes about one frame at 25 Hz, 0.04 cycles, before contact).
     The model is evaluated over one cycle with the sequence-variable DOFs at their means and the
     heading 0, and θ* is the maximum of the heel's forward coordinate, refined by a parabola.
-    With a period of several strides (8.22) the first maximum is returned.
+    With a period of several strides (8.22) the largest of their maxima is returned (any right heel
+    strike will do as the origin).
     """
     th = np.arange(samples) / samples
     C = layout.coefficients(v)

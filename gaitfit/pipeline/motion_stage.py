@@ -76,13 +76,11 @@ def windows(n_frames: int, fps: float, stride_s: float, options: MotionModelOpti
     """Frame ranges [a, b) of the overlapping windows (one range when the trial is short enough)."""
     if options.window_strides is None or n_frames / fps < 1.5 * options.window_strides * stride_s:
         return [(0, n_frames)]
-    W = int(round(options.window_strides * stride_s * fps))
+    W = min(int(round(options.window_strides * stride_s * fps)), n_frames)
     O = int(round(options.window_overlap_strides * stride_s * fps))  # noqa: E741
-    step = max(W - O, 1)
-    starts = list(range(0, max(n_frames - W, 0) + 1, step))
-    if starts[-1] + W < n_frames:
-        starts.append(n_frames - W)
-    return [(a, min(a + W, n_frames)) for a in starts]
+    count = max(2, int(np.ceil((n_frames - O) / max(W - O, 1))))  # windows of W overlapping by ≥ O
+    starts = np.rint(np.linspace(0, n_frames - W, count)).astype(int)  # evenly spread
+    return [(int(a), int(a) + W) for a in starts]
 
 
 def _weights(ranges: list[tuple[int, int]], n_frames: int) -> NDArray:

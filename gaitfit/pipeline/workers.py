@@ -161,6 +161,7 @@ def search_chunk(task: tuple) -> list[tuple[int, tuple]]:
     ctx = _CONTEXT
     assert ctx is not None
     cones, templates, lengths, frames, states = task
+    templates = templates if ctx.settings.use_feet else ()
     out = []
     for f, x in zip(frames, states, strict=True):
         masks = unpack_masks(ctx.packed[f], ctx.shapes)
@@ -178,6 +179,7 @@ def normal_chunk(task: tuple) -> list[tuple[int, NormalBlock | None]]:
     ctx = _CONTEXT
     assert ctx is not None
     cones, templates, lengths, frames, states, corr = task
+    templates = templates if ctx.settings.use_feet else ()
     out: list[tuple[int, NormalBlock | None]] = []
     for f, x, (obs, scale) in zip(frames, states, corr, strict=True):
         rows = frame_rows(
@@ -192,6 +194,7 @@ def serial_chunk(task: tuple) -> list[tuple[int, tuple[float, float, int]]]:
     ctx = _CONTEXT
     assert ctx is not None
     cones, templates, lengths, frames, states, corr = task
+    templates = templates if ctx.settings.use_feet else ()
     return [
         (f, contour_serial_sums(ctx.model, cones, ctx.cameras, x, lengths, obs, ctx.settings, templates))
         for f, x, (obs, _) in zip(frames, states, corr, strict=True)

@@ -27,9 +27,9 @@ def to_lower_band(D, w):
 
 
 def random_arrow(g, F, L, rng, spread=2.0):
-    """A dense SPD arrowhead matrix [[A, B], [Bᵀ, D]] with D of bandwidth 3L − 1, and a right-hand side."""
+    """A dense SPD arrowhead matrix [[A, B], [Bᵀ, D]] with D of bandwidth 2L, and a right-hand side."""
     nl = F * L
-    w = 3 * L - 1
+    w = 2 * L
     D = random_band_spd(nl, w, rng)
     B = 0.3 * rng.normal(size=(g, nl))
     # A large enough that the whole matrix is SPD: A − B·D⁻¹·Bᵀ ≻ 0
@@ -54,7 +54,7 @@ def build(N, n, g, F, L, dummy):
     sys_.add_frame_blocks(A, Bgl, Dll, n[:g], n[g:].reshape(F, L))
     # off-diagonal frame blocks of the band, lower triangle only, in two batches
     i, j = np.tril_indices(nl, -1)
-    off = (i // L != j // L) & (i - j <= 3 * L - 1)
+    off = (i // L != j // L) & (i - j <= 2 * L)
     i, j = i[off], j[off]
     half = i.size // 2
     sys_.add_band(i[:half], j[:half], D[i[:half], j[:half]])
@@ -68,7 +68,7 @@ def build(N, n, g, F, L, dummy):
 @pytest.mark.parametrize(("L", "F"), [(1, 9), (1, 2), (2, 7), (3, 6), (4, 5), (2, 1)])
 def test_band_inverse_blocks_equal_dense_inverse(L, F):
     rng = np.random.default_rng(100 + 10 * L + F)
-    n, w = F * L, 3 * L - 1
+    n, w = F * L, 2 * L
     D = random_band_spd(n, w, rng, spread=1.5)
     c = sla.cholesky_banded(to_lower_band(D, w), lower=True)
     Z = band_inverse_blocks(c, L)
@@ -102,9 +102,9 @@ def test_band_inverse_blocks_empty():
 
 def test_zeros_shapes():
     s = ArrowSystem.zeros(4, 5, 3, np.zeros(15, bool))
-    assert s.A.shape == (4, 4) and s.B.shape == (4, 15) and s.Db.shape == (9, 15)
+    assert s.A.shape == (4, 4) and s.B.shape == (4, 15) and s.Db.shape == (7, 15)
     assert s.bg.shape == (4,) and s.bl.shape == (15,)
-    assert s.bandwidth == 8
+    assert s.bandwidth == 6  # 2L: the same unknown two frames away
 
 
 @pytest.mark.parametrize(("g", "F", "L"), [(5, 8, 1), (7, 6, 2), (4, 5, 3), (1, 4, 2)])
@@ -116,7 +116,7 @@ def test_solve_equals_dense(g, F, L, mu):
     # the assembled matrix is the dense one
     np.testing.assert_allclose(sys_.A, N[:g, :g], rtol=1e-14)
     np.testing.assert_allclose(sys_.B, N[:g, g:], rtol=1e-14)
-    np.testing.assert_allclose(sys_.Db, to_lower_band(N[g:, g:], 3 * L - 1), rtol=1e-14)
+    np.testing.assert_allclose(sys_.Db, to_lower_band(N[g:, g:], 2 * L), rtol=1e-14)
     sys_.finish()
     dg, dl = sys_.solve(mu)
     ref = np.linalg.solve(N + mu * np.diag(np.diag(N)), n)
@@ -137,7 +137,7 @@ def test_scaled_system_has_unit_diagonal():
     s = np.sqrt(np.diag(N))
     Ns = N / np.outer(s, s)
     np.testing.assert_allclose(Bs, Ns[:g, g:], rtol=1e-12)
-    np.testing.assert_allclose(Dbs[1:], to_lower_band(Ns[g:, g:], 3 * L - 1)[1:], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(Dbs[1:], to_lower_band(Ns[g:, g:], 2 * L)[1:], rtol=1e-12, atol=1e-15)
 
 
 @pytest.mark.parametrize("mu", [0.0, 1e-2])
@@ -194,8 +194,8 @@ def test_add_band_rejects_entries_outside_the_band():
     with pytest.raises(ValueError, match="band"):
         s.add_band(np.array([1]), np.array([1 + 3 * L]), np.array([1.0]))
     np.testing.assert_array_equal(s.Db, before)  # nothing added on error
-    s.add_band(np.array([3 * L - 1]), np.array([0]), np.array([1.0]))  # the widest entry is fine
-    assert s.Db[3 * L - 1, 0] == 1.0
+    s.add_band(np.array([2 * L]), np.array([0]), np.array([1.0]))  # the widest entry is fine
+    assert s.Db[2 * L, 0] == 1.0
 
 
 def test_solve_without_local_unknowns():
