@@ -40,6 +40,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_segmentation.py
 	$(BIN)/python bench/bench_search_rays.py
 	$(BIN)/python bench/bench_analyze.py bench-analyze
+	$(BIN)/python bench/bench_motion.py bench-motion
 
 clean:
-	rm -rf $(VENV) demo-results bench-analyze .pytest_cache
+	rm -rf $(VENV) demo-results bench-analyze bench-motion .pytest_cache
