@@ -325,30 +325,15 @@ class SequenceLayout:
         return P[:, self.variable_index.size :].copy()
 
     def frame_map(self, v: ArrayLike, t: int) -> tuple[NDArray, NDArray]:
-        """Columns cols_t of v that frame t's state depends on and M_t = ∂x_t/∂v[cols_t] (n_dof, len)."""
-        v = np.asarray(v, dtype=float)
-        th = self.theta(v)[t]
-        C = self.coefficients(v)
-        nb, pf = self.n_basis, self.per_frame_index
-        var_cols = self.n_coef + t * pf.size + np.arange(pf.size)
-        timing_cols: list[int] = []
-        if self.timing == "phase" and t != self.fixed_frame:
-            timing_cols = [int(self._theta_cols()[t])]
-        elif self.timing == "period":
-            timing_cols = [self.u - 1]
-        cols = np.concatenate([np.arange(self.n_coef), var_cols, timing_cols]).astype(np.intp)
-        M = np.zeros((self.n_dof, cols.size))
-        for i, d in zip(self.cyclic_index, self.cyclic, strict=True):
-            blk, shift = self.block_of(d)
-            M[i, blk * nb : (blk + 1) * nb] = basis([th + shift], self.K)[0]
-            if timing_cols:
-                dx_dth = float(basis_derivative([th + shift], self.K)[0] @ C[blk])
-                if self.timing == "phase":
-                    M[i, -1] = dx_dth
-                else:  # θ_t = θ_ref + (t − t_ref)/(fps·T): ∂θ/∂T = −(t − t_ref)/(fps·T²)
-                    M[i, -1] = dx_dth * -(t - self.fixed_frame) / (self.fps * v[-1] ** 2)
-        M[pf, self.n_coef + np.arange(pf.size)] = 1.0
-        return cols, M
+        """Columns cols_t of v that frame t's state depends on and M_t = ∂x_t/∂v[cols_t] (n_dof, len).
+
+        One frame of :meth:`maps`, with the solver's columns translated back to v.
+        """
+        Mg, Ml = self.maps(v)
+        loc = self.local_index()[t]
+        own = loc >= 0
+        cols = np.concatenate([self.global_index(), loc[own]]).astype(np.intp)
+        return cols, np.concatenate([Mg[t], Ml[t][:, own]], axis=1)
 
     # --- structure for the solver ------------------------------------------------------------
 
@@ -374,8 +359,8 @@ class SequenceLayout:
     def maps(self, v: ArrayLike) -> tuple[NDArray, NDArray]:
         """∂x_t/∂v of all frames split into global (F, n_dof, g) and own (F, n_dof, L) columns.
 
-        The same derivatives as :meth:`frame_map`, in the solver's order (:meth:`global_index`,
-        :meth:`local_index`); the fixed frame's θ column is zero.
+        In the solver's order (:meth:`global_index`, :meth:`local_index`); the fixed frame's θ
+        column is zero. ∂x/∂θ is analytic (the exact form of 8.27).
         """
         v = np.asarray(v, dtype=float)
         F, nb = self.n_frames, self.n_basis

@@ -32,6 +32,7 @@ __all__ = [
     "heel_strike_phase",
     "initial_motion",
     "search_range",
+    "stride_period",
 ]
 
 log = logging.getLogger(__name__)
@@ -170,6 +171,47 @@ def search_range(n_frames: int, fps: float, options: MotionModelOptions) -> tupl
     return lo, hi
 
 
+def stride_period(
+    x: NDArray, fps: float, dof_names: Sequence[str], options: MotionModelOptions
+) -> tuple[float, NDArray, NDArray]:
+    """The stride period (s) of per-frame states x (F, n_dof) by the full search of fig. 8.6.
+
+    Searched on the flexion curves (``PERIOD_SERIES`` that are cyclic; else all cyclic DOFs) over
+    :func:`search_range` in steps of 10 ms. Returns the period, the periods searched and their cost.
+
+    Raises
+    ------
+    MeasurementError
+        Fewer than 8 fitted frames, the trial shorter than a stride, or no minimum of the cost
+        inside the range.
+    """
+    names = tuple(dof_names)
+    F = x.shape[0]
+    lo, hi = search_range(F, fps, options)
+    ok = np.all(np.isfinite(x), axis=1)
+    if ok.sum() < 8:
+        raise MeasurementError(
+            f"motion model: only {int(ok.sum())} frames could be fitted one by one to start it "
+            "(8 or more needed); use --motion-model none"
+        )
+    series = [names.index(n) for n in PERIOD_SERIES if n in names and n in options.cyclic]
+    if not series:
+        series = [names.index(n) for n in options.cyclic]
+    periods = np.arange(lo, hi + 1e-9, 0.01)
+    if periods.size < 3:
+        periods = np.linspace(lo, hi, 3)
+    stride_s, cost = period_search(np.arange(F) / fps, x[:, series], 2, periods)
+    i_best = int(np.argmin(cost))
+    if i_best in (0, periods.size - 1):
+        raise MeasurementError(
+            f"motion model: the period search over {lo:.2f}–{hi:.2f} s has its least cost at the "
+            f"{'shortest' if i_best == 0 else 'longest'} period, no minimum inside"
+            + (" (the trial may be shorter than a stride)" if i_best else "")
+            + "; use --motion-model none"
+        )
+    return stride_s, periods, cost
+
+
 def initial_motion(
     x: NDArray, fps: float, dof_names: Sequence[str], options: MotionModelOptions
 ) -> tuple[SequenceLayout, NDArray, dict[str, Any]]:
@@ -185,28 +227,7 @@ def initial_motion(
     names = tuple(dof_names)
     F = x.shape[0]
     t = np.arange(F) / fps
-    lo, hi = search_range(F, fps, options)
-    ok = np.all(np.isfinite(x), axis=1)
-    if ok.sum() < 8:
-        raise MeasurementError(
-            f"motion model: only {int(ok.sum())} frames could be fitted one by one to start it "
-            "(8 or more needed); use --motion-model none"
-        )
-    series = [names.index(n) for n in PERIOD_SERIES if n in names and n in options.cyclic]
-    if not series:
-        series = [names.index(n) for n in options.cyclic]
-    periods = np.arange(lo, hi + 1e-9, 0.01)
-    if periods.size < 3:
-        periods = np.linspace(lo, hi, 3)
-    stride_s, cost = period_search(t, x[:, series], 2, periods)
-    i_best = int(np.argmin(cost))
-    if i_best in (0, periods.size - 1):
-        raise MeasurementError(
-            f"motion model: the period search over {lo:.2f}–{hi:.2f} s has its least cost at the "
-            f"{'shortest' if i_best == 0 else 'longest'} period, no minimum inside"
-            + (" (the trial may be shorter than a stride)" if i_best else "")
-            + "; use --motion-model none"
-        )
+    stride_s, periods, _ = stride_period(x, fps, names, options)
     T = stride_s * options.period_multiple
     if T > F / fps:
         raise MeasurementError(

@@ -22,14 +22,12 @@ from numpy.typing import NDArray
 
 from gaitfit.body import BodyModel
 from gaitfit.estimation.normal import NormalBlock
-from gaitfit.motion import period_search
 from gaitfit.pipeline.motion_fit import (
-    PERIOD_SERIES,
     MotionModelOptions,
     fit_motion_model,
     heel_strike_phase,
     initial_motion,
-    search_range,
+    stride_period,
 )
 from gaitfit.pipeline.workers import CHUNK, normal_chunk, run_chunks, search_chunk, serial_chunk
 from gaitfit.shape import Cone, TemplateAttachment
@@ -204,14 +202,7 @@ def run_motion_model(
 ) -> MotionResult:
     """The motion model (ch. 8) over the trial, started from the per-frame fits ``x_frames`` (F, n)."""
     F, n = x_frames.shape
-    lo, hi = search_range(F, fps, options)
-    series = [model.dof_names.index(s) for s in PERIOD_SERIES]
-    ok = np.all(np.isfinite(x_frames[:, series]), axis=1)
-    stride_s = (
-        period_search(np.arange(F)[ok] / fps, x_frames[ok][:, series], 2, np.arange(lo, hi + 1e-9, 0.01))[0]
-        if ok.sum() >= 8 and hi - lo >= 0.03
-        else hi
-    )
+    stride_s = stride_period(x_frames, fps, model.dof_names, options)[0]
     ranges = windows(F, fps, stride_s, options)
     weights = _weights(ranges, F)
     x = np.zeros((F, n))
