@@ -167,6 +167,29 @@ def read_joints_csv(path: str | Path, names: Sequence[str] = JOINT_NAMES) -> dic
     }
 
 
+def write_events_csv(path: str | Path, events: Sequence[tuple[str, str, float, float]]) -> None:
+    """Write ``events.csv``: side (l|r), event (heel_strike|toe_off), frame (sub-frame), time_s."""
+    rows = [(s, e, float(f), float(t)) for s, e, f, t in events]
+    _write_rows(path, ["side", "event", "frame", "time_s"], rows)
+
+
+def read_events_csv(path: str | Path) -> list[tuple[str, str, float, float]]:
+    """Read ``events.csv`` back as (side, event, frame, time_s) tuples, in file order."""
+    p = Path(path)
+    try:
+        with p.open(newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        events = [(r["side"], r["event"], float(r["frame"]), float(r["time_s"])) for r in rows]
+    except OSError as exc:
+        raise InputError(f"{p}: cannot read ({exc.strerror or exc})") from None
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"{p}: not an events table (side, event, frame, time_s): {exc}") from None
+    bad = [e for e in events if e[0] not in ("l", "r") or e[1] not in ("heel_strike", "toe_off")]
+    if bad:
+        raise InputError(f"{p}: unknown side or event {bad[0][:2]}")
+    return events
+
+
 def _jsonable(obj: Any) -> Any:
     if isinstance(obj, Mapping):
         return {str(k): _jsonable(v) for k, v in obj.items()}

@@ -30,7 +30,7 @@ from gaitfit.camera import Camera, read_cameras, write_cameras_toml
 from gaitfit.errors import InputError
 from gaitfit.io.atomic import atomic_write_bytes, atomic_write_text
 from gaitfit.io.images import png_bytes
-from gaitfit.io.results import JOINT_NAMES, write_angles_csv, write_joints_csv, write_json
+from gaitfit.io.results import JOINT_NAMES, write_angles_csv, write_events_csv, write_joints_csv, write_json
 from gaitfit.io.video import VideoWriter
 from gaitfit.synth.detector import DetectorErrors, body25_points, detect, visible_points
 from gaitfit.synth.scene import (
@@ -199,9 +199,9 @@ def synthesize(
         Bad options, an unreadable or unsuitable motion file, a rig that sees nothing of the
         walkway, or an existing trial in ``out`` without ``force``.
     """
+    from gaitfit.gait.events import contact_events, spatiotemporal
     from gaitfit.render import render
     from gaitfit.shape import body_mesh
-    from gaitfit.synth.events import contact_events, spatiotemporal
 
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -328,7 +328,7 @@ def synthesize(
     events = contact_events(legs, track.x, track.lengths, fps)
     events_check = None
     if track.recorded_events:
-        from gaitfit.synth.events import compare_events
+        from gaitfit.gait.events import compare_events
 
         cmp = compare_events(events, track.recorded_events, 10.0)
         events_check = {
@@ -343,8 +343,7 @@ def synthesize(
             len(track.recorded_events),
             cmp["max_abs_diff"],
         )
-    lines = ["side,event,frame,time_s"] + [f"{s},{e},{fr!r},{t!r}" for s, e, fr, t in events]
-    atomic_write_text(root / "ground_truth" / "events.csv", "\n".join(lines) + "\n")
+    write_events_csv(root / "ground_truth" / "events.csv", events)
     write_json(
         root / "ground_truth" / "spatiotemporal.json", spatiotemporal(events, joints, JOINT_NAMES, fps)
     )

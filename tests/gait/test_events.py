@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from gaitfit.body import landmark_positions, load_model
+from gaitfit.gait.events import compare_events, contact_events, spatiotemporal
 from gaitfit.io.mocap import JOINT_NAMES
-from gaitfit.synth.events import compare_events, contact_events, spatiotemporal
 from gaitfit.synth.mean_gait import mean_gait
 
 MODEL = load_model("legs")
@@ -77,8 +77,8 @@ def test_no_events_when_standing():
 
 def test_a_trial_shorter_than_a_stride_still_has_cadence_and_speed():
     from gaitfit.body import landmark_positions, load_model
+    from gaitfit.gait.events import contact_events, spatiotemporal
     from gaitfit.io.results import JOINT_NAMES
-    from gaitfit.synth.events import contact_events, spatiotemporal
     from gaitfit.synth.mean_gait import mean_gait
 
     model = load_model("legs")

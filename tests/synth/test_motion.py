@@ -7,8 +7,8 @@ import pytest
 
 from gaitfit.body import landmark_positions, load_model
 from gaitfit.errors import InputError
+from gaitfit.gait.events import compare_events, contact_events
 from gaitfit.io.mocap import read_joints
-from gaitfit.synth.events import compare_events, contact_events
 from gaitfit.synth.mean_gait import fourier_curve, mean_gait, mean_gait_coefficients
 from gaitfit.synth.motion import load_motion
 
