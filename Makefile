@@ -41,6 +41,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_search_rays.py
 	$(BIN)/python bench/bench_analyze.py bench-analyze
 	$(BIN)/python bench/bench_motion.py bench-motion
+	$(BIN)/python bench/bench_outcomes.py bench-outcomes
 
 clean:
-	rm -rf $(VENV) demo-results bench-analyze bench-motion .pytest_cache
+	rm -rf $(VENV) demo-results bench-analyze bench-motion bench-outcomes .pytest_cache

@@ -70,6 +70,8 @@ def _report(out: Path, summary: dict) -> None:
     )
     if frames["failed"]:
         typer.echo(f"{len(frames['failed'])} frames not fitted (see fit.json)", err=True)
+    for line in _outcome_lines(out):
+        typer.echo(line)
     typer.echo(f"results: {out.resolve()}")
 
 
@@ -212,6 +214,8 @@ def analyze(
         )
     if frames["failed"]:
         typer.echo(f"{len(frames['failed'])} frames not fitted (see fit.json)", err=True)
+    for line in _outcome_lines(out):
+        typer.echo(line)
     typer.echo(f"results: {out.resolve()}")
 
 
@@ -287,47 +291,111 @@ def synth(
     typer.echo(f"preview: {(result.folder / 'preview.png').resolve()}")
 
 
+def _outcome_lines(results: Path) -> list[str]:
+    """One-line summaries of the gait outcomes in a results folder (what a lab reads first)."""
+    import json
+    import math
+
+    lines = []
+    st_path, sc_path = results / "spatiotemporal.json", results / "scores.json"
+    def f(doc: dict, key: str, fmt: str) -> str:
+        v = doc.get(key)
+        return format(v, fmt) if isinstance(v, (int, float)) and math.isfinite(v) else "–"
+
+    if st_path.exists():
+        st = json.loads(st_path.read_text())
+
+        lines.append(
+            f"gait: cadence {f(st, 'cadence_steps_per_min', '.1f')} steps/min, "
+            f"speed {f(st, 'speed_m_s', '.2f')} m/s, "
+            f"stride {f(st, 'stride_length_m', '.2f')} m, stance {f(st, 'stance_pct', '.1f')} %, "
+            f"step width {f(st, 'step_width_m', '.3f')} m (events: {st.get('events_method', '?')})"
+        )
+    if sc_path.exists():
+        sc = json.loads(sc_path.read_text())
+        g = sc["gps_deg"]
+        lines.append(
+            f"Gait Profile Score (8 variables, {sc['normative']} {sc['speed_class']}): "
+            f"left {f(g, 'l', '.1f')}°, right {f(g, 'r', '.1f')}°, overall {f(g, 'overall', '.1f')}°"
+        )
+    return lines
+
+
 @app.command()
 def demo(
     out: Annotated[
-        Path, typer.Option("--out", help="Folder for the synthetic trial and its results.")
+        Path, typer.Option("--out", help="Folder for the synthetic trial, its results and the archive.")
     ] = Path("demo-results"),
     force: Annotated[bool, typer.Option(help="Overwrite existing results.")] = False,
-    frames: Annotated[int, typer.Option(help="Number of frames to synthesise.")] = 60,
+    frames: Annotated[int, typer.Option(help="Number of frames to synthesise (25 Hz).")] = 120,
+    db: Annotated[
+        str | None, typer.Option("--db", help="Archive URL or SQLite file (default OUT/archive.sqlite).")
+    ] = None,
 ) -> None:
-    """Synthesise a 4-camera walking trial, fit its detector keypoints, compare with the truth.
+    """The main job on a synthetic trial: synth → analyze → report → archive.
 
-    The trial (videos, keypoints with a real detector's errors, ground truth, preview.png) goes to
-    OUT/trial, the results to OUT. Example: gaitfit demo --out demo-results
+    Renders a 4-camera mean-gait trial into OUT/trial, analyses it with the motion model (started
+    from the trial's synthetic keypoints) into OUT/results, writes OUT/results/report.html, adds
+    the trial to the archive and prints the report's path. Example: gaitfit demo --out demo-results
     """
     import numpy as np
 
     from gaitfit.body import load_model
+    from gaitfit.errors import InputError
     from gaitfit.io.atomic import prepare_output_dir
     from gaitfit.io.results import read_angles_csv
-    from gaitfit.pipeline.fit_keypoints import FitKeypointsOptions
+    from gaitfit.pipeline.analyze import AnalyzeOptions, run_analyze
+    from gaitfit.report import write_report
+    from gaitfit.store import Archive, DuplicateTrialError
     from gaitfit.synth.trial import SynthOptions, synthesize
 
-    prepare_output_dir(out, force, ("angles.csv", "joints.csv", "fit.json"))
+    if frames < 40:
+        raise InputError(f"--frames: the demo needs at least 40 (1.6 s, more than a stride), got {frames}")
+    results = out / "results"
+    prepare_output_dir(results, force)
     with _progress_bar("rendering frames") as bar:
         task = bar.add_task("synth", total=None)
         trial = synthesize(
             out / "trial",
-            SynthOptions(frames=frames, seed=1, force=True),
+            SynthOptions(frames=frames, fps=25.0, seed=1, force=True),
             progress=lambda done, total: bar.update(task, completed=done, total=total),
         )
-    summary = _fit(
-        trial.folder / "keypoints", trial.folder / "cameras.toml", out, FitKeypointsOptions(force=True)
-    )
+    with _progress_bar("analysing frames") as bar:
+        task = bar.add_task("analyze", total=None)
+        summary = run_analyze(
+            trial.folder, results, AnalyzeOptions(force=True),
+            progress=lambda d, t: bar.update(task, completed=d, total=t),
+        )  # fmt: skip
     legs = load_model("legs")
-    got = read_angles_csv(out / "angles.csv", legs)["x"]
+    got = read_angles_csv(results / "angles.csv", legs)["x"]
     err = np.degrees(np.sqrt(np.nanmean((got - trial.x)[:, 4:] ** 2, axis=0)))
     typer.echo(
         "joint-angle RMS error vs ground truth (deg): "
         + ", ".join(f"{n} {e:.2f}" for n, e in zip(legs.dof_names[4:], err, strict=True))
     )
-    _report(out, summary)
+    m = summary["motion"]
+    typer.echo(f"fitted {summary['frames']['fitted']}/{summary['frames']['total']} frames; motion model "
+               f"K = {m['harmonics']}, {m['status']}; sigma0 {summary['sigma0']:.3f}")  # fmt: skip
+    for line in _outcome_lines(results):
+        typer.echo(line)
+    report = write_report([results], None, True)
+    url = db if db is not None else str(out / "archive.sqlite")
+    with Archive(url) as archive:
+        try:
+            trial_id = archive.add(results, subject="demo", session="synthetic", tags=["demo", "mean-gait"])
+            typer.echo(f"archive: added as trial {trial_id} to {url} (gaitfit db list --db {url})")
+        except DuplicateTrialError as exc:
+            typer.echo(f"archive: already there as trial {exc.existing_id} ({url})")
     typer.echo(f"synthetic trial: {trial.folder.resolve()} (look at preview.png)")
+    typer.echo(f"results: {results.resolve()}")
+    typer.echo(f"report: {report.resolve()}")
+
+
+from gaitfit.cli_db import db_app  # noqa: E402 - light (typer only); the archive is imported per command
+from gaitfit.cli_report import report  # noqa: E402 - light (typer only); plotly is imported per call
+
+app.command("report")(report)
+app.add_typer(db_app, name="db")
 
 
 def main() -> None:

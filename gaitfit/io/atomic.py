@@ -26,11 +26,13 @@ RESULT_FILES: tuple[str, ...] = (
     "events.csv",
     "spatiotemporal.json",
     "cycles.csv",
+    "scores.json",
     "fit.json",
     "report.html",
     "trial.c3d",
     "trial.trc",
     "trial.mot",
+    "trial.bvh",
 )
 
 

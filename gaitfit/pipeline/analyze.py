@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import os
+import shutil
 import tempfile
 import time
 import tomllib
@@ -35,8 +36,10 @@ from gaitfit.fit.contours import (
     serial_variance_factor,
 )
 from gaitfit.fit.keypoints import choose_subject
+from gaitfit.gait.normative import load_normative
 from gaitfit.image import BackgroundModel, ColourSegmenter, open_trial_streams
 from gaitfit.io.atomic import atomic_write_bytes
+from gaitfit.io.exports import EXPORT_FILES, write_exports
 from gaitfit.io.images import png_bytes
 from gaitfit.io.results import JOINT_NAMES, read_angles_csv, write_angles_csv, write_joints_csv, write_json
 from gaitfit.pipeline.fit_keypoints import (
@@ -50,6 +53,7 @@ from gaitfit.pipeline.motion_fit import (
     search_range,
 )
 from gaitfit.pipeline.motion_stage import compare_per_frame, run_motion_model
+from gaitfit.pipeline.outcomes import OUTCOME_FILES, compute_outcomes, write_outcomes
 from gaitfit.pipeline.workers import CHUNK, MAX_JOBS, FitContext, fit_frames, unpack_masks, worker_pool
 from gaitfit.shape import cones_from_model, templates_from_model
 
@@ -217,13 +221,29 @@ def _trial(trial_dir: Path) -> dict[str, Any]:
         raise InputError(f"{path}: not a valid trial.toml ({exc})") from None
 
 
-def _overlay(image: np.ndarray, points: np.ndarray, targets: np.ndarray) -> bytes:
-    """Model contour points (green) and matched edge points (red) on the camera image, as PNG."""
-    out = image.copy()
-    for x, y in np.rint(points).astype(int):
-        cv2.circle(out, (int(x), int(y)), 1, (0, 220, 0), -1)
-    for x, y in np.rint(targets).astype(int):
-        cv2.circle(out, (int(x), int(y)), 1, (255, 0, 0), -1)
+def _overlay(image: np.ndarray, points: np.ndarray, targets: np.ndarray, min_height: int = 360) -> bytes:
+    """Model contour points (green) and matched edge points (red) on the camera image, as PNG.
+
+    The image is cropped to the subject (the points' box with a margin of a quarter of its size)
+    and enlarged by a whole factor to at least ``min_height`` px, so the contours stay legible
+    when the subject is small in the picture.
+    """
+    h, w = image.shape[:2]
+    pts = np.concatenate([points.reshape(-1, 2), targets.reshape(-1, 2)])
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    x0, y0, x1, y1 = 0, 0, w, h
+    if len(pts):
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        pad = 0.25 * (hi - lo) + 20.0
+        x0, y0 = (int(max(0, np.floor(v))) for v in lo - pad)
+        x1, y1 = int(min(w, np.ceil(hi[0] + pad[0]))), int(min(h, np.ceil(hi[1] + pad[1])))
+    crop = image[y0:y1, x0:x1]
+    k = max(1, int(np.ceil(min_height / max(1, crop.shape[0]))))
+    out = cv2.resize(crop, (crop.shape[1] * k, crop.shape[0] * k), interpolation=cv2.INTER_LINEAR)
+    r = max(1, k)
+    for colour, p in (((0, 220, 0), points), ((255, 0, 0), targets)):
+        for x, y in np.rint((p.reshape(-1, 2) - (x0, y0) + 0.5) * k - 0.5).astype(int):
+            cv2.circle(out, (int(x), int(y)), r, colour, -1)
     return png_bytes(out)
 
 
@@ -247,6 +267,7 @@ def run_analyze(
     trial, out = Path(trial_dir), Path(out_dir)
     refuse_existing_results(out, options.force)
     meta = _trial(trial)
+    normative = load_normative()  # a bad $GAITFIT_NORMATIVE fails now, not after the fit
     if options.observations == "keypoints":  # the keypoint fit alone is fit-keypoints
         kp = Path(options.keypoints_dir) if options.keypoints_dir else trial / "keypoints"
         return run_fit_keypoints(
@@ -495,14 +516,27 @@ def run_analyze(
         "jobs": jobs,
         "timings_s": timings,
     }
+    t_out = time.perf_counter()
+    outcomes = compute_outcomes(model, lengths, frames, fps, x_all, sd_all, phase, joints,
+                                normative_path=normative.path if normative else None)  # fmt: skip
+    timings["outcomes"] = time.perf_counter() - t_out
+    summary["trial"] = {"path": str(trial.resolve()), "name": meta.get("name", trial.name)}
     out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=out, prefix=".gaitfit-") as tmp:
         staged = Path(tmp)
         write_angles_csv(staged / "angles.csv", model, frames, fps, x_all, sd_all, phase)
         write_joints_csv(staged / "joints.csv", frames, fps, joints)
+        written = [p.name for p in write_outcomes(staged, outcomes)]
+        written += [p.name for p in write_exports(
+            staged, model=model, lengths=lengths, fps=fps, frames=frames, x=x_all, joints=joints,
+            joint_names=JOINT_NAMES, events=outcomes.events,
+        )]  # fmt: skip
+        shutil.copyfile(trial / "cameras.toml", staged / "cameras.toml")
         write_json(staged / "fit.json", summary)
-        for name in RESULT_NAMES:
+        for name in (*RESULT_NAMES, *written, "cameras.toml"):
             os.replace(staged / name, out / name)
+        for name in {*OUTCOME_FILES, *EXPORT_FILES} - set(written):  # nothing of an earlier run may stay
+            (out / name).unlink(missing_ok=True)
     (out / "overlays").mkdir(exist_ok=True)
     for name, png in overlays.items():
         atomic_write_bytes(out / "overlays" / name, png)

@@ -132,3 +132,31 @@ def test_long_trial_in_windows(tmp_path):
     at_seam[wins[1]["frames"][0] - 1 : wins[0]["frames"][1]] = True
     assert jumps[at_seam].max() <= 1.5 * jumps[~at_seam].max() + 1.0
     assert np.all(np.isfinite(got["sd"]))
+
+
+def test_gait_outcomes_and_exports_of_the_analysis(runs):
+    """analyze ends with events, spatio-temporal parameters, cycles and the export files."""
+    from gaitfit.gait.events import compare_events
+    from gaitfit.io.c3d import read_results_c3d
+    from gaitfit.io.results import read_events_csv
+
+    trial, out = runs
+    res = out["fourier"][0]
+    truth, got = read_events_csv(trial / "ground_truth" / "events.csv"), read_events_csv(res / "events.csv")
+    cmp = compare_events(truth, got, tolerance_frames=1.5)
+    assert cmp["all_matched"] and not cmp["unmatched_truth"], cmp
+    assert np.mean(np.abs([p[4] for p in cmp["pairs"]])) < 1.0
+    st = json.loads((res / "spatiotemporal.json").read_text())
+    tt = json.loads((trial / "ground_truth" / "spatiotemporal.json").read_text())
+    for key in ("cadence_steps_per_min", "speed_m_s"):
+        assert st[key] == pytest.approx(tt[key], rel=0.03), key
+    assert st["events_method"] == "contact"
+    with (res / "cycles.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 202 and {r["side"] for r in rows} == {"l", "r"}
+    c3d = read_results_c3d(res / "trial.c3d")
+    assert c3d["fps"] == 25.0 and len(c3d["events"]) == len(got)
+    for name in ("trial.trc", "trial.mot", "trial.bvh", "cameras.toml"):
+        assert (res / name).stat().st_size > 0, name
+    # the outcomes of the per-frame analysis are written too, and a re-run with --force replaces them
+    assert (out["none"][0] / "events.csv").exists()

@@ -188,15 +188,6 @@ def test_bad_usage_exits_2(tmp_path):
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
 
 
-def test_demo_runs_and_says_where_results_are(tmp_path):
-    out = tmp_path / "demo"
-    proc = gaitfit("demo", "--out", str(out), "--frames", "10")
-    assert proc.returncode == 0, proc.stderr
-    assert f"results: {out.resolve()}" in proc.stdout
-    assert "RMS error vs ground truth" in proc.stdout
-    assert (out / "angles.csv").exists() and (out / "trial" / "ground_truth" / "angles.csv").exists()
-
-
 def test_segment_lengths_from_a_static_trial(trial, tmp_path):
     """--static: lengths estimated on another trial of the subject, then held fixed."""
     static = write_keypoint_trial(tmp_path / "static", n_frames=5, noise_px=0.5, seed=11)
