@@ -439,6 +439,7 @@ def spatiotemporal(events: Sequence[Event], joints: ArrayLike, names: Sequence[s
     stance_all = _nanmean([per_side[s]["stance_pct"] for s in "lr" if np.isfinite(per_side[s]["stance_pct"])])
     return {
         "cadence_steps_per_min": cadence,
+        "stride_time_s": T,
         "treadmill_belt_speed_m_s": float(np.linalg.norm(belt)),
         "speed_m_s": speed,
         "stride_length_m": _nanmean(stride_l),

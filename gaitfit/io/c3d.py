@@ -203,7 +203,8 @@ def _int_words(v: int) -> list[int]:
     return [lo - 0x10000 if lo > 0x7FFF else lo, hi]
 
 
-def _from_words(words: Any) -> int:
+def int_from_words(words: Any) -> int:
+    """The integer in two signed 16-bit c3d words (low, high), as for TRIAL:ACTUAL_START_FIELD."""
     w = [int(x) for x in np.asarray(words).ravel()]
     return (w[0] & 0xFFFF) + ((w[1] << 16) if len(w) > 1 else 0)
 
@@ -424,7 +425,7 @@ def read_results_c3d(path: str | os.PathLike[str]) -> dict[str, Any]:
         raise InputError(f"{p}: unknown POINT:UNITS {unit!r} (expected mm, cm or m)")
     start = get("TRIAL", "ACTUAL_START_FIELD")
     if start is not None and np.size(start):
-        first_frame = _from_words(start) - 1
+        first_frame = int_from_words(start) - 1
     else:
         first_frame = int(c["header"]["points"]["first_frame"])
     labels = [str(s).strip() for s in (get("POINT", "LABELS") or [])]

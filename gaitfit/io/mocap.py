@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gaitfit.errors import InputError
+from gaitfit.io.c3d import int_from_words
 
 __all__ = [
     "JOINT_NAMES",
@@ -236,8 +237,8 @@ def _c3d_events(p: dict, fps: float) -> list[RecordedEvent] | None:
         return None
     t = np.asarray(times, dtype=float)
     t = t[0] * 60.0 + t[1] if t.ndim == 2 else t.ravel()  # (minutes, seconds)
-    first = _c3d_param(p, "TRIAL", "ACTUAL_START_FIELD")
-    first_frame = float(np.asarray(first).ravel()[0]) if first is not None else 1.0
+    first = _c3d_param(p, "TRIAL", "ACTUAL_START_FIELD")  # two signed 16-bit words: low, high
+    first_frame = float(int_from_words(first)) if first is not None else 1.0
     kinds = {"foot strike": "heel_strike", "foot off": "toe_off"}
     out = []
     for lab, ctx, ti in zip(labels, contexts, t, strict=False):
