@@ -3,7 +3,7 @@
 Used for the ground truth of synthetic trials (DESIGN §5 ``events.csv``, ``spatiotemporal.json``)
 and to check fitted recordings against the events stored in their c3d files (R1.1, R1.2, R11.4).
 
-A sole point (heel or toe) touches the floor while it is less than ``height_m`` (2 cm) above the
+A sole point (heel or toe) touches the floor while it is less than ``height_m`` (3 cm) above the
 foot's stance level (median of its lowest sole point over the lowest 30 % of frames, ≈ 0 on the
 floor z = 0) *and* moves horizontally slower than ``speed_m_s`` (0.5 m/s) relative to the floor —
 on a treadmill relative to the belt, whose velocity is the median velocity of the lowest sole
@@ -14,7 +14,9 @@ sub-frame instant (linear interpolation) where the smaller margin of the two poi
 Runs of contact or swing shorter than ``min_phase_s`` are merged into their neighbours; contacts
 touching the first or last frame yield no event at that end. Against the force-plate / Vicon
 events of ``test_small.c3d`` and ``treadmill_events.c3d`` (100 Hz) the rule's heel strikes are
-within 1.8 and 1.4 frames (mean absolute) and its toe offs 2.1 frames late on both.
+within 1.9 and 1.4 frames (mean absolute) and its toe offs 2.3 and 2.1 frames late; 2, 3 or 4 cm
+make no difference there (the speed condition does the work), but 3 cm tolerates the 1–3 cm errors
+of a fitted heel height in early stance that made 2 cm miss heel strikes on a synthetic treadmill.
 """
 
 from __future__ import annotations
@@ -117,7 +119,7 @@ def contact_events_from_points(
     toe: ArrayLike,
     fps: float,
     *,
-    height_m: float = 0.02,
+    height_m: float = 0.03,
     speed_m_s: float = 0.5,
     min_phase_s: float = 0.08,
 ) -> list[Event]:
@@ -129,7 +131,7 @@ def contact_events_from_points(
         World positions (m) of the heel and toe sole points, left then right; no NaN.
     fps : float
         Frame rate (Hz).
-    height_m : float, default 0.02
+    height_m : float, default 0.03
         A sole point touches the floor when it is less than this above the foot's stance level …
     speed_m_s : float, default 0.5
         … and moves horizontally slower than this relative to the floor (the belt on a treadmill).
