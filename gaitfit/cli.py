@@ -181,6 +181,13 @@ def analyze(
     window_strides: Annotated[
         int, typer.Option(help="Long trials in overlapping windows of this many strides (8.2.2); 0 = off.")
     ] = 5,
+    sequence_lengths: Annotated[
+        str | None,
+        typer.Option(
+            help="Comma-separated segment lengths the motion model estimates (e.g. thigh,shank); none = "
+            "hold the shape fit's. Default: see MotionModelOptions.estimate_lengths."
+        ),
+    ] = None,
     force: Annotated[bool, typer.Option(help="Overwrite existing results.")] = False,
 ) -> None:
     """Measure a trial from its images: segmentation, search rays, contour fit (6.13), motion model (8.14).
@@ -194,7 +201,10 @@ def analyze(
                                 symmetric=symmetric, period_multiple=period_multiple,
                                 window_strides=window_strides or None,
                                 **({"cyclic": tuple(c.strip() for c in cyclic.split(",") if c.strip())}
-                                   if cyclic else {}))  # fmt: skip
+                                   if cyclic else {}),
+                                **({"estimate_lengths": tuple(c.strip() for c in sequence_lengths.split(",")
+                                                              if c.strip() not in ("", "none"))}
+                                   if sequence_lengths is not None else {}))  # fmt: skip
     options = AnalyzeOptions(motion_model=motion_model, observations=observations, keypoints_dir=keypoints,
                              init=init, estimate_shape=estimate_shape, floor_sd_m=floor_sd or None,
                              jobs=jobs, motion=motion, force=force)  # fmt: skip

@@ -975,6 +975,7 @@ def frame_rows(
     keypoints: tuple[NDArray, NDArray] | None = None,
     joints: Sequence[str] = FIT_JOINTS,
     keypoint_settings: KeypointFitSettings | None = None,
+    length_names: Sequence[str] = (),
 ) -> list[RowBlock]:
     """One frame's rows at state x with fixed correspondences: (6.10) per camera, keypoints, floor.
 
@@ -982,18 +983,40 @@ def frame_rows(
     model, of the sequence adjustment: contour rows of ``obs`` (σ = ``settings.sigma_px``, group =
     camera), the keypoint rows (6.7) when ``keypoints`` are given (``keypoint_settings``, default
     ``settings.keypoints``) and the floor condition when ``settings.floor_sd_m`` is set and there
-    are foot templates. Columns are the n_dof state columns.
+    are foot templates. Columns are the n_dof state columns, then one per name in
+    ``length_names``: the derivatives with respect to those segment lengths (app. E, through the
+    cone axes, the foot templates and the landmarks, as in :func:`contour_fit_shape`).
+
+    Raises
+    ------
+    ValueError
+        A name of ``length_names`` is not one of the model's lengths.
     """
     n_dof = len(model.dofs)
-    world, projected = _shapes_in_cameras(model, cones, templates, cameras, x, lengths, settings)
-    blocks = _contour_blocks(projected, obs, settings.sigma_px, np.arange(n_dof))
+    if not length_names:
+        world, projected = _shapes_in_cameras(model, cones, templates, cameras, x, lengths, settings)
+        cols, take, length_cols = np.arange(n_dof), None, None
+    else:
+        unknown = [nm for nm in length_names if nm not in model.length_names]
+        if unknown:
+            raise ValueError(f"unknown length {unknown[0]!r}; the model has {', '.join(model.length_names)}")
+        li = np.array([model.length_index(nm) for nm in length_names], dtype=int)
+        world = _world_shapes(model, cones, templates, x, lengths, settings.n_per_line, True)
+        n_world = n_dof + len(model.length_names)
+        projected = _project_all(
+            world, cones, templates, cameras, n_world, settings.n_per_line, method=settings.method
+        )
+        cols, take = np.arange(n_dof + li.size), np.concatenate([np.arange(n_dof), n_dof + li])
+        length_cols = {int(i): n_dof + j for j, i in enumerate(li)}
+    blocks = _contour_blocks(projected, obs, settings.sigma_px, cols, take)
     if keypoints is not None:
         kp_settings = keypoint_rows_settings(settings) if keypoint_settings is None else keypoint_settings
         blocks += keypoint_rows(
-            model, cameras, x, lengths, keypoints[0], keypoints[1], kp_settings, joints=joints
-        )
+            model, cameras, x, lengths, keypoints[0], keypoints[1], kp_settings, joints=joints,
+            length_cols=length_cols,
+        )  # fmt: skip
     if settings.floor_sd_m is not None and templates:
-        blocks.append(floor_contact_rows(world, settings.floor_sd_m, np.arange(n_dof)))
+        blocks.append(floor_contact_rows(world, settings.floor_sd_m, cols, take))
     return blocks
 
 

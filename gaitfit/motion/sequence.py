@@ -8,11 +8,14 @@ Unknowns v (:class:`SequenceLayout`):
   source's experiment, ch. 8.1.1);
 * the timing: one gait phase θ_t per frame (8.25–8.27) with the frame ``fixed_frame`` held at its
   starting value (ch. 8.3: θ and the coefficients' phase are otherwise one and the same
-  unknown), or a period T with θ_t = θ_ref + (t − t_ref)/T (8.16–8.20), or nothing (θ given).
+  unknown), or a period T with θ_t = θ_ref + (t − t_ref)/T (8.16–8.20), or nothing (θ given);
+* optionally ``shared`` parameters common to all frames (segment lengths): global unknowns p
+  appended to v, each frame's observations then depend on (x_t, p), held by weak priors.
 
 Frame t's state is x_t = x(v) with the small Jacobian M_t = ∂x_t/∂v[cols_t] (the product
-[A_t·B_t] of (8.14) is A_t·M_t, with ∂x/∂θ analytic, the exact form of 8.27). The caller's
-``evaluate`` linearises its observations of every frame at x_t and returns their normal
+[A_t·B_t] of (8.14) is A_t·M_t, with ∂x/∂θ analytic, the exact form of 8.27; with shared
+parameters the frame's state is (x_t, p) and M_t maps p one to one). The caller's
+``evaluate`` linearises its observations of every frame at (x_t, p) and returns their normal
 equations (:func:`gaitfit.estimation.normal.normal_block`); :func:`sequence_adjust` adds
 Σ_t M_tᵀN_tM_t, the conditions — the weighted second difference of θ (8.28–8.30) and, optional and
 weak, of every sequence-variable DOF — and takes damped Gauss–Newton steps (B.12). The covariance
@@ -25,7 +28,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg as sla
@@ -68,6 +71,10 @@ class SequenceLayout:
     aperiodic : bool
         Every cyclic DOF gets a per-frame correction δ_t as well, x_t = B(θ_t)·c + δ_t, held small
         by the condition δ_t = 0 (ch. 8.2.1: periodic and aperiodic part in one adjustment).
+    shared : sequence of str
+        Parameters common to all frames (e.g. segment lengths ``thigh``, ``shank``), global unknowns
+        after all others in v. A frame's state seen by the observations is then (x_t, p): n_dof +
+        n_shared columns (:meth:`frame_states`).
     """
 
     dof_names: tuple[str, ...]
@@ -79,6 +86,7 @@ class SequenceLayout:
     symmetric: tuple[tuple[str, str], ...] = ()
     fixed_frame: int | None = None
     aperiodic: bool = False
+    shared: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         names = tuple(self.dof_names)
@@ -112,7 +120,11 @@ class SequenceLayout:
         fixed = th.size // 2 if self.fixed_frame is None else int(self.fixed_frame)
         if not 0 <= fixed < th.size:
             raise InputError(f"fixed_frame must be in [0, {th.size}), got {fixed}")
+        shared = tuple(str(nm) for nm in self.shared)
+        if len(set(shared)) != len(shared) or set(shared) & set(names):
+            raise InputError(f"shared parameters must be unique and not DOFs, got {', '.join(shared)}")
         th.setflags(write=False)
+        object.__setattr__(self, "shared", shared)
         object.__setattr__(self, "dof_names", names)
         object.__setattr__(self, "cyclic", cyc)
         object.__setattr__(self, "K", int(self.K))
@@ -131,6 +143,16 @@ class SequenceLayout:
     def n_dof(self) -> int:
         """DOFs of the state."""
         return len(self.dof_names)
+
+    @property
+    def n_shared(self) -> int:
+        """Parameters common to all frames (appended to v and to every frame's state)."""
+        return len(self.shared)
+
+    @property
+    def n_state(self) -> int:
+        """Columns of a frame's state seen by the observations: n_dof + n_shared."""
+        return self.n_dof + self.n_shared
 
     @property
     def n_basis(self) -> int:
@@ -185,7 +207,17 @@ class SequenceLayout:
     @property
     def u(self) -> int:
         """Number of unknowns."""
-        return self.n_coef + self.n_variable + self.n_timing
+        return self.n_coef + self.n_variable + self.n_timing + self.n_shared
+
+    @property
+    def shared_slice(self) -> slice:
+        """The shared parameters' indices in v (the last n_shared)."""
+        return slice(self.u - self.n_shared, self.u)
+
+    @property
+    def _period_col(self) -> int:
+        """Index of T in v (period timing)."""
+        return self.n_coef + self.n_variable
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -199,6 +231,7 @@ class SequenceLayout:
             out += [f"theta@{t}" for t in range(self.n_frames) if t != self.fixed_frame]
         elif self.timing == "period":
             out.append("period_s")
+        out += list(self.shared)
         return tuple(out)
 
     def frame_of_unknown(self, j: int) -> int | None:
@@ -210,7 +243,7 @@ class SequenceLayout:
         if j < self.n_variable:
             return j // nv
         j -= self.n_variable
-        if self.timing == "phase":
+        if self.timing == "phase" and j < self.n_timing:
             return j if j < self.fixed_frame else j + 1
         return None
 
@@ -229,12 +262,14 @@ class SequenceLayout:
         variable: ArrayLike,
         timing: ArrayLike | float | None = None,
         corrections: ArrayLike | None = None,
+        shared: ArrayLike | None = None,
     ) -> NDArray:
         """The unknowns v from coefficients (blocks, 2K+1), per-frame values (F, n_var) and the timing.
 
         ``timing`` is θ (F,) for phase timing (the fixed frame's entry is ignored), T (s) for
         period timing, None for fixed timing. ``corrections`` (F, n_cyclic) are the aperiodic
-        parts δ_t (zero by default; only with ``aperiodic``).
+        parts δ_t (zero by default; only with ``aperiodic``). ``shared`` (n_shared,) are the
+        values of the shared parameters (required when there are any).
         """
         C = np.asarray(coefficients, dtype=float)
         if C.shape != (len(self.blocks), self.n_basis):
@@ -270,6 +305,13 @@ class SequenceLayout:
             if not period > 0:
                 raise InputError(f"timing must be a period > 0 (s), got {timing!r}")
             parts.append(np.array([period]))
+        if self.n_shared:
+            p = np.asarray(shared if shared is not None else np.full(self.n_shared, np.nan), dtype=float)
+            if p.shape != (self.n_shared,) or not np.all(np.isfinite(p)):
+                raise InputError(f"shared must hold {self.n_shared} finite values, got {shared!r}")
+            parts.append(p)
+        elif shared is not None and np.size(shared):
+            raise InputError("shared values need a layout with shared parameters")
         return np.concatenate(parts)
 
     def coefficients(self, v: ArrayLike) -> NDArray:
@@ -280,7 +322,7 @@ class SequenceLayout:
         """The period (s): the unknown T, or the mean slope of θ_t."""
         v = np.asarray(v, dtype=float)
         if self.timing == "period":
-            return float(v[-1])
+            return float(v[self._period_col])
         th = self.theta(v)
         t = np.arange(self.n_frames) / self.fps
         slope = np.polyfit(t, th, 1)[0]
@@ -297,7 +339,7 @@ class SequenceLayout:
             return th
         if self.timing == "period":
             t = np.arange(self.n_frames) - self.fixed_frame
-            return self.theta0[self.fixed_frame] + t / (self.fps * v[-1])
+            return self.theta0[self.fixed_frame] + t / (self.fps * v[self._period_col])
         return self.theta0.copy()
 
     def states(self, v: ArrayLike) -> NDArray:
@@ -316,6 +358,17 @@ class SequenceLayout:
         X[:, pf[nv:]] += P[:, nv:]
         return X
 
+    def shared_values(self, v: ArrayLike) -> NDArray:
+        """The shared parameters p (n_shared,) in v."""
+        return np.asarray(v, dtype=float)[self.shared_slice].copy()
+
+    def frame_states(self, v: ArrayLike) -> NDArray:
+        """(x_t, p) (F, n_state) of every frame: the state the observations see."""
+        X = self.states(v)
+        if not self.n_shared:
+            return X
+        return np.concatenate([X, np.tile(self.shared_values(v), (self.n_frames, 1))], axis=1)
+
     def corrections(self, v: ArrayLike) -> NDArray:
         """Aperiodic corrections δ_t (F, n_cyclic); zeros without ``aperiodic``."""
         if not self.aperiodic:
@@ -325,7 +378,7 @@ class SequenceLayout:
         return P[:, self.variable_index.size :].copy()
 
     def frame_map(self, v: ArrayLike, t: int) -> tuple[NDArray, NDArray]:
-        """Columns cols_t of v that frame t's state depends on and M_t = ∂x_t/∂v[cols_t] (n_dof, len).
+        """Columns cols_t of v that frame t's state depends on and M_t = ∂(x_t, p)/∂v[cols_t] (n_state, len).
 
         One frame of :meth:`maps`, with the solver's columns translated back to v.
         """
@@ -343,9 +396,11 @@ class SequenceLayout:
         return int(self.per_frame_index.size) + (1 if self.timing == "phase" else 0)
 
     def global_index(self) -> NDArray:
-        """Indices in v of the global unknowns: the coefficients, then T with period timing."""
+        """Indices in v of the global unknowns: the coefficients, T with period timing, the shared."""
         idx = np.arange(self.n_coef)
-        return np.append(idx, self.u - 1) if self.timing == "period" else idx
+        if self.timing == "period":
+            idx = np.append(idx, self._period_col)
+        return np.concatenate([idx, np.arange(self.u - self.n_shared, self.u)]).astype(np.intp)
 
     def local_index(self) -> NDArray:
         """(F, L) indices in v of every frame's unknowns; −1 for the fixed frame's θ slot."""
@@ -357,18 +412,19 @@ class SequenceLayout:
         return out
 
     def maps(self, v: ArrayLike) -> tuple[NDArray, NDArray]:
-        """∂x_t/∂v of all frames split into global (F, n_dof, g) and own (F, n_dof, L) columns.
+        """∂(x_t, p)/∂v of all frames split into global (F, n_state, g) and own (F, n_state, L) columns.
 
         In the solver's order (:meth:`global_index`, :meth:`local_index`); the fixed frame's θ
-        column is zero. ∂x/∂θ is analytic (the exact form of 8.27).
+        column is zero. ∂x/∂θ is analytic (the exact form of 8.27); the shared parameters p are
+        the last rows, the identity of their (last) global columns.
         """
         v = np.asarray(v, dtype=float)
         F, nb = self.n_frames, self.n_basis
         th = self.theta(v)
         C = self.coefficients(v)
         g = self.global_index().size
-        Mg = np.zeros((F, self.n_dof, g))
-        Ml = np.zeros((F, self.n_dof, self.frame_size))
+        Mg = np.zeros((F, self.n_state, g))
+        Ml = np.zeros((F, self.n_state, self.frame_size))
         pf = self.per_frame_index
         for i, d in zip(self.cyclic_index, self.cyclic, strict=True):
             blk, shift = self.block_of(d)
@@ -377,10 +433,15 @@ class SequenceLayout:
             if self.timing == "phase":
                 Ml[:, i, -1] = dx_dth
             elif self.timing == "period":
-                Mg[:, i, -1] = dx_dth * -(np.arange(F) - self.fixed_frame) / (self.fps * v[-1] ** 2)
+                Mg[:, i, self.n_coef] = (
+                    dx_dth * -(np.arange(F) - self.fixed_frame) / (self.fps * v[self._period_col] ** 2)
+                )
         if self.timing == "phase":
             Ml[self.fixed_frame, :, -1] = 0.0
         Ml[:, pf, np.arange(pf.size)] = 1.0
+        if self.n_shared:
+            j = np.arange(self.n_shared)
+            Mg[:, self.n_dof + j, g - self.n_shared + j] = 1.0
         return Mg, Ml
 
     # --- conditions ----------------------------------------------------------------------------
@@ -514,6 +575,8 @@ class SequenceResult:
     cost : float
     frame_blocks : list of NormalBlock or None
         The last linearisation of every frame.
+    shared, shared_sd : ndarray, shape (n_shared,)
+        The shared parameters (:attr:`SequenceLayout.shared`) and their σ̂ (nan if undetermined).
     """
 
     v: NDArray
@@ -532,6 +595,24 @@ class SequenceResult:
     undetermined: tuple[str, ...]
     cost: float
     frame_blocks: list
+    shared: NDArray = field(default_factory=lambda: np.zeros(0))
+    shared_sd: NDArray = field(default_factory=lambda: np.zeros(0))
+
+
+SharedPrior = tuple[NDArray, NDArray] | None
+
+
+def _shared_prior(layout: SequenceLayout, prior: tuple[ArrayLike, ArrayLike] | None) -> SharedPrior:
+    """The prior (values, σ) of the shared parameters, checked; None without any."""
+    if prior is None or layout.n_shared == 0:
+        return None
+    mean = np.asarray(prior[0], dtype=float).reshape(-1)
+    sd = np.broadcast_to(np.asarray(prior[1], dtype=float), mean.shape)
+    if mean.shape != (layout.n_shared,) or not np.all(np.isfinite(mean)):
+        raise InputError(f"shared_prior: expected {layout.n_shared} finite values, got {prior[0]!r}")
+    if not np.all(sd > 0):
+        raise InputError(f"shared_prior: every σ must be > 0, got {prior[1]!r}")
+    return mean, np.array(sd)
 
 
 def _system(
@@ -539,9 +620,13 @@ def _system(
     v: NDArray,
     frames: Sequence[NormalBlock | None],
     conditions: tuple[float | None, ArrayLike | None, ArrayLike | None],
+    prior: SharedPrior = None,
 ) -> tuple[ArrowSystem, float, float, int]:
-    """The structured normal equations at v: Σ_t M_tᵀN_tM_t plus the conditions; cost, Σwe², rows."""
-    F, L, n = layout.n_frames, layout.frame_size, layout.n_dof
+    """The structured normal equations at v: Σ_t M_tᵀN_tM_t plus the conditions; cost, Σwe², rows.
+
+    ``prior`` (values, σ) adds the rows p = values of the shared parameters to the global block.
+    """
+    F, L, n = layout.n_frames, layout.frame_size, layout.n_state
     Mg, Ml = layout.maps(v)
     Nt = np.zeros((F, n, n))
     bt = np.zeros((F, n))
@@ -567,6 +652,15 @@ def _system(
     fi, fj, sl, val, rhs, c_cost, c_rows = layout._condition_entries(v, *conditions)
     system.add_band(fi * L + sl, fj * L + sl, val)
     system.bl += rhs.reshape(-1)
+    if prior is not None:
+        g = Mg.shape[2]
+        j = np.arange(g - layout.n_shared, g)
+        w = 1.0 / prior[1] ** 2
+        r = prior[0] - layout.shared_values(v)
+        system.A[j, j] += w
+        system.bg[j] += w * r
+        c_cost += float(w @ r**2)
+        c_rows += layout.n_shared
     system.finish()
     return system, cost + c_cost, wss + c_cost, rows + c_rows
 
@@ -594,6 +688,8 @@ def sequence_adjust(
     mu0: float = 1e-3,
     rank_tol: float = 1e-10,
     frames0: Sequence[NormalBlock | None] | None = None,
+    shared_prior: tuple[ArrayLike, ArrayLike] | None = None,
+    tol_shared: ArrayLike = 1e-4,
 ) -> SequenceResult:
     """Damped Gauss–Newton adjustment of all frames with the motion model (8.14, B.12).
 
@@ -603,9 +699,10 @@ def sequence_adjust(
     v0 : array_like, shape (u,)
         Starting unknowns (:meth:`SequenceLayout.pack`).
     evaluate : callable
-        ``evaluate(X (F, n_dof)) -> [NormalBlock | None per frame]``: each frame's observations
-        linearised at its state (None: no observations). It must be a fixed function of X while
-        this runs (fixed correspondences and robust scale).
+        ``evaluate(X (F, n_state)) -> [NormalBlock | None per frame]``: each frame's observations
+        linearised at its state (x_t, p) (:meth:`SequenceLayout.frame_states`; None: no
+        observations), normal equations over the n_state columns. It must be a fixed function of
+        X while this runs (fixed correspondences and robust scale).
     phase_sd : float or None
         σ of θ's second difference (cycles/s², 8.28–8.30); None: no condition.
     variable_sd : array_like, optional
@@ -624,7 +721,12 @@ def sequence_adjust(
         Relative threshold of the rank test at the solution: a scaled Cholesky pivot² of a frame's
         unknown, or an eigenvalue of the Schur complement of the global ones, below it.
     frames0 : sequence of NormalBlock or None, optional
-        ``evaluate(states(v0))`` when the caller already has it.
+        ``evaluate(frame_states(v0))`` when the caller already has it.
+    shared_prior : (array_like, array_like), optional
+        Values and σ of a weak prior on each shared parameter (rows of the global block); without
+        it the observations alone must determine them.
+    tol_shared : array_like
+        Converged only when no shared parameter moves more than this either (its units).
 
     Returns
     -------
@@ -640,13 +742,15 @@ def sequence_adjust(
         raise InputError(f"v0 must have shape ({layout.u},), got {v.shape}")
     tol = np.broadcast_to(np.asarray(tol_x, dtype=float), (layout.n_dof,))
     conditions = (phase_sd, variable_sd, aperiodic_sd)
-    frames = list(evaluate(layout.states(v)) if frames0 is None else frames0)
+    prior = _shared_prior(layout, shared_prior)
+    tol_p = np.broadcast_to(np.asarray(tol_shared, dtype=float), (layout.n_shared,))
+    frames = list(evaluate(layout.frame_states(v)) if frames0 is None else frames0)
     if len(frames) != layout.n_frames:
         raise InputError(f"evaluate returned {len(frames)} frames, expected {layout.n_frames}")
     mu = mu0
     status = "max_iterations"
     iterations = 0
-    system, cost, wss, rows = _system(layout, v, frames, conditions)
+    system, cost, wss, rows = _system(layout, v, frames, conditions, prior)
     while iterations < max_iterations:
         iterations += 1
         accepted = False
@@ -657,8 +761,8 @@ def sequence_adjust(
                 mu *= 10.0
                 continue
             v_try = v + dv
-            frames_try = list(evaluate(layout.states(v_try)))
-            sys_t, cost_t, wss_t, rows_t = _system(layout, v_try, frames_try, conditions)
+            frames_try = list(evaluate(layout.frame_states(v_try)))
+            sys_t, cost_t, wss_t, rows_t = _system(layout, v_try, frames_try, conditions, prior)
             if math.isfinite(cost_t) and cost_t <= cost:
                 accepted = True
                 mu = max(mu / 10.0, 1e-12)
@@ -669,6 +773,7 @@ def sequence_adjust(
             break
         dx = np.abs(layout.states(v_try) - layout.states(v))
         dth = np.abs(layout.theta(v_try) - layout.theta(v))
+        dp = np.abs(layout.shared_values(v_try) - layout.shared_values(v))
         v, frames = v_try, frames_try
         system, cost, wss, rows = sys_t, cost_t, wss_t, rows_t
         log.debug(
@@ -677,7 +782,7 @@ def sequence_adjust(
             cost,
             np.max(dx - tol),
         )
-        if np.all(dx <= tol) and np.all(dth <= tol_theta):
+        if np.all(dx <= tol) and np.all(dth <= tol_theta) and np.all(dp <= tol_p):
             status = "converged"
             break
     return _analyse(layout, v, system, cost, wss, rows, frames, iterations, status, rank_tol)
@@ -731,7 +836,9 @@ def _analyse(
         + 2.0 * ((Mg @ Qlg_u.transpose(0, 2, 1)) * Ml).sum(axis=-1)
         + ((Ml @ Qll_u) * Ml).sum(axis=-1)
     )
-    sd = np.sqrt(np.maximum(var * s2, 0.0))
+    sd = np.sqrt(np.maximum(var[:, : layout.n_dof] * s2, 0.0))
+    ns = layout.n_shared
+    shared_sd = np.sqrt(np.maximum(np.diag(Qgg_u)[sg.size - ns :] * s2, 0.0)) if ns else np.zeros(0)
     bad_frames = sorted({int(j) // L for j in np.flatnonzero(small_local)})
     sd[bad_frames] = np.nan
     if null_g.shape[1]:
@@ -739,9 +846,11 @@ def _analyse(
         # through −D⁻¹Bᵀ: no σ for a DOF whose state moves along it
         g_null = null_g / sg[:, None]
         l_null = (-(W @ null_g) / sl[:, None]).reshape(F, L, -1)
-        moves = np.abs(Mg @ g_null[None] + Ml @ l_null)  # (F, n_dof, d)
+        moves = np.abs(Mg @ g_null[None] + Ml @ l_null)  # (F, n_state, d)
         scale = np.max(moves) if moves.size else 0.0
-        sd[np.any(moves > 1e-6 * scale, axis=-1)] = np.nan
+        moving = np.any(moves > 1e-6 * scale, axis=-1)
+        sd[moving[:, : layout.n_dof]] = np.nan
+        shared_sd[np.any(moving[:, layout.n_dof :], axis=0)] = np.nan
     theta_sd = np.zeros(F)
     period_sd = math.nan
     if layout.timing == "phase":
@@ -758,8 +867,8 @@ def _analyse(
         period_s = layout.period_s(v)
         period_sd = period_s**2 * math.sqrt(max(slope_var, 0.0))
     elif layout.timing == "period":
-        period_s = float(v[-1])
-        period_sd = math.sqrt(max(float(Qgg_u[-1, -1]) * s2, 0.0))
+        period_s = float(v[layout._period_col])
+        period_sd = math.sqrt(max(float(Qgg_u[layout.n_coef, layout.n_coef]) * s2, 0.0))
         theta_sd = np.abs((np.arange(F) - layout.fixed_frame) / (layout.fps * period_s**2)) * period_sd
     else:
         period_s = layout.period_s(v)
@@ -767,5 +876,5 @@ def _analyse(
         v=v, x=layout.states(v), sd=sd, theta=layout.theta(v), theta_sd=theta_sd, period_s=period_s,
         period_sd=period_sd, coefficients=layout.coefficients(v), sigma0=sigma0, redundancy=int(redundancy),
         n_observations=int(rows), iterations=iterations, status=status, undetermined=tuple(undetermined),
-        cost=float(cost), frame_blocks=frames,
+        cost=float(cost), frame_blocks=frames, shared=layout.shared_values(v), shared_sd=shared_sd,
     )  # fmt: skip

@@ -405,8 +405,9 @@ def run_analyze(
                 if fr.failure is None:
                     x_frames[f] = fr.x
             seq = run_motion_model(
-                pool, model, cones, templates, lengths, x_frames, fps, options.motion, float(np.sqrt(factor))
-            )
+                pool, model, cones, templates, lengths, x_frames, fps, options.motion, float(np.sqrt(factor)),
+                lengths_sd,
+            )  # fmt: skip
             motion_summary = seq.summary
             timings["sequence_s"] = time.perf_counter() - t5
     x_all, sd_all = np.full((F, n), np.nan), np.full((F, n), np.nan)
@@ -439,6 +440,12 @@ def run_analyze(
         uncertainty.update(residual_serial_correlation=rho_s, sd_inflation=float(np.sqrt(factor_s)))
         motion_summary["per_frame_vs_sequence"] = compare_per_frame(model, x_all, sd_all, seq.x, sd_seq)
         x_all, sd_all, phase = seq.x.copy(), sd_seq, seq.phase.copy()
+        if seq.lengths_estimated and seq.lengths is not None and seq.lengths_sd is not None:
+            lengths = seq.lengths.copy()
+            for nm in seq.lengths_estimated:
+                i = model.length_index(nm)
+                lengths_sd[i] = seq.lengths_sd[i] * np.sqrt(factor_s)
+                lengths_source[nm] = "sequence adjustment"
         sigma0, redundancy = [seq.sigma0], seq.redundancy
         iterations = motion_summary["iterations"]
         rms[:], n_obs[:] = np.nan, 0

@@ -99,6 +99,13 @@ class MotionModelOptions:
     converge_sd : float
         Rounds stop when no state moves more than the per-frame tolerance or this many σ̂ (or
         only ≤ 1 % of the values, by less than three times that).
+    estimate_lengths : tuple of str
+        Segment lengths estimated as global unknowns of the sequence adjustment (e.g. ``thigh``,
+        ``shank``), each with a weak prior at its starting value (the shape fit's); empty: all
+        lengths held. Trials in several windows keep them held.
+    length_prior_sd_rel : float or None
+        σ of those priors as a fraction of each length; None: the σ̂ the lengths come with (the
+        shape fit's), 10 % of the length where there is none.
     """
 
     harmonics: int | None = None
@@ -116,6 +123,8 @@ class MotionModelOptions:
     max_rounds: int = 6
     max_iterations: int = 2
     converge_sd: float = 1.0
+    estimate_lengths: tuple[str, ...] = ()
+    length_prior_sd_rel: float | None = None
 
     def __post_init__(self) -> None:
         if self.harmonics is not None and not 1 <= self.harmonics <= 20:
@@ -138,6 +147,13 @@ class MotionModelOptions:
             missing = [d for pair in SYMMETRIC_PAIRS for d in pair if d not in self.cyclic]
             if missing:
                 raise InputError(f"--symmetric: {missing[0]} must be cyclic (see --cyclic)")
+        object.__setattr__(self, "estimate_lengths", tuple(self.estimate_lengths))
+        if len(set(self.estimate_lengths)) != len(self.estimate_lengths):
+            raise InputError(
+                f"--estimate-lengths: expected distinct names, got {', '.join(self.estimate_lengths)}"
+            )
+        if self.length_prior_sd_rel is not None and not self.length_prior_sd_rel > 0:
+            raise InputError(f"length prior: expected a relative σ > 0, got {self.length_prior_sd_rel}")
         lo, hi = self.period_range_s
         if not 0 < lo < hi:
             raise InputError(f"period range must be 0 < min < max, got {self.period_range_s}")
@@ -213,11 +229,17 @@ def stride_period(
 
 
 def initial_motion(
-    x: NDArray, fps: float, dof_names: Sequence[str], options: MotionModelOptions
+    x: NDArray,
+    fps: float,
+    dof_names: Sequence[str],
+    options: MotionModelOptions,
+    shared: Sequence[tuple[str, float]] = (),
 ) -> tuple[SequenceLayout, NDArray, dict[str, Any]]:
     """Starting values of the motion model from per-frame states x (F, n_dof), nan where not fitted.
 
-    Returns the layout, v0 and a summary (period search, K, BIC) for ``fit.json``.
+    ``shared`` (name, starting value) are parameters common to all frames (segment lengths) that
+    become global unknowns (:attr:`SequenceLayout.shared`). Returns the layout, v0 and a summary
+    (period search, K, BIC) for ``fit.json``.
 
     Raises
     ------
@@ -244,7 +266,7 @@ def initial_motion(
     sym = SYMMETRIC_PAIRS if options.symmetric else ()
     layout = SequenceLayout(
         names, options.cyclic, K, theta0, timing=options.timing, fps=fps, symmetric=sym,
-        aperiodic=options.aperiodic_sd is not None,
+        aperiodic=options.aperiodic_sd is not None, shared=tuple(nm for nm, _ in shared),
     )  # fmt: skip
     blocks = layout.blocks
     C = np.zeros((len(blocks), layout.n_basis))
@@ -259,10 +281,11 @@ def initial_motion(
     variable = _fill(x[:, layout.variable_index])
     timing: Any = {"phase": theta0, "period": T, "fixed": None}[options.timing]
     corrections = None
+    p0 = np.array([float(val) for _, val in shared]) if shared else None
     if layout.aperiodic:  # what the periodic part leaves of the per-frame fits
-        periodic = layout.states(layout.pack(C, variable, timing))[:, layout.cyclic_index]
+        periodic = layout.states(layout.pack(C, variable, timing, shared=p0))[:, layout.cyclic_index]
         corrections = np.nan_to_num(x[:, layout.cyclic_index] - periodic, nan=0.0)
-    v0 = layout.pack(C, variable, timing, corrections)
+    v0 = layout.pack(C, variable, timing, corrections, p0)
     summary = {
         "stride_period_search_s": {"best": stride_s, "grid": [float(periods[0]), float(periods[-1]), 0.01]},
         "harmonics": K,
@@ -290,6 +313,7 @@ def fit_motion_model(
     tol_m: float = 1e-3,
     sd_scale: float = 1.0,
     progress: Callable[[int], None] | None = None,
+    shared_prior: tuple[NDArray, NDArray] | None = None,
 ) -> tuple[SequenceResult, dict[str, Any]]:
     """Rounds of correspondence search and sequence adjustment until the states settle.
 
@@ -299,7 +323,7 @@ def fit_motion_model(
         From :func:`initial_motion`.
     dof_kinds : sequence of {"rotation", "translation"}
     search : callable
-        ``search(X (F, n_dof), frames) -> {frame: (correspondences, normal equations at X)}``: the
+        ``search(X (F, n_state), frames) -> {frame: (correspondences, normal equations at X)}``: the
         edge search at the states of the given frames (it also fixes each frame's robust scale).
         After the first round only the frames whose state moved by more than half its bound since
         their last search are searched again; the others keep their correspondences.
@@ -310,7 +334,10 @@ def fit_motion_model(
         Rounds end when no state changes by more than these …
     sd_scale : float
         … or ``options.converge_sd`` σ̂, the adjustment's σ̂ times this (the serial-correlation
-        inflation of the residuals, :func:`gaitfit.fit.contours.serial_variance_factor`).
+        inflation of the residuals, :func:`gaitfit.fit.contours.serial_variance_factor`); the
+        shared parameters (lengths, metres) by no more than ``tol_m`` or that many σ̂ either.
+    shared_prior : (ndarray, ndarray), optional
+        Values and σ of the priors of the layout's shared parameters (:func:`sequence_adjust`).
 
     Returns
     -------
@@ -335,11 +362,16 @@ def fit_motion_model(
     corr: list[Any] = [None] * F
     searched = np.full((F, layout.n_dof), np.nan)
     bound = np.full((F, layout.n_dof), np.inf)
+    p_searched = layout.shared_values(v)
     for rounds in range(1, options.max_rounds + 1):
         X = layout.states(v)
         moved = np.abs(X - searched) / bound
         todo = [t for t in range(F) if not np.all(moved[t] <= RESEARCH)]  # nan (never searched) too
-        found = search(X, todo)
+        if np.any(np.abs(layout.shared_values(v) - p_searched) > tol_m):
+            todo = list(range(F))  # the lengths moved: every frame's contours did
+        found = search(layout.frame_states(v), todo)
+        if len(todo) == F:
+            p_searched = layout.shared_values(v)
         for t, (c, _) in found.items():
             corr[t] = c
             searched[t] = X[t]
@@ -351,9 +383,11 @@ def fit_motion_model(
         result = sequence_adjust(
             layout, v, evaluate, phase_sd=options.phase_sd, variable_sd=var_sd, aperiodic_sd=ap_sd,
             max_iterations=options.max_iterations, tol_x=0.1 * tol, frames0=at_x,
+            shared_prior=shared_prior, tol_shared=0.1 * tol_m,
         )  # fmt: skip
         iterations += result.iterations
         step = np.abs(result.x - X)
+        p_step = np.abs(result.shared - layout.shared_values(v))
         v = result.v
         if progress is not None:
             progress(rounds)
@@ -369,7 +403,14 @@ def fit_motion_model(
         )  # fmt: skip
         # converged: nothing moved beyond its bound, or only a few values (≤ 1 %) by less than
         # three bounds — single frames whose edges flip between rounds (long trials always have some)
-        if np.all(ratio <= 1.0) or (np.mean(ratio > 1.0) <= FLIP_FRACTION and float(ratio[worst]) <= 3.0):
+        p_ok = np.all(
+            p_step <= np.maximum(tol_m, options.converge_sd * sd_scale * np.nan_to_num(result.shared_sd))
+        )
+        if not p_ok:
+            log.info("motion model round %d: lengths moved by %s mm", rounds, np.round(1000 * p_step, 2))
+        if p_ok and (
+            np.all(ratio <= 1.0) or (np.mean(ratio > 1.0) <= FLIP_FRACTION and float(ratio[worst]) <= 3.0)
+        ):
             converged = True
             break
     assert result is not None

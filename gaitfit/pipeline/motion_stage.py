@@ -6,7 +6,9 @@ coefficients, gait phase, period), started from the per-frame fits of its frames
 overlap of two windows the frames are weighted down towards each window's edge, linearly, so the
 results blend without a seam. Time and memory per frame do not grow with the trial's length.
 Shorter trials are one window. The image work of every window runs in the worker pool
-(:mod:`gaitfit.pipeline.workers`).
+(:mod:`gaitfit.pipeline.workers`). Segment lengths named in ``estimate_lengths`` are global
+unknowns of a single window's adjustment; with several windows they are held (a common set of
+lengths over windows is not implemented).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gaitfit.body import BodyModel
+from gaitfit.errors import InputError
 from gaitfit.estimation.normal import NormalBlock
 from gaitfit.pipeline.motion_fit import (
     MotionModelOptions,
@@ -57,6 +60,11 @@ class MotionResult:
         Undetermined unknowns, with the window's first frame when there are several windows.
     summary : dict
         The ``fit.json`` ``motion`` entry.
+    lengths, lengths_sd : ndarray, shape (n_lengths,)
+        All segment lengths (m) and the σ̂ of those estimated here (before the serial-correlation
+        inflation); the others as given, σ̂ 0.
+    lengths_estimated : tuple of str
+        The lengths estimated in the sequence adjustment (empty: all held).
     """
 
     x: NDArray
@@ -68,6 +76,9 @@ class MotionResult:
     redundancy: int
     undetermined: list[str]
     summary: dict[str, Any]
+    lengths: NDArray | None = None
+    lengths_sd: NDArray | None = None
+    lengths_estimated: tuple[str, ...] = ()
 
 
 def windows(n_frames: int, fps: float, stride_s: float, options: MotionModelOptions) -> list[tuple[int, int]]:
@@ -124,11 +135,28 @@ def _window(
     fps: float,
     options: MotionModelOptions,
     sd_scale: float,
-) -> tuple[Any, dict[str, Any], NDArray, list]:
-    """One window's motion model: (SequenceResult, summary, phase in strides, serial sums)."""
+    length_names: tuple[str, ...] = (),
+    length_prior_sd: NDArray | None = None,
+) -> tuple[Any, dict[str, Any], NDArray, list, NDArray]:
+    """One window's motion model: (SequenceResult, summary, phase in strides, serial sums, lengths).
+
+    ``length_names`` are estimated with priors at ``lengths`` of σ ``length_prior_sd`` (one each).
+    """
     F = len(frames)
+    n = len(model.dofs)
     chunks = [list(frames[i : i + CHUNK]) for i in range(0, F, CHUNK)]
-    layout, v0, summary = initial_motion(x_frames[frames.start : frames.stop], fps, model.dof_names, options)
+    li = np.array([model.length_index(nm) for nm in length_names], dtype=int)
+    shared = [(nm, float(lengths[i])) for nm, i in zip(length_names, li, strict=True)]
+    layout, v0, summary = initial_motion(
+        x_frames[frames.start : frames.stop], fps, model.dof_names, options, shared
+    )
+    prior = (lengths[li].copy(), np.asarray(length_prior_sd, dtype=float)) if li.size else None
+
+    def lengths_at(Z: NDArray) -> NDArray:
+        L = np.array(lengths, dtype=float)
+        if li.size:
+            L[li] = Z[0, n:]
+        return L
 
     def gather(fn: Any, tasks: list[tuple]) -> list:
         out: dict[int, Any] = {}
@@ -139,11 +167,12 @@ def _window(
     last: list = [None] * F
 
     def local(X: NDArray, c: list[int]) -> NDArray:
-        return X[np.asarray(c) - frames.start]
+        return X[np.asarray(c) - frames.start, :n]
 
     def search(X: NDArray, todo: list[int]) -> dict[int, tuple[Any, NormalBlock | None]]:
         wanted = [frames.start + t for t in todo]
-        tasks = [(cones, templates, lengths, c, local(X, c)) for c in
+        L = lengths_at(X)
+        tasks = [(cones, templates, L, c, local(X, c), length_names) for c in
                  (wanted[i : i + CHUNK] for i in range(0, len(wanted), CHUNK))]  # fmt: skip
         out: dict[int, tuple[Any, NormalBlock | None]] = {}
         for outcome in run_chunks(pool, search_chunk, tasks):
@@ -153,22 +182,23 @@ def _window(
         return out
 
     def normals(X: NDArray, corr: list) -> list[NormalBlock | None]:
+        L = lengths_at(X)
         tasks = [
-            (cones, templates, lengths, c, local(X, c), [corr[f - frames.start] for f in c]) for c in chunks
+            (cones, templates, L, c, local(X, c), [corr[f - frames.start] for f in c], length_names)
+            for c in chunks
         ]
         return gather(normal_chunk, tasks)
 
     seq, info = fit_motion_model(
-        layout, v0, [d.kind for d in model.dofs], search, normals, options, sd_scale=sd_scale
-    )
+        layout, v0, [d.kind for d in model.dofs], search, normals, options, sd_scale=sd_scale,
+        shared_prior=prior,
+    )  # fmt: skip
     summary.update(info)
-    origin = heel_strike_phase(model, lengths, layout, seq.v)
+    fitted = lengths_at(layout.frame_states(seq.v))
+    origin = heel_strike_phase(model, fitted, layout, seq.v)
     serial = gather(
         serial_chunk,
-        [
-            (cones, templates, lengths, c, local(seq.x, c), [last[f - frames.start] for f in c])
-            for c in chunks
-        ],
+        [(cones, templates, fitted, c, local(seq.x, c), [last[f - frames.start] for f in c]) for c in chunks],
     )
     summary.update(
         frames=[frames.start, frames.stop],
@@ -186,7 +216,7 @@ def _window(
         sequence_variable=[model.dof_names[i] for i in layout.variable_index],
         symmetric=[list(p) for p in layout.symmetric],
     )  # fmt: skip
-    return seq, summary, (seq.theta - origin) * options.period_multiple, serial
+    return seq, summary, (seq.theta - origin) * options.period_multiple, serial, fitted
 
 
 def run_motion_model(
@@ -199,11 +229,39 @@ def run_motion_model(
     fps: float,
     options: MotionModelOptions,
     sd_scale: float,
+    lengths_sd: NDArray | None = None,
 ) -> MotionResult:
-    """The motion model (ch. 8) over the trial, started from the per-frame fits ``x_frames`` (F, n)."""
+    """The motion model (ch. 8) over the trial, started from the per-frame fits ``x_frames`` (F, n).
+
+    ``lengths_sd`` are the σ̂ the ``lengths`` come with (the shape fit's; 0 where none), the
+    priors' σ of the lengths ``options.estimate_lengths`` estimated here (unless
+    ``options.length_prior_sd_rel``).
+
+    Raises
+    ------
+    InputError
+        A name of ``options.estimate_lengths`` is not one of the model's lengths.
+    """
     F, n = x_frames.shape
+    unknown = [nm for nm in options.estimate_lengths if nm not in model.length_names]
+    if unknown:
+        raise InputError(
+            f"--estimate-lengths: no length {unknown[0]!r}; the model has {', '.join(model.length_names)}"
+        )
     stride_s = stride_period(x_frames, fps, model.dof_names, options)[0]
     ranges = windows(F, fps, stride_s, options)
+    names = tuple(options.estimate_lengths)
+    if names and len(ranges) > 1:
+        log.info("motion model: %d windows, the segment lengths are held at the shape fit's", len(ranges))
+        names = ()
+    li = np.array([model.length_index(nm) for nm in names], dtype=int)
+    given_sd = np.zeros(len(lengths)) if lengths_sd is None else np.asarray(lengths_sd, dtype=float)
+    if options.length_prior_sd_rel is not None:
+        prior_sd = options.length_prior_sd_rel * np.asarray(lengths, dtype=float)[li]
+    else:
+        prior_sd = np.where(given_sd[li] > 0, given_sd[li], 0.1 * np.asarray(lengths, dtype=float)[li])
+    fitted_lengths = np.array(lengths, dtype=float)
+    fitted_sd = np.zeros(len(lengths))
     weights = _weights(ranges, F)
     x = np.zeros((F, n))
     var = np.zeros((F, n))
@@ -216,18 +274,12 @@ def run_motion_model(
     redundancy = 0
     previous: NDArray | None = None
     for k, (a, b) in enumerate(ranges):
-        seq, summ, ph, ser = _window(
-            pool,
-            model,
-            tuple(cones),
-            tuple(templates),
-            lengths,
-            range(a, b),
-            x_frames,
-            fps,
-            options,
-            sd_scale,
-        )
+        seq, summ, ph, ser, fitted = _window(
+            pool, model, tuple(cones), tuple(templates), lengths, range(a, b), x_frames, fps, options,
+            sd_scale, names, prior_sd,
+        )  # fmt: skip
+        if names:  # one window
+            fitted_lengths, fitted_sd[li] = fitted, seq.shared_sd
         if previous is not None:  # the same stride count as the window before, in their overlap
             both = np.flatnonzero(weights[k - 1, a:b] > 0)
             if both.size:
@@ -291,6 +343,24 @@ def run_motion_model(
             {key: s[key] for key in ("frames", "stride_period_s", "harmonics", "rounds", "status")}
             for s in summaries
         ],
+        "lengths_estimated": list(names),
+        "length_priors_m": {
+            nm: {"value": float(lengths[i]), "sd": float(sd)}
+            for nm, i, sd in zip(names, li, prior_sd, strict=True)
+        },
     }  # fmt: skip
     sigma0 = math.sqrt(s0_num / redundancy) if redundancy > 0 else math.nan
-    return MotionResult(x, sd, phase, blocks, serial, sigma0, redundancy, undetermined, summary)
+    return MotionResult(
+        x,
+        sd,
+        phase,
+        blocks,
+        serial,
+        sigma0,
+        redundancy,
+        undetermined,
+        summary,
+        fitted_lengths,
+        fitted_sd,
+        names,
+    )

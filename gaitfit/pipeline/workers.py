@@ -157,35 +157,45 @@ def _normal(rows: list, scale: float | None, n: int) -> NormalBlock | None:
 
 
 def search_chunk(task: tuple) -> list[tuple[int, tuple]]:
-    """Correspondences, robust scale and normal equations of consecutive frames at given states."""
+    """Correspondences, robust scale and normal equations of consecutive frames at given states.
+
+    The task is (cones, templates, lengths, frames, states, length_names): the normal equations
+    are over the DOFs and then the lengths named (estimated in the sequence adjustment).
+    """
     ctx = _CONTEXT
     assert ctx is not None
-    cones, templates, lengths, frames, states = task
+    cones, templates, lengths, frames, states, length_names = task
     templates = templates if ctx.settings.use_feet else ()
     out = []
     for f, x in zip(frames, states, strict=True):
         masks = unpack_masks(ctx.packed[f], ctx.shapes)
         obs = contour_observations(ctx.model, cones, ctx.cameras, masks, x, lengths, ctx.settings, templates)
         rows = frame_rows(
-            ctx.model, cones, ctx.cameras, x, lengths, obs, ctx.settings, templates, ctx.keypoints[f]
-        )
+            ctx.model, cones, ctx.cameras, x, lengths, obs, ctx.settings, templates, ctx.keypoints[f],
+            length_names=length_names,
+        )  # fmt: skip
         scale = robust_scale(rows, ROBUST_KINDS) if ctx.settings.robust else None
-        out.append((f, ((obs, scale), _normal(rows, scale, len(ctx.model.dofs)))))
+        out.append((f, ((obs, scale), _normal(rows, scale, len(ctx.model.dofs) + len(length_names)))))
     return out
 
 
 def normal_chunk(task: tuple) -> list[tuple[int, NormalBlock | None]]:
-    """Each frame's rows at its state with fixed correspondences, reduced to normal equations."""
+    """Each frame's rows at its state with fixed correspondences, reduced to normal equations.
+
+    The task is (cones, templates, lengths, frames, states, correspondences, length_names), as
+    :func:`search_chunk`'s with the correspondences it found.
+    """
     ctx = _CONTEXT
     assert ctx is not None
-    cones, templates, lengths, frames, states, corr = task
+    cones, templates, lengths, frames, states, corr, length_names = task
     templates = templates if ctx.settings.use_feet else ()
     out: list[tuple[int, NormalBlock | None]] = []
     for f, x, (obs, scale) in zip(frames, states, corr, strict=True):
         rows = frame_rows(
-            ctx.model, cones, ctx.cameras, x, lengths, obs, ctx.settings, templates, ctx.keypoints[f]
-        )
-        out.append((f, _normal(rows, scale, len(ctx.model.dofs))))
+            ctx.model, cones, ctx.cameras, x, lengths, obs, ctx.settings, templates, ctx.keypoints[f],
+            length_names=length_names,
+        )  # fmt: skip
+        out.append((f, _normal(rows, scale, len(ctx.model.dofs) + len(length_names))))
     return out
 
 
