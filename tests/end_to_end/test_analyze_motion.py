@@ -33,7 +33,8 @@ def runs(tmp_path_factory):
                    "--seed", "3")  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     out = {}
-    for name, extra in (("fourier", ()), ("none", ("--motion-model", "none"))):
+    lengths = ("--sequence-lengths", "hip_half_width,thigh,shank,ankle_height")
+    for name, extra in (("fourier", ()), ("none", ("--motion-model", "none")), ("lengths", lengths)):
         proc = gaitfit("analyze", str(trial), "--out", str(root / name), *extra)
         assert proc.returncode == 0, proc.stderr
         out[name] = (root / name, proc.stdout)
@@ -94,6 +95,32 @@ def test_motion_model_beats_per_frame_and_recovers_the_phase(runs):
     d -= np.round(d)
     assert np.max(np.abs(d - np.median(d))) < 0.02
     assert abs(np.median(d)) < 0.08
+
+
+def test_lengths_estimated_in_the_sequence_adjustment(runs):
+    trial, out = runs
+    fit = json.loads((out["lengths"][0] / "fit.json").read_text())
+    held = json.loads((out["fourier"][0] / "fit.json").read_text())
+    names = ["hip_half_width", "thigh", "shank", "ankle_height"]
+    assert fit["motion"]["lengths_estimated"] == names and held["motion"]["lengths_estimated"] == []
+    assert fit["motion"]["status"] == "converged"
+    for nm in names:
+        got, before = fit["segment_lengths_m"][nm], held["segment_lengths_m"][nm]
+        assert got["estimated_in"] == "sequence adjustment" and before["estimated_in"] != got["estimated_in"]
+        assert 0 < got["sd"] < 0.01
+        prior = fit["motion"]["length_priors_m"][nm]
+        assert prior["value"] == before["value"]
+        assert abs(got["value"] - before["value"]) < 0.03
+    assert fit["segment_lengths_m"]["foot"] == held["segment_lengths_m"]["foot"]
+    # the lengths' uncertainty reaches the states: σ̂ of the pelvis height grows
+    legs = load_model("legs")
+    sd_l = read_angles_csv(out["lengths"][0] / "angles.csv", legs)["sd"]
+    sd_h = read_angles_csv(out["fourier"][0] / "angles.csv", legs)["sd"]
+    tz = legs.dof_index("pelvis_tz")
+    assert np.mean(sd_l[:, tz]) > np.mean(sd_h[:, tz])
+    truth = read_angles_csv(trial / "ground_truth" / "angles.csv", legs)["x"]
+    x = read_angles_csv(out["lengths"][0] / "angles.csv", legs)["x"]
+    assert float(np.sqrt(np.nanmean(np.degrees(x[:, JOINTS] - truth[:, JOINTS]) ** 2))) < 3.0
 
 
 def test_long_trial_in_windows(tmp_path):
