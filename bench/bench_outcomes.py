@@ -47,15 +47,20 @@ def compare(trial: Path, results: Path) -> dict:
     out["unmatched_detected"] = len(c["unmatched_recorded"])
     st = json.loads((results / "spatiotemporal.json").read_text())
     tt = json.loads((trial / "ground_truth" / "spatiotemporal.json").read_text())
+
+    def r(v: float | None, n: int) -> float | None:  # null in the JSON: the events allowed no value
+        return None if v is None else round(v, n)
+
     for k in ("cadence_steps_per_min", "speed_m_s", "stride_length_m"):
-        err = round(100 * (st[k] / tt[k] - 1), 3)
-        out[k] = {"truth": round(tt[k], 4), "fit": round(st[k], 4), "error_pct": err}
+        err = 100 * (st[k] / tt[k] - 1) if st[k] is not None and tt[k] else None
+        out[k] = {"truth": r(tt[k], 4), "fit": r(st[k], 4), "error_pct": r(err, 3)}
+    diff = st["stance_pct"] - tt["stance_pct"] if st["stance_pct"] is not None else None
     out["stance_pct"] = {
-        "truth": round(tt["stance_pct"], 2),
-        "fit": round(st["stance_pct"], 2),
-        "error_points": round(st["stance_pct"] - tt["stance_pct"], 2),
+        "truth": r(tt["stance_pct"], 2),
+        "fit": r(st["stance_pct"], 2),
+        "error_points": r(diff, 2),
     }
-    out["step_width_m"] = {"truth": round(tt["step_width_m"], 4), "fit": round(st["step_width_m"], 4)}
+    out["step_width_m"] = {"truth": r(tt["step_width_m"], 4), "fit": r(st["step_width_m"], 4)}
     out["events_method"] = st.get("events_method")
     out["phase_consistency"] = st.get("events", {}).get("phase_consistency")
     scores = results / "scores.json"

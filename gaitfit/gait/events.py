@@ -323,7 +323,9 @@ def _interp(points: NDArray, frame: float) -> NDArray:
 
 
 def _nanmean(values: Sequence[float]) -> float:
+    """Mean of the finite values (a stride at a frame without a fit has none), nan without any."""
     v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
     return float(np.mean(v)) if v.size else float("nan")
 
 
