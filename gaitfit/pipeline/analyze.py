@@ -542,7 +542,8 @@ def run_analyze(
         write_json(staged / "fit.json", summary)
         for name in (*RESULT_NAMES, *written, "cameras.toml"):
             os.replace(staged / name, out / name)
-        for name in {*OUTCOME_FILES, *EXPORT_FILES} - set(written):  # nothing of an earlier run may stay
+        # nothing of an earlier run may stay, not even its report (`gaitfit report` writes a new one)
+        for name in {*OUTCOME_FILES, *EXPORT_FILES, "report.html"} - set(written):
             (out / name).unlink(missing_ok=True)
     (out / "overlays").mkdir(exist_ok=True)
     for name, png in overlays.items():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -18,9 +19,10 @@ REPO = Path(__file__).resolve().parents[2]
 JOINTS = slice(4, 12)  # the eight joint angles
 
 
-def gaitfit(*args: str) -> subprocess.CompletedProcess:
+def gaitfit(*args: str, env_normative: str | None = None) -> subprocess.CompletedProcess:
+    env = dict(os.environ, GAITFIT_NORMATIVE=env_normative) if env_normative else None
     return subprocess.run(
-        [sys.executable, "-m", "gaitfit.cli", *args], capture_output=True, text=True, timeout=900
+        [sys.executable, "-m", "gaitfit.cli", *args], capture_output=True, text=True, timeout=900, env=env
     )
 
 
@@ -187,3 +189,24 @@ def test_gait_outcomes_and_exports_of_the_analysis(runs):
         assert (res / name).stat().st_size > 0, name
     # the outcomes of the per-frame analysis are written too, and a re-run with --force replaces them
     assert (out["none"][0] / "events.csv").exists()
+
+
+def test_forced_rerun_leaves_nothing_of_the_earlier_analysis(runs, tmp_path):
+    """--force replaces the results; an outcome the new run lacks and the old report are removed."""
+    import shutil
+
+    trial, out = runs
+    res = tmp_path / "res"
+    shutil.copytree(out["fourier"][0], res)
+    (res / "report.html").write_text("<html>old</html>")
+    (res / "scores.json").write_text('{"stale": true}')
+    proc = gaitfit("analyze", str(trial), "--out", str(res), "--motion-model", "none", "--force",
+                   env_normative="/dev/null/none.json")  # fmt: skip
+    assert proc.returncode == 2 and "none.json" in proc.stderr  # a wrong normative file: refused first
+    assert (res / "report.html").exists()  # … and nothing was touched
+    proc = gaitfit("analyze", str(trial), "--out", str(res), "--motion-model", "none", "--force")
+    assert proc.returncode == 0, proc.stderr
+    assert not (res / "report.html").exists()
+    assert json.loads((res / "fit.json").read_text())["motion_model"] == "none"
+    scores = res / "scores.json"  # rewritten, or removed when this run has no scores
+    assert not scores.exists() or "stale" not in scores.read_text()
