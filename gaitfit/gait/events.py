@@ -388,11 +388,13 @@ def spatiotemporal(events: Sequence[Event], joints: ArrayLike, names: Sequence[s
     belt = _belt_velocity(heel, hs, to, fps)
     t = np.arange(J.shape[0], dtype=float)[:, None] / fps
     heel = {s: heel[s] - np.append(belt, 0.0) * t for s in "lr"}  # positions on the belt
-    # walking direction from the heel displacement, else the hip midpoint, else +x
+    # walking direction from the heel displacement, else the hip midpoint, else +x; heel strikes at
+    # a frame without a fit (nan) are skipped, or one nan would turn the direction into +x
     disp = np.zeros(2)
     for s in "lr":
-        if len(hs[s]) >= 2:
-            disp += _interp(heel[s], hs[s][-1])[:2] - _interp(heel[s], hs[s][0])[:2]
+        at = [p for p in (_interp(heel[s], f)[:2] for f in hs[s]) if np.all(np.isfinite(p))]
+        if len(at) >= 2:
+            disp += at[-1] - at[0]
     if np.linalg.norm(disp) < 1e-6 and "hip_l" in names and "hip_r" in names:
         lr = np.nanmean(J[:, names.index("hip_l")] - J[:, names.index("hip_r")], axis=0)
         disp = np.array([lr[1], -lr[0]])

@@ -182,6 +182,8 @@ def _read_angles(path: Path) -> dict[str, NDArray]:
     header, body = _read_csv(path)
     cols = _numeric(path, header, body)
     _require(path, cols, ["frame", "time_s", *DOFS])
+    if not body:
+        raise InputError(f"{path}: no frames (only the header)")
     return cols
 
 

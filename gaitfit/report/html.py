@@ -523,6 +523,8 @@ def write_report(
         raise InputError(f"{out}: is a folder; give a file name such as {out / 'report.html'}")
     if out.exists() and not force:
         raise InputError(f"{out}: exists; use --force to overwrite")
+    if out.suffix.lower() not in (".html", ".htm"):  # not even --force may put a report over angles.csv
+        raise InputError(f"{out}: the report is an HTML file; give a name ending in .html")
     text = render_report(folders, normative)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)

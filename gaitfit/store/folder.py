@@ -2,9 +2,9 @@
 
 The archive holds finished analyses, so ``angles.csv``, ``joints.csv``, ``fit.json`` and
 ``spatiotemporal.json`` must be there; ``scores.json`` is optional. The content hash is SHA-256
-over the bytes of ``angles.csv``, ``joints.csv`` and ``fit.json`` (each preceded by its name and
-length), so the same analysis is recognised again even from a copied or renamed folder, while a
-new analysis of the same trial (other angles, other timings in ``fit.json``) is a new entry.
+over the bytes of ``angles.csv`` and ``joints.csv`` (each preceded by its name and length), so the
+same measurement is recognised again even from a copied or renamed folder, or with another
+``fit.json`` (other timings), while a new analysis with other angles is a new entry.
 """
 
 from __future__ import annotations
@@ -66,7 +66,7 @@ def _read_bytes(path: Path) -> bytes:
 
 
 def content_hash(folder: str | Path) -> str:
-    """SHA-256 (hex) over ``angles.csv``, ``joints.csv`` and ``fit.json`` of a results folder.
+    """SHA-256 (hex) over :data:`HASHED_FILES` (``angles.csv``, ``joints.csv``) of a results folder.
 
     Each file contributes its name, its length and its bytes, so no two different sets of files
     give the same input to the hash.

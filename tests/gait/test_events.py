@@ -90,3 +90,17 @@ def test_a_trial_shorter_than_a_stride_still_has_cadence_and_speed():
         figures.append((st["cadence_steps_per_min"], st["speed_m_s"]))
     (c_short, v_short), (c_long, v_long) = figures
     assert c_short == pytest.approx(c_long, rel=0.05) and v_short == pytest.approx(v_long, rel=0.05)
+
+
+def test_walking_towards_minus_x_with_a_failed_frame_at_the_first_heel_strike(walk):
+    # the walking direction came from the heels at the first and last heel strike: one nan there
+    # made it +x, and every step length of a walk towards −x negative
+    m, P, ev = walk
+    P = P * np.array([-1.0, -1.0, 1.0])  # turned by 180° about z: walking towards −x
+    first = min(e[2] for e in ev if e[1] == "heel_strike")
+    P[int(np.floor(first)) : int(np.floor(first)) + 2] = np.nan
+    st = spatiotemporal(ev, P, JOINT_NAMES, m.fps)
+    ref = spatiotemporal(ev, walk[1], JOINT_NAMES, m.fps)
+    for s in "lr":
+        assert st["step_length_m"][s] == pytest.approx(ref["step_length_m"][s], rel=0.05)
+        assert st["step_length_m"][s] > 0.5

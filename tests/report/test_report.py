@@ -293,6 +293,11 @@ def test_bad_folders_raise_input_errors_naming_the_file(results, tmp_path):
     (bad3 / "events.csv").write_text("side,event,frame,time_s\nx,heel_strike,1,0.04\n")
     with pytest.raises(InputError, match=r"events\.csv"):
         load_results(bad3)
+    bad4 = copy_results(results, tmp_path / "bad4")  # header only: was an IndexError in the animation
+    angles = bad4 / "angles.csv"
+    angles.write_text(angles.read_text().splitlines()[0] + "\n")
+    with pytest.raises(InputError, match=r"angles\.csv: no frames"):
+        write_report([bad4])
 
 
 def test_refuses_to_overwrite_without_force(results, tmp_path):
@@ -304,6 +309,10 @@ def test_refuses_to_overwrite_without_force(results, tmp_path):
         write_report([folder])
     assert path.stat().st_mtime_ns == before
     write_report([folder], force=True)
+    angles = (folder / "angles.csv").read_bytes()
+    with pytest.raises(InputError, match=r"angles\.csv: the report is an HTML file"):
+        write_report([folder], folder / "angles.csv", force=True)  # not even --force writes over results
+    assert (folder / "angles.csv").read_bytes() == angles
 
 
 def test_cli_command(results, tmp_path):
