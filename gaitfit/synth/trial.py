@@ -45,7 +45,11 @@ from gaitfit.synth.scene import (
     shadow_vertices,
 )
 
-__all__ = ["SynthOptions", "SynthResult", "full_body_states", "synthesize"]
+__all__ = ["HEAD_CENTRE", "SynthOptions", "SynthResult", "full_body_states", "synthesize"]
+
+HEAD_CENTRE = 0.72
+"""The head centre of ``ground_truth/head.csv`` as a fraction of the way from the neck (shoulder
+level) to the top of the head: the middle of the skull in the synthetic body mesh."""
 
 log = logging.getLogger(__name__)
 
@@ -325,6 +329,10 @@ def synthesize(
     joints = landmark_positions(legs, track.x, track.lengths, JOINT_NAMES)
     write_angles_csv(root / "ground_truth" / "angles.csv", legs, frames, fps, track.x)
     write_joints_csv(root / "ground_truth" / "joints.csv", frames, fps, joints)
+    neck, top = np.moveaxis(landmark_positions(full, x_full, lengths_full, ("neck", "head_top")), -2, 0)
+    head = neck + HEAD_CENTRE * (top - neck)  # the skull's widest section (body_mesh head rows)
+    write_joints_csv(root / "ground_truth" / "head.csv", frames, fps, np.stack([head, top], axis=1),
+                     ("head", "head_top"))  # fmt: skip
     events = contact_events(legs, track.x, track.lengths, fps)
     events_check = None
     if track.recorded_events:

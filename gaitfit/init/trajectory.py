@@ -1,0 +1,118 @@
+"""The subject's path, heading, side-view master camera and body height from the head (ch. 9.3, R9.4).
+
+The head centres of all cameras that see the subject are triangulated frame by frame
+(:func:`gaitfit.camera.triangulate`); the path on the floor is the triangulated head with z set to
+0, smoothed by a zero-phase local quadratic fit (Savitzky–Golay) over about one stride, which also
+gives the velocity; the heading is the direction of that velocity (0 = towards +x,
+counter-clockwise positive, DESIGN §3). The master camera is the one that sees the subject in most
+frames most nearly from the side: the largest mean over frames of |sin| of the angle between its
+horizontal viewing direction towards the subject and the heading, counting a frame only where
+the camera sees the head. The body height is the median height of the triangulated top of the
+head.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.signal import savgol_filter
+
+from gaitfit.camera import Camera, triangulate
+from gaitfit.errors import MeasurementError
+from gaitfit.init.head import HeadObservation
+
+__all__ = ["HeadTrack", "track_head"]
+
+
+@dataclass(frozen=True)
+class HeadTrack:
+    """The head's track of a trial.
+
+    ``head`` (F, 3): triangulated head centre (m; nan where fewer than two cameras see it);
+    ``path`` (F, 2): the smoothed floor position; ``velocity`` (F, 2): m/s; ``heading`` (F,): rad;
+    ``views`` (F,): cameras used; ``reprojection_px`` (F,): RMS reprojection error of the
+    triangulation; ``master``: index of the master camera; ``side_view`` (K,): each camera's
+    side-view score; ``height_m``: body height from the top of the head (nan if never seen).
+    """
+
+    head: NDArray
+    path: NDArray
+    velocity: NDArray
+    heading: NDArray
+    views: NDArray
+    reprojection_px: NDArray
+    master: int
+    side_view: NDArray
+    height_m: float
+
+
+def _smooth(values: NDArray, fps: float, window_s: float, deriv: int) -> NDArray:
+    n = values.shape[0]
+    w = int(round(window_s * fps)) | 1
+    w = min(w, n if n % 2 else n - 1)
+    if w < 5:
+        return np.gradient(values, axis=0) * fps if deriv else values.copy()
+    return savgol_filter(values, w, 2, deriv=deriv, delta=1.0 / fps, axis=0, mode="interp")
+
+
+def track_head(
+    cameras: Sequence[Camera],
+    heads: Sequence[Sequence[HeadObservation]],
+    fps: float,
+    *,
+    window_s: float = 1.2,
+) -> HeadTrack:
+    """Triangulate, smooth and orient the head track of a trial.
+
+    Parameters
+    ----------
+    cameras : sequence of Camera, length K
+    heads : sequence over F frames of sequences over K cameras of HeadObservation
+    fps : float
+    window_s : float
+        Length of the smoothing window (s), about one stride.
+
+    Raises
+    ------
+    MeasurementError
+        Fewer than 2 frames in which two cameras see the head.
+    """
+    F, K = len(heads), len(cameras)
+    xy = np.full((F, K, 2), np.nan)
+    top = np.full((F, K, 2), np.nan)
+    for f, row in enumerate(heads):
+        for k, o in enumerate(row):
+            if o.present:
+                xy[f, k], top[f, k] = o.xy, o.top
+    tri = triangulate(cameras, xy)
+    head = np.asarray(tri.points, dtype=float)
+    ok = np.all(np.isfinite(head), axis=1)
+    if ok.sum() < 2:
+        raise MeasurementError(
+            f"the head is seen by two cameras in {int(ok.sum())} of {F} frames: no path of the subject"
+        )
+    frames = np.arange(F)
+    floor = np.stack([np.interp(frames, frames[ok], head[ok, i]) for i in range(2)], axis=1)
+    path = _smooth(floor, fps, window_s, 0)
+    velocity = _smooth(floor, fps, window_s, 1)
+    heading = np.unwrap(np.arctan2(velocity[:, 1], velocity[:, 0]))
+    side = np.zeros(K)
+    seen = np.isfinite(xy[..., 0])
+    for k, cam in enumerate(cameras):
+        d = path - np.asarray(cam.position, float)[:2]
+        d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
+        u = np.stack([np.cos(heading), np.sin(heading)], axis=1)
+        sin = np.abs(d[:, 0] * u[:, 1] - d[:, 1] * u[:, 0])
+        side[k] = float(np.mean(np.where(seen[:, k], sin, 0.0)))
+    tops = np.asarray(triangulate(cameras, top).points, dtype=float)[:, 2]
+    height = float(np.nanmedian(tops)) if np.isfinite(tops).any() else float("nan")
+    rp = np.asarray(tri.reprojection_px, dtype=float)
+    used = np.isfinite(rp).sum(axis=1)
+    reproj = np.full(F, np.nan)
+    reproj[ok] = np.sqrt(np.nansum(rp[ok] ** 2, axis=1) / np.maximum(used[ok], 1))
+    return HeadTrack(
+        head, path, velocity, heading, np.asarray(tri.n_views), reproj, int(np.argmax(side)), side, height
+    )
