@@ -8,7 +8,7 @@ counter-clockwise positive, DESIGN §3). The master camera is the one that sees 
 frames most nearly from the side: the largest mean over frames of |sin| of the angle between its
 horizontal viewing direction towards the subject and the heading, counting a frame only where
 the camera sees the head. The body height is the median height of the triangulated top of the
-head.
+head. On a treadmill (the head travels slower than 0.25 m/s) the head does not tell the heading.
 """
 
 from __future__ import annotations
@@ -24,7 +24,10 @@ from gaitfit.camera import Camera, triangulate
 from gaitfit.errors import MeasurementError
 from gaitfit.init.head import HeadObservation
 
-__all__ = ["HeadTrack", "track_head"]
+__all__ = ["TREADMILL_SPEED", "HeadTrack", "track_head"]
+
+TREADMILL_SPEED = 0.25
+"""Below this median head speed (m/s) the subject walks on the spot: a treadmill."""
 
 
 @dataclass(frozen=True)
@@ -35,7 +38,10 @@ class HeadTrack:
     ``path`` (F, 2): the smoothed floor position; ``velocity`` (F, 2): m/s; ``heading`` (F,): rad;
     ``views`` (F,): cameras used; ``reprojection_px`` (F,): RMS reprojection error of the
     triangulation; ``master``: index of the master camera; ``side_view`` (K,): each camera's
-    side-view score; ``height_m``: body height from the top of the head (nan if never seen).
+    side-view score; ``height_m``: body height from the top of the head (nan if never seen);
+    ``treadmill``: the head does not travel (median speed < :data:`TREADMILL_SPEED`); the head
+    then cannot tell the heading: ``heading`` and ``side_view`` are nan and ``master`` is −1
+    (:func:`gaitfit.init.phase.best_leg_view` picks a camera from the legs instead).
     """
 
     head: NDArray
@@ -47,6 +53,7 @@ class HeadTrack:
     master: int
     side_view: NDArray
     height_m: float
+    treadmill: bool
 
 
 def _smooth(values: NDArray, fps: float, window_s: float, deriv: int) -> NDArray:
@@ -98,7 +105,11 @@ def track_head(
     floor = np.stack([np.interp(frames, frames[ok], head[ok, i]) for i in range(2)], axis=1)
     path = _smooth(floor, fps, window_s, 0)
     velocity = _smooth(floor, fps, window_s, 1)
-    heading = np.unwrap(np.arctan2(velocity[:, 1], velocity[:, 0]))
+    speed = float(np.median(np.linalg.norm(velocity, axis=1)))
+    treadmill = speed < TREADMILL_SPEED
+    # on a treadmill the head does not travel and cannot tell the heading (its sideways sway was
+    # tried: 46° off on the treadmill_events trial, fore-aft drift dominates); nan, no master
+    heading = np.full(F, np.nan) if treadmill else np.unwrap(np.arctan2(velocity[:, 1], velocity[:, 0]))
     side = np.zeros(K)
     seen = np.isfinite(xy[..., 0])
     for k, cam in enumerate(cameras):
@@ -107,6 +118,8 @@ def track_head(
         u = np.stack([np.cos(heading), np.sin(heading)], axis=1)
         sin = np.abs(d[:, 0] * u[:, 1] - d[:, 1] * u[:, 0])
         side[k] = float(np.mean(np.where(seen[:, k], sin, 0.0)))
+    if treadmill:
+        side[:] = np.nan
     tops = np.asarray(triangulate(cameras, top).points, dtype=float)[:, 2]
     height = float(np.nanmedian(tops)) if np.isfinite(tops).any() else float("nan")
     rp = np.asarray(tri.reprojection_px, dtype=float)
@@ -114,5 +127,6 @@ def track_head(
     reproj = np.full(F, np.nan)
     reproj[ok] = np.sqrt(np.nansum(rp[ok] ** 2, axis=1) / np.maximum(used[ok], 1))
     return HeadTrack(
-        head, path, velocity, heading, np.asarray(tri.n_views), reproj, int(np.argmax(side)), side, height
+        head, path, velocity, heading, np.asarray(tri.n_views), reproj,
+        -1 if treadmill else int(np.argmax(side)), side, height, treadmill,
     )

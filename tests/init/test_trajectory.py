@@ -80,3 +80,13 @@ def test_no_track_without_two_views():
     hide = {(f, k) for f in range(10) for k in range(1, 4)}
     with pytest.raises(MeasurementError, match="two cameras in 0 of 10 frames"):
         track_head(cams, observe(cams, head, top, hide), FPS)
+
+
+def test_on_a_treadmill_the_head_tells_no_heading():
+    cams = rig()
+    head, top = walk(0.0, speed=0.0)
+    head[:, 1] += 0.03 * np.sin(2 * np.pi * 0.9 * np.arange(len(head)) / FPS)  # sideways sway
+    tr = track_head(cams, observe(cams, head, top + (head - walk(0.0, speed=0.0)[0])), FPS)
+    assert tr.treadmill and tr.master == -1
+    assert np.all(np.isnan(tr.heading)) and np.all(np.isnan(tr.side_view))
+    assert tr.height_m == pytest.approx(np.median(top[:, 2]), abs=1e-3)
