@@ -1,14 +1,17 @@
 """The subject's path, heading, side-view master camera and body height from the head (ch. 9.3, R9.4).
 
 The head centres of all cameras that see the subject are triangulated frame by frame
-(:func:`gaitfit.camera.triangulate`); the path on the floor is the triangulated head with z set to
-0, smoothed by a zero-phase local quadratic fit (Savitzky–Golay) over about one stride, which also
-gives the velocity; the heading is the direction of that velocity (0 = towards +x,
-counter-clockwise positive, DESIGN §3). The master camera is the one that sees the subject in most
-frames most nearly from the side: the largest mean over frames of |sin| of the angle between its
-horizontal viewing direction towards the subject and the heading, counting a frame only where
-the camera sees the head. The body height is the median height of the triangulated top of the
-head. On a treadmill (the head travels slower than 0.25 m/s) the head does not tell the heading.
+(:func:`gaitfit.camera.triangulate`); the path on the floor is the triangulated head with z set
+to 0, smoothed by a zero-phase local quadratic fit (Savitzky–Golay) over about one stride. The
+velocity is the slope of a local straight-line fit over the same window: a quadratic's slope
+follows the head's sideways sway at the trial's ends, where the window is one-sided (heading p95
+4.8° → 1.9° on a 75-frame mean gait, 9.5° → 1.4° on test_small.c3d). The heading is the
+velocity's direction (0 = towards +x, counter-clockwise positive, DESIGN §3). The master camera
+sees the subject in most frames most nearly from the side: the largest mean over frames of |sin|
+of the angle between its horizontal line of sight to the subject and the heading, a frame
+counting only where the camera sees the head. The body height is the median height of the
+triangulated top of the head. On a treadmill (the head travels slower than 0.25 m/s) the head
+does not tell the heading.
 """
 
 from __future__ import annotations
@@ -62,7 +65,8 @@ def _smooth(values: NDArray, fps: float, window_s: float, deriv: int) -> NDArray
     w = min(w, n if n % 2 else n - 1)
     if w < 5:
         return np.gradient(values, axis=0) * fps if deriv else values.copy()
-    return savgol_filter(values, w, 2, deriv=deriv, delta=1.0 / fps, axis=0, mode="interp")
+    order = 1 if deriv else 2  # the velocity from a straight line: see the module docstring
+    return savgol_filter(values, w, order, deriv=deriv, delta=1.0 / fps, axis=0, mode="interp")
 
 
 def track_head(
