@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 
 from gaitfit.body import load_model
 from gaitfit.errors import InputError
+from gaitfit.io.results import read_events_csv
 
 __all__ = [
     "ANGLE_DOFS",
@@ -203,17 +204,10 @@ def _read_joints(path: Path) -> tuple[tuple[str, ...], NDArray, NDArray]:
 
 
 def _read_events(path: Path) -> Events:
-    header, body = _read_csv(path)
-    _require(path, dict.fromkeys(header), ["side", "event", "frame", "time_s"])
-    j = {h: i for i, h in enumerate(header)}
-    side = np.array([r[j["side"]].strip() for r in body], dtype=object)
-    event = np.array([r[j["event"]].strip() for r in body], dtype=object)
-    bad = [s for s in side if s not in ("l", "r")] + [e for e in event if e not in ("heel_strike", "toe_off")]
-    if bad:
-        raise InputError(f"{path}: unknown side or event {bad[0]!r} (expected l|r, heel_strike|toe_off)")
-    num = _numeric(path, header, body, skip=("side", "event"))
-    order = np.argsort(num["time_s"], kind="stable")
-    return Events(side[order], event[order], num["frame"][order], num["time_s"][order])
+    rows = sorted(read_events_csv(path), key=lambda e: e[3])  # the contract's reader, with its checks
+    side, event, frame, time_s = list(zip(*rows, strict=True)) or [(), (), (), ()]
+    return Events(np.array(side, dtype=object), np.array(event, dtype=object), np.array(frame, dtype=float),
+                  np.array(time_s, dtype=float))  # fmt: skip
 
 
 def _read_cycles(path: Path) -> dict[str, Cycles]:
