@@ -23,10 +23,13 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["HeadObservation", "coarse_head", "find_head", "head_template", "row_profile"]
+__all__ = ["HeadObservation", "coarse_head", "find_head", "head_template", "people_in_mask", "row_profile"]
 
 HEAD_FRACTION = 0.12
 """Head height (top of the head to the chin) as a fraction of the silhouette's height."""
+MIN_PERSON_ROWS = 32
+"""A silhouette lower than this (px), or than :data:`MIN_PERSON_FRACTION` of the image, is no person."""
+MIN_PERSON_FRACTION = 0.08
 
 
 @dataclass(frozen=True)
@@ -78,7 +81,9 @@ def coarse_head(
     Returns
     -------
     HeadObservation
-        ``score`` nan; absent when no window qualifies.
+        ``score`` nan; absent when no window qualifies, the silhouette is lower than
+        :data:`MIN_PERSON_ROWS` px or :data:`MIN_PERSON_FRACTION` of the image, or it touches the
+        image's top edge, or the head's rows touch a side edge (the head cut off).
     """
     V = np.asarray(mask, dtype=bool)
     m, s = row_profile(V)
@@ -86,6 +91,10 @@ def coarse_head(
     if rows.size < 4:
         return _ABSENT
     height = rows[-1] - rows[0] + 1
+    if height < max(MIN_PERSON_ROWS, MIN_PERSON_FRACTION * V.shape[0]):  # noise, or a person's edge
+        return _ABSENT
+    if rows[0] == 0:  # the silhouette reaches the top of the image: the head is cut off
+        return _ABSENT
     H = int(head_rows) if head_rows is not None else max(4, int(round(HEAD_FRACTION * height)))
     ok = (m >= min_width * H).astype(int)
     if ok.size < H:
@@ -96,6 +105,8 @@ def coarse_head(
         return _ABSENT
     y0 = int(good[0])
     win = slice(y0, y0 + H)
+    if V[win, 0].any() or V[win, -1].any():  # the head is cut by a side of the image
+        return _ABSENT
     x = float(np.nanmean(np.where(ok[win] > 0, s[win], np.nan)))
     top_y = float(rows[rows <= y0 + H][0]) if np.any(rows <= y0 + H) else float(y0)
     return HeadObservation(True, np.array([x, y0 + 0.5 * (H - 1)]), np.array([x, top_y]), H, float("nan"))
@@ -160,3 +171,22 @@ def find_head(
     rows = np.flatnonzero(V[:, col])
     top = np.array([xy[0], float(rows[0]) if rows.size else coarse.top[1]])
     return HeadObservation(True, xy, top, H, score)
+
+
+def people_in_mask(mask: ArrayLike, *, min_height: float = 0.6, min_area: float = 0.3) -> int:
+    """How many person-sized blobs a foreground mask holds (before the segmenter keeps one).
+
+    The connected components (8-neighbourhood, after a 3 px opening) as tall as ``min_height``
+    and as large as ``min_area`` times the largest one, and themselves at least
+    :data:`MIN_PERSON_ROWS` px high, are counted: a second walker is, a detached hand or
+    shadow is not.
+    """
+    V = np.asarray(mask, dtype=bool).view(np.uint8)
+    V = cv2.morphologyEx(V, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    n, _, stats, _ = cv2.connectedComponentsWithStats(V, connectivity=8)
+    if n <= 1:
+        return 0
+    h, a = stats[1:, cv2.CC_STAT_HEIGHT], stats[1:, cv2.CC_STAT_AREA]
+    big = int(np.argmax(a))
+    tall = max(float(MIN_PERSON_ROWS), float(min_height * h[big]))
+    return int(np.sum((h >= tall) & (a >= min_area * a[big])))

@@ -17,7 +17,7 @@ signal cannot tell (the near/far-leg test of R7.3/R7.4 can).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -30,14 +30,14 @@ STEP_HZ = (1.2, 2.6)
 """Plausible step frequencies (Hz): cadence 72–156 steps/min."""
 
 
-def leg_spread(masks: Sequence[ArrayLike], camera: Camera, path: ArrayLike, low_m: float = 0.05,
+def leg_spread(masks: Iterable[ArrayLike], camera: Camera, path: ArrayLike, low_m: float = 0.05,
                high_m: float = 0.45) -> NDArray:  # fmt: skip
     """The legs' horizontal spread (m) per frame in one camera's masks.
 
     Parameters
     ----------
-    masks : sequence of (H, W) bool, length F
-        The camera's foreground masks.
+    masks : iterable of (H, W) bool, length F
+        The camera's foreground masks (a generator will do).
     camera : Camera
     path : array_like, shape (F, 2)
         The subject's floor position per frame (m), e.g. :attr:`HeadTrack.path`.
@@ -50,7 +50,7 @@ def leg_spread(masks: Sequence[ArrayLike], camera: Camera, path: ArrayLike, low_
         nan where the region is outside the image or empty.
     """
     P = np.asarray(path, dtype=float)
-    out = np.full(len(masks), np.nan)
+    out = np.full(P.shape[0], np.nan)
     for f, mask in enumerate(masks):
         V = np.asarray(mask, dtype=bool)
         lo, hi = camera.project(np.array([[*P[f], low_m], [*P[f], high_m]]))
@@ -118,7 +118,8 @@ def gabor_phase(
     The centre frequency is the spectrum's peak within ``band_hz``; the Gaussian envelope has
     σ = ``cycles``/(2 f0) s. For x = cos(2π f0 t) the phase is 2π f0 t: increasing, 0 mod 2π at
     the signal's maxima (the legs open), so θ mod 0.5 = phase/(4π) mod 0.5 up to the offset of the
-    legs' widest opening from the heel strike.
+    legs' widest opening from the heel strike. Within σ/2 of the signal's ends the phase is
+    continued along the straight line fitted to the next σ (the reflected padding bends it).
     """
     x = _fill(np.asarray(v, dtype=float))
     x = x - x.mean()
@@ -135,7 +136,15 @@ def gabor_phase(
     t = np.arange(-half, half + 1)
     g = np.exp(-0.5 * (t / sigma) ** 2) * np.exp(2j * np.pi * f0 * t / fps)
     z = np.correlate(np.pad(x, half, mode="reflect"), g, mode="valid")  # Σ x(t + τ)·conj g(τ)
-    return np.unwrap(np.angle(z)), f0
+    phase = np.unwrap(np.angle(z))
+    # within σ/2 of the ends the reflected padding bends the phase (0.1 cycles at the last frame
+    # of a 75-frame trial): continue it there along the straight line of the next σ
+    e = int(np.ceil(0.5 * sigma))
+    if n >= 2 * e + 2 * max(e, 2):
+        t = np.arange(n)
+        for ends, fit in ((slice(0, e), slice(e, 3 * e)), (slice(n - e, n), slice(n - 3 * e, n - e))):
+            phase[ends] = np.polyval(np.polyfit(t[fit], phase[fit], 1), t[ends])
+    return phase, f0
 
 
 def best_leg_view(spreads: Sequence[ArrayLike]) -> int:

@@ -31,6 +31,8 @@ __all__ = ["TREADMILL_SPEED", "HeadTrack", "track_head"]
 
 TREADMILL_SPEED = 0.25
 """Below this median head speed (m/s) the subject walks on the spot: a treadmill."""
+OUTLIER_PX = 5.0
+"""A view's head further than this (px) and half a head from the triangulated one is left out."""
 
 
 @dataclass(frozen=True)
@@ -44,7 +46,8 @@ class HeadTrack:
     side-view score; ``height_m``: body height from the top of the head (nan if never seen);
     ``treadmill``: the head does not travel (median speed < :data:`TREADMILL_SPEED`); the head
     then cannot tell the heading: ``heading`` and ``side_view`` are nan and ``master`` is −1
-    (:func:`gaitfit.init.phase.best_leg_view` picks a camera from the legs instead).
+    (:func:`gaitfit.init.phase.best_leg_view` picks a camera from the legs instead); ``seen``
+    (F, K) bool: the views the head was triangulated from (a head found, not an outlier).
     """
 
     head: NDArray
@@ -57,6 +60,7 @@ class HeadTrack:
     side_view: NDArray
     height_m: float
     treadmill: bool
+    seen: NDArray
 
 
 def _smooth(values: NDArray, fps: float, window_s: float, deriv: int) -> NDArray:
@@ -99,6 +103,20 @@ def track_head(
             if o.present:
                 xy[f, k], top[f, k] = o.xy, o.top
     tri = triangulate(cameras, xy)
+    # the view whose "head" is furthest off the triangulated one, if by more than half a head (a
+    # silhouette cut by the image border, whose top is a shoulder), is left out and the head
+    # triangulated again, until every view agrees or two are left
+    rows = np.array([[o.rows if o.present else 0 for o in row] for row in heads], dtype=float)
+    limit = np.maximum(OUTLIER_PX, 0.5 * rows)
+    for _ in range(max(0, K - 2)):
+        excess = np.nan_to_num(np.asarray(tri.reprojection_px, dtype=float) / limit, nan=0.0)
+        worst = np.argmax(excess, axis=1)
+        drop = (excess[np.arange(F), worst] > 1.0) & (np.isfinite(xy[..., 0]).sum(axis=1) > 2)
+        if not drop.any():
+            break
+        xy[np.flatnonzero(drop), worst[drop]] = np.nan
+        top[np.flatnonzero(drop), worst[drop]] = np.nan
+        tri = triangulate(cameras, xy)
     head = np.asarray(tri.points, dtype=float)
     ok = np.all(np.isfinite(head), axis=1)
     if ok.sum() < 2:
@@ -132,5 +150,5 @@ def track_head(
     reproj[ok] = np.sqrt(np.nansum(rp[ok] ** 2, axis=1) / np.maximum(used[ok], 1))
     return HeadTrack(
         head, path, velocity, heading, np.asarray(tri.n_views), reproj,
-        -1 if treadmill else int(np.argmax(side)), side, height, treadmill,
+        -1 if treadmill else int(np.argmax(side)), side, height, treadmill, np.isfinite(xy[..., 0]),
     )
