@@ -42,6 +42,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_analyze.py bench-analyze
 	$(BIN)/python bench/bench_motion.py bench-motion
 	$(BIN)/python bench/bench_outcomes.py bench-outcomes
+	$(BIN)/python bench/bench_init.py bench-init
 
 clean:
-	rm -rf $(VENV) demo-results bench-analyze bench-motion bench-outcomes .pytest_cache
+	rm -rf $(VENV) demo-results bench-analyze bench-motion bench-outcomes bench-init .pytest_cache

@@ -147,7 +147,13 @@ def analyze(
     keypoints: Annotated[
         Path | None, typer.Option(help="Keypoint folders (default TRIAL/keypoints).")
     ] = None,
-    init: Annotated[Path | None, typer.Option(help="Starting values from an angles.csv.")] = None,
+    init: Annotated[
+        str | None,
+        typer.Option(
+            help="Starting values: auto (from the images, ch. 9; the default without keypoints/), a .toml "
+            "with marked heel strikes (docs/initialisation.md), or an angles.csv."
+        ),
+    ] = None,
     estimate_shape: Annotated[
         bool, typer.Option(help="First estimate hip width, thigh, shank, cone radii, foot outline (4.12).")
     ] = True,
@@ -214,6 +220,7 @@ def analyze(
             trial, out, options, progress=lambda d, t: bar.update(task, completed=d, total=t)
         )
     frames = summary["frames"]
+    _echo_start(summary)
     per_camera = ", ".join(f"{c} {v:.2f}" for c, v in summary["residual_rms_px"].items() if v is not None)
     typer.echo(f"fitted {frames['fitted']}/{frames['total']} frames; residual RMS (px): {per_camera}")
     if summary.get("motion"):
@@ -227,6 +234,21 @@ def analyze(
     for line in _outcome_lines(out):
         typer.echo(line)
     typer.echo(f"results: {out.resolve()}")
+
+
+def _echo_start(summary: dict) -> None:
+    """How an analysis started from the images (stdout) and the frames a camera did not see (stderr)."""
+    init = summary.get("initialisation")
+    if not init:
+        return
+    lead = init["leading_leg"]
+    typer.echo(
+        f"started from the images: cadence {init['cadence_start_steps_per_min']:.1f} steps/min "
+        f"({init['phase_from']}, {init['phase_camera']}), heading {init['heading_start_deg']:.1f}°, "
+        f"the other leg leading disagrees {lead['relative_margin']:.0%} more with the silhouettes"
+    )
+    for cam, where in init["frames_not_seen"].items():
+        typer.echo(f"{cam} does not see the subject in frames {where}", err=True)
 
 
 @app.command()
@@ -345,7 +367,7 @@ def demo(
     """The main job on a synthetic trial: synth → analyze → report → archive.
 
     Renders a 4-camera mean-gait trial into OUT/trial, analyses it with the motion model (started
-    from the trial's synthetic keypoints) into OUT/results, writes OUT/results/report.html, adds
+    from the images alone, ch. 9) into OUT/results, writes OUT/results/report.html, adds
     the trial to the archive and prints the report's path. Example: gaitfit demo --out demo-results
     """
     import numpy as np
@@ -373,9 +395,10 @@ def demo(
     with _progress_bar("analysing frames") as bar:
         task = bar.add_task("analyze", total=None)
         summary = run_analyze(
-            trial.folder, results, AnalyzeOptions(force=True),
+            trial.folder, results, AnalyzeOptions(init="auto", force=True),
             progress=lambda d, t: bar.update(task, completed=d, total=t),
         )  # fmt: skip
+    _echo_start(summary)
     legs = load_model("legs")
     got = read_angles_csv(results / "angles.csv", legs)["x"]
     err = np.degrees(np.sqrt(np.nanmean((got - trial.x)[:, 4:] ** 2, axis=0)))

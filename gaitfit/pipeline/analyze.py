@@ -2,9 +2,11 @@
 
 Per frame: the camera images are segmented against their background, the cone-and-foot model's
 contours are matched to the silhouettes along search rays, and the state is adjusted with one
-scalar equation per contour point (6.13) — optionally together with the 2D keypoints. Starting
-values come from the keypoint fit of the trial's ``keypoints/`` (or ``--keypoints``), or from an
-``angles.csv`` (``--init``). The motion model of ch. 8 is a later issue (``--motion-model none``).
+scalar equation per contour point (6.13) — optionally together with the 2D keypoints — and the
+motion model of ch. 8 adjusts all frames together (``--motion-model none``: per frame only).
+Starting values come from the images alone (``--init auto``, ch. 9; the default when the trial
+has no ``keypoints/``), from the keypoint fit of ``keypoints/`` (or ``--keypoints``), or from an
+``angles.csv`` (``--init FILE``).
 """
 
 from __future__ import annotations
@@ -38,10 +40,12 @@ from gaitfit.fit.contours import (
 from gaitfit.fit.keypoints import choose_subject
 from gaitfit.gait.normative import load_normative
 from gaitfit.image import BackgroundModel, ColourSegmenter, open_trial_streams
+from gaitfit.init.manual import manual_phase
 from gaitfit.io.atomic import atomic_write_bytes
 from gaitfit.io.exports import EXPORT_FILES, write_exports
 from gaitfit.io.images import png_bytes
 from gaitfit.io.results import JOINT_NAMES, read_angles_csv, write_angles_csv, write_joints_csv, write_json
+from gaitfit.pipeline.auto_stage import run_automatic_start, segment_whole
 from gaitfit.pipeline.fit_keypoints import (
     RESULT_NAMES,
     FitKeypointsOptions,
@@ -182,6 +186,27 @@ def _shape(
     return summary, sf.lengths, lengths_sd, list(sf.cones), list(sf.templates)
 
 
+def start_mode(init: str | Path | None, kp_dir: Path) -> str:
+    """Where the starting values come from: ``auto``, ``manual``, ``keypoints`` or ``file``.
+
+    ``--init auto`` or no ``--init`` and no keypoint folder: the images alone (ch. 9); a ``.toml``
+    file: the images with the heel strikes marked in it (``manual``, 9.4.1); no ``--init`` and a
+    keypoint folder: the keypoint fit; otherwise an ``angles.csv`` (``file``).
+
+    Raises
+    ------
+    InputError
+        ``--init`` names a file that does not exist.
+    """
+    if init is not None and str(init) == "auto":
+        return "auto"
+    if init is None:
+        return "keypoints" if kp_dir.is_dir() else "auto"
+    if not Path(init).is_file():
+        raise InputError(f"{init}: --init expects auto, a heel-strike .toml or an angles.csv; no such file")
+    return "manual" if Path(init).suffix.lower() == ".toml" else "file"
+
+
 @dataclass(frozen=True)
 class AnalyzeOptions:
     """Options of ``gaitfit analyze`` (DESIGN §1)."""
@@ -224,13 +249,14 @@ def _trial(trial_dir: Path) -> dict[str, Any]:
 def _overlay(image: np.ndarray, points: np.ndarray, targets: np.ndarray, min_height: int = 360) -> bytes:
     """Model contour points (green) and matched edge points (red) on the camera image, as PNG.
 
-    The image is cropped to the subject (the points' box with a margin of a quarter of its size)
-    and enlarged by a whole factor to at least ``min_height`` px, so the contours stay legible
-    when the subject is small in the picture.
+    The image is cropped to the subject (the box of the points inside the image with a margin of a
+    quarter of its size; the whole image when none is) and enlarged by a whole factor to at least
+    ``min_height`` px, so the contours stay legible when the subject is small in the picture.
     """
     h, w = image.shape[:2]
     pts = np.concatenate([points.reshape(-1, 2), targets.reshape(-1, 2)])
     pts = pts[np.all(np.isfinite(pts), axis=1)]
+    pts = pts[(pts[:, 0] >= 0) & (pts[:, 0] < w) & (pts[:, 1] >= 0) & (pts[:, 1] < h)]  # out of view
     x0, y0, x1, y1 = 0, 0, w, h
     if len(pts):
         lo, hi = pts.min(axis=0), pts.max(axis=0)
@@ -303,67 +329,89 @@ def run_analyze(
             backgrounds[c] = BackgroundModel.from_frames(streams[c].iter_frames())
     timings["read_s"] = time.perf_counter() - t0
 
-    # starting values: the keypoint fit (with segment lengths), or a given angles.csv
+    # starting values: the keypoint fit (with segment lengths), a given angles.csv, or the images
+    # alone (--init auto, the default without keypoints: ch. 9)
     t1 = time.perf_counter()
     legs = load_model("legs")
+    model = load_model("legs_cones")
+    F, K = len(streams), len(cameras)
+    kp_dir = Path(options.keypoints_dir) if options.keypoints_dir else trial / "keypoints"
+    start = start_mode(options.init, kp_dir)
+    images_only = start in ("auto", "manual")
+    manual = manual_phase(options.init, F, fps) if start == "manual" else None  # bad marks fail now
+    if images_only and "keypoints" in options.observations and not kp_dir.is_dir():
+        raise InputError(f"{trial}: --observations {options.observations} needs keypoints; no {kp_dir}")
+    overlay_at = set(np.linspace(0, F - 1, min(options.overlay_frames, F)).astype(int).tolist())
+    shapes = [(cam.height, cam.width) for cam in cameras]
+    auto = seg = None
     height = float(meta.get("subject_height_m") or 1.75)
-    with tempfile.TemporaryDirectory() as tmp:
-        kp_dir = Path(options.keypoints_dir) if options.keypoints_dir else trial / "keypoints"
-        if options.init is None and not kp_dir.is_dir():
-            raise InputError(
-                f"{trial}: no keypoints/ for starting values; give --keypoints DIR or --init FILE"
-            )
-        kp_summary = None
-        if kp_dir.is_dir():
-            kp_summary = run_fit_keypoints(
-                kp_dir, trial / "cameras.toml", tmp, FitKeypointsOptions(fps=fps, height_m=height)
-            )
-            x0 = read_angles_csv(Path(tmp) / "angles.csv", legs)["x"]
-            kp_lengths = kp_summary["segment_lengths_m"]
-            lengths = np.array([kp_lengths[n]["value"] for n in legs.length_names])
-            lengths_sd = np.array([kp_lengths[n].get("sd") or 0.0 for n in legs.length_names])
-            lengths_source = {n: kp_lengths[n].get("estimated_in", "keypoint fit") for n in legs.length_names}
-        if options.init is not None:
-            x0 = read_angles_csv(options.init, legs)["x"]
-            if kp_summary is None:
-                lengths = lengths_from_height(legs, height)
-                lengths_sd = np.zeros(len(legs.length_names))
-                lengths_source = {n: "body height" for n in legs.length_names}
-    if x0.shape[0] != len(streams):
+    if images_only:
+        # nothing is known of the subject: every image is segmented whole, the heads are found
+        seg = segment_whole(streams, backgrounds, overlay_at,
+                            None if progress is None else (lambda d: progress(d, 2 * F)))  # fmt: skip
+        timings["segmentation_s"], timings["heads_s"] = seg.seconds, seg.head_seconds
+        t1 = time.perf_counter()
+        auto = run_automatic_start(str(trial), model, cameras, seg, fps, meta.get("subject_height_m"), manual)
+        x0, lengths, height = auto.x, auto.lengths, auto.height_m
+        lengths_sd = np.zeros(len(legs.length_names))
+        where = auto.summary["body_height_m"]["source"]
+        lengths_source = {n: f"body height ({where})" for n in legs.length_names}
+    else:
+        with tempfile.TemporaryDirectory() as tmp:
+            kp_summary = None
+            if start == "keypoints" or kp_dir.is_dir():
+                kp_summary = run_fit_keypoints(
+                    kp_dir, trial / "cameras.toml", tmp, FitKeypointsOptions(fps=fps, height_m=height)
+                )
+                x0 = read_angles_csv(Path(tmp) / "angles.csv", legs)["x"]
+                kp_lengths = kp_summary["segment_lengths_m"]
+                lengths = np.array([kp_lengths[n]["value"] for n in legs.length_names])
+                lengths_sd = np.array([kp_lengths[n].get("sd") or 0.0 for n in legs.length_names])
+                lengths_source = {
+                    n: kp_lengths[n].get("estimated_in", "keypoint fit") for n in legs.length_names
+                }
+            if start == "file":
+                x0 = read_angles_csv(options.init, legs)["x"]
+                if kp_summary is None:
+                    lengths = lengths_from_height(legs, height)
+                    lengths_sd = np.zeros(len(legs.length_names))
+                    lengths_source = {n: "body height" for n in legs.length_names}
+    if x0.shape[0] != F:
         source = options.init or kp_dir
-        raise InputError(f"{source}: {x0.shape[0]} frames of starting values, the videos have {len(streams)}")
+        raise InputError(f"{source}: {x0.shape[0]} frames of starting values, the videos have {F}")
     timings["init_s"] = time.perf_counter() - t1
 
-    model = load_model("legs_cones")
     cones = cones_from_model(model, lengths, height)
     templates = templates_from_model(model, height)
     settings = ContourFitSettings(floor_sd_m=options.floor_sd_m)
     use_keypoints = "keypoints" in options.observations
-    F, K = len(streams), len(cameras)
     kp_all: list[tuple[np.ndarray, np.ndarray] | None] = [None] * F
     if use_keypoints:
         kp_all = subject_keypoints(kp_dir, cameras, F, legs, x0, lengths, settings.keypoints.min_confidence)
 
-    # pass 1: segmentation of every camera image inside the subject's box, masks kept bit-packed
-    t2 = time.perf_counter()
-    overlay_at = set(np.linspace(0, F - 1, min(options.overlay_frames, F)).astype(int).tolist())
-    overlay_images: dict[int, dict[str, np.ndarray]] = {}
-    packed: list[list[np.ndarray]] = []
-    shapes = [(cam.height, cam.width) for cam in cameras]
-    segmenter = ColourSegmenter()
-    for f, images in streams.frames():
-        boxes = (
-            subject_boxes(legs, cameras, x0[f], lengths, height) if np.all(np.isfinite(x0[f])) else [None] * K
-        )
-        packed.append(
-            [np.packbits(segmenter.segment(images[c], backgrounds[c], roi=boxes[k]).mask_)
-             for k, c in enumerate(streams.cameras)]
-        )  # fmt: skip
-        if f in overlay_at:
-            overlay_images[f] = {c: images[c] for c in streams.cameras}
-        if progress is not None:
-            progress(f + 1, 2 * F)
-    timings["segmentation_s"] = time.perf_counter() - t2
+    if seg is not None:
+        packed, overlay_images = seg.packed, seg.overlay_images
+    else:
+        # pass 1: segmentation of every camera image inside the subject's box, masks kept bit-packed
+        t2 = time.perf_counter()
+        overlay_images = {}
+        packed = []
+        segmenter = ColourSegmenter()
+        for f, images in streams.frames():
+            boxes = (
+                subject_boxes(legs, cameras, x0[f], lengths, height)
+                if np.all(np.isfinite(x0[f]))
+                else [None] * K
+            )
+            packed.append(
+                [np.packbits(segmenter.segment(images[c], backgrounds[c], roi=boxes[k]).mask_)
+                 for k, c in enumerate(streams.cameras)]
+            )  # fmt: skip
+            if f in overlay_at:
+                overlay_images[f] = {c: images[c] for c in streams.cameras}
+            if progress is not None:
+                progress(f + 1, 2 * F)
+        timings["segmentation_s"] = time.perf_counter() - t2
 
     # segment lengths and cone radii from a few frames spread over the trial (4.12), then the
     # per-frame fits; one pool of workers for both
@@ -512,7 +560,13 @@ def run_analyze(
         "fps": fps,
         "observations": options.observations,
         "motion_model": options.motion_model,
-        "starting_values": str(options.init) if options.init else f"keypoint fit of {kp_dir}",
+        "starting_values": {
+            "auto": "automatic from the images (ch. 9): head track, Gabor phase, mean gait",
+            "manual": f"from the images with the heel strikes of {options.init} (ch. 9.4.1), mean gait",
+            "keypoints": f"keypoint fit of {kp_dir}",
+            "file": str(options.init),
+        }[start],
+        "initialisation": dict(auto.summary) if auto is not None else None,
         "segment_lengths_m": {
             nm: {"value": float(lengths[i]), "sd": float(lengths_sd[i]), "estimated_in": lengths_source[nm]}
             for i, nm in enumerate(model.length_names)
@@ -527,6 +581,10 @@ def run_analyze(
     outcomes = compute_outcomes(model, lengths, frames, fps, x_all, sd_all, phase, joints,
                                 normative_path=normative.path if normative else None)  # fmt: skip
     timings["outcomes"] = time.perf_counter() - t_out
+    if auto is not None:  # the Gabor cadence against the measured one (ch. 10.4.1)
+        summary["initialisation"]["cadence_after_fit_steps_per_min"] = outcomes.spatiotemporal.get(
+            "cadence_steps_per_min"
+        )
     summary["trial"] = {"path": str(trial.resolve()), "name": meta.get("name", trial.name)}
     out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=out, prefix=".gaitfit-") as tmp:
