@@ -92,6 +92,26 @@ def _per_camera(trials: Sequence[TrialResults], key: str, digits: int) -> list[l
     return [[html.escape(c), *(_fmt((t.fit.get(key) or {}).get(c), digits) for t in trials)] for c in cams]
 
 
+def _start_cell(fit: Mapping) -> str:
+    """Where the starting values came from; for a start from the images its checks (ch. 9)."""
+    text = _fmt(fit.get("starting_values"))
+    init = fit.get("initialisation")
+    if not isinstance(init, Mapping):
+        return text
+    margin = (init.get("leading_leg") or {}).get("relative_margin")
+    checks = (
+        f"cadence {_fmt(init.get('cadence_start_steps_per_min'), 4)} at the start, "
+        f"{_fmt(init.get('cadence_after_fit_steps_per_min'), 4)} fitted; the other leg leading "
+        f"disagrees {_fmt(100 * margin if isinstance(margin, float) else None, 3)} % more with the "
+        "silhouettes"
+    )
+    unseen = init.get("frames_not_seen") or {}
+    if unseen:
+        where = (f"{html.escape(c)} frames {html.escape(w)}" for c, w in unseen.items())
+        checks += "; not seen: " + "; ".join(where)
+    return f"{text}<br><span class='muted'>{checks}</span>"
+
+
 def summary_tables(trials: Sequence[TrialResults]) -> str:
     """Section 1: trial, fit quality, per-camera residuals, segment lengths, timings, problem frames."""
     names = [html.escape(t.name) for t in trials]
@@ -107,6 +127,7 @@ def summary_tables(trials: Sequence[TrialResults]) -> str:
             ),
         ],
         ["observations", *(_fmt(t.fit.get("observations")) for t in trials)],
+        ["starting values", *(_start_cell(t.fit) for t in trials)],
         ["σ̂0 (a-posteriori σ of unit weight)", *(_fmt(t.fit.get("sigma0"), 4) for t in trials)],
         ["redundancy", *(_fmt(t.fit.get("redundancy")) for t in trials)],
         ["iterations", *(_fmt(t.fit.get("iterations")) for t in trials)],

@@ -342,3 +342,23 @@ def test_cli_exit_code_2_for_a_bad_folder(tmp_path):
                           capture_output=True, text=True)  # fmt: skip
     assert proc.returncode == 2
     assert "nope" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_a_start_from_the_images_shows_its_checks(results, tmp_path):
+    auto = copy_results(results, tmp_path / "auto")
+    fit = json.loads((auto / "fit.json").read_text())
+    fit["starting_values"] = "automatic from the images (ch. 9): head track, Gabor phase, mean gait"
+    fit["initialisation"] = {
+        "cadence_start_steps_per_min": 111.6, "cadence_after_fit_steps_per_min": 110.1,
+        "leading_leg": {"relative_margin": 0.85}, "frames_not_seen": {"cam2": "22–35", "cam3": "17–35"},
+    }  # fmt: skip
+    (auto / "fit.json").write_text(json.dumps(fit))
+    html = render_report([auto])
+    row = re.search(r"<th>starting values</th><td>(.*?)</td>", html, re.S)
+    assert row is not None, "no starting-values row"
+    cell = row[1]
+    assert cell.startswith("automatic from the images")
+    assert "cadence 111.6 at the start, 110.1 fitted" in cell and "disagrees 85 % more" in cell
+    assert "not seen: cam2 frames 22–35; cam3 frames 17–35" in cell
+    plain = render_report([results])  # a keypoint start: the source alone
+    assert re.search(r"<th>starting values</th><td>[^<]*</td>", plain)
