@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from gaitfit.gait.normative import load_normative
+
 OPTIONAL = ("events.csv", "spatiotemporal.json", "cycles.csv", "scores.json", "cameras.toml")
 
 
@@ -55,7 +57,9 @@ def results_folder(tmp_path_factory) -> tuple[Path, Path]:
     assert proc.returncode == 0, proc.stderr
     proc = gaitfit("analyze", str(trial), "--out", str(res))
     assert proc.returncode == 0, proc.stderr
-    missing = [name for name in OPTIONAL if not (res / name).exists()]
+    # scores.json needs the normative file, which lives in the shared data (absent: no scores)
+    expected = [n for n in OPTIONAL if n != "scores.json" or load_normative() is not None]
+    missing = [name for name in expected if not (res / name).exists()]
     assert not missing, f"the analysis did not write {missing}"
     (root / "DONE").write_text("ok\n")
     return res, trial
