@@ -754,6 +754,13 @@ class ContourFitSettings:
     floor_sd_m : float or None
         σ (m) of the floor condition :func:`floor_contact_rows` (walking: a foot is always on the
         floor); None leaves it out.
+    sole_one_sided_px : float or None
+        The soles are observed one-sidedly: a sole edge found more than this far *inside* the
+        model's sole (a_i < −value) is dropped, an edge outside still pulls. Shadow suppression
+        removes shoe pixels near the floor (the sole's lit side reads as shadowed floor), never
+        adds them, and removes more at the end of the foot that faces the light: with two-sided
+        sole edges the ankle fitted 4.6° too plantarflexed walking away from the light, 1° towards
+        it. None: two-sided.
     """
 
     n_per_line: int = 12
@@ -774,6 +781,7 @@ class ContourFitSettings:
     keypoints: KeypointFitSettings = field(default_factory=KeypointFitSettings)
     floor_sd_m: float | None = None
     converge_sd: float = 1.0
+    sole_one_sided_px: float | None = 0.0
 
 
 @dataclass(frozen=True)
@@ -848,7 +856,8 @@ def contour_observations(
     (:func:`visible_contour_points` on the index buffer of :func:`shape_meshes` rendered at x, or
     only the hip zone removed without ``settings.visibility``); along each remaining normal the
     mask is searched within ±``settings.radius_px`` for an inside → outside transition
-    (:func:`gaitfit.image.search_edges`), whose distance is the a_i of (6.8).
+    (:func:`gaitfit.image.search_edges`), whose distance is the a_i of (6.8). Sole edges inside
+    the model are dropped (``settings.sole_one_sided_px``).
 
     Parameters
     ----------
@@ -889,6 +898,11 @@ def contour_observations(
                 mask, cp.p[idx], cp.normals[idx], settings.radius_px, settings.step_px, expected="in_to_out"
             )
             found = em.found
+            if settings.sole_one_sided_px is not None and templates:
+                # a sole edge inside the model only says "the sole reaches at least to here"
+                names = np.asarray(cp.shapes, dtype=object)[cp.label[idx]]
+                sole = np.isin(names, [t.name for t in templates]) & (cp.side[idx] == 1)
+                found = found & ~(sole & (em.distance < -settings.sole_one_sided_px))
         else:
             found = np.zeros(0, bool)
             em = None

@@ -312,3 +312,54 @@ def test_all_cameras_at_once_match_one_by_one(trial: Trial) -> None:
                 continue
             np.testing.assert_allclose(cp.w[rows], np.concatenate([sil.w_l, sil.w_r]), atol=1e-12)
     assert np.all(np.isnan(together[-1].p[together[-1].label == 0]))
+
+
+def _cut_heel_soles(trial: Trial, frame: int, rows: int = 2, half_width_px: int = 6) -> list[np.ndarray]:
+    """The true masks with the lowest ``rows`` of every column near each heel removed in every camera.
+
+    What shadow suppression does to a shoe whose heel faces the light: the sole's lit side reads as
+    shadowed floor and is lost, so the silhouette's heel ends too high.
+    """
+    from gaitfit.body import landmark_positions
+
+    heels = landmark_positions(trial.model, trial.x[frame], trial.lengths, ["heel_l", "heel_r"])
+    out = []
+    for cam, mask in zip(trial.cameras, trial.masks(frame), strict=True):
+        m = mask.copy()
+        for u, _ in cam.project(heels):
+            for col in range(int(round(u)) - half_width_px, int(round(u)) + half_width_px + 1):
+                if 0 <= col < m.shape[1] and m[:, col].any():
+                    bottom = np.flatnonzero(m[:, col])[-1]
+                    m[max(0, bottom - rows + 1) : bottom + 1, col] = False
+        out.append(m)
+    return out
+
+
+def test_soles_are_observed_one_sidedly(trial: Trial) -> None:
+    """A sole edge inside the model (a heel sole lost in shadow) does not tilt the foot."""
+    model, frame = trial.model, 0
+    masks = _cut_heel_soles(trial, frame)
+    xt = trial.x[frame]
+    ankles = [model.dof_index("ankle_flex_l"), model.dof_index("ankle_flex_r")]
+    err = {}
+    for one_sided in (None, 0.0):
+        settings = ContourFitSettings(floor_sd_m=0.003, sole_one_sided_px=one_sided)
+        res, _ = contour_fit_frame(
+            model, trial.cones, trial.cameras, masks, xt, trial.lengths, settings, templates=trial.templates
+        )
+        err[one_sided] = np.degrees(res.x[ankles] - xt[ankles])
+        obs = contour_observations(model, trial.cones, trial.cameras, masks, xt, trial.lengths, settings,
+                                   trial.templates)  # fmt: skip
+        for cam, o in zip(trial.cameras, obs, strict=True):
+            cp = model_contours(model, trial.cones, cam, xt, trial.lengths, settings.n_per_line,
+                                templates=trial.templates)  # fmt: skip
+            a = np.sum((o.targets - cp.p[o.index]) * o.normals, axis=1)
+            sole = np.isin(np.asarray(cp.shapes, dtype=object)[cp.label[o.index]], ["foot_l", "foot_r"])
+            sole &= cp.side[o.index] == 1
+            if one_sided is not None:
+                assert np.all(a[sole] >= -one_sided)  # no sole edge inside the model is kept
+    print(f"ankle error with heel soles cut: two-sided {err[None].round(2)}°, one-sided {err[0.0].round(2)}°")
+    # two-sided: −4.8°, −5.1°; one-sided −0.9° on the foot whose heel is on the floor, −2.9° on the
+    # one up on its toe (cutting its heel's lowest rows also cuts the back of the heel's outline)
+    assert np.all(np.abs(err[0.0]) < 0.7 * np.abs(err[None]))
+    assert abs(err[0.0][0]) < 1.5 and np.all(np.abs(err[None]) > 3.0)

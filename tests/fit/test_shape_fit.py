@@ -171,8 +171,11 @@ def test_shape_fit_recovers_the_foot_outline(scene) -> None:  # noqa: ANN001
     up = np.array(templates[0].template.left) * 1.4 + 0.01  # a higher shoe than the model's
     true_t = [replace(t, template=t.template.replace_control_points(up, t.template.right)) for t in templates]
     masks = [_masks(model, cones, cams, xf, lengths, true_t) for xf in x]
+    # two-sided soles: these masks of the model itself have no sole lost in shadow, and the prisms'
+    # lower edges seen from above hold the foot down (one-sided, the upper contour overshoots more)
+    settings = ContourFitSettings(floor_sd_m=0.003, sole_one_sided_px=None)
     fit = contour_fit_shape(
-        model, cones, cams, masks, x, lengths, ContourFitSettings(floor_sd_m=0.003), templates=templates,
+        model, cones, cams, masks, x, lengths, settings, templates=templates,
         free=(), template_groups={"foot": ("foot_l", "foot_r")}, control_prior_sd_m=0.05,
     )  # fmt: skip
     got, sd = np.array(fit.control_points["foot"]), np.array(fit.control_points_sd["foot"])
