@@ -74,7 +74,8 @@ def evaluate(trial: Path) -> dict:
         bgs[c] = BackgroundModel.from_images([img])
     seg = segment_whole(streams, bgs, set())
     t0 = time.perf_counter()
-    auto = run_automatic_start(str(trial), load_model("legs_cones"), cameras, seg, fps, None)
+    height = tomllib.loads((trial / "trial.toml").read_text())["trial"].get("subject_height_m")
+    auto = run_automatic_start(str(trial), load_model("legs_cones"), cameras, seg, fps, height)
     t_init = time.perf_counter() - t0
     heads, track = seg.heads, auto.track
     F = len(heads)

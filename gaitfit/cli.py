@@ -7,6 +7,7 @@ A user error never ends in a traceback: :func:`main` turns gaitfit's errors into
 from __future__ import annotations
 
 import logging
+import math
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -241,14 +242,18 @@ def _echo_start(summary: dict) -> None:
     init = summary.get("initialisation")
     if not init:
         return
-    lead = init["leading_leg"]
+    margin = init["leading_leg"]["relative_margin"]
+    lead = (
+        f"the other leg leading disagrees {margin:.0%} more with the silhouettes"
+        if isinstance(margin, float) and math.isfinite(margin)
+        else "which leg leads is undecided"
+    )
     typer.echo(
         f"started from the images: cadence {init['cadence_start_steps_per_min']:.1f} steps/min "
-        f"({init['phase_from']}, {init['phase_camera']}), heading {init['heading_start_deg']:.1f}°, "
-        f"the other leg leading disagrees {lead['relative_margin']:.0%} more with the silhouettes"
+        f"({init['phase_from']}, {init['phase_camera']}), heading {init['heading_start_deg']:.1f}°, {lead}"
     )
     for cam, where in init["frames_not_seen"].items():
-        typer.echo(f"{cam} does not see the subject in frames {where}", err=True)
+        typer.echo(f"{cam} does not see the subject's head in frames {where}", err=True)
 
 
 @app.command()

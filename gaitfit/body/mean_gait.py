@@ -29,6 +29,7 @@ from gaitfit.body.kinematics import landmark_positions
 from gaitfit.body.model import BodyModel
 
 __all__ = [
+    "SOLE",
     "STANCE_FRACTION",
     "calibrate",
     "fourier_curve",
@@ -40,7 +41,8 @@ __all__ = [
 _DATA = Path(__file__).with_name("data") / "mean_gait.json"
 STANCE_FRACTION = 0.6
 """Stance phase used to choose the supporting foot (≈ 60 % of the cycle, R1.1)."""
-_SOLE = ("heel_l", "toe_l", "heel_r", "toe_r")
+SOLE = ("heel_l", "toe_l", "heel_r", "toe_r")
+"""The sole landmarks of the leg model."""
 
 
 @lru_cache(maxsize=1)
@@ -103,7 +105,7 @@ def place_pelvis(
 ) -> NDArray:
     """A copy of x with pelvis tx, ty (no stance-foot sliding, from 0) and tz (supporting sole at z = 0)."""
     x = np.array(x, dtype=float)
-    P = landmark_positions(model, x, lengths, _SOLE)  # pelvis at the origin
+    P = landmark_positions(model, x, lengths, SOLE)  # pelvis at the origin
     F = P.shape[0]
     vel = np.zeros((F, 4))
     wsum = np.zeros((F, 2))

@@ -900,8 +900,8 @@ def contour_observations(
             found = em.found
             if settings.sole_one_sided_px is not None and templates:
                 # a sole edge inside the model only says "the sole reaches at least to here"
-                names = np.asarray(cp.shapes, dtype=object)[cp.label[idx]]
-                sole = np.isin(names, [t.name for t in templates]) & (cp.side[idx] == 1)
+                # the templates' points come after the cones' (ContourPoints.shapes)
+                sole = (cp.label[idx] >= len(cp.shapes) - len(templates)) & (cp.side[idx] == 1)
                 found = found & ~(sole & (em.distance < -settings.sole_one_sided_px))
         else:
             found = np.zeros(0, bool)

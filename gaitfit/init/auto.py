@@ -54,7 +54,8 @@ class AutoStart:
     ``x`` (F, n_dof) starting states; ``theta`` (F,) strides since a right heel strike;
     ``heading`` (F,) the walking direction (rad); ``lengths`` from the body height; ``track``;
     ``phase_camera`` the camera index whose legs gave the phase; ``cadence_steps_per_min`` from
-    the Gabor phase's slope; ``hypotheses`` all tried, best first; ``summary`` for ``fit.json``.
+    the phase's slope; ``hypotheses`` the chosen one and the other leg leading at its heading;
+    ``summary`` for ``fit.json``.
     """
 
     x: NDArray
@@ -119,8 +120,11 @@ def automatic_start(
     Raises
     ------
     MeasurementError
-        No person (the head seen by two cameras in fewer than two frames), or a body height
-        outside 0.5–2.8 m.
+        No person (the head seen by two cameras in fewer than two frames), a body height outside
+        0.5–2.8 m, the legs seen by the phase camera in too few frames, or in no camera at the
+        frames that decide the leading leg.
+    ValueError
+        ``theta`` has not one value per frame.
     """
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
@@ -134,7 +138,7 @@ def automatic_start(
         lengths = lengths_from_height(model, float(height_m))
     except ValueError:
         raise MeasurementError(
-            f"body height from the {height_source} {height_m:.2f} m is not a person's (0.5–2.8 m); "
+            f"body height from the {height_source} {height_m!r} m is not a person's (0.5–2.8 m); "
             "give subject_height_m in trial.toml"
         ) from None
     cones = cones_from_model(model, lengths, float(height_m))
@@ -142,9 +146,15 @@ def automatic_start(
 
     # the legs' spread in every camera; the master camera's (the widest legs' on a treadmill)
     t1 = time.perf_counter()
-    spreads = [leg_spread((mask_of(f, k) for f in range(F)), cameras[k], track.path) for k in range(K)]
-    phase_cam = track.master if track.master >= 0 else best_leg_view(spreads)
-    spread = spreads[phase_cam]
+    def spread_of(k: int) -> NDArray:
+        return leg_spread((mask_of(f, k) for f in range(F)), cameras[k], track.path)
+
+    if track.master >= 0:
+        phase_cam, spread = track.master, spread_of(track.master)
+    else:  # a treadmill: the camera whose legs open widest
+        spreads = [spread_of(k) for k in range(K)]
+        phase_cam = best_leg_view(spreads)
+        spread = spreads[phase_cam]
     if np.isfinite(spread).sum() < max(8, int(fps / STEP_HZ[0])):
         raise MeasurementError(
             f"the legs are seen by {cameras[phase_cam].name} in {int(np.isfinite(spread).sum())} of "
@@ -158,7 +168,10 @@ def automatic_start(
         f0 = None
         cadence = float(120.0 * np.polyfit(np.arange(F) / fps, theta, 1)[0])
     else:
-        phase, f0 = gabor_phase(spread, fps)
+        try:
+            phase, f0 = gabor_phase(spread, fps)
+        except ValueError as exc:
+            raise MeasurementError(f"gait phase: {exc}") from None
         cadence = _cadence(phase, fps)
     timings["phase_s"] = time.perf_counter() - t1
 
@@ -168,15 +181,22 @@ def automatic_start(
     f_stride = cadence / 120.0
     speed = float(np.median(np.linalg.norm(track.velocity, axis=1)))
     stride = speed / f_stride if not track.treadmill else 1.3 * np.sqrt(height_m / 1.75) / f_stride
-    if not 0.4 < stride < 2.5:  # not a walk: start from the typical stride at this body height
-        stride = 1.3 * np.sqrt(height_m / 1.75) / f_stride
+    if not 0.4 < stride < 2.5:  # not a walk: the typical speed at this body height, within reason
+        stride = float(np.clip(1.3 * np.sqrt(height_m / 1.75) / f_stride, 0.5, 2.0))
     gait = calibrate(model, lengths, stride, STEP_WIDTH_M)
-    mid = F // 2
+    # the middle of the frames in which the phase camera sees the legs
+    seen_legs = np.flatnonzero(np.isfinite(spread))
+    mid = int(seen_legs[seen_legs.size // 2])
     heading0 = 0.0 if track.treadmill else float(track.heading[mid])
     psi = None
     if not given:
         psi = spread_phase_offset(model, cones, templates, lengths, cameras[phase_cam], track.path[mid],
                                   heading0, *gait)  # fmt: skip
+        if not np.isfinite(psi):
+            raise MeasurementError(
+                f"the mean gait's legs are not seen in {cameras[phase_cam].name} at frame {mid}: "
+                "no phase offset"
+            )
         theta = (phase - psi) / (4 * np.pi)
         theta -= np.floor(theta[0])
     timings["offset_s"] = time.perf_counter() - t2
@@ -221,6 +241,10 @@ def automatic_start(
             near = [Hypothesis(shift, h, score(shift, h, gait)) for h in tried]
             best = min([best, *near], key=lambda h: np.nan_to_num(h.score, nan=np.inf))
             step /= 2
+    if not np.isfinite(best.score):
+        raise MeasurementError(
+            f"the legs are not seen in any camera at frames {frame_ranges(test)}: which leg leads is unknown"
+        )
     other = Hypothesis(0.5 - best.theta_shift, best.heading_offset,
                        score(0.5 - best.theta_shift, best.heading_offset, gait))  # fmt: skip
     x = states(best.theta_shift, best.heading_offset, gait)

@@ -27,9 +27,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gaitfit.body import BodyModel, landmark_positions
-from gaitfit.body.mean_gait import mean_gait_angles
+from gaitfit.body.mean_gait import SOLE, mean_gait_angles
 from gaitfit.camera import Camera
-from gaitfit.fit.contours import shape_label_crop, shape_meshes
+from gaitfit.fit.contours import shape_label_crop, shape_label_image, shape_meshes
 from gaitfit.init.phase import leg_spread
 from gaitfit.shape import Cone, TemplateAttachment
 
@@ -43,7 +43,6 @@ __all__ = [
     "spread_phase_offset",
 ]
 
-SOLE = ("heel_l", "toe_l", "heel_r", "toe_r")
 LEG_BAND_M = 0.5
 """Height above the floor (m) up to which the leg silhouettes are compared (below the hands)."""
 
@@ -93,11 +92,7 @@ def model_mask(
     x: ArrayLike,
 ) -> NDArray:
     """The fitting model's silhouette (H, W) bool at state x in one camera (its index buffer)."""
-    meshes = shape_meshes(model, cones, x, lengths, templates=templates)
-    labels, (x0, y0) = shape_label_crop(camera, meshes)
-    out = np.zeros((camera.height, camera.width), dtype=bool)
-    out[y0 : y0 + labels.shape[0], x0 : x0 + labels.shape[1]] = labels >= 0
-    return out
+    return shape_label_image(camera, shape_meshes(model, cones, x, lengths, templates=templates)) >= 0
 
 
 def spread_phase_offset(
@@ -117,6 +112,7 @@ def spread_phase_offset(
     The model walks one stride on the spot at ``position`` (m, floor) with ``heading``; its
     silhouette's :func:`leg_spread` s(θ) is taken at ``samples`` phases and ψ is the argument of
     its second harmonic Σ s(θ_j) e^{−4πiθ_j}: s ≈ a cos(4πθ + ψ), whose Gabor phase is 4πθ + ψ.
+    nan when the legs are outside the image at a quarter or more of the phases.
     """
     th = np.arange(samples) / samples
     pos = np.broadcast_to(np.asarray(position, dtype=float), (samples, 2))
@@ -124,8 +120,22 @@ def spread_phase_offset(
     masks = [model_mask(model, cones, templates, lengths, camera, x) for x in X]
     s = leg_spread(masks, camera, pos)
     ok = np.isfinite(s)
+    if ok.sum() < 0.75 * samples:  # the legs not (wholly) in view: no offset
+        return float("nan")
     c = np.sum((s[ok] - s[ok].mean()) * np.exp(-4j * np.pi * th[ok]))
     return float(np.angle(c))
+
+
+def _crop_mask(camera: Camera, meshes: object, box: tuple[int, int, int, int]) -> NDArray:
+    """The model's silhouette inside ``box`` (x0, y0, x1, y1) only, rendered in its own crop."""
+    labels, (lx, ly) = shape_label_crop(camera, meshes)  # type: ignore[arg-type]
+    x0, y0, x1, y1 = box
+    out = np.zeros((y1 - y0, x1 - x0), dtype=bool)
+    ax, ay = max(x0, lx), max(y0, ly)
+    bx, by = min(x1, lx + labels.shape[1]), min(y1, ly + labels.shape[0])
+    if bx > ax and by > ay:
+        out[ay - y0 : by - y0, ax - x0 : bx - x0] = labels[ay - ly : by - ly, ax - lx : bx - lx] >= 0
+    return out
 
 
 def _band_box(camera: Camera, p: NDArray, height_m: float) -> tuple[int, int, int, int] | None:
@@ -179,7 +189,7 @@ def silhouette_disagreement(
             obs = np.asarray(masks[f][k], dtype=bool)[y0:y1, x0:x1]
             if not obs.any():
                 continue
-            mod = model_mask(model, cones, templates, lengths, cam, x)[y0:y1, x0:x1]
+            mod = _crop_mask(cam, shape_meshes(model, cones, x, lengths, templates=templates), box)
             out[f, k] = float((obs ^ mod).sum()) / float(obs.sum() + mod.sum())
     return out
 

@@ -47,7 +47,8 @@ class HeadTrack:
     ``treadmill``: the head does not travel (median speed < :data:`TREADMILL_SPEED`); the head
     then cannot tell the heading: ``heading`` and ``side_view`` are nan and ``master`` is −1
     (:func:`gaitfit.init.phase.best_leg_view` picks a camera from the legs instead); ``seen``
-    (F, K) bool: the views the head was triangulated from (a head found, not an outlier).
+    (F, K) bool: the views whose head was used — found, not cut by the image border, not left out
+    as an outlier (in a frame with one such view nothing is triangulated).
     """
 
     head: NDArray
@@ -150,5 +151,5 @@ def track_head(
     reproj[ok] = np.sqrt(np.nansum(rp[ok] ** 2, axis=1) / np.maximum(used[ok], 1))
     return HeadTrack(
         head, path, velocity, heading, np.asarray(tri.n_views), reproj,
-        -1 if treadmill else int(np.argmax(side)), side, height, treadmill, np.isfinite(xy[..., 0]),
+        -1 if treadmill else int(np.argmax(side)), side, height, treadmill, seen,
     )

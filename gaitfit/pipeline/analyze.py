@@ -186,7 +186,7 @@ def _shape(
     return summary, sf.lengths, lengths_sd, list(sf.cones), list(sf.templates)
 
 
-def start_mode(init: str | Path | None, kp_dir: Path) -> str:
+def start_mode(init: str | Path | None, kp_dir: Path, kp_given: bool = False) -> str:
     """Where the starting values come from: ``auto``, ``manual``, ``keypoints`` or ``file``.
 
     ``--init auto`` or no ``--init`` and no keypoint folder: the images alone (ch. 9); a ``.toml``
@@ -196,8 +196,10 @@ def start_mode(init: str | Path | None, kp_dir: Path) -> str:
     Raises
     ------
     InputError
-        ``--init`` names a file that does not exist.
+        ``--init`` names a file that does not exist, or ``--keypoints`` (``kp_given``) a folder.
     """
+    if kp_given and not kp_dir.is_dir():
+        raise InputError(f"{kp_dir}: --keypoints: no such folder")
     if init is not None and str(init) == "auto":
         return "auto"
     if init is None:
@@ -241,9 +243,13 @@ def _trial(trial_dir: Path) -> dict[str, Any]:
     if not path.exists():
         raise InputError(f"{trial_dir}: not a trial folder (no trial.toml)")
     try:
-        return dict(tomllib.loads(path.read_text(encoding="utf-8")).get("trial", {}))
+        meta = dict(tomllib.loads(path.read_text(encoding="utf-8")).get("trial", {}))
     except (tomllib.TOMLDecodeError, OSError) as exc:
         raise InputError(f"{path}: not a valid trial.toml ({exc})") from None
+    h = meta.get("subject_height_m")
+    if h is not None and not (isinstance(h, (int, float)) and not isinstance(h, bool) and 0.5 <= h <= 2.8):
+        raise InputError(f"{path}: [trial] subject_height_m must be a body height in m (0.5–2.8), got {h!r}")
+    return meta
 
 
 def _overlay(image: np.ndarray, points: np.ndarray, targets: np.ndarray, min_height: int = 360) -> bytes:
@@ -336,7 +342,7 @@ def run_analyze(
     model = load_model("legs_cones")
     F, K = len(streams), len(cameras)
     kp_dir = Path(options.keypoints_dir) if options.keypoints_dir else trial / "keypoints"
-    start = start_mode(options.init, kp_dir)
+    start = start_mode(options.init, kp_dir, options.keypoints_dir is not None)
     images_only = start in ("auto", "manual")
     manual = manual_phase(options.init, F, fps) if start == "manual" else None  # bad marks fail now
     if images_only and "keypoints" in options.observations and not kp_dir.is_dir():

@@ -83,6 +83,16 @@ def test_init_auto_is_chosen_explicitly_and_bad_init_values_are_refused(walk, tm
     proc = gaitfit("analyze", str(walk), "--out", str(tmp_path / "r"), "--init", "auto",
                    "--observations", "contours+keypoints")  # fmt: skip
     assert proc.returncode == 2 and "needs keypoints" in proc.stderr
+    # a --keypoints folder that does not exist is an error, not a silent start from the images
+    proc = gaitfit("analyze", str(walk), "--out", str(tmp_path / "r"), "--keypoints", str(tmp_path / "nokp"))
+    assert proc.returncode == 2 and "nokp: --keypoints: no such folder" in proc.stderr
+    bad = tmp_path / "badheight"
+    shutil.copytree(walk, bad)
+    toml = (bad / "trial.toml").read_text().replace("subject_height_m = 1.75", 'subject_height_m = "tall"')
+    (bad / "trial.toml").write_text(toml)
+    proc = gaitfit("analyze", str(bad), "--out", str(tmp_path / "r"))
+    assert proc.returncode == 2 and "subject_height_m must be a body height" in proc.stderr
+    assert "trial.toml" in proc.stderr and "Traceback" not in proc.stderr
 
 
 def test_heel_strikes_marked_by_hand_give_the_phase(walk, tmp_path):
@@ -125,7 +135,7 @@ def test_walking_out_of_two_cameras_view_is_flagged(tmp_path):
     out = tmp_path / "res"
     proc = gaitfit("analyze", str(trial), "--out", str(out))
     assert proc.returncode == 0, proc.stderr
-    assert "cam2 does not see the subject in frames" in proc.stderr
+    assert "cam2 does not see the subject's head in frames" in proc.stderr
     fit = json.loads((out / "fit.json").read_text())
     init = fit["initialisation"]
     assert set(init["frames_not_seen"]) == {"cam2", "cam3"}
