@@ -429,10 +429,14 @@ def demo(
     typer.echo(f"report: {report.resolve()}")
 
 
+from gaitfit.cli_calibrate import calibrate  # noqa: E402 - light (typer only); the calibration is imported per call
 from gaitfit.cli_db import db_app  # noqa: E402 - light (typer only); the archive is imported per command
 from gaitfit.cli_report import report  # noqa: E402 - light (typer only); plotly is imported per call
+from gaitfit.cli_synth_calibration import synth_calibration  # noqa: E402 - light (typer only)
 
 app.command("report")(report)
+app.command("synth-calibration")(synth_calibration)
+app.command("calibrate")(calibrate)
 app.add_typer(db_app, name="db")
 
 

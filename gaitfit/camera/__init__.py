@@ -2,9 +2,11 @@
 
 from gaitfit.camera.formats import read_cameras, write_cameras_toml
 from gaitfit.camera.model import (
+    INTERIOR_NAMES,
     Camera,
     distort,
     distort_jacobian,
+    distortion_coefficient_jacobian,
     euler_from_rotation,
     rotation_from_euler,
     undistort,
@@ -12,10 +14,12 @@ from gaitfit.camera.model import (
 from gaitfit.camera.triangulate import TriangulatedPoints, triangulate
 
 __all__ = [
+    "INTERIOR_NAMES",
     "Camera",
     "TriangulatedPoints",
     "distort",
     "distort_jacobian",
+    "distortion_coefficient_jacobian",
     "euler_from_rotation",
     "read_cameras",
     "rotation_from_euler",

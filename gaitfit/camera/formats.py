@@ -6,6 +6,8 @@
   rotation`` and optional ``distortion``;
 - Pose2Sim / Anipose TOML: tables with ``name size matrix distortions rotation translation
   fisheye`` (OpenCV convention, Rodrigues rotation, metres), an optional ``[metadata]`` table;
+- caliscope's ``camera_array.toml``: ``[cameras.<id>]`` tables of the same keys with a 3×3
+  rotation matrix, cameras named ``cam_<id>`` like caliscope's videos;
 - OpenCV ``opencv_storage`` XML (``CameraMatrix DistortionCoeffs Rotation Translation``,
   translation in mm), one file or a folder of per-camera sub-folders holding ``config.xml``;
 - Qualisys ``.qca.txt`` XML (``<camera serial=…>`` with ``transform``, ``intrinsic`` and
@@ -159,6 +161,10 @@ def read_cameras(
         data = tomllib.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise _fail(p, f"malformed TOML: {exc}") from None
+    cams = data.get("cameras")
+    if isinstance(cams, dict) and cams and all(isinstance(v, dict) and "matrix" in v for v in cams.values()):
+        # caliscope's camera_array.toml: [cameras.<id>] tables, cameras named cam_<id> as its videos
+        return _read_pose2sim(p, {f"cam_{k}": v for k, v in cams.items()})
     tables = {k: v for k, v in data.items() if isinstance(v, dict) and k != "metadata"}
     if tables and any("matrix" in t for t in tables.values()):
         return _read_pose2sim(p, data)
@@ -263,10 +269,14 @@ def _read_pose2sim(path: Path, data: dict[str, Any]) -> dict[str, Camera]:
         if not isinstance(dist_raw, list) or len(dist_raw) not in (4, 5, 8, 12, 14):
             raise _fail(path, f"[{name}] 'distortions' must have 4 or 5 numbers, got {dist_raw!r}")
         dist = _numbers(path, f"[{name}] 'distortions'", dist_raw, len(dist_raw))
-        rvec = _numbers(path, f"[{name}] 'rotation'", table["rotation"], 3)
+        rot = table["rotation"]
+        if isinstance(rot, list) and len(rot) == 3 and all(isinstance(r, list) for r in rot):  # caliscope: 3×3
+            rvec = np.array([_numbers(path, f"[{name}] 'rotation' row", r, 3) for r in rot])
+        else:
+            rvec = np.array(_numbers(path, f"[{name}] 'rotation'", rot, 3))
         tvec = _numbers(path, f"[{name}] 'translation'", table["translation"], 3)
         cameras[name] = _camera_from_opencv(
-            path, f"[{name}]", name, int(width), int(height), K, dist, np.array(rvec), tvec
+            path, f"[{name}]", name, int(width), int(height), K, dist, rvec, tvec
         )
     if not cameras:
         raise _fail(path, "no camera tables")

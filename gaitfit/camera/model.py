@@ -25,7 +25,9 @@ from gaitfit.geometry.transforms import elementary, invert_rigid
 __all__ = [
     "Camera",
     "distort",
+    "INTERIOR_NAMES",
     "distort_jacobian",
+    "distortion_coefficient_jacobian",
     "euler_from_rotation",
     "rotation_from_euler",
     "undistort",
@@ -37,6 +39,9 @@ _RX90 = elementary("rx", np.pi / 2)[:3, :3]
 _FLIP_CV = np.diag([-1.0, -1.0, 1.0])
 # Below this value of cos(phi) the decomposition treats the rotation as gimbal-locked.
 _GIMBAL_COS = 1e-9
+
+#: The interior parameters of a camera in the order of :meth:`Camera.interior_jacobian`.
+INTERIOR_NAMES = ("c", "hx", "hy", "s_y", "k1", "k2", "p1", "p2", "k3")
 
 
 def rotation_from_euler(rotation: ArrayLike) -> NDArray:
@@ -136,6 +141,27 @@ def distort_jacobian(uv: ArrayLike, distortion: ArrayLike | None) -> NDArray:
     out[..., 0, 1] = 2.0 * u * v * dradial + 2.0 * p1 * u + 2.0 * p2 * v
     out[..., 1, 0] = 2.0 * u * v * dradial + 2.0 * p1 * u + 2.0 * p2 * v
     out[..., 1, 1] = radial + 2.0 * v * v * dradial + 6.0 * p1 * v + 2.0 * p2 * u
+    return out
+
+
+def distortion_coefficient_jacobian(uv: ArrayLike) -> NDArray:
+    """Jacobian ∂(u_d, v_d)/∂(k1, k2, p1, p2, k3) of :func:`distort`, shape (..., 2, 5).
+
+    The model is linear in its coefficients, so the Jacobian does not depend on them:
+    ∂u_d/∂k = (u·r², u·r⁴, 2uv, r² + 2u², u·r⁶), ∂v_d/∂k = (v·r², v·r⁴, r² + 2v², 2uv, v·r⁶).
+
+    Parameters
+    ----------
+    uv : array_like, shape (..., 2)
+        Undistorted normalised OpenCV coordinates.
+    """
+    uv = np.asarray(uv, dtype=float)
+    u, v = uv[..., 0], uv[..., 1]
+    r2 = u * u + v * v
+    r4 = r2 * r2
+    out = np.empty(uv.shape[:-1] + (2, 5))
+    out[..., 0, :] = np.stack([u * r2, u * r4, 2.0 * u * v, r2 + 2.0 * u * u, u * r4 * r2], axis=-1)
+    out[..., 1, :] = np.stack([v * r2, v * r4, r2 + 2.0 * v * v, 2.0 * u * v, v * r4 * r2], axis=-1)
     return out
 
 
@@ -422,6 +448,42 @@ class Camera:
         l_cam = self.world_to_camera(points_world)
         p, _ = self._project_cam(l_cam)
         return p, self._dp_dl(l_cam) @ self.T_cam_world[:3, :3]
+
+    def interior_jacobian(self, points_cam: ArrayLike) -> tuple[NDArray, NDArray]:
+        """Projection of camera points and its Jacobian with respect to the interior parameters.
+
+        With p = h − c·[u_d, s_y·v_d]: ∂p/∂c = −(u_d, s_y·v_d), ∂p/∂h = I,
+        ∂p/∂s_y = (0, −c·v_d), ∂p/∂k = −c·diag(1, s_y)·∂(u_d, v_d)/∂k. The derivatives with
+        respect to the distortion coefficients are given also for a camera without distortion
+        (they are then taken at k = 0).
+
+        Parameters
+        ----------
+        points_cam : array_like, shape (..., 3)
+            Camera coordinates l, metres.
+
+        Returns
+        -------
+        p : ndarray, shape (..., 2)
+            Pixel coordinates.
+        dp_dinterior : ndarray, shape (..., 2, 9)
+            Columns in the order of :data:`INTERIOR_NAMES` (c, hx, hy, s_y, k1, k2, p1, p2, k3).
+        """
+        l_cam = np.asarray(points_cam, dtype=float)
+        if l_cam.shape[-1:] != (3,):
+            raise ValueError(f"points_cam must have shape (..., 3), got {l_cam.shape}")
+        p, uv = self._project_cam(l_cam)
+        uvd = distort(uv, self.distortion)
+        J = np.zeros(l_cam.shape[:-1] + (2, 9))
+        J[..., 0, 0] = -uvd[..., 0]
+        J[..., 1, 0] = -self.s_y * uvd[..., 1]
+        J[..., 0, 1] = 1.0
+        J[..., 1, 2] = 1.0
+        J[..., 1, 3] = -self.c * uvd[..., 1]
+        dk = distortion_coefficient_jacobian(uv)
+        J[..., 0, 4:] = -self.c * dk[..., 0, :]
+        J[..., 1, 4:] = -self.c * self.s_y * dk[..., 1, :]
+        return p, J
 
     # ---------------------------------------------------------------- OpenCV
     def to_opencv(self) -> tuple[NDArray, NDArray, NDArray, NDArray]:
