@@ -98,7 +98,7 @@ def test_points_csv_has_the_contract_columns_and_the_truth(small):
         assert r["sigma_xy_m"] == ("0.001" if "x" in known[r["kind"]] else "")
         assert r["sigma_z_m"] == ("0.001" if "z" in known[r["kind"]] else "")
     floor = [p for p in small.points if p.name.startswith("grid_")]
-    assert len(floor) == 14 and all(p.xyz[2] == 0 for p in floor)
+    assert len(floor) == 28 and all(p.xyz[2] == 0 for p in floor)  # 7 × 4 grid points
     assert sorted({p.xyz[2] for p in small.points if p.name.startswith("plumb_")}) == [0.5, 1.0, 1.5]
 
 
@@ -155,7 +155,7 @@ def test_the_rough_cameras_differ_from_the_truth_within_the_bounds(small):
 def test_board_toml_and_the_origin_frame_on_the_floor(small):
     board = tomllib.loads((small.folder / "board.toml").read_text())["board"]
     assert board == {"type": "charuco", "columns": 7, "rows": 5, "square_m": 0.15, "marker_m": 0.11,
-                     "dictionary": "DICT_4X4_1000", "inverted": False, "origin_frame": 0}  # fmt: skip
+                     "dictionary": "DICT_4X4_1000", "inverted": False}  # fmt: skip
     doc = json.loads((small.folder / "ground_truth" / "board_poses.json").read_text())
     T0 = np.array(doc["frames"][0]["T_world_board"])
     assert np.array_equal(T0, np.diag([1.0, -1.0, -1.0, 1.0]))
@@ -207,7 +207,7 @@ def test_a_checkerboard_sequence(tmp_path):
     opts = CalibrationSynthOptions(n_cameras=2, frames_per_point=2, board="checkerboard", board_frames=3)
     result = synthesize_calibration(tmp_path / "cb", opts)
     board = tomllib.loads((tmp_path / "cb" / "board.toml").read_text())["board"]
-    assert board == {"type": "checkerboard", "columns": 9, "rows": 6, "square_m": 0.12, "origin_frame": 0}
+    assert board == {"type": "checkerboard", "columns": 9, "rows": 6, "square_m": 0.12}
     obj = result.board.object_points()
     assert np.array_equal(obj[:2], [[0, 0, 0], [0.12, 0, 0]]) and len(obj) == 54
     found = 0
