@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from gaitfit.calibration.boards import detect_board, read_board
 from gaitfit.camera import read_cameras
 from gaitfit.errors import InputError
 from gaitfit.io.video import read_frames
@@ -210,17 +211,15 @@ def test_a_checkerboard_sequence(tmp_path):
     assert board == {"type": "checkerboard", "columns": 9, "rows": 6, "square_m": 0.12}
     obj = result.board.object_points()
     assert np.array_equal(obj[:2], [[0, 0, 0], [0.12, 0, 0]]) and len(obj) == 54
+    detector_board = read_board(tmp_path / "cb" / "board.toml")
     found = 0
     for cam in result.cameras:
         for k, img in enumerate(read_frames(tmp_path / "cb" / "board" / f"{cam.name}.mp4")):
-            grey = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)
-            ok, corners = cv2.findChessboardCorners(grey, (9, 6))
-            if not ok:
+            ids, corners = detect_board(detector_board, img)
+            if len(ids) < len(obj):
                 continue
-            criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 40, 1e-3)
-            corners = cv2.cornerSubPix(grey, corners, (5, 5), (-1, -1), criteria).reshape(-1, 2)
             T = result.board_poses[k]
-            truth = cam.project(obj @ T[:3, :3].T + T[:3, 3])
+            truth = cam.project(obj[ids] @ T[:3, :3].T + T[:3, 3])
             assert np.linalg.norm(corners - truth, axis=1).max() < 0.6  # in object_points() order
             found += 1
     assert found >= 1
