@@ -43,6 +43,8 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_motion.py bench-motion
 	$(BIN)/python bench/bench_outcomes.py bench-outcomes
 	$(BIN)/python bench/bench_init.py bench-init
+	$(BIN)/python bench/bench_calibration.py bench-calibration
+	$(BIN)/python bench/bench_calibration_boards.py
 
 clean:
-	rm -rf $(VENV) demo-results bench-analyze bench-motion bench-outcomes bench-init .pytest_cache
+	rm -rf $(VENV) demo-results bench-analyze bench-motion bench-outcomes bench-init bench-calibration .pytest_cache

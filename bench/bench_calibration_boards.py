@@ -201,6 +201,7 @@ def bench_caliscope(folder: Path, every: int) -> dict:
             },
         }
     cams, T_world_board, origin = data["rig"]
+    bundle = _bundle_caliscope(folder, ref, names)
     theirs_intr = {n: Intrinsics.from_opencv(ref[n]["K"], ref[n]["dist"]) for n in names}
     t0 = time.perf_counter()
     cams_theirs, _, _ = initial_rig(board, data["detections"], theirs_intr, origin)
@@ -226,7 +227,43 @@ def bench_caliscope(folder: Path, every: int) -> dict:
             **data["timings_s"],
             "initial_rig_caliscope_lens_s": round(time.perf_counter() - t0, 3),
         },
+        "bundle": bundle,
     }
+
+
+def _bundle_caliscope(folder: Path, ref: dict, names: list[str]) -> dict:
+    """``gaitfit calibrate`` on the videos: lens from the videos, caliscope's lens fixed, or as a start."""
+    import shutil
+    import tempfile
+
+    from gaitfit.calibration import CalibrateOptions, run_calibrate
+    from gaitfit.camera import read_cameras
+
+    variants = {
+        "lens_from_these_videos": CalibrateOptions(force=True),
+        "caliscope_lens_fixed": CalibrateOptions(
+            initial=folder / "camera_array.toml", interior=(), force=True
+        ),
+        "caliscope_lens_as_start": CalibrateOptions(initial=folder / "camera_array.toml", force=True),
+    }
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        for p in sorted(folder.glob("cam_*.mp4")) + [folder / "charuco.toml"]:
+            shutil.copy(p, work / p.name)
+        for key, opts in variants.items():
+            t0 = time.perf_counter()
+            doc = run_calibrate(work, None, opts)
+            cams = read_cameras(work / "cameras.toml")
+            out[key] = {
+                "relative_to_cam_0": _relative_poses(cams, ref, names),
+                "rms_px": _r(doc["rms_px"]), "sigma0": _r(doc["adjustment"]["sigma0"]),
+                "rms_px_per_camera": {c: _r(d["rms_px"]) for c, d in doc["cameras"].items()},
+                "iterations": doc["adjustment"]["iterations"],
+                "timings_s": {k: _r(v, 2) for k, v in doc["timings_s"].items()},
+                "wall_s": _r(time.perf_counter() - t0, 1),
+            }  # fmt: skip
+    return out
 
 
 # ------------------------------------------------------------------------------------ UU
@@ -277,6 +314,27 @@ def _interior_diff(K_a: np.ndarray, d_a: np.ndarray, K_b: np.ndarray, d_b: np.nd
     return out
 
 
+def _single_view_focal(board, det, K_cfg: np.ndarray, d_cfg: np.ndarray, K_ixml: np.ndarray) -> dict:  # noqa: ANN001
+    """The one thing a static board can give: f from one view, with config.xml's h and distortion.
+
+    The board lies still in every frame, so the corners are averaged over the frames; OpenCV's
+    single-view calibration then estimates f (square pixels) with the principal point and the
+    distortion held at config.xml's values.
+    """
+    ids = np.unique(det.ids)
+    xy = np.array([det.xy_px[det.ids == i].mean(axis=0) for i in ids], np.float32)
+    obj = board.object_points()[ids].astype(np.float32)
+    flags = cv2.CALIB_USE_INTRINSIC_GUESS | cv2.CALIB_FIX_PRINCIPAL_POINT | cv2.CALIB_FIX_ASPECT_RATIO
+    flags |= cv2.CALIB_FIX_K1 | cv2.CALIB_FIX_K2 | cv2.CALIB_FIX_K3 | cv2.CALIB_FIX_TANGENT_DIST
+    K0 = K_cfg.copy()
+    K0[1, 1] = K0[0, 0]
+    rms, K, *_ = cv2.calibrateCamera([obj], [xy], det.image_size, K0, d_cfg.copy(), flags=flags)
+    fx = K[0, 0]
+    return {"fx": _r(fx, 2), "config_xml_fx": _r(K_cfg[0, 0], 2), "intrinsics_xml_fx": _r(K_ixml[0, 0], 2),
+            "minus_config_xml": _r(fx - K_cfg[0, 0], 2), "minus_intrinsics_xml": _r(fx - K_ixml[0, 0], 2),
+            "rms_px": _r(rms)}  # fmt: skip
+
+
 def bench_uu(folder: Path, every: int) -> dict:
     data = load_uu(folder, every)
     board = data["board"]
@@ -308,6 +366,7 @@ def bench_uu(folder: Path, every: int) -> dict:
             }
             if not isinstance(intr, str):
                 entry["rms_on_our_corners_px"]["ours"] = _r(corner_rms(board, det, intr.K, intr.dist))
+            entry["single_view_focal"] = _single_view_focal(board, det, cfg["K"], cfg["dist"], ixml["K"])
             poses = board_poses(board, det, Intrinsics.from_opencv(cfg["K"], cfg["dist"]))
             T = poses[min(poses)]
             entry["board_pose_vs_config_xml"] = {

@@ -171,6 +171,25 @@ def test_pose2sim_toml(tmp_path: Path) -> None:
         read_cameras(path)
 
 
+def test_caliscope_camera_array(tmp_path: Path) -> None:
+    K = np.array([[900.0, 0, 620], [0, 905.0, 390], [0, 0, 1]])
+    dist = [-0.3, 0.05, -0.004, 0.004, 0.07]
+    R = cv2.Rodrigues(np.array([1.1, -0.4, 0.3]))[0]
+    t = np.array([0.17, -0.03, 1.2])
+    rows = ", ".join("[" + ", ".join(repr(float(v)) for v in r) + "]" for r in K)
+    rot = ", ".join("[" + ", ".join(repr(float(v)) for v in r) + "]" for r in R)
+    path = tmp_path / "camera_array.toml"
+    path.write_text(
+        f"[cameras.0]\ncam_id = 0\nsize = [1280, 720]\nerror = 0.5\nmatrix = [{rows}]\n"
+        f"distortions = {dist}\nrotation = [{rot}]\ntranslation = {t.tolist()}\n"
+    )
+    cams = read_cameras(path)
+    assert list(cams) == ["cam_0"]  # the name of caliscope's video cam_0.mp4
+    w = np.array([[0.1, 0.2, 0.3], [-0.3, 0.1, 0.0]])
+    ref = cv2.projectPoints(w, cv2.Rodrigues(R)[0], t, K, np.array(dist))[0][:, 0]
+    np.testing.assert_allclose(cams["cam_0"].project(w), ref, atol=1e-9)
+
+
 # ------------------------------------------------------------------ real data
 def _xml_values(path: Path, tag: str) -> np.ndarray:
     node = ET.parse(path).getroot().find(tag)
