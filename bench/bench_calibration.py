@@ -140,7 +140,9 @@ def bench_monte_carlo(folder: Path, sigma_px: float, repetitions: int, seed: int
     start = read_cameras(folder / "initial_cameras.toml")
     names = list(truth)
     pts = read_points_csv(folder / "points.csv")
-    true_pts = read_points_csv(folder / "ground_truth" / "points.csv")
+    with open(folder / "ground_truth" / "points.csv", newline="") as fh:
+        xyz_true = {r["point"]: [float(r[f"{a}_m"]) for a in "xyz"] for r in csv.DictReader(fh)}
+    X_true = np.array([xyz_true[n] for n in pts.names])
     obs_truth = _truth_obs(folder)
     ci, pi, xy = [], [], []
     for (p, cam), v in obs_truth.items():
@@ -153,17 +155,20 @@ def bench_monte_carlo(folder: Path, sigma_px: float, repetitions: int, seed: int
     t0 = time.perf_counter()
     for _ in range(repetitions):
         obs = PointObservations(ci, pi, xy + rng.normal(0, sigma_px, xy.shape))
-        res = bundle_adjust([start[n] for n in names], interior=("c", "h"), points=true_pts.known_xyz,
-                            point_names=pts.names, point_observations=obs,
-                            known_xyz=known + rng.normal(0, 0.001, known.shape), known_sigma_m=pts.sigma_m,
-                            sigma_px=0.5)  # fmt: skip
+        noisy_known = known + rng.normal(0, 0.001, known.shape)
+        cams, sigma = [start[n] for n in names], 0.5
+        for _ in range(3):  # as calibrate: the image σ re-estimated twice from the residuals
+            res = bundle_adjust(cams, interior=("c", "h"), points=X_true, point_names=pts.names,
+                                point_observations=obs, known_xyz=noisy_known, known_sigma_m=pts.sigma_m,
+                                sigma_px=sigma)  # fmt: skip
+            cams, sigma = res.cameras, sigma * res.adjustment.sigma0
         keys = list(res.parameters[0])
         values.append([[p[k][0] for k in keys] for p in res.parameters])
         sds.append([[p[k][1] for k in keys] for p in res.parameters])
     v = np.array(values)
     for i, k in enumerate(keys):
         if k in ("omega", "phi", "kappa"):
-            v[..., i] = v[..., 0:1, i] + _wrap_deg(v[..., i] - v[..., 0:1, i])
+            v[..., i] = v[0:1, :, i] + _wrap_deg(v[..., i] - v[0:1, :, i])
     ratio = np.sqrt(np.mean(np.array(sds) ** 2, axis=0)) / np.std(v, axis=0, ddof=1)
     per = {k: np.round(ratio[:, i], 3).tolist() for i, k in enumerate(keys) if k != "s_y"}
     flat = np.concatenate([ratio[:, i] for i, k in enumerate(keys) if k != "s_y"])
@@ -195,10 +200,9 @@ def bench_delay(work: Path) -> dict:
 
 def bench_refusals(work: Path, source: Path) -> dict:
     truth_obs = _truth_obs(source)
-    gt = read_points_csv(source / "ground_truth" / "points.csv")
-    xyz = dict(zip(gt.names, gt.known_xyz, strict=True))
+    pts = read_points_csv(source / "points.csv")
     cases = {
-        "too_few_points": lambda p, c: c != "cam1" or p in gt.names[:4],
+        "too_few_points": lambda p, c: c != "cam1" or p in pts.names[:4],
         "collinear": lambda p, c: c != "cam3" or (p.startswith("grid_") and p.endswith("_1")),
         "camera_sees_none": lambda p, c: c != "cam2",
     }
@@ -218,7 +222,6 @@ def bench_refusals(work: Path, source: Path) -> dict:
         proc = gaitfit("calibrate", str(folder))
         out[name] = {"exit": proc.returncode, "message": proc.stderr.strip().splitlines()[-1],
                      "cameras_toml_written": (folder / "cameras.toml").exists()}  # fmt: skip
-    del xyz
     return out
 
 

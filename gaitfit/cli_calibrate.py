@@ -30,10 +30,14 @@ def calibrate(
         ),
     ] = None,
     initial: Annotated[
-        Path | None, typer.Option("--initial", help="Rough starting cameras (tape measure, floor tiles).")
+        Path | None,
+        typer.Option(
+            "--initial", help="Starting cameras: rough poses (LED; tape measure), or the lenses (boards)."
+        ),
     ] = None,
     interior: Annotated[
-        str | None, typer.Option(help="Interior parameters to adjust, e.g. 'c,hx,hy' or 'c,h,s_y,k1,k2', or 'none'.")
+        str | None,
+        typer.Option(help="Interior parameters to adjust, e.g. 'c,hx,hy' or 'c,h,s_y,k1,k2', or 'none'."),
     ] = None,
     sigma_px: Annotated[float | None, typer.Option(help="σ of an image measurement (px).")] = None,
     origin_frame: Annotated[

@@ -40,6 +40,7 @@ __all__ = [
     "PointObservations",
     "bundle_adjust",
     "camera_rows",
+    "expand_interior",
     "skew",
 ]
 
@@ -47,6 +48,11 @@ __all__ = [
 POSE_NAMES = ("position_x", "position_y", "position_z", "rot_x", "rot_y", "rot_z")
 #: Short names accepted for groups of interior parameters.
 _ALIASES = {"h": ("hx", "hy"), "distortion": ("k1", "k2", "p1", "p2", "k3")}
+
+
+def expand_interior(names: Sequence[str]) -> tuple[str, ...]:
+    """Interior parameter names with the short names expanded (``h`` → ``hx hy`` …), in order, unique."""
+    return tuple(dict.fromkeys(m for n in names for m in _ALIASES.get(n, (n,))))
 
 
 def skew(v: ArrayLike) -> NDArray:
@@ -174,7 +180,7 @@ def _layout(cameras: Sequence[Camera], interior: Sequence[Sequence[str]], n_poin
             datum_view: int | None) -> _Layout:  # fmt: skip
     idx = []
     for k, given in enumerate(interior):
-        names = [m for n in given for m in _ALIASES.get(n, (n,))]
+        names = expand_interior(given)
         bad = [n for n in names if n not in INTERIOR_NAMES]
         if bad:
             raise InputError(f"interior: unknown parameter {bad[0]!r} of {cameras[k].name} "

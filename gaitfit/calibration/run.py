@@ -22,7 +22,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 import gaitfit
-from gaitfit.calibration.bundle import BoardObservations, BundleResult, PointObservations, bundle_adjust
+from gaitfit.calibration.bundle import (
+    BoardObservations,
+    BundleResult,
+    PointObservations,
+    bundle_adjust,
+    expand_interior,
+)
 from gaitfit.calibration.led import LedDetections, SyncReport, detect_led, sync_check
 from gaitfit.calibration.points import LedPoints, read_observations_csv, read_points_csv
 from gaitfit.calibration.quality import image_coverage, preflight, volume_error
@@ -234,7 +240,13 @@ def _calibrate_led(
     interior: tuple[str, ...],
     sigma_px: float,
     board: tuple | None = None,
-) -> tuple[BundleResult, list[str], NDArray]:
+) -> tuple[BundleResult, list[str], NDArray, float]:
+    """The LED adjustment; returns the result, warnings, the points used and the image σ (px).
+
+    The image σ starts at ``sigma_px`` and is replaced twice by the a-posteriori value
+    σ̂0·σ (a simple variance-component estimate), so that the final σ̂0 is ≈ 1 and the known
+    coordinates keep the weight their σ (m) gives them.
+    """
     pts = data.points
     obs2d = np.stack([data.xy[c] for c in names], axis=1)  # (N, K, 2)
     tri = triangulate(cams0, obs2d)
@@ -247,7 +259,7 @@ def _calibrate_led(
     sizes = {c: (cm.width, cm.height) for c, cm in zip(names, cams0, strict=True)}
     seen_xyz = {c: X0[keep & np.isfinite(data.xy[c][:, 0])] for c in names}
     seen_xy = {c: data.xy[c][keep & np.isfinite(data.xy[c][:, 0])] for c in names}
-    warnings = preflight(names, seen_xyz, seen_xy, sizes, len(interior), pts.known_xyz[keep])
+    warnings = preflight(names, seen_xyz, seen_xy, sizes, len(expand_interior(interior)), pts.known_xyz[keep])
     ci, pi, xy = [], [], []
     for k, c in enumerate(names):
         j = np.flatnonzero(keep & np.isfinite(data.xy[c][:, 0]))
@@ -256,17 +268,26 @@ def _calibrate_led(
         xy.append(data.xy[c][j])
     obs = PointObservations(np.concatenate(ci), np.concatenate(pi), np.concatenate(xy))
     X0 = np.where(np.isfinite(X0), X0, 0.0)
-    result = bundle_adjust(cams0, interior=interior, points=X0, point_names=pts.names, point_observations=obs,
-                           known_xyz=pts.known_xyz, known_sigma_m=pts.sigma_m, sigma_px=sigma_px)  # fmt: skip
-    _check_result(result)
+    def solve(cams: Sequence[Camera], X: NDArray, boards: BoardObservations | None, interior: tuple[str, ...],
+              sigma: float) -> BundleResult:  # fmt: skip
+        res = bundle_adjust(cams, interior=interior, points=X, point_names=pts.names, point_observations=obs,
+                            known_xyz=pts.known_xyz, known_sigma_m=pts.sigma_m, boards=boards,
+                            sigma_px=sigma)  # fmt: skip
+        _check_result(res)
+        return res
+
+    result = solve(cams0, X0, None, interior, sigma_px)
+    boards = None
     if board is not None:  # one adjustment of the LED points and the board views together
         boards = _board_views_in(result, names, *board)
-        joint = tuple(dict.fromkeys(interior + JOINT_LENS))
-        result = bundle_adjust(result.cameras, interior=joint, points=result.points, point_names=pts.names,
-                               point_observations=obs, known_xyz=pts.known_xyz, known_sigma_m=pts.sigma_m,
-                               boards=boards, sigma_px=sigma_px)  # fmt: skip
-        _check_result(result)
-    return result, warnings, keep
+        interior = tuple(dict.fromkeys(interior + JOINT_LENS))
+        result = solve(result.cameras, result.points, boards, interior, sigma_px)
+    # the image σ is what the residuals say, not the a-priori guess: otherwise the known
+    # coordinates (σ in metres) get the wrong weight against the image rows and the σ̂ are off
+    for _ in range(2):
+        sigma_px = sigma_px * result.adjustment.sigma0
+        result = solve(result.cameras, result.points, boards, interior, sigma_px)
+    return result, warnings, keep, sigma_px
 
 
 def _board_views_in(result: BundleResult, names: list[str], board, dets: Mapping) -> BoardObservations:  # noqa: ANN001
@@ -408,8 +429,6 @@ def _report(kind: str, folder: Path, names: list[str], result: BundleResult, war
     }  # fmt: skip
     cams = {}
     for k, cam in enumerate(result.cameras):
-        if len(result.point_residuals_px):
-            pass
         cams[cam.name] = {
             "parameters": {n: {"value": v, "sd": s} for n, (v, s) in result.parameters[k].items()},
             "interior_adjusted": list(result.interior[k]),
@@ -506,15 +525,14 @@ def run_calibrate(
         cams0 = _starting_cameras(names, data, initial, None)
         interior = _interior(options, settings, LED_INTERIOR)
         t0 = time.perf_counter()
-        result, warnings, keep = _calibrate_led(names, data, cams0, interior, sigma_px, board)
+        result, warnings, keep, sigma_post = _calibrate_led(names, data, cams0, interior, sigma_px, board)
         timings["adjustment_s"] = time.perf_counter() - t0
-        doc = _report(kind, root, names, result, warnings, data.sync, sigma_px)
+        doc = _report(kind, root, names, result, warnings, data.sync, sigma_post)
+        doc["adjustment"]["sigma_px_start"] = sigma_px
         _led_tables(doc, result, data, names, keep)
-        known = data.points.known_xyz
         xy_ext = result.points[:, :2]
         doc["volume"] = volume_error(result, (float(xy_ext[:, 0].min()), float(xy_ext[:, 0].max())),
                                      (float(xy_ext[:, 1].min()), float(xy_ext[:, 1].max())))  # fmt: skip
-        del known
         points_xyz = result.points
     else:
         assert boards is not None
@@ -554,7 +572,6 @@ def run_calibrate(
 
 def _led_tables(doc: dict, result: BundleResult, data: _LedData, names: list[str], keep: NDArray) -> None:
     res = result.point_residuals_px
-    adj = result.adjustment
     obs_cam = np.concatenate([np.full(int((keep & np.isfinite(data.xy[c][:, 0])).sum()), k)
                               for k, c in enumerate(names)])  # fmt: skip
     obs_pt = np.concatenate([np.flatnonzero(keep & np.isfinite(data.xy[c][:, 0])) for c in names])
@@ -582,7 +599,6 @@ def _led_tables(doc: dict, result: BundleResult, data: _LedData, names: list[str
         points.append(entry)
     doc["points"] = points
     doc["rms_px"] = _rms(res)
-    del adj
 
 
 def _board_tables(doc: dict, result: BundleResult, obs: BoardObservations, names: list[str],

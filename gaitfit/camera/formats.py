@@ -270,7 +270,8 @@ def _read_pose2sim(path: Path, data: dict[str, Any]) -> dict[str, Camera]:
             raise _fail(path, f"[{name}] 'distortions' must have 4 or 5 numbers, got {dist_raw!r}")
         dist = _numbers(path, f"[{name}] 'distortions'", dist_raw, len(dist_raw))
         rot = table["rotation"]
-        if isinstance(rot, list) and len(rot) == 3 and all(isinstance(r, list) for r in rot):  # caliscope: 3×3
+        if isinstance(rot, list) and len(rot) == 3 and all(isinstance(r, list) for r in rot):
+            # caliscope stores the 3×3 matrix
             rvec = np.array([_numbers(path, f"[{name}] 'rotation' row", r, 3) for r in rot])
         else:
             rvec = np.array(_numbers(path, f"[{name}] 'rotation'", rot, 3))
