@@ -69,7 +69,9 @@ def _truth_obs(folder: Path) -> dict:
 
 def detection_errors(folder: Path, report: dict) -> dict:
     truth = _truth_obs(folder)
-    pairs = [(p["point"], cam, xy) for p in report["points"] for cam, xy in p["xy_px"].items()]
+    # a detection within 4 px of the image edge has no true point (the synth lists those inside only)
+    pairs = [(p["point"], cam, xy) for p in report["points"] for cam, xy in p["xy_px"].items()
+             if (p["point"], cam) in truth]  # fmt: skip
     e = np.array([np.array(xy) - truth[(p, cam)] for p, cam, xy in pairs])
     return {"n": len(e), "mean_px": np.round(e.mean(axis=0), 4).tolist(),
             "sd_px": np.round(e.std(axis=0), 4).tolist(),

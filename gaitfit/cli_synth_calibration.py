@@ -33,6 +33,9 @@ def synth_calibration(
     board: Annotated[str, typer.Option(help="Board sequence: charuco, checkerboard or none.")] = "charuco",
     board_frames: Annotated[int, typer.Option(help="Board poses (frame 0 lies on the floor).")] = 40,
     distortion: Annotated[bool, typer.Option(help="Give the true cameras a mild lens distortion.")] = False,
+    crf: Annotated[
+        int, typer.Option(help="x264 quality: 0 lossless; 12 keeps the LED sub-pixel precision.")
+    ] = 12,
     force: Annotated[bool, typer.Option(help="Write into a folder that is not empty.")] = False,
 ) -> None:
     """Render a synthetic calibration folder: LED and board videos, points.csv, rough and true cameras.
@@ -55,6 +58,7 @@ def synth_calibration(
         board=board,
         board_frames=board_frames,
         distortion=distortion,
+        crf=crf,
         force=force,
     )
     with _progress_bar("rendering frames") as bar:

@@ -39,6 +39,8 @@ MIN_SNR = 8.0
 #: A second peak (outside the first one's 7×7 neighbourhood) above this fraction of the first
 #: makes the detection ambiguous (a reflection, a second light) and it is rejected.
 MAX_SECOND_PEAK = 0.5
+#: Mean on–off grey-level difference at the peak needed to accept a detection.
+MIN_CONTRAST = 10.0
 _HALF_WINDOW = 2
 
 
@@ -108,34 +110,48 @@ def _signed(t: int, image: NDArray) -> NDArray:
     return g.astype(np.float64) if t % 2 == 0 else -g.astype(np.float64)
 
 
-def locate_led(F: NDArray) -> tuple[NDArray, float, int, str]:
+def locate_led(F: NDArray, n_frames: int | None = None) -> tuple[NDArray, float, int, str]:
     """The LED in a band-pass image: sub-pixel position, SNR, sign and why it was rejected.
+
+    The peak is accepted when it stands out from the noise of F (``MIN_SNR`` times
+    max(1.4826·MAD(F), sqrt(n)·1 grey level) — video codecs make F exactly 0 over flat areas, so
+    the MAD alone can be 0), when the LED's mean on–off contrast at the peak, |F|/(n/2), is at
+    least ``MIN_CONTRAST`` grey levels (codec artefacts of a blinking light elsewhere are a few
+    levels), when no second peak of more than ``MAX_SECOND_PEAK`` of it exists, and when it is
+    not at the image edge (a spot cut by the edge has a biased centroid).
 
     Parameters
     ----------
     F : ndarray, shape (H, W)
         Band-pass sum (G.2).
+    n_frames : int, optional
+        Number of frames summed (for the contrast and the noise floor).
 
     Returns
     -------
     xy_px : ndarray, shape (2,)
         Position (x right, y down, origin at the top-left pixel centre); nan when rejected.
     snr : float
-        Peak |F| over 1.4826·MAD of F.
+        Peak |F| over the noise level.
     sign : int
         Sign of F at the peak (0 when rejected).
     reason : str
-        "" when accepted, else the reason (too weak, ambiguous).
+        "" when accepted, else the reason (too weak, ambiguous, at the edge).
     """
     A = np.abs(F)
     med = float(np.median(F))
-    noise = 1.4826 * float(np.median(np.abs(F - med)))
+    noise = max(1.4826 * float(np.median(np.abs(F - med))), np.sqrt(n_frames) if n_frames else 1e-9)
     iy, ix = np.unravel_index(int(np.argmax(A)), A.shape)
     peak = float(A[iy, ix])
-    snr = peak / max(noise, 1e-9)
+    snr = peak / noise
     nan2 = np.full(2, np.nan)
     if snr < MIN_SNR:
         return nan2, snr, 0, f"too weak (peak {snr:.1f}× noise, need {MIN_SNR:g}×)"
+    if n_frames and peak / (n_frames / 2) < MIN_CONTRAST:
+        return nan2, snr, 0, (f"too weak (on–off contrast {peak / (n_frames / 2):.1f} grey levels, "
+                              f"need {MIN_CONTRAST:g})")  # fmt: skip
+    if min(iy, ix, F.shape[0] - 1 - iy, F.shape[1] - 1 - ix) < _HALF_WINDOW:
+        return nan2, snr, 0, f"at the image edge ({ix}, {iy})"
     masked = A.copy()
     masked[max(iy - 3, 0) : iy + 4, max(ix - 3, 0) : ix + 4] = 0.0
     second = float(masked.max())
@@ -206,7 +222,7 @@ def detect_led(
             count[i] = count.get(i, 0) + 1
         if t == pos.last_frame:
             if count.get(i, 0) >= 2:
-                xy[i], snr[i], sign[i], reason[i] = locate_led(acc.pop(i))
+                xy[i], snr[i], sign[i], reason[i] = locate_led(acc.pop(i), count[i])
             else:
                 reason[i] = "fewer than two frames"
     return LedDetections(camera, xy, snr, sign, tuple(reason))

@@ -60,6 +60,7 @@ def preflight(
     n_interior: int,
     known_xyz: NDArray,
     what: str = "LED positions",
+    total: int | None = None,
 ) -> list[str]:
     """Check the geometry before adjusting; return warnings, raise on what cannot be solved.
 
@@ -78,6 +79,8 @@ def preflight(
         Known coordinates of all points (nan unknown).
     what : str
         What the points are, for messages.
+    total : int, optional
+        Number of points in the calibration (for messages; default the rows of ``known_xyz``).
 
     Raises
     ------
@@ -85,7 +88,7 @@ def preflight(
         A camera sees none or too few points, or only points on a line; the known coordinates
         cannot fix the world frame.
     """
-    total = len(known_xyz)
+    total = len(known_xyz) if total is None else total
     need = min_points(n_interior)
     warnings: list[str] = []
     for cam in cameras:

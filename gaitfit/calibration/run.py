@@ -249,17 +249,33 @@ def _calibrate_led(
     """
     pts = data.points
     obs2d = np.stack([data.xy[c] for c in names], axis=1)  # (N, K, 2)
-    tri = triangulate(cams0, obs2d)
+    full = np.all(np.isfinite(pts.known_xyz), axis=1)
+    start = _on_control_points(cams0, obs2d, full, pts, interior, sigma_px)
+    refined = start is not cams0
+    tri = triangulate(start, obs2d)
     X0 = np.where(np.isfinite(pts.known_xyz), pts.known_xyz, tri.points)
     lost = ~np.all(np.isfinite(X0), axis=1)
+    start_warnings = []
     for j in np.flatnonzero(lost):
         n = int(np.isfinite(obs2d[j, :, 0]).sum())
         log.warning("%s (%s) is seen by %d camera(s) only and is left out", pts.names[j], pts.kinds[j], n)
+    # rays that do not meet (a false detection, an LED moved during its frames) give no start;
+    # this is only told apart from rough starting cameras after they met the control points
+    reproj = np.where(np.isfinite(tri.reprojection_px), tri.reprojection_px, 0.0).max(axis=1)
+    limit = max(10.0, 20.0 * sigma_px) if refined else np.inf
+    for j in np.flatnonzero(~lost & ~full & (reproj > limit)):
+        lost[j] = True
+        start_warnings.append(
+            f"{pts.names[j]} ({pts.kinds[j]}) is left out: its rays do not meet "
+            f"({reproj[j]:.0f} px off in the worst camera); a false detection?"
+        )
     keep = ~lost
     sizes = {c: (cm.width, cm.height) for c, cm in zip(names, cams0, strict=True)}
     seen_xyz = {c: X0[keep & np.isfinite(data.xy[c][:, 0])] for c in names}
     seen_xy = {c: data.xy[c][keep & np.isfinite(data.xy[c][:, 0])] for c in names}
-    warnings = preflight(names, seen_xyz, seen_xy, sizes, len(expand_interior(interior)), pts.known_xyz[keep])
+    n_interior = len(expand_interior(interior))
+    warnings = start_warnings + preflight(names, seen_xyz, seen_xy, sizes, n_interior, pts.known_xyz[keep],
+                                          total=len(pts))  # fmt: skip
     ci, pi, xy = [], [], []
     for k, c in enumerate(names):
         j = np.flatnonzero(keep & np.isfinite(data.xy[c][:, 0]))
@@ -324,6 +340,31 @@ def _board_observations(board, dets: Mapping, names: list[str], poses: Mapping[i
     return BoardObservations(board.object_points(), *stacked, np.array([poses[f] for f in frames]), datum)
 
 
+def _on_control_points(cams0: list[Camera], obs2d: NDArray, full: NDArray, pts: LedPoints,
+                       interior: tuple[str, ...], sigma_px: float) -> list[Camera]:  # fmt: skip
+    """The starting cameras adjusted to the control points alone (when that is determined).
+
+    Tie points are then triangulated with these cameras rather than with the rough ones, whose
+    rays can meet far away or behind a camera.
+    """
+    idx = np.flatnonzero(full)
+    ci, pi, xy = [], [], []
+    for k in range(len(cams0)):
+        j = np.flatnonzero(np.isfinite(obs2d[idx, k, 0]))
+        if j.size < 6:
+            return cams0
+        ci.append(np.full(j.size, k))
+        pi.append(j)
+        xy.append(obs2d[idx[j], k])
+    obs = PointObservations(np.concatenate(ci), np.concatenate(pi), np.concatenate(xy))
+    X = pts.known_xyz[idx]
+    res = bundle_adjust(cams0, interior=interior, points=X, point_observations=obs, known_xyz=X,
+                        known_sigma_m=pts.sigma_m[idx], sigma_px=sigma_px)  # fmt: skip
+    if res.adjustment.rank_defect or res.adjustment.status != "converged":
+        return cams0
+    return list(res.cameras)
+
+
 def _check_result(result: BundleResult) -> None:
     adj = result.adjustment
     if adj.rank_defect:
@@ -356,17 +397,33 @@ def _board_detections(board_path: Path, videos: Mapping[str, Path],
     return board, dets, time.perf_counter() - t0
 
 
-def _board_lenses(board, dets: Mapping, lens: Mapping[str, Camera] | None) -> dict:  # noqa: ANN001
-    """A lens per camera: given (``lens``), or OpenCV's calibration from its board views."""
+def _board_lenses(board, dets: Mapping, lens: Mapping[str, Camera] | None,  # noqa: ANN001
+                  interior: tuple[str, ...] = BOARD_INTERIOR) -> dict:  # fmt: skip
+    """A lens per camera: given (``lens``), or OpenCV's calibration from its board views.
+
+    OpenCV calibrates only what the adjustment will adjust: a distortion term left out of
+    ``interior`` is held at 0 (not left at whatever value OpenCV found for it), and without ``s_y``
+    the pixels are square.
+    """
+    import cv2
+
     from gaitfit.calibration import boards as bd
 
+    chosen = set(expand_interior(interior))
+    flags = 0
+    for name, flag in (("k1", cv2.CALIB_FIX_K1), ("k2", cv2.CALIB_FIX_K2), ("k3", cv2.CALIB_FIX_K3),
+                       ("s_y", cv2.CALIB_FIX_ASPECT_RATIO)):  # fmt: skip
+        if name not in chosen:
+            flags |= flag
+    if not {"p1", "p2"} & chosen:
+        flags |= cv2.CALIB_ZERO_TANGENT_DIST
     intr = {}
     for cam, d in dets.items():
         if lens is not None and cam in lens:
             K, dist, _, _ = lens[cam].to_opencv()
             intr[cam] = bd.Intrinsics.from_opencv(K, dist)
         else:
-            intr[cam] = bd.calibrate_intrinsics(board, d)
+            intr[cam] = bd.calibrate_intrinsics(board, d, flags=flags)
     return intr
 
 
@@ -382,7 +439,7 @@ def _calibrate_board(
     from gaitfit.calibration import boards as bd
 
     board, dets, t_det = _board_detections(board_path, videos, progress)
-    intr = _board_lenses(board, dets, lens)
+    intr = _board_lenses(board, dets, lens, interior)
     origin = origin_frame if origin_frame is not None else board.origin_frame
     cams0, T_world_board, origin = bd.initial_rig(board, dets, intr, origin)
     names = list(videos)
@@ -561,12 +618,12 @@ def run_calibrate(
     write_cameras_toml(target, cameras)
     from gaitfit.calibration.report import write_calibration_html
 
-    timings["report_s"] = time.perf_counter() - t0
-    timings["total_s"] = time.perf_counter() - t_start
     doc["timings_s"] = timings
     doc["output"] = str(target.resolve())
-    write_json(target.with_name(REPORT_JSON), doc)
     write_calibration_html(target.with_name(REPORT_HTML), doc, cameras, points_xyz)
+    timings["report_s"] = time.perf_counter() - t0
+    timings["total_s"] = time.perf_counter() - t_start
+    write_json(target.with_name(REPORT_JSON), doc)
     return doc
 
 
@@ -599,6 +656,15 @@ def _led_tables(doc: dict, result: BundleResult, data: _LedData, names: list[str
         points.append(entry)
     doc["points"] = points
     doc["rms_px"] = _rms(res)
+    # what the robust weights let through is still worth a look: a false detection, a moved LED
+    limit = max(1.0, 10.0 * float(np.median([p["rms_px"] for p in points if p["rms_px"] is not None])))
+    for p in points:
+        if p["rms_px"] is not None and p["rms_px"] > limit:
+            cam, (dx, dy) = max(p["residuals_px"].items(), key=lambda kv: float(np.hypot(*kv[1])))
+            doc["warnings"].append(
+                f"{p['point']}: residuals of {p['rms_px']:.1f} px RMS (worst "
+                f"{float(np.hypot(dx, dy)):.1f} px in {cam}); a false detection or an LED that moved?"
+            )
 
 
 def _board_tables(doc: dict, result: BundleResult, obs: BoardObservations, names: list[str],

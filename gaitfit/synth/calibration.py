@@ -126,7 +126,7 @@ class CalibrationSynthOptions:
     rough_m: float = 0.2
     rough_deg: float = 5.0
     distortion: bool = False
-    crf: int = 18
+    crf: int = 12
     force: bool = False
 
     def __post_init__(self) -> None:

@@ -78,3 +78,26 @@ def test_a_camera_one_frame_late_has_the_other_sign():
 def test_band_pass_needs_two_frames():
     with pytest.raises(ValueError, match="two frames"):
         band_pass_sum([(0, np.zeros((4, 4), np.uint8))])
+
+
+def test_codec_flat_areas_do_not_make_any_peak_significant():
+    # a codec leaves F exactly 0 over flat areas (MAD 0): a 3-level flicker must still be noise
+    frames = [np.full((60, 80), 100, np.uint8) for _ in range(10)]
+    for t in range(0, 10, 2):
+        frames[t][30, 40] += 3
+    xy, snr, sign, reason = locate_led(band_pass_sum(enumerate(frames)), 10)
+    assert np.isnan(xy).all() and sign == 0 and reason.startswith("too weak (peak 4.7× noise")
+    # over 100 frames the same flicker is far above the noise floor, but its contrast is 3 levels
+    frames = [np.full((60, 80), 100, np.uint8) for _ in range(100)]
+    for t in range(0, 100, 2):
+        frames[t][30, 40] += 3
+    xy, snr, sign, reason = locate_led(band_pass_sum(enumerate(frames)), 100)
+    assert snr > 8 and np.isnan(xy).all()
+    assert reason.startswith("too weak (on–off contrast 3.0 grey levels")
+
+
+def test_a_spot_cut_by_the_image_edge_is_rejected():
+    rng = np.random.default_rng(5)
+    F = band_pass_sum(enumerate(_frames(rng, (0.6, 40.0))))
+    xy, _, _, reason = locate_led(F, 10)
+    assert np.isnan(xy).all() and reason.startswith("at the image edge")
