@@ -7,7 +7,8 @@ LED holds, the band-pass sum over that position's frames
 
 cancels everything that does not blink with the LED (the room, a slowly moving helper). The LED
 is the pixel of largest |F|; its position is refined to sub-pixel precision by the centroid of
-F·sign in a 5×5 window after subtracting the window's border level. The sign of F at the LED is
+F·sign over the spot (the connected pixels above half the peak, so wide and saturated spots too)
+with a 2 px margin, after subtracting the margin's level. The sign of F at the LED is
 + for a camera that sees the LED on in even frames and − for one running a frame late (or early):
 :func:`sync_check` compares the cameras.
 """
@@ -42,6 +43,7 @@ MAX_SECOND_PEAK = 0.5
 #: Mean on–off grey-level difference at the peak needed to accept a detection.
 MIN_CONTRAST = 10.0
 _HALF_WINDOW = 2
+_MIN_SPREAD = 0.15  # the two neighbours of the peak in each direction, as a fraction of the peak
 
 
 @dataclass(frozen=True)
@@ -150,19 +152,30 @@ def locate_led(F: NDArray, n_frames: int | None = None) -> tuple[NDArray, float,
     if n_frames and peak / (n_frames / 2) < MIN_CONTRAST:
         return nan2, snr, 0, (f"too weak (on–off contrast {peak / (n_frames / 2):.1f} grey levels, "
                               f"need {MIN_CONTRAST:g})")  # fmt: skip
-    if min(iy, ix, F.shape[0] - 1 - iy, F.shape[1] - 1 - ix) < _HALF_WINDOW:
-        return nan2, snr, 0, f"at the image edge ({ix}, {iy})"
-    masked = A.copy()
-    masked[max(iy - 3, 0) : iy + 4, max(ix - 3, 0) : ix + 4] = 0.0
-    second = float(masked.max())
-    if second > MAX_SECOND_PEAK * peak:
-        y2, x2 = np.unravel_index(int(np.argmax(masked)), A.shape)
-        return nan2, snr, 0, f"ambiguous (a second peak at ({x2}, {y2}) of {second / peak:.0%})"
     sign = 1 if F[iy, ix] > 0 else -1
+    # the spot: the connected pixels of the same sign above half the peak (wide or saturated
+    # spots included), with a margin for the centroid
+    blob = (sign * F >= 0.5 * peak).astype(np.uint8)
+    _, labels = cv2.connectedComponents(blob, connectivity=8)
+    spot = labels == labels[iy, ix]
+    ys, xs = np.nonzero(spot)
     h = _HALF_WINDOW
-    y0, y1 = max(iy - h, 0), min(iy + h + 1, F.shape[0])
-    x0, x1 = max(ix - h, 0), min(ix + h + 1, F.shape[1])
+    y0, y1, x0, x1 = ys.min() - h, ys.max() + h + 1, xs.min() - h, xs.max() + h + 1
+    if y0 < 0 or x0 < 0 or y1 > F.shape[0] or x1 > F.shape[1]:
+        return nan2, snr, 0, f"at the image edge ({ix}, {iy})"
     win = sign * F[y0:y1, x0:x1]
+    # a light is round: it spreads into the rows above and below as into the columns beside it
+    # (a codec's artefact is often one row or one column)
+    cy, cx = iy - y0, ix - x0
+    vertical, horizontal = win[cy - 1, cx] + win[cy + 1, cx], win[cy, cx - 1] + win[cy, cx + 1]
+    if min(vertical, horizontal) < _MIN_SPREAD * peak:
+        return nan2, snr, 0, f"not a spot (a line at ({ix}, {iy}): a codec artefact?)"
+    around = A.copy()
+    around[y0:y1, x0:x1] = 0.0
+    second = float(around.max())
+    if second > MAX_SECOND_PEAK * peak:
+        y2, x2 = np.unravel_index(int(np.argmax(around)), A.shape)
+        return nan2, snr, 0, f"ambiguous (a second peak at ({x2}, {y2}) of {second / peak:.0%})"
     ring = np.concatenate([win[0], win[-1], win[1:-1, 0], win[1:-1, -1]])
     w = np.clip(win - np.median(ring), 0.0, None)
     yy, xx = np.mgrid[y0:y1, x0:x1]

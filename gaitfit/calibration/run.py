@@ -47,6 +47,8 @@ REPORT_HTML = "calibration_report.html"
 _VIDEO_EXT = (".mp4", ".avi", ".mov", ".mkv")
 LED_INTERIOR = ("c", "hx", "hy")
 BOARD_INTERIOR = ("c", "hx", "hy", "s_y", "k1", "k2", "p1", "p2", "k3")
+#: An LED measurement this far (px, and 6σ) off the adjusted point is left out.
+OUTLIER_PX = 0.5
 #: Lens parameters added to the LED's interior when board views join the adjustment.
 JOINT_LENS = ("k1", "k2", "p1", "p2")
 
@@ -233,6 +235,17 @@ def _starting_cameras(names: Sequence[str], data: _LedData, initial: Mapping[str
     return cams
 
 
+@dataclass(frozen=True, eq=False)
+class _LedSolution:
+    result: BundleResult
+    warnings: list[str]
+    keep: NDArray  # (N,) points adjusted
+    sigma_px: float  # the final image σ
+    obs: PointObservations  # the measurements adjusted (original point indices), in residual order
+    points: NDArray  # (N, 3) adjusted points, nan for those left out
+    point_sd: NDArray  # (N, 3) their σ̂
+
+
 def _calibrate_led(
     names: list[str],
     data: _LedData,
@@ -240,12 +253,13 @@ def _calibrate_led(
     interior: tuple[str, ...],
     sigma_px: float,
     board: tuple | None = None,
-) -> tuple[BundleResult, list[str], NDArray, float]:
-    """The LED adjustment; returns the result, warnings, the points used and the image σ (px).
+) -> _LedSolution:
+    """The LED adjustment (docs/calibration.md, "The adjustment", "The image σ").
 
-    The image σ starts at ``sigma_px`` and is replaced twice by the a-posteriori value
-    σ̂0·σ (a simple variance-component estimate), so that the final σ̂0 is ≈ 1 and the known
-    coordinates keep the weight their σ (m) gives them.
+    The image σ starts at ``sigma_px`` and is replaced by the a-posteriori value σ̂0·σ (a simple
+    variance-component estimate) so that the final σ̂0 is ≈ 1 and the known coordinates keep the
+    weight their σ (m) gives them; Huber weights first, then measurements more than 5σ off are
+    left out and the last adjustments are plain least squares.
     """
     pts = data.points
     obs2d = np.stack([data.xy[c] for c in names], axis=1)  # (N, K, 2)
@@ -276,34 +290,59 @@ def _calibrate_led(
     n_interior = len(expand_interior(interior))
     warnings = start_warnings + preflight(names, seen_xyz, seen_xy, sizes, n_interior, pts.known_xyz[keep],
                                           total=len(pts))  # fmt: skip
-    ci, pi, xy = [], [], []
-    for k, c in enumerate(names):
-        j = np.flatnonzero(keep & np.isfinite(data.xy[c][:, 0]))
-        ci.append(np.full(j.size, k))
-        pi.append(j)
-        xy.append(data.xy[c][j])
-    obs = PointObservations(np.concatenate(ci), np.concatenate(pi), np.concatenate(xy))
-    X0 = np.where(np.isfinite(X0), X0, 0.0)
-    def solve(cams: Sequence[Camera], X: NDArray, boards: BoardObservations | None, interior: tuple[str, ...],
-              sigma: float) -> BundleResult:  # fmt: skip
-        res = bundle_adjust(cams, interior=interior, points=X, point_names=pts.names, point_observations=obs,
-                            known_xyz=pts.known_xyz, known_sigma_m=pts.sigma_m, boards=boards,
-                            sigma_px=sigma)  # fmt: skip
-        _check_result(res)
-        return res
+    use = keep[:, None] & np.isfinite(obs2d[..., 0])  # (N, K): the measurements adjusted
 
-    result = solve(cams0, X0, None, interior, sigma_px)
+    Solved = tuple[BundleResult, NDArray, PointObservations]
+
+    def solve(cams: Sequence[Camera], X: NDArray, boards: BoardObservations | None, interior: tuple[str, ...],
+              sigma: float, robust: str | None = "huber") -> Solved:  # fmt: skip
+        """Adjust the kept points only (a point left out has no rows and would be a rank defect)."""
+        idx = np.flatnonzero(keep)
+        pos = np.full(len(pts), -1)
+        pos[idx] = np.arange(idx.size)
+        k_i, j_i = np.nonzero(use.T)  # camera-major, points ascending: the order of the residuals
+        obs = PointObservations(k_i, pos[j_i], obs2d[j_i, k_i])
+        res = bundle_adjust(cams, interior=interior, points=X[idx], point_names=[pts.names[j] for j in idx],
+                            point_observations=obs, known_xyz=pts.known_xyz[idx],
+                            known_sigma_m=pts.sigma_m[idx], boards=boards, sigma_px=sigma,
+                            robust=robust)  # fmt: skip
+        _check_result(res)
+        X_all = np.array(X, dtype=float)
+        X_all[idx] = res.points
+        return res, X_all, PointObservations(k_i, j_i, obs2d[j_i, k_i])
+
+    X0 = np.where(np.isfinite(X0), X0, 0.0)
+    result, X, obs = solve(cams0, X0, None, interior, sigma_px)
     boards = None
     if board is not None:  # one adjustment of the LED points and the board views together
         boards = _board_views_in(result, names, *board)
         interior = tuple(dict.fromkeys(interior + JOINT_LENS))
-        result = solve(result.cameras, result.points, boards, interior, sigma_px)
+        result, X, obs = solve(result.cameras, X, boards, interior, sigma_px)
     # the image σ is what the residuals say, not the a-priori guess: otherwise the known
     # coordinates (σ in metres) get the wrong weight against the image rows and the σ̂ are off
     for _ in range(2):
         sigma_px = sigma_px * result.adjustment.sigma0
-        result = solve(result.cameras, result.points, boards, interior, sigma_px)
-    return result, warnings, keep, sigma_px
+        result, X, obs = solve(result.cameras, X, boards, interior, sigma_px)
+    # measurements far off (a false detection, an LED that moved: more than 6σ and 0.5 px) are left
+    # out, then the final adjustments are plain least squares, whose covariance is exact for the rest
+    bad = np.linalg.norm(result.point_residuals_px, axis=1) > max(6.0 * sigma_px, OUTLIER_PX)
+    for i in np.flatnonzero(bad):
+        j, k = int(obs.point[i]), int(obs.camera[i])
+        use[j, k] = False
+        warnings.append(f"{names[k]}: the LED at {pts.names[j]} is left out, "
+                        f"{float(np.linalg.norm(result.point_residuals_px[i])):.1f} px off the adjusted "
+                        "point (a false detection, or the LED moved?)")  # fmt: skip
+    for j in np.flatnonzero(keep & ~np.all(np.isfinite(pts.known_xyz), axis=1) & (use.sum(axis=1) < 2)):
+        keep[j] = False
+        use[j] = False
+        warnings.append(f"{pts.names[j]} ({pts.kinds[j]}) is left out: fewer than two cameras keep it")
+    for _ in range(2):
+        result, X, obs = solve(result.cameras, X, boards, interior, sigma_px, robust=None)
+        sigma_px = sigma_px * result.adjustment.sigma0
+    result, X, obs = solve(result.cameras, X, boards, interior, sigma_px, robust=None)
+    sd = np.full((len(pts), 3), np.nan)
+    sd[keep] = result.point_sd
+    return _LedSolution(result, warnings, keep, sigma_px, obs, np.where(keep[:, None], X, np.nan), sd)
 
 
 def _board_views_in(result: BundleResult, names: list[str], board, dets: Mapping) -> BoardObservations:  # noqa: ANN001
@@ -582,11 +621,12 @@ def run_calibrate(
         cams0 = _starting_cameras(names, data, initial, None)
         interior = _interior(options, settings, LED_INTERIOR)
         t0 = time.perf_counter()
-        result, warnings, keep, sigma_post = _calibrate_led(names, data, cams0, interior, sigma_px, board)
+        sol = _calibrate_led(names, data, cams0, interior, sigma_px, board)
+        result = sol.result
         timings["adjustment_s"] = time.perf_counter() - t0
-        doc = _report(kind, root, names, result, warnings, data.sync, sigma_post)
+        doc = _report(kind, root, names, result, sol.warnings, data.sync, sol.sigma_px)
         doc["adjustment"]["sigma_px_start"] = sigma_px
-        _led_tables(doc, result, data, names, keep)
+        _led_tables(doc, sol, data, names)
         xy_ext = result.points[:, :2]
         doc["volume"] = volume_error(result, (float(xy_ext[:, 0].min()), float(xy_ext[:, 0].max())),
                                      (float(xy_ext[:, 1].min()), float(xy_ext[:, 1].max())))  # fmt: skip
@@ -627,30 +667,28 @@ def run_calibrate(
     return doc
 
 
-def _led_tables(doc: dict, result: BundleResult, data: _LedData, names: list[str], keep: NDArray) -> None:
+def _led_tables(doc: dict, sol: _LedSolution, data: _LedData, names: list[str]) -> None:
+    result = sol.result
     res = result.point_residuals_px
-    obs_cam = np.concatenate([np.full(int((keep & np.isfinite(data.xy[c][:, 0])).sum()), k)
-                              for k, c in enumerate(names)])  # fmt: skip
-    obs_pt = np.concatenate([np.flatnonzero(keep & np.isfinite(data.xy[c][:, 0])) for c in names])
+    obs_cam, obs_pt = sol.obs.camera, sol.obs.point
     for k, c in enumerate(names):
         r = res[obs_cam == k]
-        xy = data.xy[c][obs_pt[obs_cam == k]]
         cam = result.cameras[k]
         doc["cameras"][c].update({
             "n_points": int(r.shape[0]), "rms_px": _rms(r),
             "max_px": float(np.max(np.linalg.norm(r, axis=1))) if len(r) else None,
-            "hull_fraction": image_coverage(xy, (cam.width, cam.height)),
+            "hull_fraction": image_coverage(sol.obs.xy_px[obs_cam == k], (cam.width, cam.height)),
         })  # fmt: skip
     points = []
     for j, name in enumerate(data.points.names):
-        sel = obs_pt == j
-        entry = {"point": name, "kind": data.points.kinds[j], "used": bool(keep[j]),
-                 "xyz_m": result.points[j].tolist() if keep[j] else None,
-                 "sd_m": result.point_sd[j].tolist() if keep[j] else None,
-                 "n_cameras": int(sel.sum()), "rms_px": _rms(res[sel]) if sel.any() else None,
-                 "residuals_px": {names[k]: res[i].tolist() for i, k in zip(np.flatnonzero(sel), obs_cam[sel],
-                                                                              strict=True)},
-                 "xy_px": {names[k]: data.xy[names[k]][j].tolist() for k in obs_cam[sel]}}  # fmt: skip
+        sel = np.flatnonzero(obs_pt == j)
+        used = bool(sol.keep[j])
+        entry = {"point": name, "kind": data.points.kinds[j], "used": used,
+                 "xyz_m": sol.points[j].tolist() if used else None,
+                 "sd_m": sol.point_sd[j].tolist() if used else None,
+                 "n_cameras": int(sel.size), "rms_px": _rms(res[sel]) if sel.size else None,
+                 "residuals_px": {names[obs_cam[i]]: res[i].tolist() for i in sel},
+                 "xy_px": {names[obs_cam[i]]: sol.obs.xy_px[i].tolist() for i in sel}}  # fmt: skip
         if data.detections is not None:
             entry["not_seen_by"] = {c: d.reason[j] for c, d in data.detections.items() if d.reason[j]}
         points.append(entry)
