@@ -166,7 +166,7 @@ def bench_monte_carlo(folder: Path, sigma_px: float, repetitions: int, seed: int
             cams, sigma = res.cameras, sigma * res.adjustment.sigma0
         keys = list(res.parameters[0])
         values.append([[p[k][0] for k in keys] for p in res.parameters])
-        sds.append([[p[k][1] for k in keys] for p in res.parameters])
+        sds.append([[np.nan if p[k][1] is None else p[k][1] for k in keys] for p in res.parameters])
     v = np.array(values)
     for i, k in enumerate(keys):
         if k in ("omega", "phi", "kappa"):

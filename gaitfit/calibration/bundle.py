@@ -137,7 +137,7 @@ class BundleResult:
         (m, rad of δ, px …).
     parameters : tuple of dict
         Per camera: name → (value, σ̂) in file units: position m, omega/phi/kappa deg, c hx hy px,
-        s_y and distortion unitless.
+        s_y and distortion unitless; σ̂ is None for an interior parameter held fixed.
     point_residuals_px : ndarray, shape (M, 2)
         Model − measured of each point measurement.
     board_residuals_px : ndarray, shape (Mb, 2)
@@ -152,7 +152,7 @@ class BundleResult:
     interior: tuple[tuple[str, ...], ...]
     camera_cols: tuple[NDArray, ...]
     camera_covariance: NDArray
-    parameters: tuple[dict[str, tuple[float, float]], ...]
+    parameters: tuple[dict[str, tuple[float, float | None]], ...]
     point_residuals_px: NDArray
     board_residuals_px: NDArray
 
@@ -533,7 +533,9 @@ def camera_parameter_covariance(cam: Camera, K_state: NDArray, n_interior: int) 
     return T @ K_state @ T.T
 
 
-def _parameters(cam: Camera, interior: tuple[int, ...], K_state: NDArray) -> dict[str, tuple[float, float]]:
+def _parameters(
+    cam: Camera, interior: tuple[int, ...], K_state: NDArray
+) -> dict[str, tuple[float, float | None]]:
     K = camera_parameter_covariance(cam, K_state, len(interior))
     sd = np.sqrt(np.clip(np.diag(K), 0.0, None))
     sd = np.where(np.isfinite(np.diag(K)), sd, np.nan)
@@ -547,5 +549,5 @@ def _parameters(cam: Camera, interior: tuple[int, ...], K_state: NDArray) -> dic
     for i, n in enumerate(INTERIOR_NAMES):
         if i >= 4 and cam.distortion is None:
             continue
-        out[n] = (float(values[i]), float(sd_int.get(i, 0.0)))
+        out[n] = (float(values[i]), float(sd_int[i]) if i in sd_int else None)  # None: held fixed
     return out

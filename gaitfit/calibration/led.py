@@ -277,7 +277,6 @@ def sync_check(detections: Mapping[str, LedDetections]) -> SyncReport:
     plus = sum(1 for s in votes if s > 0)
     reference = 1 if plus * 2 >= len(votes) else -1
     delayed = tuple(c for c, s in sign.items() if s and s != reference)
-    for cam in delayed:
-        log.warning("%s: the LED blinks in the other frames than in the other cameras; this camera "
-                    "runs one frame late or early", cam)  # fmt: skip
+    for cam in delayed:  # gaitfit calibrate warns with the report's wording
+        log.debug("%s: the sign of F differs from the other cameras'", cam)
     return SyncReport(sign, agree, reference, delayed)

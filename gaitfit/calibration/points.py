@@ -165,9 +165,15 @@ def read_observations_csv(path: str | Path, points: LedPoints, cameras: Sequence
     """
     p = Path(path)
     header, rows = _rows(p)
-    for key in ("point", "camera", "x_px", "y_px"):
+    columns = ("point", "camera", "x_px", "y_px")
+    for key in columns:
         if key not in header:
             raise InputError(f"{p}: missing column {key!r}")
+    unknown = [k for k in header if k not in columns]
+    if unknown:
+        raise InputError(f"{p}: unknown column {unknown[0]!r}")
+    if not rows:
+        raise InputError(f"{p}: no measurements")
     index = {n: j for j, n in enumerate(points.names)}
     out = {c: np.full((len(points), 2), np.nan) for c in cameras}
     for i, r in enumerate(rows, start=2):
@@ -176,5 +182,7 @@ def read_observations_csv(path: str | Path, points: LedPoints, cameras: Sequence
             raise InputError(f"{p}: row {i}: point {name!r} is not in the point list")
         if cam not in out:
             raise InputError(f"{p}: row {i}: camera {cam!r} is not one of {', '.join(cameras)}")
+        if np.isfinite(out[cam][index[name], 0]):
+            raise InputError(f"{p}: row {i}: point {name!r} in camera {cam!r} appears twice")
         out[cam][index[name]] = [_number(p, i, "x_px", r.get("x_px")), _number(p, i, "y_px", r.get("y_px"))]
     return out

@@ -2,9 +2,9 @@
 
 The input kind is detected from the folder (docs/calibration.md): LED positions
 (``points.csv`` with ``led/`` videos or ``observations.csv``), a board (``board.toml`` with
-``board/`` videos, a caliscope project, per-camera ``checkerboard.avi``), or both (the board's
-lens parameters then start the LED adjustment). Nothing is written unless the calibration
-succeeds; an existing ``cameras.toml`` is replaced only with ``force``.
+``board/`` videos, a caliscope project, per-camera ``checkerboard.avi``), or both (the board
+views then join the LED adjustment and give the lens distortion). Nothing is written unless the
+calibration succeeds; an existing ``cameras.toml`` is replaced only with ``force``.
 """
 
 from __future__ import annotations
@@ -33,9 +33,10 @@ from gaitfit.calibration.led import LedDetections, SyncReport, detect_led, sync_
 from gaitfit.calibration.points import LedPoints, read_observations_csv, read_points_csv
 from gaitfit.calibration.quality import image_coverage, preflight, volume_error
 from gaitfit.calibration.start import starting_camera
-from gaitfit.camera import Camera, read_cameras, triangulate, write_cameras_toml
+from gaitfit.camera import INTERIOR_NAMES, Camera, read_cameras, triangulate, write_cameras_toml
 from gaitfit.errors import InputError, MeasurementError
 from gaitfit.image.streams import open_stream
+from gaitfit.io.atomic import atomic_write_text
 from gaitfit.io.results import write_json
 
 __all__ = ["CalibrateOptions", "REPORT_JSON", "REPORT_HTML", "run_calibrate"]
@@ -46,7 +47,7 @@ REPORT_JSON = "calibration_report.json"
 REPORT_HTML = "calibration_report.html"
 _VIDEO_EXT = (".mp4", ".avi", ".mov", ".mkv")
 LED_INTERIOR = ("c", "hx", "hy")
-BOARD_INTERIOR = ("c", "hx", "hy", "s_y", "k1", "k2", "p1", "p2", "k3")
+BOARD_INTERIOR = INTERIOR_NAMES
 #: An LED measurement this far (px, and 6σ) off the adjusted point is left out.
 OUTLIER_PX = 0.5
 #: Lens parameters added to the LED's interior when board views join the adjustment.
@@ -96,20 +97,40 @@ def _settings(folder: Path) -> dict:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise InputError(f"{path}: cannot read ({exc})") from None
+    other = [k for k in data if k != "calibration"]
+    if other:
+        raise InputError(f"{path}: unknown table or key {other[0]!r} (only [calibration])")
     table = data.get("calibration", {})
+    if not isinstance(table, dict):
+        raise InputError(f"{path}: 'calibration' must be a table [calibration]")
     allowed = {"cameras", "interior", "sigma_px", "fps", "origin_frame"}
     bad = [k for k in table if k not in allowed]
     if bad:
         raise InputError(f"{path}: unknown key {bad[0]!r} in [calibration]")
+    cams = table.get("cameras")
+    if cams is not None and (not isinstance(cams, list) or not cams
+                             or not all(isinstance(c, str) and c for c in cams)):  # fmt: skip
+        raise InputError(f"{path}: cameras must be a list of camera names, got {cams!r}")
+    names = table.get("interior")
+    if names is not None and not (isinstance(names, list) and all(isinstance(n, str) for n in names)):
+        raise InputError(f"{path}: interior must be a list of parameter names, got {names!r}")
+    for key in ("sigma_px", "fps"):
+        v = table.get(key)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int | float) or not v > 0):
+            raise InputError(f"{path}: {key} must be a number > 0, got {v!r}")
+    v = table.get("origin_frame")
+    if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 0):
+        raise InputError(f"{path}: origin_frame must be a frame number ≥ 0, got {v!r}")
     return table
 
 
 def _media(folder: Path, camera: str) -> Path | None:
-    for ext in _VIDEO_EXT:
-        if (folder / f"{camera}{ext}").is_file():
-            return folder / f"{camera}{ext}"
+    """The camera's video (any of the extensions, in any case) or image folder in ``folder``."""
     if (folder / camera).is_dir():
         return folder / camera
+    for p in sorted(folder.iterdir()) if folder.is_dir() else ():
+        if p.is_file() and p.stem == camera and p.suffix.lower() in _VIDEO_EXT:
+            return p
     return None
 
 
@@ -177,6 +198,8 @@ def _led_data(folder: Path, points_path: Path, cameras: Sequence[str] | None,
         if not names:
             raise InputError(f"{folder}: observations.csv needs the camera list in calibration.toml")
         return _LedData(points, read_observations_csv(obs_path, points, names), {}, None, None)
+    if not names:
+        raise InputError(f"{led_dir}: no LED videos (led/<camera>.mp4 or led/<camera>/ image folders)")
     streams = {}
     for cam in names:
         media = _media(led_dir, cam)
@@ -205,8 +228,9 @@ def _led_data(folder: Path, points_path: Path, cameras: Sequence[str] | None,
     return _LedData(points, {c: d.xy_px for c, d in dets.items()}, sizes, dets, sync_check(dets))
 
 
-def _starting_cameras(names: Sequence[str], data: _LedData, initial: Mapping[str, Camera] | None,
-                      lens: Mapping[str, Camera] | None) -> list[Camera]:  # fmt: skip
+def _starting_cameras(
+    names: Sequence[str], data: _LedData, initial: Mapping[str, Camera] | None
+) -> list[Camera]:
     cams = []
     full = np.all(np.isfinite(data.points.known_xyz), axis=1)
     for cam in names:
@@ -228,9 +252,6 @@ def _starting_cameras(names: Sequence[str], data: _LedData, initial: Mapping[str
                 raise MeasurementError(f"{cam}: no starting pose: it sees {int(seen.sum())} control "
                                        "points (need 6 not in one plane, or 4 on the floor); give "
                                        "rough poses with --initial")  # fmt: skip
-        if lens is not None and cam in lens:
-            ln = lens[cam]
-            start = start.replace(c=ln.c, h=ln.h, s_y=ln.s_y, distortion=ln.distortion)
         cams.append(start)
     return cams
 
@@ -345,6 +366,24 @@ def _calibrate_led(
     return _LedSolution(result, warnings, keep, sigma_px, obs, np.where(keep[:, None], X, np.nan), sd)
 
 
+def _check_board_for_led(board: tuple, board_path: Path, cams: list[Camera]) -> tuple | None:
+    """The board's detections fit the LED cameras (same cameras, same image size), or no board."""
+    b, dets = board
+    for cam in cams:
+        if cam.name not in dets:
+            raise InputError(f"{board_path}: no board video for camera {cam.name!r} (board videos of "
+                             f"{', '.join(dets)})")  # fmt: skip
+        if tuple(dets[cam.name].image_size) != (cam.width, cam.height):
+            w, h = dets[cam.name].image_size
+            raise InputError(f"{board_path}: the board video of {cam.name} is {w}×{h} px, its LED video "
+                             f"{cam.width}×{cam.height}")  # fmt: skip
+    if not any(dets[c.name].ids.size for c in cams):
+        log.warning("%s: the board was found in no frame of any camera; calibrating from the LED alone",
+                    board_path)  # fmt: skip
+        return None
+    return b, dets
+
+
 def _board_views_in(result: BundleResult, names: list[str], board, dets: Mapping) -> BoardObservations:  # noqa: ANN001
     """The board views in the world of ``result``: each pose from the camera seeing most corners."""
     from gaitfit.calibration import boards as bd
@@ -409,7 +448,7 @@ def _check_result(result: BundleResult) -> None:
     if adj.rank_defect:
         by_cam: dict[str, list[str]] = {}
         for name in adj.undetermined:
-            who, what = name.split(".", 1)
+            who, what = name.rsplit(".", 1)
             by_cam.setdefault(who, []).append(what)
         detail = "; ".join(f"{who}: {' '.join(w)}" for who, w in list(by_cam.items())[:6])
         raise MeasurementError(f"the calibration is undetermined (rank defect {adj.rank_defect}): {detail}")
@@ -530,7 +569,7 @@ def _report(kind: str, folder: Path, names: list[str], result: BundleResult, war
             "interior_adjusted": list(result.interior[k]),
             "sync_sign": None if sync is None else sync.sign.get(cam.name),
             "delayed": False if sync is None else cam.name in sync.delayed,
-            "warnings": [w for w in warnings if w.startswith(cam.name)],
+            "warnings": [w for w in warnings if w.split(":")[0].split(" ")[0] == cam.name],
         }
     doc["cameras"] = cams
     doc["warnings"] = list(warnings)
@@ -543,10 +582,19 @@ def _report(kind: str, folder: Path, names: list[str], result: BundleResult, war
     return doc
 
 
-def _interior(options: CalibrateOptions, settings: dict, default: tuple[str, ...]) -> tuple[str, ...]:
-    if options.interior is not None:
-        return tuple(options.interior)
-    return tuple(settings.get("interior", default))
+def _interior(
+    options: CalibrateOptions, settings: dict, default: tuple[str, ...], folder: Path
+) -> tuple[str, ...]:
+    """The interior parameters to adjust (option, calibration.toml, default), checked by name."""
+    given, where = options.interior, "--interior"
+    if given is None:
+        given, where = settings.get("interior", default), str(folder / "calibration.toml")
+    names = () if tuple(given) == ("none",) else expand_interior(given)
+    bad = [n for n in names if n not in INTERIOR_NAMES]
+    if bad:
+        raise InputError(f"{where}: unknown interior parameter {bad[0]!r} "
+                         f"(choose from {' '.join(INTERIOR_NAMES)}, h, distortion, or none)")  # fmt: skip
+    return names
 
 
 def run_calibrate(
@@ -589,8 +637,12 @@ def run_calibrate(
         for p in outputs:
             if p.exists():
                 raise InputError(f"{p}: exists; use --force to replace it")
+    if not target.parent.is_dir():
+        raise InputError(f"{target.parent}: the folder for --out does not exist")
     settings = _settings(root)
-    sigma_px = float(options.sigma_px or settings.get("sigma_px", 0.5))
+    if options.sigma_px is not None and not options.sigma_px > 0:
+        raise InputError(f"--sigma-px must be > 0, got {options.sigma_px}")
+    sigma_px = float(options.sigma_px if options.sigma_px is not None else settings.get("sigma_px", 0.5))
     points_path = options.led or (root / "points.csv")
     if options.led is not None and not options.led.is_file():
         raise InputError(f"{options.led}: LED point list not found")
@@ -599,6 +651,11 @@ def run_calibrate(
     if not has_led and boards is None:
         raise InputError(f"{root}: nothing to calibrate from: no points.csv (LED) and no board file "
                          "(board.toml, charuco.toml, checkerboard.xml)")  # fmt: skip
+    interior = _interior(options, settings, LED_INTERIOR if has_led else BOARD_INTERIOR, root)
+    if has_led and options.origin_frame is not None:
+        raise InputError("--origin-frame applies to board calibrations only (the LED's control points "
+                         "give the world frame)")  # fmt: skip
+    origin_frame = options.origin_frame if options.origin_frame is not None else settings.get("origin_frame")
     timings: dict[str, float] = {}
     initial_path = options.initial
     if initial_path is None and (root / "initial_cameras.toml").is_file():
@@ -618,8 +675,9 @@ def run_calibrate(
         if not sizes and initial is not None:
             data = _LedData(data.points, data.xy, {c: (initial[c].width, initial[c].height)
                                                    for c in names if c in initial}, None, None)  # fmt: skip
-        cams0 = _starting_cameras(names, data, initial, None)
-        interior = _interior(options, settings, LED_INTERIOR)
+        cams0 = _starting_cameras(names, data, initial)
+        if board is not None:
+            board = _check_board_for_led(board, boards[0], cams0)
         t0 = time.perf_counter()
         sol = _calibrate_led(names, data, cams0, interior, sigma_px, board)
         result = sol.result
@@ -634,10 +692,9 @@ def run_calibrate(
     else:
         assert boards is not None
         t0 = time.perf_counter()
-        interior = _interior(options, settings, BOARD_INTERIOR)
         lens = read_cameras(initial_path) if initial_path is not None else None
         result, extra, warnings = _calibrate_board(boards[0], boards[1], interior, sigma_px,
-                                                   options.origin_frame, lens, progress)  # fmt: skip
+                                                   origin_frame, lens, progress)  # fmt: skip
         timings["detection_s"] = extra.pop("detection_s")
         timings["adjustment_s"] = time.perf_counter() - t0 - timings["detection_s"]
         names = extra.pop("names")
@@ -655,15 +712,18 @@ def run_calibrate(
     for w in doc["warnings"]:
         log.warning("%s", w)
     cameras = {c.name: c for c in result.cameras}
-    write_cameras_toml(target, cameras)
-    from gaitfit.calibration.report import write_calibration_html
+    from gaitfit.calibration.report import render_calibration_html
 
     doc["timings_s"] = timings
     doc["output"] = str(target.resolve())
-    write_calibration_html(target.with_name(REPORT_HTML), doc, cameras, points_xyz)
+    page = render_calibration_html(doc, cameras, points_xyz)
     timings["report_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_start
+    # everything is computed before anything is written; the calibration itself comes last, so a
+    # failed write never leaves a new cameras.toml beside an old report
     write_json(target.with_name(REPORT_JSON), doc)
+    atomic_write_text(target.with_name(REPORT_HTML), page)
+    write_cameras_toml(target, cameras)
     return doc
 
 

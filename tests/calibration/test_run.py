@@ -159,3 +159,77 @@ def test_bad_points_file_names_the_row(tmp_path, row, message):
 def test_an_empty_folder_says_what_is_missing(tmp_path):
     with pytest.raises(InputError, match="nothing to calibrate from"):
         run_calibrate(tmp_path)
+
+
+def test_a_tie_point_seen_by_one_camera_is_left_out_not_a_rank_defect(tmp_path):
+    cams, X = _make_folder(tmp_path / "c", keep=lambda cam, j, x: j != 50 or cam == "cam0")
+    doc = run_calibrate(tmp_path / "c")
+    p50 = next(p for p in doc["points"] if p["point"] == "P50")
+    assert not p50["used"] and p50["xyz_m"] is None
+    got = read_cameras(tmp_path / "c" / "cameras.toml")
+    assert all(np.abs(got[c.name].position - c.position).max() < 0.005 for c in cams)
+
+
+def test_a_false_detection_is_left_out_and_reported(tmp_path):
+    cams, X = _make_folder(tmp_path / "c")
+    path = tmp_path / "c" / "observations.csv"
+    rows = path.read_text().splitlines()
+    i = next(k for k, r in enumerate(rows) if r.startswith("P10,cam1,"))
+    rows[i] = "P10,cam1,100.0,100.0"  # a reflection far from the LED
+    path.write_text("\n".join(rows) + "\n")
+    doc = run_calibrate(tmp_path / "c")
+    assert any(w.startswith("cam1: the LED at P10 is left out") for w in doc["warnings"])
+    assert any(w.startswith("cam1: the LED at P10") for w in doc["cameras"]["cam1"]["warnings"])
+    assert "cam1" not in next(p for p in doc["points"] if p["point"] == "P10")["residuals_px"]
+    got = read_cameras(tmp_path / "c" / "cameras.toml")
+    assert np.abs(got["cam1"].position - cams[1].position).max() < 0.005
+    assert 0.7 < doc["adjustment"]["sigma0"] < 1.3  # plain least squares after the outlier went
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ('[calibration]\nsigma_px = "x"\n', "sigma_px must be a number > 0, got 'x'"),
+        ("[calibration]\nsigma_px = -1\n", "sigma_px must be a number > 0, got -1"),
+        ('[calibration]\ncameras = "cam0"\n', "cameras must be a list of camera names"),
+        ("[calibration]\ninterior = 5\n", "interior must be a list of parameter names"),
+        ('[calibration]\ninterior = ["c", "f"]\n', "unknown interior parameter 'f'"),
+        ("[calibraton]\nsigma_px = 0.1\n", "unknown table or key 'calibraton'"),
+        ("[calibration]\norigin_frame = -2\n", "origin_frame must be a frame number"),
+    ],
+)
+def test_bad_calibration_toml_is_exit_2_naming_the_file(tmp_path, text, message):
+    _make_folder(tmp_path / "c")
+    (tmp_path / "c" / "calibration.toml").write_text(text)
+    with pytest.raises(InputError, match=message) as info:
+        run_calibrate(tmp_path / "c")
+    assert str(tmp_path / "c" / "calibration.toml") in str(info.value)
+    assert not (tmp_path / "c" / "cameras.toml").exists()
+
+
+def test_bad_options_are_refused_before_any_work(tmp_path):
+    _make_folder(tmp_path / "c")
+    with pytest.raises(InputError, match="--interior: unknown interior parameter 'q'"):
+        run_calibrate(tmp_path / "c", options=CalibrateOptions(interior=("c", "q")))
+    with pytest.raises(InputError, match="--sigma-px must be > 0"):
+        run_calibrate(tmp_path / "c", options=CalibrateOptions(sigma_px=0.0))
+    with pytest.raises(InputError, match="--origin-frame applies to board calibrations only"):
+        run_calibrate(tmp_path / "c", options=CalibrateOptions(origin_frame=3))
+    with pytest.raises(InputError, match="the folder for --out does not exist"):
+        run_calibrate(tmp_path / "c", tmp_path / "missing" / "cameras.toml")
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (lambda rows: rows + [rows[1]], "appears twice"),
+        (lambda rows: [rows[0] + ",extra"] + [r + ",1" for r in rows[1:]], "unknown column 'extra'"),
+        (lambda rows: rows[:1], "no measurements"),
+    ],
+)
+def test_bad_observations_file(tmp_path, edit, message):
+    _make_folder(tmp_path / "c")
+    path = tmp_path / "c" / "observations.csv"
+    path.write_text("\n".join(edit(path.read_text().splitlines())) + "\n")
+    with pytest.raises(InputError, match=message):
+        run_calibrate(tmp_path / "c")
