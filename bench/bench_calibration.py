@@ -9,9 +9,10 @@ Usage: python bench/bench_calibration.py [WORK_DIR] [--seeds 0 1 2] [--repetitio
    errors (px), and the LED detections against the true projections (px); then the same folder
    with its board views (``led+board``) and without starting cameras (DLT start).
 2. ``monte_carlo``: the true image points plus Gaussian noise of the measured detection σ, and the
-   known coordinates plus noise of their stated σ (1 mm), adjusted ``repetitions`` times exactly as
-   ``calibrate`` does (Huber weights); per parameter the ratio of the RMS of the reported σ̂ to the
-   scatter of the estimates (1 = the σ̂ are right).
+   known coordinates plus noise of their stated σ (1 mm), adjusted ``repetitions`` times as
+   ``calibrate`` does (Huber weights, then plain least squares, the image σ re-estimated); per
+   parameter the ratio of the RMS of the reported σ̂ to the scatter of the estimates (1 = the σ̂
+   are right).
 3. ``delayed_camera``: the folder synthesised with ``--delay cam2``: the sign of F per camera.
 4. ``refusals``: exit codes and messages for a camera that sees too few points, collinear points,
    and a camera that sees none (observations.csv folders derived from the truth).
@@ -159,10 +160,11 @@ def bench_monte_carlo(folder: Path, sigma_px: float, repetitions: int, seed: int
         obs = PointObservations(ci, pi, xy + rng.normal(0, sigma_px, xy.shape))
         noisy_known = known + rng.normal(0, 0.001, known.shape)
         cams, sigma = [start[n] for n in names], 0.5
-        for _ in range(3):  # as calibrate: the image σ re-estimated twice from the residuals
+        # as calibrate: Huber weights with the image σ re-estimated, then plain least squares
+        for robust in ("huber", "huber", "huber", None, None, None):
             res = bundle_adjust(cams, interior=("c", "h"), points=X_true, point_names=pts.names,
                                 point_observations=obs, known_xyz=noisy_known, known_sigma_m=pts.sigma_m,
-                                sigma_px=sigma)  # fmt: skip
+                                sigma_px=sigma, robust=robust)  # fmt: skip
             cams, sigma = res.cameras, sigma * res.adjustment.sigma0
         keys = list(res.parameters[0])
         values.append([[p[k][0] for k in keys] for p in res.parameters])

@@ -23,6 +23,8 @@ from gaitfit.camera.model import INTERIOR_NAMES, Camera
 from gaitfit.errors import MeasurementError
 
 __all__ = [
+    "check_result",
+    "rms_px",
     "MIN_POINTS_WARN",
     "MIN_COVERAGE",
     "image_coverage",
@@ -210,3 +212,22 @@ def volume_error(
                      "max": float(np.max(err[ok])) if ok.any() else None},
         "by_height": by_height,
     }  # fmt: skip
+
+
+def check_result(result: BundleResult) -> None:
+    """Raise MeasurementError for a rank defect (naming the parameters by camera) or no convergence."""
+    adj = result.adjustment
+    if adj.rank_defect:
+        by_cam: dict[str, list[str]] = {}
+        for name in adj.undetermined:
+            who, what = name.rsplit(".", 1)
+            by_cam.setdefault(who, []).append(what)
+        detail = "; ".join(f"{who}: {' '.join(w)}" for who, w in list(by_cam.items())[:6])
+        raise MeasurementError(f"the calibration is undetermined (rank defect {adj.rank_defect}): {detail}")
+    if adj.status != "converged":
+        raise MeasurementError(f"the bundle adjustment did not converge ({adj.status}: {adj.message})")
+
+
+def rms_px(r: NDArray) -> float:
+    """RMS length of 2-D residuals (n, 2); nan for none."""
+    return float(np.sqrt(np.mean(np.sum(r**2, axis=1)))) if len(r) else math.nan
