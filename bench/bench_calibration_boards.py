@@ -37,15 +37,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from gaitfit.calibration.boards import (
+from gaitfit.calibration.board_rig import (
     Intrinsics,
     board_poses,
     calibrate_intrinsics,
     corner_rms,
-    detect_board_video,
     initial_rig,
-    read_board,
 )
+from gaitfit.calibration.boards import detect_board_video, read_board
 from gaitfit.errors import GaitfitError
 
 REPO = Path(__file__).resolve().parents[1]

@@ -9,6 +9,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from gaitfit.calibration.board_rig import Intrinsics, calibrate_intrinsics, initial_rig
+from gaitfit.calibration.boards import detect_board_video, read_board
 from gaitfit.calibration.bundle import BoardObservations, BundleResult, bundle_adjust, expand_interior
 from gaitfit.calibration.quality import check_result, image_coverage, rms_px
 from gaitfit.camera import INTERIOR_NAMES, Camera
@@ -23,13 +25,11 @@ BOARD_INTERIOR = INTERIOR_NAMES
 def board_detections(board_path: Path, videos: Mapping[str, Path],
                       progress: Callable[[int, int], None] | None) -> tuple[object, dict, float]:  # fmt: skip
     """The board and its detections per camera, with the time they took."""
-    from gaitfit.calibration import boards as bd
-
-    board = bd.read_board(board_path)
+    board = read_board(board_path)
     t0 = time.perf_counter()
     dets = {}
     for i, (cam, path) in enumerate(videos.items()):
-        dets[cam] = bd.detect_board_video(board, cam, path)
+        dets[cam] = detect_board_video(board, cam, path)
         if progress is not None:
             progress(i + 1, len(videos))
     return board, dets, time.perf_counter() - t0
@@ -45,8 +45,6 @@ def board_lenses(board, dets: Mapping, lens: Mapping[str, Camera] | None,  # noq
     """
     import cv2
 
-    from gaitfit.calibration import boards as bd
-
     chosen = set(expand_interior(interior))
     flags = 0
     for name, flag in (("k1", cv2.CALIB_FIX_K1), ("k2", cv2.CALIB_FIX_K2), ("k3", cv2.CALIB_FIX_K3),
@@ -59,9 +57,9 @@ def board_lenses(board, dets: Mapping, lens: Mapping[str, Camera] | None,  # noq
     for cam, d in dets.items():
         if lens is not None and cam in lens:
             K, dist, _, _ = lens[cam].to_opencv()
-            intr[cam] = bd.Intrinsics.from_opencv(K, dist)
+            intr[cam] = Intrinsics.from_opencv(K, dist)
         else:
-            intr[cam] = bd.calibrate_intrinsics(board, d, flags=flags)
+            intr[cam] = calibrate_intrinsics(board, d, flags=flags)
     return intr
 
 
@@ -79,12 +77,10 @@ def solve_board(
     The world frame is the board at ``origin_frame`` (docs/calibration.md); returns the result,
     the report's extra entries and the warnings (poor spread, few views).
     """
-    from gaitfit.calibration import boards as bd
-
     board, dets, t_det = board_detections(board_path, videos, progress)
     intr = board_lenses(board, dets, lens, interior)
     origin = origin_frame if origin_frame is not None else board.origin_frame
-    cams0, T_world_board, origin = bd.initial_rig(board, dets, intr, origin)
+    cams0, T_world_board, origin = initial_rig(board, dets, intr, origin)
     names = list(videos)
     frames = sorted(T_world_board)
     obs = board_observations(board, dets, names, T_world_board, origin)

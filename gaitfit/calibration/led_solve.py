@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from gaitfit.calibration.board_rig import Intrinsics, board_poses
 from gaitfit.calibration.board_solve import board_observations
 from gaitfit.calibration.bundle import (
     BoardObservations,
@@ -257,15 +258,13 @@ def check_board_for_led(board: tuple, board_path: Path, cams: list[Camera]) -> t
 
 def board_views_in(result: BundleResult, names: list[str], board, dets: Mapping) -> BoardObservations:  # noqa: ANN001
     """The board views in the world of ``result``: each pose from the camera seeing most corners."""
-    from gaitfit.calibration import boards as bd
-
     best: dict[int, tuple[int, NDArray]] = {}
     for k, cam in enumerate(names):
         K, dist, R, t = result.cameras[k].to_opencv()
         T_world_cv = np.eye(4)
         T_world_cv[:3, :3], T_world_cv[:3, 3] = R.T, -R.T @ t
         counts = dict(zip(*np.unique(dets[cam].frames, return_counts=True), strict=True))
-        for f, T in bd.board_poses(board, dets[cam], bd.Intrinsics.from_opencv(K, dist)).items():
+        for f, T in board_poses(board, dets[cam], Intrinsics.from_opencv(K, dist)).items():
             if counts[f] > best.get(f, (0, None))[0]:
                 best[f] = (int(counts[f]), T_world_cv @ T)
     return board_observations(board, dets, names, {f: T for f, (_, T) in best.items()}, None)

@@ -11,18 +11,14 @@ import cv2
 import numpy as np
 import pytest
 
-from gaitfit.calibration.boards import (
-    Board,
-    BoardDetections,
+from gaitfit.calibration.board_rig import (
     Intrinsics,
     board_poses,
     calibrate_intrinsics,
     corner_rms,
-    detect_board,
-    detect_board_video,
     initial_rig,
-    read_board,
 )
+from gaitfit.calibration.boards import Board, BoardDetections, detect_board, detect_board_video, read_board
 from gaitfit.errors import CalibrationError, InputError, MeasurementError
 
 SIZE = (640, 480)
