@@ -284,6 +284,9 @@ def synth(
     cadence: Annotated[float | None, typer.Option(help="Mean gait: cadence (steps/min).")] = None,
     step_width: Annotated[float, typer.Option(help="Mean gait: step width (m).")] = 0.1,
     motion_blur: Annotated[bool, typer.Option(help="Blur the subject over half a frame interval.")] = False,
+    lossless: Annotated[
+        bool, typer.Option(help="PNG image folders video/<cam>/ instead of H.264 videos (exact pixels).")
+    ] = False,
     force: Annotated[bool, typer.Option(help="Overwrite an existing trial.")] = False,
 ) -> None:
     """Render a synthetic multi-camera walking trial with known truth.
@@ -314,6 +317,7 @@ def synth(
         cadence_steps_per_min=cadence,
         step_width_m=step_width,
         motion_blur=motion_blur,
+        lossless=lossless,
     )
     with _progress_bar("rendering frames") as bar:
         task = bar.add_task("synth", total=None)

@@ -1,7 +1,14 @@
 """Videos of a trial (``video/<id>.mp4``, DESIGN §4): writing with PyAV (H.264), reading back.
 
 A video is written to a temporary file next to its destination and renamed when complete, so a
-failed synthesis never leaves a truncated video under the final name.
+failed synthesis never leaves a truncated video under the final name. :class:`ImageFolderWriter`
+writes the same frames losslessly as an image folder (``video/<id>/000000.png …``).
+
+Reproducibility: x264 encodes one frame at a time here (``threads=1``). With its default of one
+thread per core and a half, the bytes — and the decoded pixels — depend on the machine's number of
+cores (measured: 1, 2 and 3+ threads give three different encodings of the same frames), so the
+same synthetic trial would differ between a laptop and CI. With one thread the output depends only
+on the frames and on the libx264 build PyAV ships; image folders depend on neither.
 """
 
 from __future__ import annotations
@@ -11,16 +18,38 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
+from typing import Self
 
 import numpy as np
 from numpy.typing import NDArray
 
 from gaitfit.errors import InputError
 
-__all__ = ["VideoInfo", "VideoWriter", "read_frames", "video_info"]
+__all__ = ["ImageFolderWriter", "VideoInfo", "VideoWriter", "read_frames", "video_info"]
 
 
-class VideoWriter:
+class _FrameWriter:
+    """A context manager that closes (publishes) on success and aborts (deletes) on an error."""
+
+    def close(self) -> Path:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    def abort(self) -> None:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+
+class VideoWriter(_FrameWriter):
     """Write RGB frames (H, W, 3) uint8 to an H.264 ``.mp4`` at a fixed frame rate.
 
     Parameters
@@ -53,7 +82,8 @@ class VideoWriter:
         self._stream = self._container.add_stream("libx264", rate=Fraction(fps).limit_denominator(1001))
         self._stream.width, self._stream.height = width, height
         self._stream.pix_fmt = "yuv420p"
-        self._stream.options = {"crf": str(crf), "preset": "veryfast"}
+        # one thread: x264's output depends on its thread count (see the module docstring)
+        self._stream.options = {"crf": str(crf), "preset": "veryfast", "threads": "1"}
         self._shape = (height, width, 3)
         self.frames = 0
 
@@ -84,16 +114,53 @@ class VideoWriter:
         finally:
             self._part.unlink(missing_ok=True)
 
-    def __enter__(self) -> VideoWriter:
-        return self
 
-    def __exit__(
-        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
-    ) -> None:
-        if exc_type is None:
-            self.close()
-        else:
-            self.abort()
+
+class ImageFolderWriter(_FrameWriter):
+    """Write RGB frames (H, W, 3) uint8 losslessly as numbered PNG files, ``<path>/000000.png`` on.
+
+    The interface of :class:`VideoWriter` (``write``, ``close``, ``abort``, context manager); the
+    frames go into ``<path>.part/`` and the folder is renamed on :meth:`close`. The pixels read back
+    are exactly those written, on every machine (no codec in between).
+
+    Parameters
+    ----------
+    path : str or Path
+        Destination folder (e.g. ``video/cam0``); must not exist yet.
+    width, height : int
+        Frame size in pixels.
+    """
+
+    def __init__(self, path: str | Path, width: int, height: int) -> None:
+        import shutil
+
+        self.path = Path(path)
+        self._part = self.path.with_name(self.path.name + ".part")
+        shutil.rmtree(self._part, ignore_errors=True)
+        self._part.mkdir(parents=True)
+        self._shape = (height, width, 3)
+        self.frames = 0
+
+    def write(self, frame: NDArray) -> None:
+        """Append one RGB frame, shape (height, width, 3), uint8."""
+        from gaitfit.io.images import png_bytes
+
+        if frame.shape != self._shape or frame.dtype != np.uint8:
+            raise ValueError(f"frame must be uint8 of shape {self._shape}, got {frame.dtype} {frame.shape}")
+        (self._part / f"{self.frames:06d}.png").write_bytes(png_bytes(frame))
+        self.frames += 1
+
+    def close(self) -> Path:
+        """Move the folder to its final name; returns the path."""
+        os.replace(self._part, self.path)
+        return self.path
+
+    def abort(self) -> None:
+        """Delete the partial folder."""
+        import shutil
+
+        shutil.rmtree(self._part, ignore_errors=True)
+
 
 
 @dataclass(frozen=True)

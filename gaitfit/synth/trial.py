@@ -31,7 +31,7 @@ from gaitfit.errors import InputError
 from gaitfit.io.atomic import atomic_write_bytes, atomic_write_text
 from gaitfit.io.images import png_bytes
 from gaitfit.io.results import JOINT_NAMES, write_angles_csv, write_events_csv, write_joints_csv, write_json
-from gaitfit.io.video import VideoWriter
+from gaitfit.io.video import ImageFolderWriter, VideoWriter
 from gaitfit.synth.detector import DetectorErrors, body25_points, detect, visible_points
 from gaitfit.synth.scene import (
     LIGHT_DIR,
@@ -77,6 +77,7 @@ class SynthOptions:
     overground: bool | None = None
     detector: DetectorErrors = field(default_factory=DetectorErrors)
     crf: int = 20
+    lossless: bool = False
     force: bool = False
     speed_m_s: float | None = None
     cadence_steps_per_min: float | None = None
@@ -260,7 +261,9 @@ def synthesize(
     mesh = body_mesh(full, lengths_full, track.height_m, seed=opts.seed)
     sensor = SensorSettings(noise_dn=2.0 * opts.noise)
     writers = {
-        c.name: VideoWriter(root / "video" / f"{c.name}.mp4", fps, c.width, c.height, crf=opts.crf)
+        c.name: ImageFolderWriter(root / "video" / c.name, c.width, c.height)
+        if opts.lossless
+        else VideoWriter(root / "video" / f"{c.name}.mp4", fps, c.width, c.height, crf=opts.crf)
         for c in cameras
     }
     preview_frames = sorted({0, F // 3, (2 * F) // 3, F - 1})
@@ -373,12 +376,14 @@ def synthesize(
             "belt_speed_m_s": belt_m_s,
             "direction": "+x" if opts.direction > 0 else "-x",
             "noise": opts.noise,
-            "crf": opts.crf,
+            "video": "png" if opts.lossless else "h264",
             "start": opts.start,
             "motion_blur": opts.motion_blur,
         },
         "detector": opts.detector.to_dict(),
     }
+    if not opts.lossless:
+        meta["synth"]["crf"] = opts.crf
     if events_check is not None:
         meta["synth"]["events_vs_recorded"] = {k: v for k, v in events_check.items() if v == v}  # drop nan
     atomic_write_text(root / "trial.toml", tomli_w.dumps(meta))

@@ -8,9 +8,10 @@ detect it. observations.csv folders are covered by tests/calibration/test_run.py
 
 The bounds below were measured on this machine (2 cores) over repeated runs, with the videos
 written at x264 crf 18 and at crf 12 (synth-calibration's default moved from 18 to 12); each
-comment gives the measured figures (crf 18 / crf 12) and the margin. The videos are not
-bit-identical from run to run (x264's output varies between processes although the rendered
-frames are the same), so the figures scatter between runs.
+comment gives the measured figures (crf 18 / crf 12) and the margin. The figures scattered
+between runs while x264 ran one thread per core and a half (its output depends on its thread
+count); it now runs one thread, so a folder is the same bytes in every run for a given x264 build
+(tests/synth/test_determinism.py), and the margins cover other builds.
 """
 
 from __future__ import annotations

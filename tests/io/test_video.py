@@ -45,3 +45,24 @@ def test_bad_frames_and_files(tmp_path):
         video_info(junk)
     with pytest.raises(InputError, match="no such video"):
         video_info(tmp_path / "missing.mp4")
+
+
+def test_image_folder_round_trip_is_exact_and_a_failure_leaves_nothing(tmp_path):
+    from gaitfit.image import open_stream
+    from gaitfit.io.video import ImageFolderWriter
+
+    rng = np.random.default_rng(1)
+    frames = [rng.integers(0, 256, (24, 40, 3), dtype=np.uint8) for _ in range(5)]
+    path = tmp_path / "video" / "cam0"
+    path.parent.mkdir()
+    with ImageFolderWriter(path, 40, 24) as w:
+        for f in frames:
+            w.write(f)
+    assert sorted(p.name for p in path.iterdir()) == [f"{i:06d}.png" for i in range(5)]
+    assert not (tmp_path / "video" / "cam0.part").exists()
+    back = list(open_stream("cam0", path).iter_frames())
+    assert len(back) == 5 and all(np.array_equal(a, b) for a, b in zip(frames, back, strict=True))
+    with pytest.raises(ValueError, match="uint8 of shape"), ImageFolderWriter(tmp_path / "cam1", 40, 24) as w:
+        w.write(frames[0])
+        w.write(frames[0][:, :20])
+    assert not (tmp_path / "cam1").exists() and not (tmp_path / "cam1.part").exists()
