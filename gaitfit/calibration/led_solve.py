@@ -278,6 +278,7 @@ def _on_control_points(cams0: list[Camera], obs2d: NDArray, full: NDArray, pts: 
     rays can meet far away or behind a camera.
     """
     idx = np.flatnonzero(full)
+    X = pts.known_xyz[idx]
     ci, pi, xy = [], [], []
     for k in range(len(cams0)):
         j = np.flatnonzero(np.isfinite(obs2d[idx, k, 0]))
@@ -286,8 +287,15 @@ def _on_control_points(cams0: list[Camera], obs2d: NDArray, full: NDArray, pts: 
         ci.append(np.full(j.size, k))
         pi.append(j)
         xy.append(obs2d[idx[j], k])
+    names = [c.name for c in cams0]
+    seen_xyz = {c: X[j] for c, j in zip(names, pi, strict=True)}
+    seen_xy = dict(zip(names, xy, strict=True))
+    sizes = {c.name: (c.width, c.height) for c in cams0}
+    try:  # control points that leave a camera undetermined (on a line): keep the rough start
+        preflight(names, seen_xyz, seen_xy, sizes, len(expand_interior(interior)), X)
+    except MeasurementError:  # the full check after the triangulation names the problem
+        return cams0
     obs = PointObservations(np.concatenate(ci), np.concatenate(pi), np.concatenate(xy))
-    X = pts.known_xyz[idx]
     res = bundle_adjust(cams0, interior=interior, points=X, point_observations=obs, known_xyz=X,
                         known_sigma_m=pts.sigma_m[idx], sigma_px=sigma_px)  # fmt: skip
     if res.adjustment.rank_defect or res.adjustment.status != "converged":

@@ -117,6 +117,7 @@ def test_point_problem_jacobian_with_rotation_increments():
     rng = np.random.default_rng(3)
     cams = _rig([-0.05, 0.01, 0.0, 0.0, 0.0])
     X, known = _points(rng)
+    X, known = X[::4], known[::4]  # floor, raised and tie points: every column is still checked
     ci, pi, xy = _observe(cams, X)
     obs = PointObservations(ci, pi, xy + rng.normal(0, 0.3, xy.shape))
     prob = _setup(cams, ["c", "hx", "hy", "s_y", "k1", "p2"], X + 0.01, None, obs, known, None, None, 0.5)
@@ -211,9 +212,12 @@ def test_too_few_known_points_is_a_rank_defect_naming_parameters():
     X, known = _points(rng)
     ci, pi, xy = _observe(cams, X)
     obs = PointObservations(ci, pi, xy + rng.normal(0, 0.1, xy.shape))
+    # the datum's null space keeps the robust re-weighting creeping for the 300 default iterations;
+    # the rank test at the end is what is checked here (calibrate refuses such a set up front)
     res = bundle_adjust(
-        cams, points=X, point_observations=obs, known_xyz=np.full_like(X, np.nan), sigma_px=0.1
-    )
+        cams, points=X, point_observations=obs, known_xyz=np.full_like(X, np.nan), sigma_px=0.1,
+        max_iterations=10,
+    )  # fmt: skip
     assert res.adjustment.rank_defect >= 7  # at least the datum: 3 translations, 3 rotations, scale
     assert any(n.startswith("cam0.position") for n in res.adjustment.undetermined)
 
