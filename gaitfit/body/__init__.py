@@ -8,6 +8,7 @@ from gaitfit.body.anthropometry import (
 )
 from gaitfit.body.kinematics import (
     LandmarkJacobian,
+    bone_jacobians,
     bone_transforms,
     landmark_jacobian,
     landmark_positions,
@@ -41,6 +42,7 @@ __all__ = [
     "LandmarkJacobian",
     "LimitViolation",
     "Operation",
+    "bone_jacobians",
     "bone_transforms",
     "builtin_model_path",
     "clamp_to_limits",

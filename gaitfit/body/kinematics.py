@@ -18,6 +18,7 @@ from gaitfit.geometry import elementary, elementary_derivative
 
 __all__ = [
     "LandmarkJacobian",
+    "bone_jacobians",
     "bone_transforms",
     "landmark_jacobian",
     "landmark_local",
@@ -112,6 +113,71 @@ def landmark_positions(
     return np.stack(out, axis=-2)
 
 
+def bone_jacobians(
+    model: BodyModel,
+    x: ArrayLike,
+    lengths: ArrayLike,
+    *,
+    with_lengths: bool = False,
+    bones: Sequence[str] | None = None,
+) -> dict[str, tuple[NDArray, NDArray]]:
+    """T_world_bone of the bones and its derivatives ∂T/∂x_i (and ∂T/∂L_j), down the tree (E.1).
+
+    T_0b = T_0a·E_1⋯E_p (3.26) and ∂T_0b/∂x_i = ∂T_0a/∂x_i·E_1⋯E_p + Σ_q T_0a·E_1⋯∂E_q/∂x_i⋯E_p,
+    accumulated operation by operation from the root, so that every bone's chain is built once
+    (a length in several operations, and the parent's chain shared by both legs, add up).
+
+    Parameters
+    ----------
+    x : array_like, shape (..., n_dof)
+        States (m, rad); leading axes are frames.
+    lengths : array_like, shape (n_lengths,)
+    with_lengths : bool
+        The derivative axis also holds the segment lengths, after the DOFs.
+    bones : sequence of str, optional
+        Only these bones (and their ancestors, which they need); all by default.
+
+    Returns
+    -------
+    dict of str to (ndarray (..., 4, 4), ndarray (..., n_par, 4, 4))
+        Per bone T_world_bone and its derivatives, n_par = n_dof (+ n_lengths).
+    """
+    x, L = _check_state(model, x, lengths)
+    n_dof = len(model.dofs)
+    n_par = n_dof + (len(model.length_names) if with_lengths else 0)
+    need: set[str] | None = None
+    if bones is not None:
+        need = set()
+        for name in bones:
+            b: str | None = name
+            while b is not None and b not in need:
+                need.add(b)
+                b = model.bone(b).parent
+    batch = x.shape[:-1]
+    out: dict[str, tuple[NDArray, NDArray]] = {}
+    for bone in model.bones:  # parents come first
+        if need is not None and bone.name not in need:
+            continue
+        if bone.parent is None:
+            T, dT = np.broadcast_to(np.eye(4), batch + (4, 4)), np.zeros(batch + (n_par, 4, 4))
+        else:
+            T, dT = out[bone.parent]
+        for op in bone.ops:
+            i = None
+            if op.dof is not None:
+                i = model.dof_index(op.dof)
+            elif op.length is not None and with_lengths:
+                i = n_dof + model.length_index(op.length)
+            arg = _op_argument(model, op, x, L)
+            E = elementary(op.op, arg)
+            dT = dT @ E[..., None, :, :]
+            if i is not None:
+                dT[..., i, :, :] += op.sign * (T @ elementary_derivative(op.op, arg))
+            T = T @ E
+        out[bone.name] = (T, dT)
+    return out
+
+
 def point_jacobian(
     model: BodyModel,
     x: ArrayLike,
@@ -125,7 +191,7 @@ def point_jacobian(
 
     ∂w/∂x_i = E_1 ⋯ E_{q−1} · ∂E_q/∂x_i · E_{q+1} ⋯ E_p · l_a, summed over every operation q of
     the chain that depends on x_i (a segment length shared by both legs appears several times;
-    a DOF normally once).
+    a DOF normally once); the chain's products come from :func:`bone_jacobians`.
 
     Parameters
     ----------
@@ -143,37 +209,23 @@ def point_jacobian(
     """
     x, L = _check_state(model, x, lengths)
     lp = np.asarray(local_points, dtype=float)
-    chain = model.chain(bone)
     batch = np.broadcast_shapes(x.shape[:-1], lp.shape[:-2])
     x = np.broadcast_to(x, batch + x.shape[-1:])
-    mats = [elementary(op.op, _op_argument(model, op, x, L)) for op in chain]
-    # suffix vectors s_q = E_{q+1} ⋯ E_p · l (homogeneous, w = 1), built from the end
-    s = np.concatenate(
-        [np.broadcast_to(lp, batch + lp.shape[-2:]), np.ones(batch + lp.shape[-2:-1] + (1,))], axis=-1
-    )
-    suffix = [None] * len(chain)
-    for q in range(len(chain) - 1, -1, -1):
-        suffix[q] = s
-        s = np.einsum("...ij,...mj->...mi", mats[q], s)
-    w = s[..., :3]
-    n_dof, n_len = len(model.dofs), len(model.length_names)
-    dw_dx = np.zeros(w.shape + (n_dof,))
-    dw_dL = np.zeros(w.shape + (n_len,)) if with_lengths else None
-    prefix = np.broadcast_to(np.eye(4), batch + (4, 4))
-    for q, op in enumerate(chain):
-        if op.dof is not None or (with_lengths and op.length is not None):
-            arg = _op_argument(model, op, x, L)
-            d = np.einsum("...ij,...jk,...mk->...mi", prefix, elementary_derivative(op.op, arg), suffix[q])[
-                ..., :3
-            ]
-            if op.dof is not None:
-                dw_dx[..., model.dof_index(op.dof)] += op.sign * d
-            else:
-                dw_dL[..., model.length_index(op.length)] += op.sign * d
-        prefix = prefix @ mats[q]
+    T, dT = bone_jacobians(model, x, L, with_lengths=with_lengths, bones=(bone,))[bone]
+    return _points_on(T, dT, np.broadcast_to(lp, batch + lp.shape[-2:]), len(model.dofs), with_lengths)
+
+
+def _points_on(
+    T: NDArray, dT: NDArray, lp: NDArray, n_dof: int, with_lengths: bool
+) -> tuple[NDArray, NDArray] | tuple[NDArray, NDArray, NDArray]:
+    """Points lp (..., M, 3) on a bone: w = T·l and ∂w = ∂T·l, split into DOFs and lengths."""
+    w = np.einsum("...ij,...mj->...mi", T[..., :3, :3], lp) + T[..., None, :3, 3]
+    d = np.einsum("...kij,...mj->...mik", dT[..., :3, :3], lp) + np.swapaxes(dT[..., :3, 3], -1, -2)[
+        ..., None, :, :
+    ]
     if with_lengths:
-        return w, dw_dx, dw_dL
-    return w, dw_dx
+        return w, d[..., :n_dof], d[..., n_dof:]
+    return w, d
 
 
 @dataclass(frozen=True)
@@ -200,7 +252,6 @@ def landmark_jacobian(
     """Landmarks and their derivatives w.r.t. DOFs and segment lengths (E.2 and the product rule)."""
     names = model.landmark_names if names is None else tuple(names)
     x, L = _check_state(model, x, lengths)
-    T = bone_transforms(model, x, L)
     n_dof, n_len = len(model.dofs), len(model.length_names)
     batch = x.shape[:-1]
     w = np.zeros(batch + (len(names), 3))
@@ -210,11 +261,13 @@ def landmark_jacobian(
     parts = [landmark_local(model, name, L) for name in names]
     for j, (bone, _, _) in enumerate(parts):
         by_bone.setdefault(bone, []).append(j)
+    tree = bone_jacobians(model, x, L, with_lengths=True, bones=tuple(by_bone))
     for bone, idx in by_bone.items():
         local = np.stack([parts[j][1] for j in idx])
         dlocal = np.stack([parts[j][2] for j in idx])  # (m, 3, n_len)
-        wb, dxb, dLb = point_jacobian(model, x, L, bone, local, with_lengths=True)
-        R = T[bone][..., :3, :3]
+        T, dT = tree[bone]
+        wb, dxb, dLb = _points_on(T, dT, np.broadcast_to(local, batch + local.shape), n_dof, True)
+        R = T[..., :3, :3]
         w[..., idx, :] = wb
         dw_dx[..., idx, :, :] = dxb
         dw_dL[..., idx, :, :] = dLb + np.einsum("...ij,mjk->...mik", R, dlocal)

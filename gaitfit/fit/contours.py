@@ -35,12 +35,11 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gaitfit.body import BodyModel
+from gaitfit.body import BodyModel, bone_jacobians
 from gaitfit.body.kinematics import landmark_local
 from gaitfit.camera import Camera
 from gaitfit.estimation import AdjustmentResult, RowBlock, adjust, contour_rows, prior_rows
 from gaitfit.fit.keypoints import FIT_JOINTS, KeypointFitSettings, _LimitGuard, keypoint_rows
-from gaitfit.geometry import elementary, elementary_derivative
 from gaitfit.image import search_edges
 from gaitfit.render import render
 from gaitfit.shape import Cone, TemplateAttachment, cone_surface_points
@@ -157,40 +156,12 @@ class _WorldShapes:
 def _bone_jacobians(
     model: BodyModel, x: NDArray, lengths: NDArray, with_lengths: bool = False
 ) -> dict[str, tuple[NDArray, NDArray]]:
-    """T_world_bone (4, 4) of every bone and its derivatives ∂T/∂x_i (n_dof, 4, 4), one state.
+    """T_world_bone (4, 4) of every bone and its derivatives ∂T/∂x_i (n_par, 4, 4), one state.
 
-    The same product (3.26, E.1) as :func:`gaitfit.body.point_jacobian`, but accumulated once
-    down the tree for all bones: T_0b = T_0a·E_1⋯E_p and
-    ∂T_0b/∂x_i = ∂T_0a/∂x_i·E_1⋯E_p + Σ_q T_0a·E_1⋯∂E_q/∂x_i⋯E_p.
-    With ``with_lengths`` the segment lengths follow the DOFs as further parameters: the
-    derivative axis has n_dof + n_lengths entries (app. E, a length in several operations adds up).
+    :func:`gaitfit.body.bone_jacobians` (3.26, E.1, accumulated once down the tree); with
+    ``with_lengths`` the segment lengths follow the DOFs on the derivative axis.
     """
-    n_dof = len(model.dofs)
-    n_par = n_dof + (len(model.length_names) if with_lengths else 0)
-    out: dict[str, tuple[NDArray, NDArray]] = {}
-    for bone in model.bones:  # parents come first
-        if bone.parent is None:
-            T, dT = np.eye(4), np.zeros((n_par, 4, 4))
-        else:
-            T, dT = out[bone.parent]
-        for op in bone.ops:
-            i = None
-            if op.dof is not None:
-                i = model.dof_index(op.dof)
-                arg = op.sign * x[i]
-            elif op.length is not None:
-                if with_lengths:
-                    i = n_dof + model.length_index(op.length)
-                arg = op.sign * lengths[model.length_index(op.length)]
-            else:
-                arg = op.value
-            E = elementary(op.op, arg)
-            dT = dT @ E
-            if i is not None:
-                dT[i] += op.sign * (T @ elementary_derivative(op.op, arg))
-            T = T @ E
-        out[bone.name] = (T, dT)
-    return out
+    return bone_jacobians(model, x, lengths, with_lengths=with_lengths)
 
 
 def _same_template(a: ContourTemplate, b: ContourTemplate) -> bool:

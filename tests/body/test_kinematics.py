@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from gaitfit.body import (
+    bone_jacobians,
     bone_transforms,
     clamp_to_limits,
     landmark_jacobian,
@@ -45,6 +46,30 @@ def test_point_jacobian_on_any_bone_matches_central_differences():
         assert check_jacobian(f, dw_dx, x) < 1e-6
         T = bone_transforms(LEGS, x, L)[bone]
         np.testing.assert_allclose(w, local @ T[:3, :3].T + T[:3, 3])
+
+
+@pytest.mark.parametrize("model", [LEGS, FULL], ids=["legs", "full_body"])
+def test_bone_jacobians_of_every_bone_match_central_differences_and_batch(model):
+    rng = np.random.default_rng(11)
+    L = lengths_from_height(model, 1.75)
+    X = np.stack([random_state(model, rng) for _ in range(3)])
+    tree = bone_jacobians(model, X, L, with_lengths=True)
+    assert set(tree) == {b.name for b in model.bones}
+    n_dof = len(model.dofs)
+    for f in range(3):
+        one = bone_jacobians(model, X[f], L, with_lengths=True)
+        for bone in ("pelvis", "shank_l", "foot_r"):
+            T, dT = tree[bone]
+            np.testing.assert_allclose(T[f], bone_transforms(model, X[f], L)[bone], atol=1e-12)
+            np.testing.assert_allclose(one[bone][1], dT[f], atol=1e-12)  # batched = one by one
+            flat = np.moveaxis(dT[f], 0, -1).reshape(16, -1)  # (16, n_dof + n_len)
+            by_x = lambda v, b=bone: bone_transforms(model, v, L)[b].ravel()  # noqa: E731
+            assert check_jacobian(by_x, flat[:, :n_dof], X[f]) < 1e-6
+            assert check_jacobian(
+                lambda v, b=bone, f=f: bone_transforms(model, X[f], v)[b].ravel(), flat[:, n_dof:], L
+            ) < 1e-6
+    # only the bones asked for, and their ancestors
+    assert set(bone_jacobians(model, X, L, bones=("shank_l",))) == {"pelvis", "thigh_l", "shank_l"}
 
 
 def test_chain_follows_source_equations():
