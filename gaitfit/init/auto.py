@@ -17,7 +17,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import minimize_scalar
 
 from gaitfit.body import BodyModel, lengths_from_height
 from gaitfit.body.mean_gait import calibrate
@@ -229,6 +228,8 @@ def automatic_start(
         # steps (with the typical stride the model's legs open too wide for a slow treadmill walk
         # and the heading leans to make up: 7° off on the treadmill_events trial, 1° after)
         shift = best.theta_shift
+        from scipy.optimize import minimize_scalar  # slow to import: only on a treadmill
+
         res = minimize_scalar(
             lambda st: score(shift, best.heading_offset, calibrate(model, lengths, st, STEP_WIDTH_M)),
             bounds=(0.5 * stride, 1.3 * stride), method="bounded", options={"xatol": 0.01},

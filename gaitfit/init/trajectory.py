@@ -21,7 +21,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.signal import savgol_filter
 
 from gaitfit.camera import Camera, triangulate
 from gaitfit.errors import MeasurementError
@@ -71,6 +70,8 @@ def _smooth(values: NDArray, fps: float, window_s: float, deriv: int) -> NDArray
     if w < 5:
         return np.gradient(values, axis=0) * fps if deriv else values.copy()
     order = 1 if deriv else 2  # the velocity from a straight line: see the module docstring
+    from scipy.signal import savgol_filter  # 1.7 s to import: only where it is used
+
     return savgol_filter(values, w, order, deriv=deriv, delta=1.0 / fps, axis=0, mode="interp")
 
 
