@@ -201,8 +201,7 @@ def analyze(
 
     Example: gaitfit analyze trials/walk01 --out results-walk01
     """
-    from gaitfit.pipeline.analyze import AnalyzeOptions, run_analyze
-    from gaitfit.pipeline.motion_fit import MotionModelOptions
+    from gaitfit.pipeline.options import AnalyzeOptions, MotionModelOptions  # light: checked first
 
     motion = MotionModelOptions(harmonics=harmonics, timing=timing, phase_sd=phase_smoothness,
                                 symmetric=symmetric, period_multiple=period_multiple,
@@ -215,6 +214,8 @@ def analyze(
     options = AnalyzeOptions(motion_model=motion_model, observations=observations, keypoints_dir=keypoints,
                              init=init, estimate_shape=estimate_shape, floor_sd_m=floor_sd or None,
                              jobs=jobs, motion=motion, force=force)  # fmt: skip
+    from gaitfit.pipeline.analyze import run_analyze
+
     with _progress_bar("analysing frames") as bar:
         task = bar.add_task("analyze", total=None)
         summary = run_analyze(

@@ -1,13 +1,31 @@
-"""Shared pytest fixtures."""
+"""Shared pytest fixtures: the real-data folder and the synthetic trials several modules use.
+
+A synthetic trial costs seconds to render; the ones below are rendered once per test run and shared
+by every module (and every pytest-xdist worker: they are built under a file lock in the run's
+common temporary folder). Tests that change a trial copy it first (:func:`copy_trial`).
+
+The trials of the analysis tests are written losslessly (``gaitfit synth --lossless``: PNG image
+folders) so that what the analysis sees is the same on every machine and with every build of the
+H.264 encoder; ``tests/synth/test_determinism.py`` checks that a trial is byte-identical when
+synthesised twice in two processes.
+"""
 
 from __future__ import annotations
 
+import fcntl
 import os
+import shutil
+import subprocess
+import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
+
+#: The small walk of the analysis tests: 36 frames (1.4 s, 1.3 strides) at 25 Hz, 4 × 320×240.
+WALK36 = ("--frames", "36", "--fps", "25", "--width", "320", "--height", "240", "--seed", "3", "--lossless")
 
 
 @pytest.fixture(scope="session")
@@ -20,3 +38,43 @@ def shared_data() -> Path:
             f"shared real data not found at {path} (set GAITFIT_SHARED_DATA to the shared/data folder)"
         )
     return path
+
+
+def gaitfit_cli(*args: str, timeout: float = 900) -> subprocess.CompletedProcess:
+    """``python -m gaitfit.cli ARGS`` as a user runs it, output captured."""
+    return subprocess.run(
+        [sys.executable, "-m", "gaitfit.cli", *args], capture_output=True, text=True, timeout=timeout
+    )
+
+
+def built_once(tmp_path_factory: pytest.TempPathFactory, name: str, build: Callable[[Path], None]) -> Path:
+    """The folder ``name`` built by ``build(folder)`` once per test run, shared by all workers."""
+    root = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        root = root.parent  # the workers' base folders share this parent
+    folder, done = root / name, root / f"{name}.done"
+    with open(root / f"{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not done.exists():
+            shutil.rmtree(folder, ignore_errors=True)
+            build(folder)
+            done.touch()
+    return folder
+
+
+def copy_trial(trial: Path, to: Path, *, keypoints: bool = True) -> Path:
+    """A copy of a shared trial to change (without ``keypoints/`` unless asked)."""
+    ignore = None if keypoints else shutil.ignore_patterns("keypoints")
+    shutil.copytree(trial, to, ignore=ignore)
+    return to
+
+
+@pytest.fixture(scope="session")
+def walk36(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The shared small walk (``WALK36``) with its keypoints; read it, copy it to change it."""
+
+    def build(folder: Path) -> None:
+        proc = gaitfit_cli("synth", str(folder), *WALK36)
+        assert proc.returncode == 0, proc.stderr
+
+    return built_once(tmp_path_factory, "walk36", build)

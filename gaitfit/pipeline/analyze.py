@@ -18,7 +18,6 @@ import tempfile
 import time
 import tomllib
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -52,20 +51,26 @@ from gaitfit.pipeline.fit_keypoints import (
     refuse_existing_results,
     run_fit_keypoints,
 )
-from gaitfit.pipeline.motion_fit import (
-    MotionModelOptions,
-    search_range,
-)
+from gaitfit.pipeline.motion_fit import search_range
 from gaitfit.pipeline.motion_stage import compare_per_frame, run_motion_model
+from gaitfit.pipeline.options import AnalyzeOptions
 from gaitfit.pipeline.outcomes import OUTCOME_FILES, compute_outcomes, write_outcomes
-from gaitfit.pipeline.workers import CHUNK, MAX_JOBS, FitContext, fit_frames, unpack_masks, worker_pool
+from gaitfit.pipeline.workers import (
+    CHUNK,
+    MAX_JOBS,
+    FitContext,
+    fit_frames,
+    poor_fits,
+    refit_poor_frames,
+    unpack_masks,
+    worker_pool,
+)
 from gaitfit.shape import cones_from_model, templates_from_model
 
 __all__ = ["AnalyzeOptions", "run_analyze"]
 
 log = logging.getLogger(__name__)
 
-OBSERVATIONS = ("contours", "keypoints", "contours+keypoints")
 # cones that share their radii in the shape fit (4.12): left and right are one person
 RADIUS_GROUPS = {"thigh": ("thigh_l", "thigh_r"), "shank": ("shank_l", "shank_r")}
 TEMPLATE_GROUPS = {"foot": ("foot_l", "foot_r")}  # feet whose upper contour the shape fit estimates
@@ -207,35 +212,6 @@ def start_mode(init: str | Path | None, kp_dir: Path, kp_given: bool = False) ->
     if not Path(init).is_file():
         raise InputError(f"{init}: --init expects auto, a heel-strike .toml or an angles.csv; no such file")
     return "manual" if Path(init).suffix.lower() == ".toml" else "file"
-
-
-@dataclass(frozen=True)
-class AnalyzeOptions:
-    """Options of ``gaitfit analyze`` (DESIGN §1)."""
-
-    motion_model: str = "fourier"
-    observations: str = "contours"
-    keypoints_dir: str | Path | None = None
-    init: str | Path | None = None
-    overlay_frames: int = 3
-    estimate_shape: bool = True
-    shape_frames: int = 12
-    floor_sd_m: float | None = 0.003
-    jobs: int = 0
-    motion: MotionModelOptions = field(default_factory=MotionModelOptions)
-    force: bool = False
-
-    def __post_init__(self) -> None:
-        if self.motion_model not in ("none", "fourier"):
-            raise InputError(f"--motion-model: expected none or fourier, got {self.motion_model!r}")
-        if self.observations not in OBSERVATIONS:
-            raise InputError(
-                f"--observations: expected one of {', '.join(OBSERVATIONS)}, got {self.observations!r}"
-            )
-        if self.jobs < 0:
-            raise InputError(f"--jobs: expected 0 (automatic) or more, got {self.jobs}")
-        if self.floor_sd_m is not None and not self.floor_sd_m > 0:
-            raise InputError(f"--floor-sd: expected a σ > 0 in metres, got {self.floor_sd_m}")
 
 
 def _trial(trial_dir: Path) -> dict[str, Any]:
@@ -434,6 +410,10 @@ def run_analyze(
             # each chosen frame on its own (a failed one does not start from a neighbour)
             fits = fit_frames(pool, cones, templates, lengths, sel, x0, chunk=1)
             used = [f for f in sel if fits[f].failure is None]
+            poor = poor_fits({f: fits[f] for f in used})
+            if poor:  # a local minimum would take the lengths with it
+                log.info("shape fit: frames %s left out, their fits explain the contours poorly", poor)
+                used = [f for f in used if f not in poor]
             if len(used) >= 3:
                 xs = np.array([fits[f].x for f in used])
                 shape_summary, lengths, lengths_sd, cones, templates = _shape(
@@ -447,6 +427,9 @@ def run_analyze(
             pool, cones, templates, lengths, range(F), x0,
             progress=(lambda d: progress(F + d, 2 * F)) if progress is not None else None,
         )  # fmt: skip
+        results, refitted = refit_poor_frames(pool, cones, templates, lengths, results)
+        if refitted:
+            log.info("per-frame fits: frames %s fitted again from their neighbours' fits", list(refitted))
         timings["fit_s"] = time.perf_counter() - t4
         rho, factor = serial_variance_factor(
             [fr.serial for _, fr in sorted(results.items()) if fr.failure is None]
@@ -563,6 +546,7 @@ def run_analyze(
         },
         "motion": motion_summary,
         "per_frame_failed": {str(k): v for k, v in sorted(per_frame_failed.items())},
+        "per_frame_refitted": refitted,
         "fps": fps,
         "observations": options.observations,
         "motion_model": options.motion_model,

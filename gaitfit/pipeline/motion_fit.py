@@ -13,17 +13,17 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from gaitfit.body import BodyModel, landmark_positions
-from gaitfit.errors import InputError, MeasurementError
+from gaitfit.errors import MeasurementError
 from gaitfit.estimation.normal import NormalBlock
 from gaitfit.motion import SequenceLayout, SequenceResult, basis, choose_harmonics, fit_series, period_search
 from gaitfit.motion.sequence import sequence_adjust
+from gaitfit.pipeline.options import CYCLIC, SYMMETRIC_PAIRS, MotionModelOptions
 
 __all__ = [
     "CYCLIC",
@@ -37,126 +37,14 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-#: The source's split (ch. 8.1.1): these DOFs are Fourier series, the others one value per frame.
-CYCLIC = (
-    "pelvis_tz",
-    "hip_flex_l",
-    "knee_flex_l",
-    "ankle_flex_l",
-    "hip_flex_r",
-    "knee_flex_r",
-    "ankle_flex_r",
-)
-#: Left/right pairs of the symmetric variant (R8.3): right(θ) = left(θ + ½).
-SYMMETRIC_PAIRS = (
-    ("hip_flex_l", "hip_flex_r"),
-    ("knee_flex_l", "knee_flex_r"),
-    ("ankle_flex_l", "ankle_flex_r"),
-)
 #: Share of the state values that may still move (by < 3 bounds) when the rounds count as converged.
 FLIP_FRACTION = 0.01
 #: A frame's edges are searched again once its state moved by more than this share of its bound.
 RESEARCH = 0.5
+#: A per-frame fit further than this many robust σ from the periodic motion is not a starting value.
+OUTLIER_SD = 6.0
 #: Series of the period search: the large, clean flexion curves.
 PERIOD_SERIES = ("hip_flex_l", "knee_flex_l", "hip_flex_r", "knee_flex_r")
-
-
-@dataclass(frozen=True)
-class MotionModelOptions:
-    """Options of the motion model (``gaitfit analyze --motion-model fourier``).
-
-    Attributes
-    ----------
-    harmonics : int or None
-        K of every cyclic DOF; None chooses it by BIC on the per-frame fits (at most ``max_harmonics``).
-    max_harmonics : int
-    timing : {"phase", "period", "fixed"}
-        A gait phase θ_t per frame (8.25), one period T (8.16), or θ = t/T fixed.
-    symmetric : bool
-        Left and right flexion share coefficients half a cycle apart (R8.3).
-    cyclic : tuple of str
-        Cyclic DOFs; the others are sequence-variable.
-    phase_sd : float
-        σ of θ's second difference (cycles/s², 8.28–8.30); smaller is smoother.
-    variable_sd : (float, float) or None
-        σ of the second difference of sequence-variable translations (m/s²) and rotations
-        (rad/s²), a weak smoothness condition; None: none.
-    period_range_s : (float, float)
-        Range of the period search (s).
-    period_multiple : int
-        Fourier series over this many strides (8.22): sub-harmonics for stride-to-stride variation.
-    aperiodic_sd : (float, float) or None
-        Per-frame corrections of the cyclic DOFs (ch. 8.2.1) held small with this σ for rotations
-        (rad) and translations (m) — by default 2° and 10 mm, about the stride-to-stride variation
-        of healthy gait; None: purely periodic.
-    window_strides : int or None
-        Trials longer than 1.5 × this many strides are processed in overlapping windows of it
-        (ch. 8.2.2), each with its own motion model; None: one model for the whole trial.
-    window_overlap_strides : float
-        Overlap of neighbouring windows (strides).
-    max_rounds, max_iterations : int
-        Correspondence searches, and Gauss–Newton steps per search.
-    converge_sd : float
-        Rounds stop when no state moves more than the per-frame tolerance or this many σ̂ (or
-        only ≤ 1 % of the values, by less than three times that).
-    estimate_lengths : tuple of str
-        Segment lengths estimated as global unknowns of the sequence adjustment (e.g. ``thigh``,
-        ``shank``), each with a weak prior at its starting value (the shape fit's); empty: all
-        lengths held. Trials in several windows keep them held.
-    length_prior_sd_rel : float or None
-        σ of those priors as a fraction of each length; None: the σ̂ the lengths come with (the
-        shape fit's), 10 % of the length where there is none.
-    """
-
-    harmonics: int | None = None
-    max_harmonics: int = 6
-    timing: str = "phase"
-    symmetric: bool = False
-    cyclic: tuple[str, ...] = CYCLIC
-    phase_sd: float = 0.05
-    variable_sd: tuple[float, float] | None = (5.0, 10.0)
-    period_range_s: tuple[float, float] = (0.6, 2.0)
-    period_multiple: int = 1
-    aperiodic_sd: tuple[float, float] | None = (float(np.radians(2.0)), 0.01)
-    window_strides: int | None = 5
-    window_overlap_strides: float = 1.0
-    max_rounds: int = 6
-    max_iterations: int = 2
-    converge_sd: float = 1.0
-    estimate_lengths: tuple[str, ...] = ()
-    length_prior_sd_rel: float | None = None
-
-    def __post_init__(self) -> None:
-        if self.harmonics is not None and not 1 <= self.harmonics <= 20:
-            raise InputError(f"--harmonics: expected 1 … 20, got {self.harmonics}")
-        if self.timing not in ("phase", "period", "fixed"):
-            raise InputError(f"--timing: expected phase, period or fixed, got {self.timing!r}")
-        if not self.phase_sd > 0:
-            raise InputError(f"--phase-smoothness: expected a σ > 0 (cycles/s²), got {self.phase_sd}")
-        if not 1 <= self.period_multiple <= 4:
-            raise InputError(f"--period-multiple: expected 1 … 4, got {self.period_multiple}")
-        if self.window_strides is not None and self.window_strides < 2:
-            raise InputError(f"--window-strides: expected 2 or more, got {self.window_strides}")
-        if self.window_strides is not None and not 0 < self.window_overlap_strides <= self.window_strides - 1:
-            raise InputError(
-                f"window overlap: expected (0, window_strides − 1] strides, got {self.window_overlap_strides}"
-            )
-        if len(set(self.cyclic)) != len(self.cyclic) or not self.cyclic:
-            raise InputError(f"--cyclic: expected distinct DOF names, got {', '.join(self.cyclic) or 'none'}")
-        if self.symmetric:
-            missing = [d for pair in SYMMETRIC_PAIRS for d in pair if d not in self.cyclic]
-            if missing:
-                raise InputError(f"--symmetric: {missing[0]} must be cyclic (see --cyclic)")
-        object.__setattr__(self, "estimate_lengths", tuple(self.estimate_lengths))
-        if len(set(self.estimate_lengths)) != len(self.estimate_lengths):
-            raise InputError(
-                f"--estimate-lengths: expected distinct names, got {', '.join(self.estimate_lengths)}"
-            )
-        if self.length_prior_sd_rel is not None and not self.length_prior_sd_rel > 0:
-            raise InputError(f"length prior: expected a relative σ > 0, got {self.length_prior_sd_rel}")
-        lo, hi = self.period_range_s
-        if not 0 < lo < hi:
-            raise InputError(f"period range must be 0 < min < max, got {self.period_range_s}")
 
 
 def _fill(x: NDArray) -> NDArray:
@@ -234,12 +122,17 @@ def initial_motion(
     dof_names: Sequence[str],
     options: MotionModelOptions,
     shared: Sequence[tuple[str, float]] = (),
+    dof_kinds: Sequence[str] | None = None,
 ) -> tuple[SequenceLayout, NDArray, dict[str, Any]]:
     """Starting values of the motion model from per-frame states x (F, n_dof), nan where not fitted.
 
     ``shared`` (name, starting value) are parameters common to all frames (segment lengths) that
-    become global unknowns (:attr:`SequenceLayout.shared`). Returns the layout, v0 and a summary
-    (period search, K, BIC) for ``fit.json``.
+    become global unknowns (:attr:`SequenceLayout.shared`). With ``dof_kinds`` (``rotation`` or
+    ``translation`` per DOF) the frames whose fits are gross outliers of the periodic motion
+    (:func:`outlier_frames`, σ at least the aperiodic part's) are started from the periodic model
+    instead (their coefficients' share left out, aperiodic correction 0, sequence-variable DOFs
+    interpolated). Returns the layout, v0 and a summary (period search, K, BIC, the outlier frames)
+    for ``fit.json``.
 
     Raises
     ------
@@ -263,6 +156,21 @@ def initial_motion(
         K = max(K, 2 * options.period_multiple)
     else:
         K, bic = options.harmonics * options.period_multiple, None
+    outliers = np.zeros(0, int)
+    if dof_kinds is not None:
+        # a per-frame fit caught in a local minimum (a swinging leg pulled onto the standing one)
+        # would bias the coefficients and, as its aperiodic correction, hold the sequence there
+        r_sd, t_sd = options.aperiodic_sd or (float(np.radians(2.0)), 0.01)
+        floor = np.array([r_sd if dof_kinds[i] == "rotation" else t_sd for i in cyc])
+        outliers = outlier_frames(theta0, x[:, cyc], K, floor)
+        if outliers.size:
+            log.info(
+                "motion model: the per-frame fits of frames %s are more than %g robust σ off the "
+                "periodic motion; those frames start from the periodic model",
+                outliers.tolist(), OUTLIER_SD,
+            )  # fmt: skip
+            x = x.copy()
+            x[outliers] = np.nan
     sym = SYMMETRIC_PAIRS if options.symmetric else ()
     layout = SequenceLayout(
         names, options.cyclic, K, theta0, timing=options.timing, fps=fps, symmetric=sym,
@@ -289,9 +197,54 @@ def initial_motion(
     summary = {
         "stride_period_search_s": {"best": stride_s, "grid": [float(periods[0]), float(periods[-1]), 0.01]},
         "harmonics": K,
+        "start_outliers": outliers.tolist(),
         "harmonics_bic": None if bic is None else [float(b) if math.isfinite(b) else None for b in bic],
     }
     return layout, v0, summary
+
+
+def outlier_frames(theta: NDArray, x: NDArray, K: int, floor: NDArray, max_rounds: int = 10) -> NDArray:
+    """Frames whose per-frame values lie far off the periodic motion: a robust Fourier fit (8.8).
+
+    Per series, the Fourier series of K harmonics is fitted to the frames kept, the residuals'
+    robust σ is taken (1.4826 MAD, at least ``floor``), frames beyond ``OUTLIER_SD`` of it are
+    left out and the fit is repeated until the set no longer changes. A frame is an outlier if any
+    of its series is.
+
+    Parameters
+    ----------
+    theta : ndarray, shape (F,)
+        Gait phase of every frame (cycles).
+    x : ndarray, shape (F, n)
+        Per-frame values of n cyclic series; nan where a frame was not fitted (never an outlier).
+    K : int
+        Harmonics.
+    floor : ndarray, shape (n,)
+        Smallest σ of each series (its units): variation below this is not an outlier's.
+
+    Returns
+    -------
+    ndarray of int
+        The outlier frames, increasing.
+    """
+    F, n = x.shape
+    fitted = np.all(np.isfinite(x), axis=1)
+    out = np.zeros(F, bool)
+    B = basis(theta, K)
+    for j in range(n):
+        keep = fitted.copy()
+        for _ in range(max_rounds):
+            if keep.sum() < 2 * K + 2:  # too few left to tell: no verdict on this series
+                keep = fitted
+                break
+            r = x[:, j] - B @ fit_series(theta[keep], x[keep, j], K).coefficients[0]
+            s = max(1.4826 * float(np.median(np.abs(r[keep]))), float(floor[j]))
+            new = fitted & (np.abs(r) <= OUTLIER_SD * s)
+            if np.array_equal(new, keep):
+                break
+            keep = new
+        out |= fitted & ~keep
+    return np.flatnonzero(out)
 
 
 def _variable_sd(layout: SequenceLayout, kinds: Sequence[str], options: MotionModelOptions) -> NDArray | None:

@@ -148,8 +148,9 @@ def _window(
     li = np.array([model.length_index(nm) for nm in length_names], dtype=int)
     shared = [(nm, float(lengths[i])) for nm, i in zip(length_names, li, strict=True)]
     layout, v0, summary = initial_motion(
-        x_frames[frames.start : frames.stop], fps, model.dof_names, options, shared
-    )
+        x_frames[frames.start : frames.stop], fps, model.dof_names, options, shared,
+        dof_kinds=[d.kind for d in model.dofs],
+    )  # fmt: skip
     prior = (lengths[li].copy(), np.asarray(length_prior_sd, dtype=float)) if li.size else None
 
     def lengths_at(Z: NDArray) -> NDArray:

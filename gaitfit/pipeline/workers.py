@@ -39,6 +39,8 @@ __all__ = [
     "fit_frames",
     "frame_failure",
     "normal_chunk",
+    "poor_fits",
+    "refit_poor_frames",
     "run_chunks",
     "search_chunk",
     "serial_chunk",
@@ -245,6 +247,86 @@ def fit_frames(
         if progress is not None:
             progress(len(out))
     return out
+
+
+POOR_FIT_Z = 4.0
+"""A frame's σ̂0 this many robust σ above the median of the trial's frames marks a poor fit …"""
+POOR_FIT_RATIO = 1.25
+"""… if it is also this many times the median (a trial whose frames all fit alike has a tiny MAD)."""
+
+
+def poor_fits(results: dict[int, FrameResult]) -> list[int]:
+    """Frames whose fit explains its contours clearly worse than the trial's other frames do.
+
+    A per-frame fit can converge into a local minimum — typically a swinging leg pulled onto the
+    standing one when the swinging foot is lost in some masks — and still find edges for most of
+    its contour points. Such a fit stands out by its σ̂0 (1.3 against 0.6–0.9 for the other frames
+    of the trial where this was found): above the median by more than ``POOR_FIT_Z`` robust σ
+    (1.4826 MAD) and by a factor ``POOR_FIT_RATIO``. Needs five or more fitted frames.
+    """
+    s0 = {f: r.sigma0 for f, r in results.items() if r.failure is None and np.isfinite(r.sigma0)}
+    if len(s0) < 5:
+        return []
+    s = np.array(list(s0.values()))
+    med = float(np.median(s))
+    mad = 1.4826 * float(np.median(np.abs(s - med)))
+    limit = max(med + POOR_FIT_Z * mad, POOR_FIT_RATIO * med)
+    return sorted(f for f, v in s0.items() if v > limit)
+
+
+def refit_poor_frames(
+    pool: ProcessPoolExecutor | None,
+    cones: Sequence[Cone],
+    templates: Sequence[TemplateAttachment],
+    lengths: np.ndarray,
+    results: dict[int, FrameResult],
+) -> tuple[dict[int, FrameResult], dict[str, Any]]:
+    """Poor (:func:`poor_fits`) and failed frames fitted again from their neighbours' fits.
+
+    Each such frame is fitted from the fitted state of the nearest good frame before it and of
+    the nearest good frame after it (tracking, as the source's fits started from the frame
+    before); the fit with the smallest σ̂0 is kept if it is a measurement and better than the
+    frame's own. Returns the updated results and, per frame retried, what was done (fit.json).
+    """
+    poor = set(poor_fits(results))
+    retry = sorted(
+        f for f, r in results.items()
+        if f in poor or (r.failure is not None and not r.failure.startswith("no starting values"))
+    )  # fmt: skip
+    good = np.array(sorted(f for f, r in results.items() if r.failure is None and f not in poor), dtype=int)
+    if not retry or good.size == 0:
+        return results, {}
+    n = len(next(r.x for r in results.values() if r.x is not None))
+    candidates: dict[int, list[tuple[int, FrameResult]]] = {f: [] for f in retry}
+    for side in ("before", "after"):
+        starts = np.full((max(results) + 1, n), np.nan)
+        frames = []
+        for f in retry:
+            near = good[good < f] if side == "before" else good[good > f]
+            if near.size:
+                g = int(near[-1] if side == "before" else near[0])
+                starts[f] = results[g].x
+                frames.append((f, g))
+        if not frames:
+            continue
+        fits = fit_frames(pool, cones, templates, lengths, [f for f, _ in frames], starts, chunk=1)
+        for f, g in frames:
+            candidates[f].append((g, fits[f]))
+    out = dict(results)
+    report: dict[str, Any] = {}
+    for f in retry:
+        own = results[f]
+        ok = [(g, r) for g, r in candidates[f] if r.failure is None]
+        best = min(ok, key=lambda gr: gr[1].sigma0, default=None)
+        before = None if own.failure is not None else round(float(own.sigma0), 3)
+        entry: dict[str, Any] = {"why": "poor fit" if f in poor else own.failure, "sigma0_before": before}
+        if best is not None and (own.failure is not None or best[1].sigma0 < own.sigma0):
+            out[f] = best[1]
+            entry.update(started_from_frame=best[0], sigma0_after=round(float(best[1].sigma0), 3))
+        else:
+            entry.update(started_from_frame=None, sigma0_after=before)
+        report[str(f)] = entry
+    return out, report
 
 
 def worker_pool(jobs: int, context: FitContext) -> AbstractContextManager[ProcessPoolExecutor | None]:
