@@ -4,6 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 DEVSTAMP := $(VENV)/.installed-dev
+PYTEST_WORKERS ?= 2
 
 .PHONY: install demo test lint bench clean
 
@@ -27,7 +28,7 @@ demo: $(STAMP)
 
 test: $(DEVSTAMP)
 	$(BIN)/python -m ruff check gaitfit tests bench tools
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) --dist loadfile --durations=15
 
 lint: $(DEVSTAMP)
 	$(BIN)/python -m ruff check gaitfit tests bench tools

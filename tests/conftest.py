@@ -78,3 +78,31 @@ def walk36(tmp_path_factory: pytest.TempPathFactory) -> Path:
         assert proc.returncode == 0, proc.stderr
 
     return built_once(tmp_path_factory, "walk36", build)
+
+
+#: The longest test files (minutes between them), scheduled first: with pytest-xdist's
+#: ``--dist loadfile`` a file runs on one worker, and a long one started last keeps the other idle.
+LONG_FIRST = (
+    "end_to_end/test_calibrate_cli.py",
+    "end_to_end/test_analyze_motion.py",
+    "end_to_end/test_analyze_auto.py",
+    "report/test_report.py",
+    "end_to_end/test_analyze_cli.py",
+    "end_to_end/test_demo_cli.py",
+    "fit/test_keypoint_fit.py",
+    "end_to_end/test_synth_cli.py",
+    "synth/test_calibration_synth.py",
+    "end_to_end/test_pose2sim_real.py",
+    "end_to_end/test_fit_keypoints_cli.py",
+)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """The files of ``LONG_FIRST`` first, in that order; the rest as collected."""
+    rank = {name: i for i, name in enumerate(LONG_FIRST)}
+
+    def key(item: pytest.Item) -> int:
+        rel = Path(str(item.fspath)).resolve().relative_to(REPO_ROOT / "tests").as_posix()
+        return rank.get(rel, len(LONG_FIRST))
+
+    items.sort(key=key)  # stable: the order inside a file is kept

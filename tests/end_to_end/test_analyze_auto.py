@@ -5,12 +5,12 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
+from conftest import WALK36, copy_trial, gaitfit_cli
 
 from gaitfit.body import load_model
 from gaitfit.camera import Camera, read_cameras
@@ -22,22 +22,21 @@ JOINTS = slice(4, 12)
 
 
 def gaitfit(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "gaitfit.cli", *args], capture_output=True, text=True, timeout=900
-    )
+    return gaitfit_cli(*args)
 
 
 def synth(out: Path, *extra: str) -> Path:
-    proc = gaitfit("synth", str(out), "--frames", "36", "--fps", "25", "--width", "320", "--height", "240",
-                   "--seed", "3", *extra)  # fmt: skip
+    """A trial like the shared walk (``WALK36``) with other options, without keypoints."""
+    proc = gaitfit("synth", str(out), *WALK36, *extra)
     assert proc.returncode == 0, proc.stderr
     shutil.rmtree(out / "keypoints")  # the images alone
     return out
 
 
 @pytest.fixture(scope="module")
-def walk(tmp_path_factory) -> Path:
-    return synth(tmp_path_factory.mktemp("auto") / "walk")
+def walk(walk36, tmp_path_factory) -> Path:
+    """The shared walk without its keypoints: the images alone."""
+    return copy_trial(walk36, tmp_path_factory.mktemp("auto") / "walk", keypoints=False)
 
 
 def truth_theta(trial: Path, n: int) -> np.ndarray:
@@ -120,12 +119,11 @@ def test_heel_strikes_marked_by_hand_give_the_phase(walk, tmp_path):
     assert proc.returncode == 2 and "bad.toml" in proc.stderr and "outside the frames 0–35" in proc.stderr
 
 
-def test_walking_out_of_two_cameras_view_is_flagged(tmp_path):
+def test_walking_out_of_two_cameras_view_is_flagged(walk, tmp_path):
     """cam2 and cam3 turned away from the walk's end: the subject leaves them half way."""
-    first = synth(tmp_path / "first")
-    cams = read_cameras(first / "cameras.toml")
+    cams = read_cameras(walk / "cameras.toml")
     legs = load_model("legs")
-    x = read_angles_csv(first / "ground_truth" / "angles.csv", legs)["x"]
+    x = read_angles_csv(walk / "ground_truth" / "angles.csv", legs)["x"]
     target = np.array([x[0, 0] - 0.5, x[0, 1], 0.9])  # behind the start: the end is out of view
     for name in ("cam2", "cam3"):
         c = cams[name]
@@ -151,8 +149,9 @@ def test_walking_out_of_two_cameras_view_is_flagged(tmp_path):
 def _write_frames(trial: Path, frames: dict[str, list[np.ndarray]]) -> None:
     """Replace the trial's videos by image folders video/<id>/000000.png … (DESIGN §4)."""
     for cam, images in frames.items():
-        (trial / "video" / f"{cam}.mp4").unlink()
+        (trial / "video" / f"{cam}.mp4").unlink(missing_ok=True)
         folder = trial / "video" / cam
+        shutil.rmtree(folder, ignore_errors=True)
         folder.mkdir()
         for f, img in enumerate(images):
             cv2.imwrite(str(folder / f"{f:06d}.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))

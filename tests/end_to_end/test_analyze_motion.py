@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -27,20 +28,28 @@ def gaitfit(*args: str, env_normative: str | None = None) -> subprocess.Complete
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    """A 36-frame (1.4 s) trial, analysed with the motion model and frame by frame."""
+def runs(walk36, tmp_path_factory):
+    """The shared 36-frame (1.4 s) walk analysed with the motion model, with the segment lengths
+    in its adjustment, and frame by frame.
+
+    The per-frame analysis is a forced re-run over a copy of the motion model's results with a
+    stale report and scores beside them (what test_forced_rerun_leaves_nothing_of_the_earlier_analysis
+    looks at).
+    """
     root = tmp_path_factory.mktemp("motion")
-    trial = root / "walk"
-    proc = gaitfit("synth", str(trial), "--frames", "36", "--fps", "25", "--width", "320", "--height", "240",
-                   "--seed", "3")  # fmt: skip
-    assert proc.returncode == 0, proc.stderr
     out = {}
     lengths = ("--sequence-lengths", "hip_half_width,thigh,shank,ankle_height")
-    for name, extra in (("fourier", ()), ("none", ("--motion-model", "none")), ("lengths", lengths)):
-        proc = gaitfit("analyze", str(trial), "--out", str(root / name), *extra)
+    for name, extra in (("fourier", ()), ("lengths", lengths)):
+        proc = gaitfit("analyze", str(walk36), "--out", str(root / name), *extra)
         assert proc.returncode == 0, proc.stderr
         out[name] = (root / name, proc.stdout)
-    return trial, out
+    shutil.copytree(root / "fourier", root / "none")
+    (root / "none" / "report.html").write_text("<html>old</html>")
+    (root / "none" / "scores.json").write_text('{"stale": true}')
+    proc = gaitfit("analyze", str(walk36), "--out", str(root / "none"), "--motion-model", "none", "--force")
+    assert proc.returncode == 0, proc.stderr
+    out["none"] = (root / "none", proc.stdout)
+    return walk36, out
 
 
 def truth_heel_strikes(trial: Path) -> np.ndarray:
@@ -125,30 +134,33 @@ def test_lengths_estimated_in_the_sequence_adjustment(runs):
     assert float(np.sqrt(np.nanmean(np.degrees(x[:, JOINTS] - truth[:, JOINTS]) ** 2))) < 3.0
 
 
+LONG_FPS, LONG_FRAMES = 15, 54  # 3.6 s: 3.3 strides in windows of 2, at a low frame rate (R1.4)
+
+
 def test_long_trial_in_windows(tmp_path):
     """3.6 s (3.3 strides) in windows of 2 strides: one continuous phase, no seam in the angles."""
     from gaitfit.pipeline.analyze import AnalyzeOptions, run_analyze
     from gaitfit.pipeline.motion_fit import MotionModelOptions
 
     trial = tmp_path / "walk"
-    proc = gaitfit("synth", str(trial), "--frames", "90", "--fps", "25", "--width", "320", "--height", "240",
-                   "--seed", "4")  # fmt: skip
+    proc = gaitfit("synth", str(trial), "--frames", str(LONG_FRAMES), "--fps", str(LONG_FPS),
+                   "--width", "320", "--height", "240", "--seed", "4", "--lossless")  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     motion = MotionModelOptions(window_strides=2, window_overlap_strides=0.6)
     fit = run_analyze(trial, tmp_path / "res", AnalyzeOptions(overlay_frames=0, motion=motion))
     wins = fit["motion"]["windows"]
-    assert len(wins) == 2 and wins[0]["frames"][0] == 0 and wins[-1]["frames"][1] == 90
+    assert len(wins) == 2 and wins[0]["frames"][0] == 0 and wins[-1]["frames"][1] == LONG_FRAMES
     assert wins[1]["frames"][0] < wins[0]["frames"][1]  # they overlap
     assert all(w["status"] == "converged" for w in wins)
     hs = truth_heel_strikes(trial)
-    stride = float(np.mean(np.diff(hs))) / 25.0
+    stride = float(np.mean(np.diff(hs))) / LONG_FPS
     assert fit["motion"]["cadence_steps_per_min"] == pytest.approx(120.0 / stride, rel=0.02)
     legs = load_model("legs")
     got = read_angles_csv(tmp_path / "res" / "angles.csv", legs)
     truth = read_angles_csv(trial / "ground_truth" / "angles.csv", legs)["x"]
     phase = got["phase"]
     assert np.all(np.diff(phase) > 0)
-    frames = np.arange(90)
+    frames = np.arange(LONG_FRAMES)
     inside = (frames >= hs[0]) & (frames <= hs[-1])
     d = phase[inside] - np.interp(frames[inside], hs, np.arange(hs.size))
     d -= np.round(d)
@@ -193,19 +205,16 @@ def test_gait_outcomes_and_exports_of_the_analysis(runs):
 
 def test_forced_rerun_leaves_nothing_of_the_earlier_analysis(runs, tmp_path):
     """--force replaces the results; an outcome the new run lacks and the old report are removed."""
-    import shutil
-
     trial, out = runs
     res = tmp_path / "res"
     shutil.copytree(out["fourier"][0], res)
     (res / "report.html").write_text("<html>old</html>")
-    (res / "scores.json").write_text('{"stale": true}')
     proc = gaitfit("analyze", str(trial), "--out", str(res), "--motion-model", "none", "--force",
                    env_normative="/dev/null/none.json")  # fmt: skip
     assert proc.returncode == 2 and "none.json" in proc.stderr  # a wrong normative file: refused first
     assert (res / "report.html").exists()  # … and nothing was touched
-    proc = gaitfit("analyze", str(trial), "--out", str(res), "--motion-model", "none", "--force")
-    assert proc.returncode == 0, proc.stderr
+    # the fixture's per-frame run was forced over the motion model's results, a report and scores
+    res = out["none"][0]
     assert not (res / "report.html").exists()
     assert json.loads((res / "fit.json").read_text())["motion_model"] == "none"
     scores = res / "scores.json"  # rewritten, or removed when this run has no scores

@@ -28,10 +28,9 @@ def test_demo_runs_the_main_job_and_archives_once(tmp_path):
     with Archive(out / "archive.sqlite", create=False) as archive:
         rows = archive.list()
         assert len(rows) == 1 and rows[0]["subject"] == "demo"
-    # the results are not overwritten without --force …
+    # the results are not overwritten without --force (a forced re-run gives the same numbers:
+    # the synthetic trial is byte-identical, tests/synth/test_determinism.py, and so is the
+    # analysis of the same images, test_analyze_cli.py::test_worker_processes_give_the_same_results;
+    # the archive then says "already there", tests/end_to_end/test_db_cli.py)
     again = gaitfit("demo", "--out", str(out), "--frames", "40")
     assert again.returncode == 2 and "--force" in again.stderr and "Traceback" not in again.stderr
-    # … and with it the same (deterministic) analysis is recognised in the archive
-    forced = gaitfit("demo", "--out", str(out), "--frames", "40", "--force")
-    assert forced.returncode == 0, forced.stderr[-3000:]
-    assert "archive: already there as trial 1" in forced.stdout

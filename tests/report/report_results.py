@@ -2,18 +2,18 @@
 
 ``results_folder(tmp_path_factory)`` synthesises a 75-frame 320×240 trial (3 s: two strides per
 side) and analyses it with ``gaitfit analyze``, which writes every file the report shows. It is
-built once per test session (in the session's base temp folder), so both test modules share it.
+built once per test run (``conftest.built_once``), so both test modules share it.
 """
 
 from __future__ import annotations
 
 import csv
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
+from conftest import built_once
 
 from gaitfit.gait.normative import load_normative
 
@@ -45,21 +45,18 @@ def numeric_columns(path: Path) -> dict[str, np.ndarray]:
 
 def results_folder(tmp_path_factory) -> tuple[Path, Path]:
     """(results folder, trial folder) of the shared analysed trial; built on first use."""
-    root = tmp_path_factory.getbasetemp() / "report-trial"
-    res, trial = root / "results", root / "walk"
-    if (root / "DONE").exists():
-        return res, trial
-    if root.exists():
-        shutil.rmtree(root)
-    root.mkdir()
-    proc = gaitfit("synth", str(trial), "--frames", "75", "--fps", "25", "--width", "320", "--height", "240",
-                   "--seed", "3")  # fmt: skip
-    assert proc.returncode == 0, proc.stderr
-    proc = gaitfit("analyze", str(trial), "--out", str(res))
-    assert proc.returncode == 0, proc.stderr
-    # scores.json needs the normative file, which lives in the shared data (absent: no scores)
-    expected = [n for n in OPTIONAL if n != "scores.json" or load_normative() is not None]
-    missing = [name for name in expected if not (res / name).exists()]
-    assert not missing, f"the analysis did not write {missing}"
-    (root / "DONE").write_text("ok\n")
-    return res, trial
+
+    def build(root: Path) -> None:
+        root.mkdir()
+        proc = gaitfit("synth", str(root / "walk"), "--frames", "75", "--fps", "25", "--width", "320",
+                       "--height", "240", "--seed", "3", "--lossless")  # fmt: skip
+        assert proc.returncode == 0, proc.stderr
+        proc = gaitfit("analyze", str(root / "walk"), "--out", str(root / "results"))
+        assert proc.returncode == 0, proc.stderr
+        # scores.json needs the normative file, which lives in the shared data (absent: no scores)
+        expected = [n for n in OPTIONAL if n != "scores.json" or load_normative() is not None]
+        missing = [name for name in expected if not (root / "results" / name).exists()]
+        assert not missing, f"the analysis did not write {missing}"
+
+    root = built_once(tmp_path_factory, "report-trial", build)
+    return root / "results", root / "walk"
