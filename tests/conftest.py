@@ -83,8 +83,9 @@ def walk36(tmp_path_factory: pytest.TempPathFactory) -> Path:
 #: The longest test files (minutes between them), scheduled first: with pytest-xdist's
 #: ``--dist loadfile`` a file runs on one worker, and a long one started last keeps the other idle.
 LONG_FIRST = (
-    "end_to_end/test_calibrate_cli.py",
     "end_to_end/test_analyze_motion.py",
+    "end_to_end/test_calibrate_cli.py",
+    "end_to_end/test_calibrate_boards_cli.py",
     "end_to_end/test_analyze_auto.py",
     "report/test_report.py",
     "end_to_end/test_analyze_cli.py",
