@@ -603,7 +603,8 @@ def _camera_path(video_dir: Path, camera_id: str) -> Path:
     return found[0]
 
 
-def _read_trial_toml(path: Path) -> dict[str, Any]:
+def read_trial_table(path: Path) -> dict[str, Any]:
+    """The ``[trial]`` table of a ``trial.toml`` (an InputError naming the file when it is not one)."""
     try:
         trial = tomllib.loads(path.read_text(encoding="utf-8")).get("trial", {})
     except (tomllib.TOMLDecodeError, OSError, UnicodeDecodeError) as exc:
@@ -665,7 +666,7 @@ def open_trial_streams(
     if not root.is_dir():
         raise InputError(f"{root}: no such trial folder")
     toml_path = root / "trial.toml"
-    trial = _read_trial_toml(toml_path) if toml_path.is_file() else {}
+    trial = read_trial_table(toml_path) if toml_path.is_file() else {}
     if cameras is None:
         if "cameras" not in trial:
             raise InputError(
@@ -695,4 +696,12 @@ def open_trial_streams(
     synced = open_streams(paths, fps)
     if calib.is_file():
         _check_sizes(synced.streams, _calibration_sizes(calib), f"{calib} says")
+    if "frames" in trial:  # a trial.toml that contradicts its videos belongs to other videos
+        n = trial["frames"]
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise InputError(f"{toml_path}: [trial] frames must be a whole number ≥ 1, got {n!r}")
+        if n != len(synced):
+            raise InputError(
+                f"{toml_path}: [trial] frames = {n}, but the videos have {len(synced)} frames each"
+            )
     return synced

@@ -17,7 +17,15 @@ from pathlib import Path
 
 from gaitfit.errors import InputError
 
-__all__ = ["RESULT_FILES", "atomic_write_bytes", "atomic_write_text", "prepare_output_dir"]
+__all__ = [
+    "RESULTS_FOLDER_ENTRIES",
+    "RESULT_FILES",
+    "atomic_write_bytes",
+    "atomic_write_text",
+    "check_output_folder",
+    "prepare_output_dir",
+    "refuse_existing_outputs",
+]
 
 #: Names of the files gaitfit writes into a results folder (DESIGN §5).
 RESULT_FILES: tuple[str, ...] = (
@@ -34,6 +42,11 @@ RESULT_FILES: tuple[str, ...] = (
     "trial.mot",
     "trial.bvh",
 )
+
+
+#: Every entry an analysis writes (or removes) in a results folder: its files, the calibration it
+#: used and ``overlays/``. A run replaces all of them as one unit (:mod:`gaitfit.io.publish`).
+RESULTS_FOLDER_ENTRIES: tuple[str, ...] = (*RESULT_FILES, "cameras.toml", "overlays")
 
 
 def _open_temp(folder: Path, name: str) -> tuple[int, Path]:
@@ -135,15 +148,65 @@ def atomic_write_text(path: str | os.PathLike[str], text: str, encoding: str = "
     return atomic_write_bytes(path, text.encode(encoding))
 
 
+def check_output_folder(path: str | os.PathLike[str]) -> Path:
+    """Fail, before any work, when ``path`` cannot be (or become) a folder to write into.
+
+    Nothing is created: an existing folder must be writable; otherwise its nearest existing
+    ancestor must be a writable folder (not a file).
+
+    Raises
+    ------
+    InputError
+        ``path`` is a file, or it or the ancestor it would be created in is not writable, or an
+        ancestor is a file.
+    """
+    folder = Path(path)
+    if folder.exists():
+        if not folder.is_dir():
+            raise InputError(f"{folder}: exists and is not a folder")
+        if not os.access(folder, os.W_OK | os.X_OK):
+            raise InputError(f"{folder}: the folder is not writable")
+        return folder
+    ancestor = folder.absolute().parent
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise InputError(f"{folder}: cannot create the folder ({ancestor} is a file)")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        raise InputError(f"{folder}: cannot create the folder ({ancestor} is not writable)")
+    return folder
+
+
+def refuse_existing_outputs(folder: str | os.PathLike[str], owned: Iterable[str], force: bool) -> Path:
+    """Fail, before any work, when ``folder`` holds an entry gaitfit would replace and no ``force``.
+
+    Nothing is created or changed. The message names what is there, e.g. "results/: results exist
+    (angles.csv, overlays/ and 3 more); use --force to overwrite".
+
+    Raises
+    ------
+    InputError
+        ``folder`` is not a folder that can be written or created (:func:`check_output_folder`),
+        or holds one of ``owned`` while ``force`` is False.
+    """
+    folder = check_output_folder(folder)
+    if not force and folder.is_dir():
+        existing = [n + ("/" if (folder / n).is_dir() else "") for n in owned if os.path.lexists(folder / n)]
+        if existing:
+            shown = ", ".join(existing[:2]) + (f" and {len(existing) - 2} more" if len(existing) > 2 else "")
+            raise InputError(f"{folder}: results exist ({shown}); use --force to overwrite")
+    return folder
+
+
 def prepare_output_dir(
     path: str | os.PathLike[str],
     force: bool,
-    result_files: Iterable[str] = RESULT_FILES,
+    result_files: Iterable[str] = RESULTS_FOLDER_ENTRIES,
 ) -> Path:
     """Create a results folder, refusing to overwrite earlier results unless forced.
 
     Nothing is deleted: with ``force=True`` existing result files stay until the new run replaces
-    them one by one (atomically), so a run that fails early leaves the earlier results intact.
+    them (as one unit, :mod:`gaitfit.io.publish`), so a run that fails leaves the earlier results.
 
     Parameters
     ----------
@@ -152,7 +215,8 @@ def prepare_output_dir(
     force : bool
         Allow a folder that already holds result files.
     result_files : iterable of str, optional
-        File names that count as results; by default those of DESIGN §5 (:data:`RESULT_FILES`).
+        Entry names that count as results; by default all a results folder holds
+        (:data:`RESULTS_FOLDER_ENTRIES`).
 
     Returns
     -------
@@ -165,15 +229,9 @@ def prepare_output_dir(
         If ``path`` exists and is not a folder, cannot be created, or holds any of
         ``result_files`` while ``force`` is False.
     """
-    folder = Path(path)
-    if folder.exists() and not folder.is_dir():
-        raise InputError(f"{folder}: exists and is not a folder")
+    folder = refuse_existing_outputs(path, tuple(result_files), force)
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(f"{folder}: cannot create folder ({exc.strerror or exc})") from exc
-    if not force:
-        existing = [name for name in result_files if (folder / name).exists()]
-        if existing:
-            raise InputError(f"{folder}: results exist; use --force to overwrite")
     return folder

@@ -16,7 +16,6 @@ import os
 import shutil
 import tempfile
 import time
-import tomllib
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -39,14 +38,15 @@ from gaitfit.fit.contours import (
 from gaitfit.fit.keypoints import choose_subject
 from gaitfit.gait.normative import load_normative
 from gaitfit.image import BackgroundModel, ColourSegmenter, open_trial_streams
+from gaitfit.image.streams import read_trial_table
 from gaitfit.init.manual import manual_phase
-from gaitfit.io.atomic import atomic_write_bytes
-from gaitfit.io.exports import EXPORT_FILES, write_exports
+from gaitfit.io.atomic import RESULTS_FOLDER_ENTRIES
+from gaitfit.io.exports import write_exports
 from gaitfit.io.images import png_bytes
+from gaitfit.io.publish import publish, staging
 from gaitfit.io.results import JOINT_NAMES, read_angles_csv, write_angles_csv, write_joints_csv, write_json
 from gaitfit.pipeline.auto_stage import run_automatic_start, segment_whole
 from gaitfit.pipeline.fit_keypoints import (
-    RESULT_NAMES,
     FitKeypointsOptions,
     refuse_existing_results,
     run_fit_keypoints,
@@ -54,7 +54,7 @@ from gaitfit.pipeline.fit_keypoints import (
 from gaitfit.pipeline.motion_fit import search_range
 from gaitfit.pipeline.motion_stage import compare_per_frame, run_motion_model
 from gaitfit.pipeline.options import AnalyzeOptions
-from gaitfit.pipeline.outcomes import OUTCOME_FILES, compute_outcomes, write_outcomes
+from gaitfit.pipeline.outcomes import compute_outcomes, write_outcomes
 from gaitfit.pipeline.workers import (
     CHUNK,
     MAX_JOBS,
@@ -218,14 +218,25 @@ def _trial(trial_dir: Path) -> dict[str, Any]:
     path = trial_dir / "trial.toml"
     if not path.exists():
         raise InputError(f"{trial_dir}: not a trial folder (no trial.toml)")
-    try:
-        meta = dict(tomllib.loads(path.read_text(encoding="utf-8")).get("trial", {}))
-    except (tomllib.TOMLDecodeError, OSError) as exc:
-        raise InputError(f"{path}: not a valid trial.toml ({exc})") from None
+    meta = dict(read_trial_table(path))
     h = meta.get("subject_height_m")
     if h is not None and not (isinstance(h, (int, float)) and not isinstance(h, bool) and 0.5 <= h <= 2.8):
         raise InputError(f"{path}: [trial] subject_height_m must be a body height in m (0.5–2.8), got {h!r}")
     return meta
+
+
+def _read_background(path: Path, camera: Camera) -> np.ndarray:
+    """A trial's ``background/<cam>.png`` as RGB (H, W, 3), checked against the camera's size."""
+    image = cv2.imread(str(path), cv2.IMREAD_COLOR) if path.is_file() and path.stat().st_size else None
+    if image is None:
+        raise InputError(f"{path}: not a readable image (the empty-scene image of camera {camera.name})")
+    h, w = image.shape[:2]
+    if (w, h) != (camera.width, camera.height):
+        raise InputError(
+            f"{path}: {w}×{h} px, but camera {camera.name} is {camera.width}×{camera.height} px "
+            "in cameras.toml"
+        )
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 
 def _overlay(image: np.ndarray, points: np.ndarray, targets: np.ndarray, min_height: int = 360) -> bytes:
@@ -288,6 +299,12 @@ def run_analyze(
         )
     streams = open_trial_streams(trial)
     cams_by_name = read_cameras(trial / "cameras.toml")
+    missing = [c for c in streams.cameras if c not in cams_by_name]
+    if missing:
+        raise InputError(
+            f"{trial / 'cameras.toml'}: no camera {missing[0]!r}, which has a video in {trial / 'video'} "
+            f"(the file has {', '.join(cams_by_name) or 'none'})"
+        )
     cameras = [cams_by_name[c] for c in streams.cameras]
     fps = float(streams.fps or meta.get("fps") or 0) or None
     if fps is None:
@@ -301,14 +318,15 @@ def run_analyze(
             raise InputError(f"--cyclic: {unknown[0]!r} is not a DOF of {', '.join(names)}")
         search_range(len(streams), fps, options.motion)
     backgrounds = {}
-    for c in streams.cameras:
-        png = trial / "background" / f"{c}.png"
+    for cam in cameras:  # every given background is checked before any is modelled
+        png = trial / "background" / f"{cam.name}.png"
         if png.exists():
-            backgrounds[c] = BackgroundModel.from_images(
-                [cv2.cvtColor(cv2.imread(str(png)), cv2.COLOR_BGR2RGB)]
-            )
+            backgrounds[cam.name] = _read_background(png, cam)
+    for cam in cameras:
+        if cam.name in backgrounds:
+            backgrounds[cam.name] = BackgroundModel.from_images([backgrounds[cam.name]])
         else:
-            backgrounds[c] = BackgroundModel.from_frames(streams[c].iter_frames())
+            backgrounds[cam.name] = BackgroundModel.from_frames(streams[cam.name].iter_frames())
     timings["read_s"] = time.perf_counter() - t0
 
     # starting values: the keypoint fit (with segment lengths), a given angles.csv, or the images
@@ -576,24 +594,21 @@ def run_analyze(
             "cadence_steps_per_min"
         )
     summary["trial"] = {"path": str(trial.resolve()), "name": meta.get("name", trial.name)}
-    out.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(dir=out, prefix=".gaitfit-") as tmp:
-        staged = Path(tmp)
+    refuse_existing_results(out, options.force)  # again: another run may have written there since
+    with staging(out) as staged:
+        # the complete set (files and overlays/) first, then swapped in for the earlier one
         write_angles_csv(staged / "angles.csv", model, frames, fps, x_all, sd_all, phase)
         write_joints_csv(staged / "joints.csv", frames, fps, joints)
-        written = [p.name for p in write_outcomes(staged, outcomes)]
-        written += [p.name for p in write_exports(
+        write_outcomes(staged, outcomes)
+        write_exports(
             staged, model=model, lengths=lengths, fps=fps, frames=frames, x=x_all, joints=joints,
             joint_names=JOINT_NAMES, events=outcomes.events,
-        )]  # fmt: skip
+        )  # fmt: skip
         shutil.copyfile(trial / "cameras.toml", staged / "cameras.toml")
         write_json(staged / "fit.json", summary)
-        for name in (*RESULT_NAMES, *written, "cameras.toml"):
-            os.replace(staged / name, out / name)
-        # nothing of an earlier run may stay, not even its report (`gaitfit report` writes a new one)
-        for name in {*OUTCOME_FILES, *EXPORT_FILES, "report.html"} - set(written):
-            (out / name).unlink(missing_ok=True)
-    (out / "overlays").mkdir(exist_ok=True)
-    for name, png in overlays.items():
-        atomic_write_bytes(out / "overlays" / name, png)
+        if overlays:
+            (staged / "overlays").mkdir()
+            for name, png in overlays.items():
+                (staged / "overlays" / name).write_bytes(png)
+        publish(staged, out, RESULTS_FOLDER_ENTRIES)
     return summary

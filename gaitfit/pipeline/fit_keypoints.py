@@ -9,8 +9,6 @@ from __future__ import annotations
 import hashlib
 import logging
 import math
-import os
-import tempfile
 import time
 import tomllib
 from collections.abc import Callable, Sequence
@@ -25,8 +23,9 @@ from gaitfit.body import BodyModel, landmark_positions, lengths_from_height, loa
 from gaitfit.camera import Camera, read_cameras, triangulate
 from gaitfit.errors import InputError, MeasurementError
 from gaitfit.fit.keypoints import FIT_JOINTS, KeypointCandidates, KeypointFitSettings, TrialFit, fit_trial
-from gaitfit.io.atomic import prepare_output_dir
+from gaitfit.io.atomic import RESULTS_FOLDER_ENTRIES, refuse_existing_outputs
 from gaitfit.io.keypoints import KeypointSequence, layout_indices, match_cameras, read_keypoints_dir
+from gaitfit.io.publish import publish, staging
 from gaitfit.io.results import JOINT_NAMES, write_angles_csv, write_joints_csv, write_json
 
 __all__ = ["FitKeypointsOptions", "candidates_from_sequences", "refuse_existing_results", "run_fit_keypoints"]
@@ -167,11 +166,13 @@ RESULT_NAMES = ("angles.csv", "joints.csv", "fit.json")
 
 
 def refuse_existing_results(out: Path, force: bool) -> None:
-    """Fail before any work when ``out`` holds results and ``force`` is not given."""
-    if out.exists() and not out.is_dir():
-        raise InputError(f"{out}: exists and is not a folder")
-    if not force and any((out / n).exists() for n in RESULT_NAMES):
-        raise InputError(f"{out}: results exist; use --force to overwrite")
+    """Fail before any work when ``out`` holds anything a run would replace and no ``force``.
+
+    Any entry of a results folder counts (:data:`gaitfit.io.atomic.RESULTS_FOLDER_ENTRIES`), not
+    only the three files written here: a run replaces the whole set, so that a folder never mixes
+    two analyses (an earlier analysis's events.csv beside new angles).
+    """
+    refuse_existing_outputs(out, RESULTS_FOLDER_ENTRIES, force)
 
 
 def _leg_model(name: str) -> BodyModel:
@@ -312,16 +313,14 @@ def run_fit_keypoints(
         summary["static_trial"] = static_summary
         for n, v in static_summary["segment_lengths_m"].items():
             summary["segment_lengths_m"][n].update(sd=v["sd"], estimated_in="static trial")
-    prepare_output_dir(out, options.force, RESULT_NAMES)
-    with tempfile.TemporaryDirectory(dir=out, prefix=".gaitfit-") as tmp:
-        # all three files are written first, then moved in: a failure leaves the old set whole
-        staged = Path(tmp)
+    refuse_existing_results(out, options.force)  # again: another run may have written there since
+    with staging(out) as staged:
+        # all three files are written first, then swapped in for the earlier set (publish)
         write_angles_csv(staged / "angles.csv", model, result.frames, fps, result.x, result.sd)
         write_joints_csv(staged / "joints.csv", result.frames, fps, joints)
         timings["write_s"] = time.perf_counter() - t2
         write_json(staged / "fit.json", summary)
-        for name in RESULT_NAMES:
-            os.replace(staged / name, out / name)
+        publish(staged, out, RESULTS_FOLDER_ENTRIES)
     return summary
 
 

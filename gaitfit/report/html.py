@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from gaitfit.errors import InputError
-from gaitfit.io.atomic import atomic_write_text
+from gaitfit.io.atomic import atomic_write_text, check_output_folder
 from gaitfit.report.animation import animation_figure
 from gaitfit.report.data import TrialResults, finite, load_results
 from gaitfit.report.figures import angles_figure, cycles_figure, timeline_figure
@@ -525,6 +525,7 @@ def write_report(
         raise InputError(f"{out}: exists; use --force to overwrite")
     if out.suffix.lower() not in (".html", ".htm"):  # not even --force may put a report over angles.csv
         raise InputError(f"{out}: the report is an HTML file; give a name ending in .html")
+    check_output_folder(out.parent)  # before the work of rendering
     text = render_report(folders, normative)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)

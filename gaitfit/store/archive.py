@@ -207,6 +207,7 @@ class Archive:
         self.file = _sqlite_file(self.url)
         #: How messages name the database: the SQLite file, else the URL without its password.
         self.location = str(self.file) if self.file else self.url.render_as_string(hide_password=True)
+        self._was_empty_file = self.file is not None and self.file.is_file() and self.file.stat().st_size == 0
         if self.file is not None:
             self._check_file(self.file, create, is_default)
         try:
@@ -260,12 +261,20 @@ class Archive:
                     raise ArchiveDatabaseError(
                         f"{self.location}: has a trials table but no schema_version: not a gaitfit archive"
                     )
+                if tables:  # another program's database: gaitfit's tables do not go in there
+                    shown = ", ".join(sorted(tables)[:3]) + (" …" if len(tables) > 3 else "")
+                    raise ArchiveDatabaseError(
+                        f"{self.location}: not a gaitfit archive (it holds the tables {shown}); "
+                        "give --db a file or database of its own"
+                    )
                 if not create:
                     raise ArchiveError(
                         f"{self.location}: no gaitfit archive there yet; `gaitfit db add RESULTS` creates it"
                     )
                 Base.metadata.create_all(conn)
                 conn.execute(SchemaVersion.__table__.insert().values(version=SCHEMA_VERSION))
+                if self._was_empty_file:
+                    log.info("%s was an empty file; it is now a gaitfit results archive", self.location)
                 log.info("created the results archive %s (schema version %d)", self.location, SCHEMA_VERSION)
                 return
             versions = list(conn.execute(select(SchemaVersion.version)).scalars())

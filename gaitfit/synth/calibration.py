@@ -56,7 +56,6 @@ import io
 import json
 import logging
 import math
-import shutil
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -70,7 +69,8 @@ from numpy.typing import NDArray
 import gaitfit
 from gaitfit.camera import Camera, read_cameras, undistort, write_cameras_toml
 from gaitfit.errors import InputError
-from gaitfit.io.atomic import atomic_write_text
+from gaitfit.io.atomic import atomic_write_text, check_output_folder
+from gaitfit.io.publish import publish, staging
 from gaitfit.io.video import VideoWriter
 from gaitfit.synth.scene import (
     LIGHT_DIR,
@@ -106,6 +106,8 @@ _EDGE_PX = 4.0  # a point counts as seen this far inside the image (a 5×5 windo
 _SUPERSAMPLE = 3  # board samples per pixel and axis
 _WRITTEN_DIRS = ("led", "board", "ground_truth")
 _WRITTEN_FILES = ("points.csv", "board.toml", "calibration.toml", "initial_cameras.toml")
+#: What ``gaitfit calibrate`` writes into such a folder (replaced too when the folder is rendered again).
+_CALIBRATION_OUTPUTS = ("cameras.toml", "calibration_report.json", "calibration_report.html")
 
 
 @dataclass(frozen=True)
@@ -615,8 +617,7 @@ def _add_led(frame: NDArray, p: NDArray) -> None:
 
 
 def _check_out(root: Path, force: bool) -> None:
-    if root.exists() and not root.is_dir():
-        raise InputError(f"{root}: exists and is not a folder")
+    check_output_folder(root)
     if root.exists() and any(root.iterdir()) and not force:
         raise InputError(f"{root}: the folder is not empty; use --force to overwrite")
 
@@ -650,8 +651,8 @@ def synthesize_calibration(
     """
     opts = options
     t0 = time.perf_counter()
-    root = Path(out)
-    _check_out(root, opts.force)
+    final = Path(out)
+    _check_out(final, opts.force)
     streams = np.random.SeedSequence(opts.seed).spawn(5)
     rng_rig, rng_rough, rng_points, rng_board = (np.random.default_rng(s) for s in streams[:4])
     cameras = _true_cameras(opts, rng_rig)
@@ -672,91 +673,91 @@ def synthesize_calibration(
         texture = _BoardTexture(board)
     timings = {"layout_s": time.perf_counter() - t0}
 
-    if opts.force:  # the earlier folder's outputs go, so no stale camera or video survives
-        for sub in _WRITTEN_DIRS:
-            shutil.rmtree(root / sub, ignore_errors=True)
-        for name in _WRITTEN_FILES:
-            (root / name).unlink(missing_ok=True)
-    for sub in ("led", "ground_truth") + (("board",) if board is not None else ()):
-        (root / sub).mkdir(parents=True, exist_ok=True)
+    # written into a staging folder inside OUT and swapped in at the end: an error or Ctrl-C half
+    # way leaves an earlier folder as it was (gaitfit.io.publish)
+    with staging(final) as root:
+        for sub in ("led", "ground_truth") + (("board",) if board is not None else ()):
+            (root / sub).mkdir(parents=True, exist_ok=True)
 
-    n_led = len(points) * fpp
-    total, done = len(cameras) * (n_led + len(poses)), 0
-    room = Room.around(cameras, _walkway_xy())
-    sensor_settings = SensorSettings(noise_dn=2.0 * opts.noise)
-    noise_rngs = [np.random.default_rng(s) for s in streams[4].spawn(len(cameras))]
-    xyz = np.array([p.xyz for p in points]).reshape(-1, 3)
-    timings |= {"background_s": 0.0, "led_s": 0.0, "board_s": 0.0}
-    for cam, rng in zip(cameras, noise_rngs, strict=True):
-        tb = time.perf_counter()
-        background = background_image(cam, room, seed=opts.seed)[0].astype(np.float32)
-        sensor = _Sensor(sensor_settings, cam.height, cam.width, rng)
-        timings["background_s"] += time.perf_counter() - tb
-        tl = time.perf_counter()
-        proj, drawn = cam.project(xyz), _sees(cam, xyz, -float(_LED_RADIUS_PX))
-        delayed = cam.name == opts.delay
-        with VideoWriter(
-            root / "led" / f"{cam.name}.mp4", opts.fps, cam.width, cam.height, crf=opts.crf
-        ) as w:
-            for f in range(n_led):
-                s = max(f - 1, 0) if delayed else f  # the content this camera shows at frame f
-                frame = background.copy()
-                if s % 2 == 0 and drawn[s // fpp]:
-                    _add_led(frame, proj[s // fpp])
-                w.write(sensor(frame))
-                done += 1
-                if progress is not None:
-                    progress(done, total)
-        timings["led_s"] += time.perf_counter() - tl
-        if board is None:
-            continue
-        tl = time.perf_counter()
-        renderer = _BoardRenderer(cam, texture)
-        with VideoWriter(
-            root / "board" / f"{cam.name}.mp4", opts.fps, cam.width, cam.height, crf=opts.crf
-        ) as w:
-            for T in poses:
-                frame = background.copy()
-                renderer.draw(frame, T)
-                w.write(sensor(frame))
-                done += 1
-                if progress is not None:
-                    progress(done, total)
-        timings["board_s"] += time.perf_counter() - tl
+        n_led = len(points) * fpp
+        total, done = len(cameras) * (n_led + len(poses)), 0
+        room = Room.around(cameras, _walkway_xy())
+        sensor_settings = SensorSettings(noise_dn=2.0 * opts.noise)
+        noise_rngs = [np.random.default_rng(s) for s in streams[4].spawn(len(cameras))]
+        xyz = np.array([p.xyz for p in points]).reshape(-1, 3)
+        timings |= {"background_s": 0.0, "led_s": 0.0, "board_s": 0.0}
+        for cam, rng in zip(cameras, noise_rngs, strict=True):
+            tb = time.perf_counter()
+            background = background_image(cam, room, seed=opts.seed)[0].astype(np.float32)
+            sensor = _Sensor(sensor_settings, cam.height, cam.width, rng)
+            timings["background_s"] += time.perf_counter() - tb
+            tl = time.perf_counter()
+            proj, drawn = cam.project(xyz), _sees(cam, xyz, -float(_LED_RADIUS_PX))
+            delayed = cam.name == opts.delay
+            with VideoWriter(
+                root / "led" / f"{cam.name}.mp4", opts.fps, cam.width, cam.height, crf=opts.crf
+            ) as w:
+                for f in range(n_led):
+                    s = max(f - 1, 0) if delayed else f  # the content this camera shows at frame f
+                    frame = background.copy()
+                    if s % 2 == 0 and drawn[s // fpp]:
+                        _add_led(frame, proj[s // fpp])
+                    w.write(sensor(frame))
+                    done += 1
+                    if progress is not None:
+                        progress(done, total)
+            timings["led_s"] += time.perf_counter() - tl
+            if board is None:
+                continue
+            tl = time.perf_counter()
+            renderer = _BoardRenderer(cam, texture)
+            with VideoWriter(
+                root / "board" / f"{cam.name}.mp4", opts.fps, cam.width, cam.height, crf=opts.crf
+            ) as w:
+                for T in poses:
+                    frame = background.copy()
+                    renderer.draw(frame, T)
+                    w.write(sensor(frame))
+                    done += 1
+                    if progress is not None:
+                        progress(done, total)
+            timings["board_s"] += time.perf_counter() - tl
 
-    gt = root / "ground_truth"
-    write_cameras_toml(gt / "cameras.toml", {c.name: c for c in cameras})
-    write_cameras_toml(root / "initial_cameras.toml", {c.name: c for c in initial})
-    atomic_write_text(root / "points.csv", _points_csv(points, truth=False))
-    atomic_write_text(gt / "points.csv", _points_csv(points, truth=True))
-    atomic_write_text(gt / "observations.csv", _observations_csv(points, cameras))
-    if board is not None:
-        atomic_write_text(root / "board.toml", tomli_w.dumps(board.to_toml()))
-        doc = {
-            "convention": (
-                "T_world_board maps OpenCV board coordinates (x along the columns, y along the rows, "
-                "z into the printed face) to world coordinates in metres; object_points_m are the "
-                "corners in id order (ChArUco: getChessboardCorners(), origin the outer top-left "
-                "corner of the squares; checkerboard: origin the first inner corner). The board frame "
-                "of docs/calibration.md is T_world_board @ diag(1, -1, -1, 1)."
-            ),
-            "board": asdict(board),
-            "origin_frame": 0,
-            "object_points_m": board.object_points().tolist(),
-            "frames": [
-                {"frame": k, "T_world_board": T.tolist(), "in_view": list(v)}
-                for k, (T, v) in enumerate(zip(poses, in_view, strict=True))
-            ],
-        }
-        atomic_write_text(gt / "board_poses.json", json.dumps(doc, indent=1))
-    calib = {"calibration": {"cameras": names, "fps": float(opts.fps), "interior": ["c", "h"]}}
-    atomic_write_text(root / "calibration.toml", tomli_w.dumps(calib))
-    meta = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(opts).items() if k != "force"}
-    meta |= {"software_version": gaitfit.__version__, "delayed_camera": opts.delay}
-    atomic_write_text(gt / "synth.json", json.dumps(meta, indent=1))
+        gt = root / "ground_truth"
+        write_cameras_toml(gt / "cameras.toml", {c.name: c for c in cameras})
+        write_cameras_toml(root / "initial_cameras.toml", {c.name: c for c in initial})
+        atomic_write_text(root / "points.csv", _points_csv(points, truth=False))
+        atomic_write_text(gt / "points.csv", _points_csv(points, truth=True))
+        atomic_write_text(gt / "observations.csv", _observations_csv(points, cameras))
+        if board is not None:
+            atomic_write_text(root / "board.toml", tomli_w.dumps(board.to_toml()))
+            doc = {
+                "convention": (
+                    "T_world_board maps OpenCV board coordinates (x along the columns, y along the rows, "
+                    "z into the printed face) to world coordinates in metres; object_points_m are the "
+                    "corners in id order (ChArUco: getChessboardCorners(), origin the outer top-left "
+                    "corner of the squares; checkerboard: origin the first inner corner). The board frame "
+                    "of docs/calibration.md is T_world_board @ diag(1, -1, -1, 1)."
+                ),
+                "board": asdict(board),
+                "origin_frame": 0,
+                "object_points_m": board.object_points().tolist(),
+                "frames": [
+                    {"frame": k, "T_world_board": T.tolist(), "in_view": list(v)}
+                    for k, (T, v) in enumerate(zip(poses, in_view, strict=True))
+                ],
+            }
+            atomic_write_text(gt / "board_poses.json", json.dumps(doc, indent=1))
+        calib = {"calibration": {"cameras": names, "fps": float(opts.fps), "interior": ["c", "h"]}}
+        atomic_write_text(root / "calibration.toml", tomli_w.dumps(calib))
+        meta = {k: (str(v) if isinstance(v, Path) else v) for k, v in asdict(opts).items() if k != "force"}
+        meta |= {"software_version": gaitfit.__version__, "delayed_camera": opts.delay}
+        atomic_write_text(gt / "synth.json", json.dumps(meta, indent=1))
+        # an earlier calibration of the earlier videos goes with them
+        publish(root, final, (*_WRITTEN_DIRS, *_WRITTEN_FILES, *_CALIBRATION_OUTPUTS))
     timings["total_s"] = time.perf_counter() - t0
     log.info("synthesised %d LED + %d board frames × %d cameras in %.1f s", n_led, len(poses), len(cameras),
              timings["total_s"])  # fmt: skip
     return CalibrationSynthResult(
-        root, tuple(cameras), tuple(initial), tuple(points), n_led, board, poses, in_view, timings
+        final, tuple(cameras), tuple(initial), tuple(points), n_led, board, poses, in_view, timings
     )

@@ -13,7 +13,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import shutil
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -28,8 +27,9 @@ import gaitfit
 from gaitfit.body import BodyModel, landmark_positions, lengths_from_height, load_model
 from gaitfit.camera import Camera, read_cameras, write_cameras_toml
 from gaitfit.errors import InputError
-from gaitfit.io.atomic import atomic_write_bytes, atomic_write_text
+from gaitfit.io.atomic import atomic_write_bytes, atomic_write_text, check_output_folder
 from gaitfit.io.images import png_bytes
+from gaitfit.io.publish import publish, staging
 from gaitfit.io.results import JOINT_NAMES, write_angles_csv, write_events_csv, write_joints_csv, write_json
 from gaitfit.io.video import ImageFolderWriter, VideoWriter
 from gaitfit.synth.detector import DetectorErrors, body25_points, detect, visible_points
@@ -53,7 +53,7 @@ level) to the top of the head: the middle of the skull in the synthetic body mes
 
 log = logging.getLogger(__name__)
 
-#: What synthesize writes into a trial folder (removed first under ``force``).
+#: What synthesize writes into a trial folder (all replaced as one unit under ``force``).
 _TRIAL_FOLDERS = ("video", "background", "keypoints", "ground_truth")
 _TRIAL_FILES = ("trial.toml", "cameras.toml", "preview.png")
 
@@ -210,12 +210,10 @@ def synthesize(
 
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    root = Path(out)
-    if root.exists() and not root.is_dir():
-        raise InputError(f"{root}: exists and is not a folder")
-    if root.exists() and any(root.iterdir()) and not opts.force:
-        what = "a trial exists" if (root / "trial.toml").exists() else "the folder is not empty"
-        raise InputError(f"{root}: {what}; use --force to overwrite")
+    final = check_output_folder(out)
+    if final.exists() and any(final.iterdir()) and not opts.force:
+        what = "a trial exists" if (final / "trial.toml").exists() else "the folder is not empty"
+        raise InputError(f"{final}: {what}; use --force to overwrite")
     rng = np.random.default_rng(opts.seed)
     track = _motion(opts)
     legs = load_model("legs")
@@ -246,150 +244,150 @@ def synthesize(
     belt_u = {name: u for name, (_, u) in cast.items()}
     timings["background_s"] = time.perf_counter() - t1
 
-    if opts.force:  # the earlier trial's outputs go, so no stale camera or frame survives
-        for sub in _TRIAL_FOLDERS:
-            shutil.rmtree(root / sub, ignore_errors=True)
-        for name in _TRIAL_FILES:
-            (root / name).unlink(missing_ok=True)
-    for sub in ("video", "background", "ground_truth"):
-        (root / sub).mkdir(parents=True, exist_ok=True)
-    for c in cameras:
-        atomic_write_bytes(root / "background" / f"{c.name}.png", png_bytes(backgrounds[c.name]))
-        (root / "ground_truth" / "masks" / c.name).mkdir(parents=True, exist_ok=True)
-        (root / "keypoints" / c.name).mkdir(parents=True, exist_ok=True)
+    # everything is written into a staging folder inside OUT and swapped in at the end: an error
+    # or Ctrl-C half way leaves an earlier trial as it was (gaitfit.io.publish)
+    with staging(final) as root:
+        for sub in ("video", "background", "ground_truth"):
+            (root / sub).mkdir(parents=True, exist_ok=True)
+        for c in cameras:
+            atomic_write_bytes(root / "background" / f"{c.name}.png", png_bytes(backgrounds[c.name]))
+            (root / "ground_truth" / "masks" / c.name).mkdir(parents=True, exist_ok=True)
+            (root / "keypoints" / c.name).mkdir(parents=True, exist_ok=True)
 
-    mesh = body_mesh(full, lengths_full, track.height_m, seed=opts.seed)
-    sensor = SensorSettings(noise_dn=2.0 * opts.noise)
-    writers = {
-        c.name: ImageFolderWriter(root / "video" / c.name, c.width, c.height)
-        if opts.lossless
-        else VideoWriter(root / "video" / f"{c.name}.mp4", fps, c.width, c.height, crf=opts.crf)
-        for c in cameras
-    }
-    preview_frames = sorted({0, F // 3, (2 * F) // 3, F - 1})
-    preview: dict[str, list[NDArray]] = {c.name: [] for c in cameras}
-    render_s = 0.0
-    pts = body25_points(full, x_full, lengths_full, hip_offset_m=opts.detector.hip_offset_m)
-    visible = {c.name: np.zeros((F, pts.shape[1]), bool) for c in cameras}
-    k_blur = int(2 * round(sensor.shadow_blur_px) + 1)
-    # motion blur: the exposure (half a frame interval) sampled at three instants
-    offsets = (-0.25, 0.0, 0.25) if opts.motion_blur and F > 1 else (0.0,)
-    try:
-        for f in range(F):
-            poses = [mesh.pose(full, _state_at(x_full, f + dt), lengths_full) for dt in offsets]
-            verts = poses[len(poses) // 2]
-            for c in cameras:
-                tr = time.perf_counter()
-                shade = render(c, shadow_vertices(verts), mesh.faces, None).silhouette.astype(np.float32)
-                shade = cv2.GaussianBlur(shade, (k_blur, k_blur), sensor.shadow_blur_px)
-                empty = paint_belt(backgrounds[c.name], belt_u[c.name], belt_m_s * f / fps)
-                bg = (empty * (1.0 - sensor.shadow_strength * shade)[..., None]).astype(np.uint8)
-                body = render(c, verts, mesh.faces, mesh.colours, background=bg, light_dir=LIGHT_DIR)
-                color = body.color
-                if len(poses) > 1:  # the middle instant is ``body``; add the others
-                    acc = color.astype(np.float32)
-                    for v in poses[: len(poses) // 2] + poses[len(poses) // 2 + 1 :]:
-                        acc += render(
-                            c, v, mesh.faces, mesh.colours, background=bg, light_dir=LIGHT_DIR
-                        ).color
-                    color = (acc / len(poses)).astype(np.uint8)
-                render_s += time.perf_counter() - tr
-                visible[c.name][f] = visible_points(c, pts[f], body.depth)
-                frame = apply_sensor(color, sensor, rng)
-                writers[c.name].write(frame)
-                atomic_write_bytes(
-                    root / "ground_truth" / "masks" / c.name / f"{f:06d}.png",
-                    png_bytes(body.silhouette.astype(np.uint8) * 255),
-                )
-                if f in preview_frames:
-                    preview[c.name].append(frame)
-            if progress is not None:
-                progress(f + 1, F)
-    except BaseException:
-        for w in writers.values():
-            w.abort()
-        raise
-    for w in writers.values():
-        w.close()
-    timings["render_s"] = render_s
-
-    # detector-like keypoints (BODY_25 JSON, one file per frame and camera)
-    for c in cameras:
-        det = detect(c, pts, opts.detector, rng, visible=visible[c.name])
-        for f in range(F):
-            doc = {
-                "version": 1.3,
-                "people": [
-                    {"person_id": [-1], "pose_keypoints_2d": [round(float(v), 3) for v in det[f].ravel()]}
-                ],
-            }
-            atomic_write_text(
-                root / "keypoints" / c.name / f"{c.name}_{f:012d}_keypoints.json", json.dumps(doc)
-            )
-
-    # ground truth in the results-folder format
-    frames = np.arange(F)
-    joints = landmark_positions(legs, track.x, track.lengths, JOINT_NAMES)
-    write_angles_csv(root / "ground_truth" / "angles.csv", legs, frames, fps, track.x)
-    write_joints_csv(root / "ground_truth" / "joints.csv", frames, fps, joints)
-    neck, top = np.moveaxis(landmark_positions(full, x_full, lengths_full, ("neck", "head_top")), -2, 0)
-    head = neck + HEAD_CENTRE * (top - neck)  # the skull's widest section (body_mesh head rows)
-    write_joints_csv(root / "ground_truth" / "head.csv", frames, fps, np.stack([head, top], axis=1),
-                     ("head", "head_top"))  # fmt: skip
-    events = contact_events(legs, track.x, track.lengths, fps)
-    events_check = None
-    if track.recorded_events:
-        from gaitfit.gait.events import compare_events
-
-        cmp = compare_events(events, track.recorded_events, 10.0)
-        events_check = {
-            "recorded": len(track.recorded_events),
-            "matched": len(cmp["pairs"]),
-            "max_abs_diff_frames": cmp["max_abs_diff"],
-            "mean_diff_frames": cmp["mean_diff"],
+        mesh = body_mesh(full, lengths_full, track.height_m, seed=opts.seed)
+        sensor = SensorSettings(noise_dn=2.0 * opts.noise)
+        writers = {
+            c.name: ImageFolderWriter(root / "video" / c.name, c.width, c.height)
+            if opts.lossless
+            else VideoWriter(root / "video" / f"{c.name}.mp4", fps, c.width, c.height, crf=opts.crf)
+            for c in cameras
         }
-        (log.info if cmp["all_matched"] else log.warning)(
-            "truth events vs the recording's: %d of %d matched within 10 frames, max |Δ| %.1f frames",
-            len(cmp["pairs"]),
-            len(track.recorded_events),
-            cmp["max_abs_diff"],
-        )
-    write_events_csv(root / "ground_truth" / "events.csv", events)
-    write_json(
-        root / "ground_truth" / "spatiotemporal.json", spatiotemporal(events, joints, JOINT_NAMES, fps)
-    )
+        preview_frames = sorted({0, F // 3, (2 * F) // 3, F - 1})
+        preview: dict[str, list[NDArray]] = {c.name: [] for c in cameras}
+        render_s = 0.0
+        pts = body25_points(full, x_full, lengths_full, hip_offset_m=opts.detector.hip_offset_m)
+        visible = {c.name: np.zeros((F, pts.shape[1]), bool) for c in cameras}
+        k_blur = int(2 * round(sensor.shadow_blur_px) + 1)
+        # motion blur: the exposure (half a frame interval) sampled at three instants
+        offsets = (-0.25, 0.0, 0.25) if opts.motion_blur and F > 1 else (0.0,)
+        try:
+            for f in range(F):
+                poses = [mesh.pose(full, _state_at(x_full, f + dt), lengths_full) for dt in offsets]
+                verts = poses[len(poses) // 2]
+                for c in cameras:
+                    tr = time.perf_counter()
+                    shade = render(c, shadow_vertices(verts), mesh.faces, None).silhouette.astype(np.float32)
+                    shade = cv2.GaussianBlur(shade, (k_blur, k_blur), sensor.shadow_blur_px)
+                    empty = paint_belt(backgrounds[c.name], belt_u[c.name], belt_m_s * f / fps)
+                    bg = (empty * (1.0 - sensor.shadow_strength * shade)[..., None]).astype(np.uint8)
+                    body = render(c, verts, mesh.faces, mesh.colours, background=bg, light_dir=LIGHT_DIR)
+                    color = body.color
+                    if len(poses) > 1:  # the middle instant is ``body``; add the others
+                        acc = color.astype(np.float32)
+                        for v in poses[: len(poses) // 2] + poses[len(poses) // 2 + 1 :]:
+                            acc += render(
+                                c, v, mesh.faces, mesh.colours, background=bg, light_dir=LIGHT_DIR
+                            ).color
+                        color = (acc / len(poses)).astype(np.uint8)
+                    render_s += time.perf_counter() - tr
+                    visible[c.name][f] = visible_points(c, pts[f], body.depth)
+                    frame = apply_sensor(color, sensor, rng)
+                    writers[c.name].write(frame)
+                    atomic_write_bytes(
+                        root / "ground_truth" / "masks" / c.name / f"{f:06d}.png",
+                        png_bytes(body.silhouette.astype(np.uint8) * 255),
+                    )
+                    if f in preview_frames:
+                        preview[c.name].append(frame)
+                if progress is not None:
+                    progress(f + 1, F)
+        except BaseException:
+            for w in writers.values():
+                w.abort()
+            raise
+        for w in writers.values():
+            w.close()
+        timings["render_s"] = render_s
 
-    write_cameras_toml(root / "cameras.toml", {c.name: c for c in cameras})
-    meta = {
-        "trial": {
-            "name": root.name,
-            "fps": fps,
-            "cameras": [c.name for c in cameras],
-            "subject_height_m": track.height_m,
-            "frames": F,
-        },
-        "synth": {
-            "software_version": gaitfit.__version__,
-            "seed": opts.seed,
-            "motion": track.source,
-            "treadmill": bool(track.treadmill),
-            "belt_speed_m_s": belt_m_s,
-            "direction": "+x" if opts.direction > 0 else "-x",
-            "noise": opts.noise,
-            "video": "png" if opts.lossless else "h264",
-            "start": opts.start,
-            "motion_blur": opts.motion_blur,
-        },
-        "detector": opts.detector.to_dict(),
-    }
-    if not opts.lossless:
-        meta["synth"]["crf"] = opts.crf
-    if events_check is not None:
-        meta["synth"]["events_vs_recorded"] = {k: v for k, v in events_check.items() if v == v}  # drop nan
-    atomic_write_text(root / "trial.toml", tomli_w.dumps(meta))
-    atomic_write_bytes(
-        root / "preview.png", png_bytes(_preview(preview, [c.name for c in cameras], preview_frames))
-    )
+        # detector-like keypoints (BODY_25 JSON, one file per frame and camera)
+        for c in cameras:
+            det = detect(c, pts, opts.detector, rng, visible=visible[c.name])
+            for f in range(F):
+                doc = {
+                    "version": 1.3,
+                    "people": [
+                        {"person_id": [-1], "pose_keypoints_2d": [round(float(v), 3) for v in det[f].ravel()]}
+                    ],
+                }
+                atomic_write_text(
+                    root / "keypoints" / c.name / f"{c.name}_{f:012d}_keypoints.json", json.dumps(doc)
+                )
+
+        # ground truth in the results-folder format
+        frames = np.arange(F)
+        joints = landmark_positions(legs, track.x, track.lengths, JOINT_NAMES)
+        write_angles_csv(root / "ground_truth" / "angles.csv", legs, frames, fps, track.x)
+        write_joints_csv(root / "ground_truth" / "joints.csv", frames, fps, joints)
+        neck, top = np.moveaxis(landmark_positions(full, x_full, lengths_full, ("neck", "head_top")), -2, 0)
+        head = neck + HEAD_CENTRE * (top - neck)  # the skull's widest section (body_mesh head rows)
+        write_joints_csv(root / "ground_truth" / "head.csv", frames, fps, np.stack([head, top], axis=1),
+                         ("head", "head_top"))  # fmt: skip
+        events = contact_events(legs, track.x, track.lengths, fps)
+        events_check = None
+        if track.recorded_events:
+            from gaitfit.gait.events import compare_events
+
+            cmp = compare_events(events, track.recorded_events, 10.0)
+            events_check = {
+                "recorded": len(track.recorded_events),
+                "matched": len(cmp["pairs"]),
+                "max_abs_diff_frames": cmp["max_abs_diff"],
+                "mean_diff_frames": cmp["mean_diff"],
+            }
+            (log.info if cmp["all_matched"] else log.warning)(
+                "truth events vs the recording's: %d of %d matched within 10 frames, max |Δ| %.1f frames",
+                len(cmp["pairs"]),
+                len(track.recorded_events),
+                cmp["max_abs_diff"],
+            )
+        write_events_csv(root / "ground_truth" / "events.csv", events)
+        write_json(
+            root / "ground_truth" / "spatiotemporal.json", spatiotemporal(events, joints, JOINT_NAMES, fps)
+        )
+
+        write_cameras_toml(root / "cameras.toml", {c.name: c for c in cameras})
+        meta = {
+            "trial": {
+                "name": final.name,
+                "fps": fps,
+                "cameras": [c.name for c in cameras],
+                "subject_height_m": track.height_m,
+                "frames": F,
+            },
+            "synth": {
+                "software_version": gaitfit.__version__,
+                "seed": opts.seed,
+                "motion": track.source,
+                "treadmill": bool(track.treadmill),
+                "belt_speed_m_s": belt_m_s,
+                "direction": "+x" if opts.direction > 0 else "-x",
+                "noise": opts.noise,
+                "video": "png" if opts.lossless else "h264",
+                "start": opts.start,
+                "motion_blur": opts.motion_blur,
+            },
+            "detector": opts.detector.to_dict(),
+        }
+        if not opts.lossless:
+            meta["synth"]["crf"] = opts.crf
+        if events_check is not None:
+            checked = {k: v for k, v in events_check.items() if v == v}  # drop nan
+            meta["synth"]["events_vs_recorded"] = checked
+        atomic_write_text(root / "trial.toml", tomli_w.dumps(meta))
+        atomic_write_bytes(
+            root / "preview.png", png_bytes(_preview(preview, [c.name for c in cameras], preview_frames))
+        )
+        publish(root, final, (*_TRIAL_FOLDERS, *_TRIAL_FILES))
     timings["total_s"] = time.perf_counter() - t0
     log.info(
         "synthesised %d frames × %d cameras in %.1f s (render %.1f s)",
@@ -398,4 +396,4 @@ def synthesize(
         timings["total_s"],
         render_s,
     )
-    return SynthResult(root, tuple(cameras), fps, track.x, track.lengths, timings)
+    return SynthResult(final, tuple(cameras), fps, track.x, track.lengths, timings)

@@ -54,7 +54,14 @@ def test_prepare_output_dir(tmp_path):
     (out / "angles.csv").write_text("frame\n")
     with pytest.raises(InputError) as exc:
         prepare_output_dir(out, force=False)
-    assert str(exc.value) == f"{out}: results exist; use --force to overwrite"
+    assert str(exc.value) == f"{out}: results exist (angles.csv); use --force to overwrite"
+    for name in ("cameras.toml", "report.html"):  # any entry a run would replace counts
+        (out / name).write_text("")
+    (out / "overlays").mkdir()
+    with pytest.raises(InputError) as exc:
+        prepare_output_dir(out, force=False)
+    shown = "angles.csv, report.html and 2 more"
+    assert str(exc.value) == f"{out}: results exist ({shown}); use --force to overwrite"
     assert prepare_output_dir(out, force=True) == out
     assert (out / "angles.csv").exists()  # force does not delete
     assert "trial.trc" in RESULT_FILES
