@@ -37,6 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from gaitfit import __version__
 from gaitfit.errors import InputError
+from gaitfit.io.c3d_read import load_c3d
 
 __all__ = ["PIG_ANGLE_CHANNELS", "pig_angles", "read_results_c3d", "write_results_c3d"]
 
@@ -397,15 +398,7 @@ def read_results_c3d(path: str | os.PathLike[str]) -> dict[str, Any]:
         unusable; one line naming the file.
     """
     p = Path(path)
-    if not p.is_file():
-        raise InputError(f"{p}: no such file")
-    import ezc3d
-
-    try:
-        c = ezc3d.c3d(str(p))
-    except Exception as exc:  # ezc3d raises plain RuntimeError/IOError/ValueError on bad files
-        msg = " ".join(str(exc).split()) or type(exc).__name__
-        raise InputError(f"{p}: not a readable c3d file ({msg})") from None
+    c = load_c3d(p)  # in a child process: a damaged file can crash ezc3d
     params = c["parameters"]
 
     def get(group: str, name: str) -> Any:

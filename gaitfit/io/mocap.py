@@ -163,16 +163,9 @@ def read_c3d(path: str | os.PathLike[str]) -> JointTrajectories:
     InputError
         If the file cannot be read or lacks the markers needed (the message names them).
     """
-    try:
-        import ezc3d
-    except ImportError as e:  # pragma: no cover - ezc3d is a dependency
-        raise _fail(path, "reading c3d needs the ezc3d package") from e
-    if not Path(path).is_file():
-        raise _fail(path, "no such file")
-    try:
-        c = ezc3d.c3d(str(path))
-    except Exception as e:  # ezc3d raises plain RuntimeError/IOError on bad files
-        raise _fail(path, f"not a readable c3d file ({e})") from None
+    from gaitfit.io.c3d_read import load_c3d
+
+    c = load_c3d(path)  # in a child process: a damaged file can crash ezc3d
     p = c["parameters"]
     labels = [str(s).strip() for s in (_c3d_param(p, "POINT", "LABELS") or [])]
     rate = _c3d_param(p, "POINT", "RATE")
