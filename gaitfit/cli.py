@@ -457,6 +457,17 @@ def main() -> None:
     except KeyboardInterrupt:
         print("gaitfit: interrupted", file=sys.stderr)
         sys.exit(130)
+    except Exception as exc:  # noqa: BLE001 - a case nobody foresaw: one line; -v shows the traceback
+        verbose = logging.getLogger().getEffectiveLevel() <= logging.DEBUG
+        if verbose:
+            import traceback
+
+            traceback.print_exc()
+        text = " ".join(str(exc).split())
+        text = text if len(text) <= 300 else text[:300] + " …"
+        hint = "" if verbose else " (run with -v for the traceback)"
+        print(f"gaitfit: internal error: {type(exc).__name__}: {text}{hint}", file=sys.stderr)
+        sys.exit(1)
 
 
 if __name__ == "__main__":
