@@ -1,0 +1,121 @@
+"""A damaged trial folder is one line naming the file and the problem, exit 2, before any work."""
+
+from __future__ import annotations
+
+import shutil
+import tomllib
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import tomli_w
+from conftest import gaitfit_cli
+
+SMALL = ("--frames", "6", "--width", "160", "--height", "120", "--cameras", "2", "--seed", "2", "--lossless")
+
+
+@pytest.fixture(scope="module")
+def trial(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("bad") / "walk"
+    proc = gaitfit_cli("synth", str(out), *SMALL)
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+def _analyze_refuses(trial: Path, out: Path, expected: str) -> None:
+    proc = gaitfit_cli("analyze", str(trial), "--out", str(out), "--motion-model", "none")
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    lines = proc.stderr.strip().splitlines()
+    assert "Traceback" not in proc.stderr and lines[-1] == f"gaitfit: error: {expected}", lines[-3:]
+    assert not out.exists()
+
+
+def _edit_trial_toml(trial: Path, **changes) -> None:
+    doc = tomllib.loads((trial / "trial.toml").read_text())
+    doc["trial"].update(changes)
+    (trial / "trial.toml").write_text(tomli_w.dumps(doc))
+
+
+def test_a_video_without_a_camera_in_cameras_toml(trial, tmp_path):
+    bad = shutil.copytree(trial, tmp_path / "t")
+    text = (bad / "cameras.toml").read_text()
+    (bad / "cameras.toml").write_text(text[: text.index("[cam1]")])
+    _analyze_refuses(bad, tmp_path / "r", f"{bad / 'cameras.toml'}: no camera 'cam1', which has a video in "
+                                          f"{bad / 'video'} (the file has cam0)")  # fmt: skip
+
+
+@pytest.mark.parametrize("damage", ["empty", "garbage", "wrong size"])
+def test_a_bad_background_image(trial, tmp_path, damage):
+    bad = shutil.copytree(trial, tmp_path / "t")
+    png = bad / "background" / "cam1.png"
+    if damage == "empty":
+        png.write_bytes(b"")
+    elif damage == "garbage":
+        png.write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(range(200)))
+    else:
+        cv2.imwrite(str(png), np.zeros((60, 80, 3), np.uint8))
+    why = (
+        "80×60 px, but camera cam1 is 160×120 px in cameras.toml"
+        if damage == "wrong size"
+        else "not a readable image (the empty-scene image of camera cam1)"
+    )
+    _analyze_refuses(bad, tmp_path / "r", f"{png}: {why}")
+
+
+@pytest.mark.parametrize(
+    ("text", "why"),
+    [
+        ("trial = 5\n", "[trial] must be a table"),
+        ("[trial]\nfps = 'fast'\ncameras = ['cam0', 'cam1']\n",
+         "[trial] fps must be a number > 0, got 'fast'"),  # fmt: skip
+    ],
+)
+def test_a_bad_trial_toml(trial, tmp_path, text, why):
+    bad = shutil.copytree(trial, tmp_path / "t")
+    (bad / "trial.toml").write_text(text)
+    _analyze_refuses(bad, tmp_path / "r", f"{bad / 'trial.toml'}: {why}")
+
+
+def test_frames_in_trial_toml_that_contradict_the_videos(trial, tmp_path):
+    bad = shutil.copytree(trial, tmp_path / "t")
+    _edit_trial_toml(bad, frames=99)
+    _analyze_refuses(bad, tmp_path / "r", f"{bad / 'trial.toml'}: [trial] frames = 99, but the videos have 6 "
+                                          "frames each")  # fmt: skip
+
+
+@pytest.mark.parametrize("command", ["analyze", "synth", "report"])
+def test_an_output_folder_that_cannot_be_created(trial, tmp_path, command):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    out = blocker / "results"
+    args = {
+        "analyze": ["analyze", str(trial), "--out", str(out), "--motion-model", "none"],
+        "synth": ["synth", str(out), *SMALL],
+        "report": ["report", str(trial), "--out", str(out / "report.html")],
+    }[command]
+    proc = gaitfit_cli(*args)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert proc.stderr.strip().splitlines()[-1] == (
+        f"gaitfit: error: {out}: cannot create the folder ({blocker} is a file)"
+    ), proc.stderr[-2000:]
+
+
+def test_an_unforeseen_error_is_one_line_and_v_shows_the_traceback(tmp_path):
+    """A bug (here: the renderer raising something no code expects) is not a wall of traceback."""
+    import subprocess
+    import sys
+
+    for verbose in (False, True):
+        argv = ["gaitfit", *(["-v"] if verbose else []), "demo", "--out", str(tmp_path / "demo")]
+        code = (
+            "import sys\nimport gaitfit.cli as cli\nimport gaitfit.synth.trial as t\n"
+            "def boom(*a, **k):\n    raise RuntimeError('an unforeseen   problem\\n on two lines')\n"
+            f"t.synthesize = boom\nsys.argv = {argv!r}\ncli.main()\n"
+        )
+        proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 1, proc.stderr
+        last = proc.stderr.strip().splitlines()[-1]
+        assert last.startswith("gaitfit: internal error: RuntimeError: an unforeseen problem on two lines")
+        assert ("Traceback" in proc.stderr) is verbose
+        assert last.endswith("(run with -v for the traceback)") is not verbose
