@@ -25,7 +25,6 @@ over nine variables.
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -35,6 +34,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gaitfit.errors import InputError
+from gaitfit.io.jsonfile import read_json
 
 __all__ = [
     "GPS_DOFS",
@@ -125,10 +125,7 @@ def load_normative(path: str | os.PathLike[str] | None = None) -> Normative | No
     p = Path(path) if path is not None else find_normative()
     if p is None:
         return None
-    try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(f"{p}: cannot read normative data ({exc})") from exc
+    doc = read_json(p)
     if not isinstance(doc, dict) or len(doc) != 1:
         raise InputError(f"{p}: expected one top-level table named after the data set")
     name, classes = next(iter(doc.items()))

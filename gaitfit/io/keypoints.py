@@ -11,7 +11,6 @@ apart from the data.
 
 from __future__ import annotations
 
-import json
 import logging
 import re
 from collections.abc import Mapping, Sequence
@@ -23,6 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gaitfit.errors import InputError, KeypointError
+from gaitfit.io.jsonfile import read_json
 
 __all__ = [
     "BODY_25",
@@ -214,19 +214,14 @@ def frame_number(path: str | Path) -> int:
     digits = re.findall(r"\d+", p.name.removesuffix(".json"))
     if not digits:
         raise KeypointError(f"{p}: no frame number in the file name")
+    if len(digits[-1].lstrip("0")) > 12:  # OpenPose pads to 12 digits; more is not a frame number
+        raise KeypointError(f"{p}: frame number {digits[-1]} in the file name is too large")
     return int(digits[-1])
 
 
 def _parse_file(path: Path) -> NDArray[np.float64]:
     """Read one OpenPose JSON file into an array of shape (P, 25, 3) with nan for missing."""
-    try:
-        doc = json.loads(path.read_bytes())
-    except json.JSONDecodeError as exc:
-        raise KeypointError(f"{path}: not valid JSON ({exc})") from None
-    except UnicodeDecodeError as exc:
-        raise KeypointError(f"{path}: not valid JSON (not UTF-8 text: {exc.reason})") from None
-    except OSError as exc:
-        raise KeypointError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    doc = read_json(path, error=KeypointError)
     if not isinstance(doc, dict) or not isinstance(doc.get("people"), list):
         raise KeypointError(f'{path}: no "people" list at the top level')
     rows = []
@@ -243,6 +238,8 @@ def _parse_file(path: Path) -> NDArray[np.float64]:
             rows.append(np.array(values, dtype=np.float64).reshape(N_KEYPOINTS, 3))
         except (TypeError, ValueError):
             raise KeypointError(f"{path}: people[{i}].pose_keypoints_2d holds non-numbers") from None
+        except OverflowError:  # an integer too large for a float
+            raise KeypointError(f"{path}: people[{i}].pose_keypoints_2d holds a number out of range") from None  # noqa: E501
     arr = np.array(rows, dtype=np.float64).reshape(len(rows), N_KEYPOINTS, 3)
     missing = ~(np.isfinite(arr).all(axis=-1) & (arr[..., 2] > 0))
     arr[missing] = (np.nan, np.nan, 0.0)
@@ -254,7 +251,10 @@ def _read_raw(folder: Path) -> tuple[tuple[int, ...], tuple[NDArray[np.float64],
     """Read all frames of one folder, sorted by frame number."""
     if not folder.is_dir():
         raise KeypointError(f"{folder}: not a folder")
-    files = [p for p in folder.glob("*.json") if p.is_file()]
+    files = list(folder.glob("*.json"))
+    odd = [p for p in files if not p.is_file()]
+    if odd:
+        raise KeypointError(f"{odd[0]}: is a folder (or not a regular file), not a keypoint file")
     if not files:
         raise KeypointError(f"{folder}: no keypoint files (*.json)")
     numbered = sorted((frame_number(p), p) for p in files)
@@ -416,6 +416,8 @@ def read_keypoints_dir(keypoints_dir: str | Path, layout: str = "auto") -> dict[
         raw[sub.name] = (sub, *_read_raw(sub))
     if not raw:
         raise KeypointError(f"{root}: no sub-folder with keypoint files (*.json), one per camera")
+    if not any(len(p) for _, _, people in raw.values() for p in people):
+        raise KeypointError(f"{root}: no person was detected in any of its keypoint files")
     if layout == "auto":
         votes = [_layout_votes(people) for _, _, people in raw.values()]
         layout = _decide(sum(v[0] for v in votes), sum(v[1] for v in votes), str(root))

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import logging
 import os
 from collections.abc import Sequence
@@ -26,6 +25,7 @@ from gaitfit.gait.cycles import Cycles, normalise
 from gaitfit.gait.events import Event, detect_events, phase_consistency, spatiotemporal
 from gaitfit.gait.normative import gait_profile_score, load_normative, speed_class
 from gaitfit.io.atomic import atomic_write_text
+from gaitfit.io.jsonfile import read_json
 from gaitfit.io.results import JOINT_NAMES, read_angles_csv, read_joints_csv, write_events_csv, write_json
 
 log = logging.getLogger(__name__)
@@ -155,10 +155,9 @@ def outcomes_from_results(folder: str | os.PathLike[str], normative_path: str | 
     for name in ("angles.csv", "joints.csv", "fit.json"):
         if not (folder / name).is_file():
             raise InputError(f"{folder / name}: missing (not a gaitfit results folder)")
-    try:
-        fit = json.loads((folder / "fit.json").read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(f"{folder / 'fit.json'}: unreadable ({exc})") from exc
+    fit = read_json(folder / "fit.json")
+    if not isinstance(fit, dict):
+        raise InputError(f"{folder / 'fit.json'}: expected a JSON object")
     model = load_model("legs")
     try:
         fps = float(fit["fps"])

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 import re
 from collections.abc import Mapping
@@ -26,6 +25,7 @@ from numpy.typing import NDArray
 
 from gaitfit.body import load_model
 from gaitfit.errors import InputError
+from gaitfit.io.jsonfile import read_json
 from gaitfit.io.results import read_events_csv
 
 __all__ = [
@@ -164,12 +164,7 @@ def _require(path: Path, cols: Mapping[str, Any], names: tuple[str, ...] | list[
 
 
 def _read_json(path: Path) -> Any:
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot read ({getattr(exc, 'strerror', None) or exc})") from None
-    except json.JSONDecodeError as exc:
-        raise InputError(f"{path}: not valid JSON ({exc.msg}, line {exc.lineno})") from None
+    return read_json(path)
 
 
 def _read_json_object(path: Path) -> dict[str, Any]:

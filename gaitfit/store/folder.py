@@ -10,13 +10,13 @@ same measurement is recognised again even from a copied or renamed folder, or wi
 from __future__ import annotations
 
 import hashlib
-import json
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from gaitfit.errors import InputError
+from gaitfit.io.jsonfile import read_json
 from gaitfit.store.params import extract_parameters
 
 __all__ = ["HASHED_FILES", "REQUIRED_FILES", "ResultsFolder", "content_hash", "read_results_folder"]
@@ -89,11 +89,8 @@ def content_hash(folder: str | Path) -> str:
 
 
 def _read_json_object(path: Path) -> dict[str, Any]:
-    try:
-        # NaN / Infinity (not JSON, but Python writes them) become null: no database JSON type takes them
-        doc = json.loads(_read_bytes(path).decode("utf-8"), parse_constant=lambda _: None)
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(f"{path}: not valid JSON ({exc})") from None
+    # NaN / Infinity (not JSON, but Python writes them) become null: no database JSON type takes them
+    doc = read_json(path, nonfinite_as_none=True)
     if not isinstance(doc, dict):
         raise InputError(f"{path}: expected a JSON object, got {type(doc).__name__}")
     return doc

@@ -197,6 +197,40 @@ def test_malformed_files(tmp_path, content):
         read_openpose_folder(tmp_path, layout="BODY_25")
 
 
+@pytest.mark.parametrize(
+    ("content", "why"),
+    [
+        ('{"people": [{"pose_keypoints_2d": [' + "9" * 5000 + "]}]}", "a number with more than 4300 digits"),
+        ('{"people": [{"pose_keypoints_2d": [' + ",".join(["1"] * 3 + ["9" * 400] + ["1"] * 71) + "]}]}",
+         r"people\[0\].pose_keypoints_2d holds a number out of range"),
+        ('{"people": ' + "[" * 100_000 + "]" * 100_000 + "}", "nested too deep"),
+    ],
+)  # fmt: skip
+def test_hostile_json_is_one_line_naming_the_file(tmp_path, content, why):
+    folder = make_folder(tmp_path / "c", "BODY_25")
+    (folder / "cam01.0001.json").write_text(content)
+    with pytest.raises(KeypointError, match=rf"cam01\.0001\.json: .*{why}"):
+        read_openpose_folder(folder, layout="BODY_25")
+
+
+def test_odd_file_names_and_nobody_detected(tmp_path):
+    folder = make_folder(tmp_path / "c", "BODY_25")
+    huge = folder / ("cam01." + "1" * 23 + ".json")
+    write_frame(huge, [person("BODY_25")])
+    with pytest.raises(KeypointError, match=f"frame number {'1' * 23} in the file name is too large"):
+        read_openpose_folder(folder, layout="BODY_25")
+    huge.unlink()
+    (folder / "cam01.0099.json").mkdir()
+    with pytest.raises(KeypointError, match=r"cam01\.0099\.json: is a folder"):
+        read_openpose_folder(folder, layout="BODY_25")
+    empty = tmp_path / "kp" / "cam01"
+    empty.mkdir(parents=True)
+    for f in range(3):
+        (empty / f"cam01.{f:04d}.json").write_text('{"version": 1.3, "people": []}')
+    with pytest.raises(KeypointError, match="no person was detected in any of its keypoint files"):
+        read_keypoints_dir(tmp_path / "kp")
+
+
 def test_duplicate_frame_numbers(tmp_path):
     make_folder(tmp_path, "BODY_25", n=2)
     write_frame(tmp_path / "other_0001.json", [person("BODY_25")])
