@@ -90,4 +90,25 @@ def load_c3d(path: str | os.PathLike[str]) -> dict[str, Any]:
         raise InputError(f"{p}: not a readable c3d file (the C3D reader died on it: {how})")
     if not ok:
         raise InputError(f"{p}: not a readable c3d file ({payload})")
+    declared = _declared_frames(p)
+    points = np.asarray(payload.get("data", {}).get("points", np.zeros((4, 0, 0))))
+    read = points.shape[-1] if points.ndim == 3 else 0
+    if declared is not None and read < declared:  # ezc3d reads what is there without a word
+        raise InputError(f"{p}: holds {read} of the {declared} frames its header declares (cut short?)")
     return payload
+
+
+def _declared_frames(path: Path) -> int | None:
+    """Frames the C3D header declares (last − first + 1), or None when the header cannot say."""
+    with path.open("rb") as fh:
+        head = fh.read(512)
+        if len(head) < 10 or head[1] != 0x50 or head[0] < 2:
+            return None
+        fh.seek((head[0] - 1) * 512 + 3)
+        processor = fh.read(1)
+    order = "big" if processor == b"\x56" else "little"  # 86: MIPS; 84 Intel and 85 DEC: little
+    first = int.from_bytes(head[6:8], order)
+    last = int.from_bytes(head[8:10], order)
+    if first < 1 or last < first or last >= 65535:  # 16-bit fields: long trials use TRIAL:*_FIELD
+        return None
+    return last - first + 1

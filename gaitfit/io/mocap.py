@@ -20,6 +20,7 @@ walking direction), converted to metres. The joints are those of DESIGN §5 ``jo
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -292,6 +293,7 @@ def _read_asf(path: Path) -> tuple[dict[str, _AsfBone], list[str], str, float]:
     length_unit = 1.0
     section = ""
     cur: dict | None = None
+    seen_hierarchy = False
     for raw in text.splitlines():
         line = raw.split("#", 1)[0].strip()
         if not line:
@@ -303,6 +305,8 @@ def _read_asf(path: Path) -> tuple[dict[str, _AsfBone], list[str], str, float]:
         tok = line.split()
         if section == ":units" and tok[0] == "length":
             length_unit = float(tok[1])
+            if not (math.isfinite(length_unit) and length_unit > 0):
+                raise _fail(path, f":units length {tok[1]} is not a positive number")
         elif section == ":root" and tok[0] == "order":
             root_order = [t.upper() for t in tok[1:]]
         elif section == ":root" and tok[0] == "axis":
@@ -325,11 +329,15 @@ def _read_asf(path: Path) -> tuple[dict[str, _AsfBone], list[str], str, float]:
                     cur["direction"] = [float(t) for t in tok[1:4]]
                 elif tok[0] == "length":
                     cur["length"] = float(tok[1])
+                    if not (math.isfinite(cur["length"]) and 0 <= cur["length"] < 1e4):
+                        name = cur.get("name", "?")
+                        raise _fail(path, f"bone {name!r}: length {tok[1]} is not a bone length")
                 elif tok[0] == "axis":
                     cur["axis"] = [float(t) for t in tok[1:4]] + [tok[4] if len(tok) > 4 else "XYZ"]
                 elif tok[0] == "dof":
                     cur["dofs"] = [t.lower() for t in tok[1:]]
         elif section == ":hierarchy":
+            seen_hierarchy = True
             if tok[0] in ("begin", "end"):
                 continue
             for child in tok[1:]:
@@ -337,6 +345,11 @@ def _read_asf(path: Path) -> tuple[dict[str, _AsfBone], list[str], str, float]:
                     bones[child].parent = tok[0]
     if not bones:
         raise _fail(path, "no :bonedata found (not an ASF skeleton file)")
+    if not seen_hierarchy:  # the hierarchy comes last: a file cut short loses it
+        raise _fail(path, "no :hierarchy section (the file is cut short?)")
+    orphans = [b.name for b in bones.values() if b.parent is None]
+    if orphans:
+        raise _fail(path, f"bone {orphans[0]!r} is not in the :hierarchy (the file is cut short?)")
     return bones, root_order, root_axis, length_unit
 
 
@@ -536,7 +549,9 @@ def read_bvh(path: str | os.PathLike[str]) -> JointTrajectories:
     except (IndexError, ValueError):
         raise _fail(path, "malformed BVH") from None
     n_ch = sum(len(c) for c in channels)
-    if n_frames < 1 or dt <= 0 or vals.size != n_frames * n_ch:
+    if not (math.isfinite(dt) and 1e-4 <= dt <= 10.0):  # 10 kHz … 0.1 Hz
+        raise _fail(path, f"Frame Time: {tokens[i + 5]} s is not a frame interval (1e-4 … 10 s)")
+    if n_frames < 1 or vals.size != n_frames * n_ch:
         raise _fail(path, f"MOTION holds {vals.size} values, expected {n_frames} x {n_ch}")
     vals = vals.reshape(n_frames, n_ch)
     pos = np.zeros((n_frames, len(names), 3))
@@ -639,7 +654,21 @@ def read_joints(path: str | os.PathLike[str], *, fps: float | None = None) -> Jo
     InputError
         Unknown format, unreadable file or missing joints; the message names the file.
     """
-    p = Path(path)
+    traj = _read_joints(Path(path), fps)
+    bad = np.isinf(traj.points) | (np.abs(np.nan_to_num(traj.points)) > 1e3)
+    if bad.any():  # e.g. a bone 1e30 long, or values of 1e300
+        f, j, _ = np.argwhere(bad)[0]
+        raise _fail(path, f"{traj.names[j]} is {traj.points[f, j].tolist()} m in frame {f}: not a position "
+                          "in a lab (a damaged file?)")  # fmt: skip
+    if not np.isfinite(traj.points).any():
+        raise _fail(path, "no joint position in any frame")
+    if not (math.isfinite(traj.fps) and 0 < traj.fps <= 1e4):
+        raise _fail(path, f"frame rate {traj.fps} Hz is not one of a recording")
+    return traj
+
+
+def _read_joints(p: Path, fps: float | None) -> JointTrajectories:
+    path = p
     suffix = p.suffix.lower()
     if p.is_dir() or suffix in (".amc", ".asf"):
         folder = p if p.is_dir() else p.parent

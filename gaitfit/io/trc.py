@@ -117,7 +117,9 @@ def read_trc(path: str | os.PathLike[str]) -> TrcData:
         raise InputError(f"{p}: cannot read ({exc.strerror or exc})") from None
     if len(lines) < 5 or not lines[0].lstrip().lower().startswith("pathfiletype"):
         raise InputError(f"{p}: not a TRC file (expected a PathFileType line and 4 header lines)")
-    keys, values = _cells(lines[1]), _cells(lines[2])
+    # by name, empty cells skipped: some files (OpenSim's examples among them) separate the
+    # header values by runs of tabs
+    keys, values = [c for c in _cells(lines[1]) if c], [c for c in _cells(lines[2]) if c]
     header = dict(zip(keys, values, strict=False))
     try:
         rate_hz = float(header.get("DataRate") or header["CameraRate"])

@@ -188,3 +188,81 @@ def test_trc_reader(tmp_path):
     jt = read_joints(p)
     np.testing.assert_allclose(jt.points, pts, atol=1e-4)
     assert jt.fps == 30.0
+
+
+# --- damaged motion files: one line naming the file and the problem --------------------------------
+def _asf_pair(tmp_path):
+    bones = [
+        _bone(1, "lhipjoint", (1, 0, 0), 4.5), _bone(2, "lfemur", (0, -1, 0), 18.0, "rx ry rz"),
+        _bone(3, "ltibia", (0, -1, 0), 18.0, "rx"), _bone(4, "lfoot", (0, 0, 1), 4.5, "rx rz"),
+        _bone(5, "rhipjoint", (-1, 0, 0), 4.5), _bone(6, "rfemur", (0, -1, 0), 18.0, "rx ry rz"),
+        _bone(7, "rtibia", (0, -1, 0), 18.0, "rx"), _bone(8, "rfoot", (0, 0, 1), 4.5, "rx rz"),
+    ]  # fmt: skip
+    asf = ASF.format(bones="\n".join(bones))
+    frame = "{n}\nroot 0 36 0 0 0 0\nlfemur 0 0 0\nltibia 0\nlfoot 0 0\nrfemur 0 0 0\nrtibia 0\nrfoot 0 0\n"
+    amc = ":FULLY-SPECIFIED\n:DEGREES\n" + "".join(frame.format(n=n) for n in range(1, 5))
+    return asf, amc
+
+
+@pytest.mark.parametrize(
+    ("damage", "why"),
+    [
+        ("asf_third", r"s\.asf: no :hierarchy section \(the file is cut short\?\)"),
+        ("asf_1e30", r"s\.asf: bone 'lfemur': length 1e30 is not a bone length"),
+        ("amc_cut", r"s\.amc: "),
+    ],
+)
+def test_damaged_asf_amc(tmp_path, damage, why):
+    asf, amc = _asf_pair(tmp_path)
+    if damage == "asf_third":
+        asf = asf[: len(asf) // 3 * 2]  # the bones are there, the hierarchy is not
+    elif damage == "asf_1e30":
+        asf = asf.replace("length 18.0", "length 1e30", 1)
+    else:
+        amc = amc[: amc.index("rtibia", len(amc) // 2) + 4]  # mid-line
+    (tmp_path / "s.asf").write_text(asf)
+    (tmp_path / "s.amc").write_text(amc)
+    with pytest.raises(InputError, match=why):
+        read_joints(tmp_path / "s.amc")
+
+
+@pytest.mark.parametrize("frame_time", ["1e-300", "0", "inf", "-0.02", "1e300"])
+def test_bvh_frame_time_that_is_no_interval(tmp_path, frame_time):
+    p = _bvh_file(tmp_path, [0.0, 10.0])
+    p.write_text(p.read_text().replace("Frame Time: 0.02", f"Frame Time: {frame_time}"))
+    with pytest.raises(InputError, match=rf"walk\.bvh: Frame Time: {frame_time} s is not a frame interval"):
+        read_joints(p)
+
+
+def test_trc_values_out_of_any_lab_and_a_header_with_runs_of_tabs(tmp_path):
+    from gaitfit.io.trc import write_trc
+
+    names = ["LHip", "LKnee", "LAnkle", "LHeel", "LBigToe", "RHip", "RKnee", "RAnkle", "RHeel", "RBigToe"]
+    pts = np.random.default_rng(0).normal(size=(5, 10, 3))
+    p = write_trc(tmp_path / "m.trc", names, pts, 30.0)
+    lines = p.read_text().split("\n")
+    tabs = list(lines)
+    tabs[2] = tabs[2].replace("\t", "\t\t\t")  # the header values by runs of tabs
+    (tmp_path / "tabs.trc").write_text("\n".join(tabs))
+    jt = read_joints(tmp_path / "tabs.trc")
+    assert jt.fps == 30.0 and np.allclose(jt.points, pts, atol=1e-4)
+    big = list(lines)
+    row = next(i for i, ln in enumerate(big) if ln.startswith("3\t"))
+    cells = big[row].split("\t")
+    cells[3] = "1e300"
+    big[row] = "\t".join(cells)
+    (tmp_path / "big.trc").write_text("\n".join(big))
+    why = r"big\.trc: \w+ is \[.*1e\+300.*\] m in frame 2: not a position in a lab"
+    with pytest.raises(InputError, match=why):
+        read_joints(tmp_path / "big.trc")
+
+
+def test_a_c3d_cut_short_is_not_read_as_a_shorter_recording(tmp_path):
+    from gaitfit.io.c3d import write_results_c3d
+
+    joints = {n: np.random.default_rng(1).uniform(-1, 1, (200, 3)) for n in JOINT_NAMES}
+    full = write_results_c3d(tmp_path / "t.c3d", fps=100.0, first_frame=0, joints=joints, angles={})
+    data = full.read_bytes()
+    (tmp_path / "cut.c3d").write_bytes(data[: len(data) // 2])
+    with pytest.raises(InputError, match=r"cut\.c3d: holds \d+ of the 200 frames its header declares"):
+        read_joints(tmp_path / "cut.c3d")
