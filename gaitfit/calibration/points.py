@@ -66,6 +66,8 @@ def _number(path: Path, row: int, key: str, text: str | None, integer: bool = Fa
         raise InputError(f"{path}: row {row}: {key} must be {what}, got {text!r}") from None
     if not math.isfinite(value):
         raise InputError(f"{path}: row {row}: {key} must be finite, got {text!r}")
+    if integer and abs(value) > 2**31 - 1:  # a frame number, not an accident of the keyboard
+        raise InputError(f"{path}: row {row}: {key} {text!r} is out of range for a frame number")
     return value
 
 

@@ -233,3 +233,22 @@ def test_bad_observations_file(tmp_path, edit, message):
     path.write_text("\n".join(edit(path.read_text().splitlines())) + "\n")
     with pytest.raises(InputError, match=message):
         run_calibrate(tmp_path / "c")
+
+
+@pytest.mark.parametrize(
+    ("cell", "why"),
+    [
+        ("9" * 23, f"last_frame '{'9' * 23}' is out of range for a frame number"),
+        ("5.5", "last_frame must be an integer, got '5.5'"),
+        ("-3", "frames 0–-3: need 0 ≤ first_frame < last_frame"),
+    ],
+)
+def test_bad_frame_numbers_in_points_csv(tmp_path, cell, why):
+    from gaitfit.calibration.points import read_points_csv
+
+    p = tmp_path / "points.csv"
+    p.write_text("point,kind,first_frame,last_frame,x_m,y_m,z_m\n"
+                 f"a,control,0,{cell},0,0,0\nb,control,6,11,1,0,0\n")  # fmt: skip
+    with pytest.raises(InputError) as exc:
+        read_points_csv(p)
+    assert str(exc.value) == f"{p}: row 2: {why}"
