@@ -147,10 +147,24 @@ def load_normative(path: str | os.PathLike[str] | None = None) -> Normative | No
     return Normative(name, p, bands)
 
 
+MIN_POINTS = 11
+"""A normal band needs at least this many points over the cycle (0, 10 … 100 %)."""
+
+
 def _rows(channels: Mapping, channel: str, axis: int, cls: str) -> NDArray:
+    where = f"{cls}.{channel}.{'XYZ'[axis]}"
     rows = np.asarray(channels[channel]["XYZ"[axis]], dtype=float)
     if rows.ndim != 2 or rows.shape[1] != 3:
-        raise ValueError(f"{cls}.{channel}.{'XYZ'[axis]} is not a list of [percent, low, high]")
+        raise ValueError(f"{where} is not a list of [percent, low, high]")
+    if rows.shape[0] < MIN_POINTS:
+        raise ValueError(f"{where} has {rows.shape[0]} points over the cycle, at least {MIN_POINTS} needed")
+    if not np.all(np.isfinite(rows)):
+        raise ValueError(f"{where} holds values that are not numbers (NaN, null or infinite)")
+    pct = rows[:, 0]
+    if np.any(np.diff(pct) <= 0) or pct[0] > 5.0 or pct[-1] < 95.0:
+        raise ValueError(f"{where}: the percents must rise from about 0 to about 100")
+    if np.any(rows[:, 2] < rows[:, 1]):
+        raise ValueError(f"{where}: a high value below its low one")
     return rows
 
 

@@ -174,6 +174,24 @@ def _read_json_object(path: Path) -> dict[str, Any]:
     return doc
 
 
+def _read_scores(path: Path) -> dict[str, Any]:
+    """``scores.json``, its tables checked: the report formats what it finds without asking again."""
+    doc = _read_json_object(path)
+    for key in ("gps_deg", "gvs_deg"):
+        table = doc.get(key)
+        if table is None:
+            continue
+        if not isinstance(table, dict):
+            raise InputError(f"{path}: {key} must be an object of numbers, got {type(table).__name__}")
+        for name, value in table.items():
+            if value is not None and not (isinstance(value, int | float) and not isinstance(value, bool)):
+                raise InputError(f"{path}: {key}.{name} must be a number or null, got {value!r:.40}")
+    for key in ("normative", "speed_class"):
+        if doc.get(key) is not None and not isinstance(doc[key], str):
+            raise InputError(f"{path}: {key} must be a string, got {doc[key]!r:.40}")
+    return doc
+
+
 def _read_angles(path: Path) -> dict[str, NDArray]:
     header, body = _read_csv(path)
     cols = _numeric(path, header, body)
@@ -313,7 +331,7 @@ def load_results(folder: str | Path) -> TrialResults:
         events=optional("events.csv", _read_events),
         spatiotemporal=optional("spatiotemporal.json", _read_json_object),
         cycles=optional("cycles.csv", _read_cycles),
-        scores=optional("scores.json", _read_json_object),
+        scores=optional("scores.json", _read_scores),
         cameras=cameras,
         overlays=_overlays(folder / "overlays"),
     )

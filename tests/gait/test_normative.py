@@ -160,6 +160,33 @@ def test_an_odd_file_raises_input_error_naming_it(tmp_path, content, why):
         load_normative(p)
 
 
+@pytest.mark.parametrize(
+    ("damage", "why"),
+    [
+        ("all nan", "Free.KneeAngles.X holds values that are not numbers"),
+        ("3 points", "Free.KneeAngles.X has 3 points over the cycle, at least 11 needed"),
+        ("percents", "Free.KneeAngles.X: the percents must rise from about 0 to about 100"),
+        ("upside down", "Free.KneeAngles.X: a high value below its low one"),
+        ("deep", "nested too deep"),
+    ],
+)
+def test_normative_data_that_could_give_no_score_is_refused(tmp_path, damage, why):
+    doc = _doc()
+    knee = doc["Test2024"]["Free"]["KneeAngles"]
+    if damage == "all nan":
+        knee["X"] = [[r[0], float("nan"), float("nan")] for r in knee["X"]]
+    elif damage == "3 points":
+        knee["X"] = knee["X"][::25]
+    elif damage == "percents":
+        knee["X"] = knee["X"][::-1]
+    elif damage == "upside down":
+        knee["X"] = [[r[0], r[2], r[1]] for r in knee["X"]]
+    p = tmp_path / "norm.json"
+    p.write_text("[" * 100_000 + "]" * 100_000 if damage == "deep" else json.dumps(doc))
+    with pytest.raises(InputError, match=re.escape(f"{p}: ") + ".*" + re.escape(why)):
+        load_normative(p)
+
+
 def test_undecodable_missing_or_directory_path_raises_input_error_naming_it(tmp_path):
     p = tmp_path / "latin1.json"
     p.write_bytes(b'{"\xe9": 1}')

@@ -300,6 +300,25 @@ def test_bad_folders_raise_input_errors_naming_the_file(results, tmp_path):
         write_report([bad4])
 
 
+@pytest.mark.parametrize(
+    ("name", "content", "why"),
+    [
+        ("scores.json", '{"gps_deg": "x"}', "gps_deg must be an object of numbers, got str"),
+        ("scores.json", '{"gvs_deg": {"knee_flex_l": "a lot"}}', "gvs_deg.knee_flex_l must be a number"),
+        ("scores.json", '{"speed_class": 3}', "speed_class must be a string, got 3"),
+        ("fit.json", "[" * 100_000 + "]" * 100_000, "not valid JSON here (nested too deep)"),
+        ("scores.json", '{"gps_deg": {"l": ' + "9" * 5000 + "}}", "a number with more than 4300 digits"),
+    ],
+)
+def test_damaged_results_files_are_one_line_naming_them(results, tmp_path, name, content, why):
+    folder = copy_results(results, tmp_path / "res")
+    (folder / name).write_text(content)
+    with pytest.raises(InputError) as exc:
+        write_report([folder])
+    assert str(exc.value).startswith(f"{folder / name}: ") and why in str(exc.value), str(exc.value)
+    assert not (folder / "report.html").exists()
+
+
 def test_refuses_to_overwrite_without_force(results, tmp_path):
     folder = copy_results(results, tmp_path / "res")
     path = write_report([folder])
