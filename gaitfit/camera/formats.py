@@ -137,7 +137,14 @@ def read_cameras(
         The file is missing, unreadable, of unknown format, or a field is missing or malformed;
         the message names the file and the problem.
     """
-    p = Path(path)
+    from gaitfit.camera.checks import check_plausible
+
+    cameras = _read_any(Path(path), size)
+    check_plausible(list(cameras.values()), str(path))
+    return cameras
+
+
+def _read_any(p: Path, size: Size | Mapping[str, Size] | None) -> dict[str, Camera]:
     if p.is_dir():
         return _read_opencv_folder(p, size)
     if not p.is_file():
@@ -386,7 +393,13 @@ def _read_qualisys(path: Path, root: ET.Element) -> dict[str, Camera]:
         tr = _child(path, node, "transform", where)
         # r11..r33 (row-major) is the world → Qualisys-camera rotation R_q_world.
         R_q_world = np.array([[_attr(path, tr, f"r{i}{j}", where) for j in (1, 2, 3)] for i in (1, 2, 3)])
-        if np.max(np.abs(R_q_world.T @ R_q_world - np.eye(3))) > 1e-6 or np.linalg.det(R_q_world) < 0:
+        R = R_q_world
+        rotation = (
+            np.all(np.abs(R) <= 1.0 + 1e-6)  # first: an entry of 1e300 overflows the product below
+            and np.max(np.abs(R.T @ R - np.eye(3))) <= 1e-6
+            and np.linalg.det(R) >= 0
+        )
+        if not rotation:
             raise _fail(path, f"{where} <transform> r11..r33 is not a rotation matrix")
         position_m = np.array([_attr(path, tr, k, where) for k in ("x", "y", "z")]) / 1000.0
         intr = _child(path, node, "intrinsic", where)

@@ -214,6 +214,8 @@ def _rotation_matrix(R_or_rvec: ArrayLike) -> NDArray:
     a = np.asarray(R_or_rvec, dtype=float)
     if a.shape in ((3,), (3, 1), (1, 3)):
         rvec = a.reshape(3)
+        if not np.all(np.abs(rvec) < 1e3):  # nan, inf, or an angle no calibration writes (|theta| <= pi)
+            raise ValueError(f"Rodrigues vector {rvec.tolist()} is not a rotation (angle beyond 1000 rad)")
         theta = float(np.linalg.norm(rvec))
         if theta == 0.0:
             return np.eye(3)
@@ -222,8 +224,8 @@ def _rotation_matrix(R_or_rvec: ArrayLike) -> NDArray:
         return np.eye(3) + np.sin(theta) * K + (1.0 - np.cos(theta)) * (K @ K)
     if a.shape != (3, 3):
         raise ValueError(f"R_or_rvec must be a (3, 3) rotation or a (3,) Rodrigues vector, got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError("R_or_rvec must be finite")
+    if not np.all(np.abs(a) <= 1.0 + 1e-6):  # nan, inf, or an entry no rotation has
+        raise ValueError("R_or_rvec is not a rotation matrix (entries beyond +-1)")
     if np.max(np.abs(a.T @ a - np.eye(3))) > 1e-6 or np.linalg.det(a) <= 0:
         raise ValueError("R_or_rvec is not a rotation matrix (orthonormal, det = +1)")
     return a
@@ -567,6 +569,8 @@ class Camera:
             d5[: min(5, d.size)] = d[:5]
             if np.any(d5 != 0):
                 distortion = d5
+        if not (1e-6 < abs(fx) < 1e12 and 1e-6 < abs(fy) < 1e12):
+            raise ValueError(f"K: focal lengths fx = {fx:g}, fy = {fy:g} px are no camera's")
         R_cv = _rotation_matrix(R_or_rvec)
         t_cv = np.asarray(t, dtype=float).reshape(-1)
         if t_cv.shape != (3,):

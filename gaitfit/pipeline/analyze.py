@@ -27,6 +27,7 @@ from threadpoolctl import threadpool_limits
 import gaitfit
 from gaitfit.body import BodyModel, landmark_positions, lengths_from_height, load_model
 from gaitfit.camera import Camera, read_cameras
+from gaitfit.camera.checks import check_cameras_clear_of_path, check_upright
 from gaitfit.errors import InputError, MeasurementError
 from gaitfit.fit.contours import (
     ContourFitSettings,
@@ -306,6 +307,7 @@ def run_analyze(
             f"(the file has {', '.join(cams_by_name) or 'none'})"
         )
     cameras = [cams_by_name[c] for c in streams.cameras]
+    check_upright(cameras, str(trial / "cameras.toml"))
     fps = float(streams.fps or meta.get("fps") or 0) or None
     if fps is None:
         raise InputError(f"{trial}: frame rate unknown (trial.toml [trial] fps)")
@@ -380,6 +382,9 @@ def run_analyze(
         source = options.init or kp_dir
         raise InputError(f"{source}: {x0.shape[0]} frames of starting values, the videos have {F}")
     timings["init_s"] = time.perf_counter() - t1
+    # the subject's path is known now: a camera standing on it is a calibration error, not a pose
+    pelvis = landmark_positions(legs, x0, lengths, ("pelvis",))[:, 0]  # nan where no start
+    check_cameras_clear_of_path(cameras, pelvis, str(trial / "cameras.toml"))
 
     cones = cones_from_model(model, lengths, height)
     templates = templates_from_model(model, height)

@@ -21,6 +21,7 @@ import numpy as np
 import gaitfit
 from gaitfit.body import BodyModel, landmark_positions, lengths_from_height, load_model
 from gaitfit.camera import Camera, read_cameras, triangulate
+from gaitfit.camera.checks import check_upright
 from gaitfit.errors import InputError, MeasurementError
 from gaitfit.fit.keypoints import FIT_JOINTS, KeypointCandidates, KeypointFitSettings, TrialFit, fit_trial
 from gaitfit.io.atomic import RESULTS_FOLDER_ENTRIES, refuse_existing_outputs
@@ -230,6 +231,7 @@ def run_fit_keypoints(
     refuse_existing_results(out, options.force)
     model = _leg_model(options.model)
     cameras_by_name = read_cameras(cam_path)
+    check_upright(list(cameras_by_name.values()), str(cam_path))
     cams, cand, mapping, how = _read_keypoints(kp_dir, cameras_by_name, options.layout)
     static = None
     if options.static_keypoints_dir is not None:

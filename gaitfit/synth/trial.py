@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 import gaitfit
 from gaitfit.body import BodyModel, landmark_positions, lengths_from_height, load_model
 from gaitfit.camera import Camera, read_cameras, write_cameras_toml
+from gaitfit.camera.checks import check_cameras_clear_of_path, check_upright
 from gaitfit.errors import InputError
 from gaitfit.io.atomic import atomic_write_bytes, atomic_write_text, check_output_folder
 from gaitfit.io.images import png_bytes
@@ -229,6 +230,8 @@ def synthesize(
 
     if opts.rig is not None:
         cameras = list(read_cameras(opts.rig).values())
+        check_upright(cameras, str(opts.rig))  # else the walker is rendered upside down
+        check_cameras_clear_of_path(cameras, pelvis, str(opts.rig))
     else:
         cameras = default_rig(pelvis[:, :2], opts.n_cameras, width=opts.width, height=opts.height)
     check_rig_sees_walkway(cameras, pelvis, str(opts.rig or "default rig"))
