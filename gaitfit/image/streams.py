@@ -300,7 +300,10 @@ def _open_video(camera_id: str, path: Path) -> CameraStream:
     container = _open_container(path, camera_id)
     try:
         stream = container.streams.video[0]
-        width, height = int(stream.width), int(stream.height)
+        try:
+            width, height = int(stream.width), int(stream.height)
+        except AttributeError:  # PyAV gives a stream without a codec context no size
+            raise InputError(f"{path} (camera {camera_id}): video reports no frame size") from None
         rate = stream.average_rate or stream.base_rate or stream.guessed_rate
         fps = float(rate) if rate else None
         n_frames = int(stream.frames)

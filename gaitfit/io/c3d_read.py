@@ -7,6 +7,12 @@ data as plain Python objects; if the child dies, the file is reported as unreada
 naming it, exit 2) and gaitfit goes on. What it costs, measured: 30 ms instead of 2 ms for a small
 file (the fork of a process that has numpy and friends loaded), 0.34 s instead of 0.24 s for the
 12-s, 1206-frame treadmill recording of the shared data (the arrays travel pickled).
+
+Other damaged files make ezc3d loop for ever in its parameter reader (found by bench/bench_fuzz.py)
+or ask for more memory than the machine has. The child therefore gets a time limit
+(:data:`TIMEOUT_S` plus :data:`TIMEOUT_S_PER_MB` per megabyte of file; the treadmill file needs a
+third of a second) and an address-space limit (:data:`MEMORY_LIMIT_BYTES` above what it starts
+with), and is killed beyond them: the file is reported as unreadable.
 """
 
 from __future__ import annotations
@@ -24,6 +30,11 @@ from gaitfit.errors import InputError
 
 __all__ = ["load_c3d"]
 
+#: Seconds the reader may take for any file, and in addition per megabyte of it.
+TIMEOUT_S, TIMEOUT_S_PER_MB = 20.0, 5.0
+#: Bytes of address space the reading child may take beyond what it has when it starts.
+MEMORY_LIMIT_BYTES = 4 << 30
+
 
 def _plain(obj: Any) -> Any:  # noqa: ANN401 - any value ezc3d returns
     """ezc3d's mappings and sequences as dicts, lists and numpy arrays (they pickle)."""
@@ -38,8 +49,21 @@ def _plain(obj: Any) -> Any:  # noqa: ANN401 - any value ezc3d returns
     return str(obj)
 
 
+def _limit_memory(extra: int) -> None:
+    """Cap this process's address space at its present size plus ``extra`` bytes (Linux)."""
+    try:
+        import resource
+
+        with open("/proc/self/statm") as fh:
+            size = int(fh.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+        resource.setrlimit(resource.RLIMIT_AS, (size + extra, resource.getrlimit(resource.RLIMIT_AS)[1]))
+    except (OSError, ValueError, ImportError):  # no /proc, or a hard limit already lower: read as is
+        pass
+
+
 def _child(path: str, conn: Any) -> None:  # noqa: ANN401 - a multiprocessing connection
     try:
+        _limit_memory(MEMORY_LIMIT_BYTES)
         import ezc3d
 
         c = ezc3d.c3d(path)
@@ -77,7 +101,12 @@ def load_c3d(path: str | os.PathLike[str]) -> dict[str, Any]:
     child = ctx.Process(target=_child, args=(str(p), send), daemon=True)
     child.start()
     send.close()
+    timeout = TIMEOUT_S + TIMEOUT_S_PER_MB * p.stat().st_size / 1e6
     try:
+        if not receive.poll(timeout):
+            child.kill()
+            raise InputError(f"{p}: not a readable c3d file (the C3D reader was still at it after "
+                             f"{timeout:.0f} s; a damaged parameter section?)")  # fmt: skip
         ok, payload = receive.recv()
     except EOFError:  # the child died before it could answer
         ok, payload = None, None

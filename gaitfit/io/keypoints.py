@@ -241,6 +241,11 @@ def _parse_file(path: Path) -> NDArray[np.float64]:
         except OverflowError:  # an integer too large for a float
             raise KeypointError(f"{path}: people[{i}].pose_keypoints_2d holds a number out of range") from None  # noqa: E501
     arr = np.array(rows, dtype=np.float64).reshape(len(rows), N_KEYPOINTS, 3)
+    far = np.abs(arr[..., :2]) >= 1e6  # no image is a million pixels wide (inf and 1e300 included)
+    if far.any():
+        i, k, _ = np.argwhere(far)[0]
+        where = arr[i, k, :2].tolist()
+        raise KeypointError(f"{path}: people[{i}] keypoint {k}: {where} is no pixel position")
     missing = ~(np.isfinite(arr).all(axis=-1) & (arr[..., 2] > 0))
     arr[missing] = (np.nan, np.nan, 0.0)
     arr.flags.writeable = False

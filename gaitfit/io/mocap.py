@@ -294,55 +294,62 @@ def _read_asf(path: Path) -> tuple[dict[str, _AsfBone], list[str], str, float]:
     section = ""
     cur: dict | None = None
     seen_hierarchy = False
-    for raw in text.splitlines():
-        line = raw.split("#", 1)[0].strip()
-        if not line:
-            continue
-        if line.startswith(":"):
-            parts = line.split()
-            section = parts[0]
-            continue
-        tok = line.split()
-        if section == ":units" and tok[0] == "length":
-            length_unit = float(tok[1])
-            if not (math.isfinite(length_unit) and length_unit > 0):
-                raise _fail(path, f":units length {tok[1]} is not a positive number")
-        elif section == ":root" and tok[0] == "order":
-            root_order = [t.upper() for t in tok[1:]]
-        elif section == ":root" and tok[0] == "axis":
-            root_axis = tok[1].upper()
-        elif section == ":bonedata":
-            if tok[0] == "begin":
-                cur = {"dofs": []}
-            elif tok[0] == "end" and cur is not None:
-                try:
-                    C = _euler(np.array(cur["axis"][:3], float), cur["axis"][3])
-                    bones[cur["name"]] = _AsfBone(cur["name"], np.array(cur["direction"], float),
-                                                  float(cur["length"]), C, cur["dofs"])  # fmt: skip
-                except (KeyError, ValueError, IndexError):
-                    raise _fail(path, f"incomplete bone {cur.get('name', '?')!r}") from None
-                cur = None
-            elif cur is not None:
-                if tok[0] in ("name",):
-                    cur["name"] = tok[1]
-                elif tok[0] == "direction":
-                    cur["direction"] = [float(t) for t in tok[1:4]]
-                elif tok[0] == "length":
-                    cur["length"] = float(tok[1])
-                    if not (math.isfinite(cur["length"]) and 0 <= cur["length"] < 1e4):
-                        name = cur.get("name", "?")
-                        raise _fail(path, f"bone {name!r}: length {tok[1]} is not a bone length")
-                elif tok[0] == "axis":
-                    cur["axis"] = [float(t) for t in tok[1:4]] + [tok[4] if len(tok) > 4 else "XYZ"]
-                elif tok[0] == "dof":
-                    cur["dofs"] = [t.lower() for t in tok[1:]]
-        elif section == ":hierarchy":
-            seen_hierarchy = True
-            if tok[0] in ("begin", "end"):
+    try:
+        for raw in text.splitlines():
+            line = raw.split("#", 1)[0].strip()
+            if not line:
                 continue
-            for child in tok[1:]:
-                if child in bones:
-                    bones[child].parent = tok[0]
+            if line.startswith(":"):
+                parts = line.split()
+                section = parts[0]
+                continue
+            tok = line.split()
+            if section == ":units" and tok[0] == "length":
+                length_unit = float(tok[1])
+                if not (math.isfinite(length_unit) and length_unit > 0):
+                    raise _fail(path, f":units length {tok[1]} is not a positive number")
+            elif section == ":root" and tok[0] == "order":
+                root_order = [t.upper() for t in tok[1:]]
+            elif section == ":root" and tok[0] == "axis":
+                root_axis = tok[1].upper()
+            elif section == ":bonedata":
+                if tok[0] == "begin":
+                    cur = {"dofs": []}
+                elif tok[0] == "end" and cur is not None:
+                    try:
+                        C = _euler(np.array(cur["axis"][:3], float), cur["axis"][3])
+                        bones[cur["name"]] = _AsfBone(cur["name"], np.array(cur["direction"], float),
+                                                      float(cur["length"]), C, cur["dofs"])  # fmt: skip
+                    except (KeyError, ValueError, IndexError):
+                        raise _fail(path, f"incomplete bone {cur.get('name', '?')!r}") from None
+                    cur = None
+                elif cur is not None:
+                    if tok[0] in ("name",):
+                        cur["name"] = tok[1]
+                    elif tok[0] == "direction":
+                        cur["direction"] = [float(t) for t in tok[1:]]
+                        if len(cur["direction"]) != 3:
+                            raise ValueError("a direction is three numbers")
+                    elif tok[0] == "length":
+                        cur["length"] = float(tok[1])
+                        if not (math.isfinite(cur["length"]) and 0 <= cur["length"] < 1e4):
+                            name = cur.get("name", "?")
+                            raise _fail(path, f"bone {name!r}: length {tok[1]} is not a bone length")
+                    elif tok[0] == "axis":
+                        cur["axis"] = [float(t) for t in tok[1:4]] + [tok[4] if len(tok) > 4 else "XYZ"]
+                    elif tok[0] == "dof":
+                        cur["dofs"] = [t.lower() for t in tok[1:]]
+            elif section == ":hierarchy":
+                seen_hierarchy = True
+                if tok[0] in ("begin", "end"):
+                    continue
+                for child in tok[1:]:
+                    if child in bones:
+                        bones[child].parent = tok[0]
+    except InputError:  # ours, already naming the problem
+        raise
+    except (ValueError, IndexError):  # a number that is not one, a keyword without its value
+        raise _fail(path, f"cannot read the line {raw.strip()[:60]!r}") from None
     if not bones:
         raise _fail(path, "no :bonedata found (not an ASF skeleton file)")
     if not seen_hierarchy:  # the hierarchy comes last: a file cut short loses it
@@ -375,9 +382,20 @@ def _read_amc(path: Path) -> dict[str, NDArray]:
         raise _fail(path, "no frames found (not an AMC motion file)")
     names = frames[0].keys()
     try:
-        return {n: np.array([f[n] for f in frames], float) for n in names}
+        out = {n: np.array([f[n] for f in frames], float) for n in names}
     except KeyError as e:
         raise _fail(path, f"bone {e.args[0]!r} missing in some frames") from None
+    except ValueError:  # rows of different lengths
+        counts = {n: sorted({len(f[n]) for f in frames if n in f}) for n in names}
+        bone = next(n for n, c in counts.items() if len(c) > 1)
+        sizes = " or ".join(map(str, counts[bone]))
+        raise _fail(path, f"bone {bone!r} has {sizes} values in different frames") from None
+    for n, values in out.items():
+        if not np.all(np.abs(values) < 1e6):  # nan, inf, or no joint angle or position (deg, length units)
+            k = int(np.argmax(~np.all(np.abs(values.reshape(len(values), -1)) < 1e6, axis=1)))
+            value = values[k].tolist()
+            raise _fail(path, f"bone {n!r}: value {value} in frame {k + 1} is not a number a recording holds")
+    return out
 
 
 def read_asf_amc(
@@ -554,6 +572,11 @@ def read_bvh(path: str | os.PathLike[str]) -> JointTrajectories:
     if n_frames < 1 or vals.size != n_frames * n_ch:
         raise _fail(path, f"MOTION holds {vals.size} values, expected {n_frames} x {n_ch}")
     vals = vals.reshape(n_frames, n_ch)
+    huge = np.abs(vals) >= 1e6  # nan (a missing value) passes; inf and 1e300 are no angle or offset
+    if huge.any():
+        f, k = np.argwhere(huge)[0]
+        what = f"MOTION frame {f + 1}, channel {k + 1}: {vals[f, k]:g}"
+        raise _fail(path, f"{what} is not an angle or a position")
     pos = np.zeros((n_frames, len(names), 3))
     Rw = np.zeros((n_frames, len(names), 3, 3))
     col = 0
@@ -586,7 +609,10 @@ def read_bvh(path: str | os.PathLike[str]) -> JointTrajectories:
         nan = np.full((n_frames, 3), np.nan)
         cols += [pos[:, hip], pos[:, knee], pos[:, ankle], nan, pos[:, toe]]
     pts = np.stack(cols, axis=1)
-    leg = np.nanmedian(np.linalg.norm(pts[:, 0] - pts[:, 2], axis=-1))
+    legs = np.linalg.norm(pts[:, 0] - pts[:, 2], axis=-1)
+    if not np.isfinite(legs).any():
+        raise _fail(path, "no frame in which the hip and the ankle are numbers")
+    leg = np.nanmedian(legs)
     scale = 1e-3 if leg > 100 else (1e-2 if leg > 10 else 1.0)
     return JointTrajectories(1.0 / dt, JOINT_NAMES, pts * scale, str(path), 1, None, {})
 

@@ -198,6 +198,14 @@ def _read_angles(path: Path) -> dict[str, NDArray]:
     _require(path, cols, ["frame", "time_s", *DOFS])
     if not body:
         raise InputError(f"{path}: no frames (only the header)")
+    frame = cols["frame"]
+    bad = ~(np.isfinite(frame) & (frame >= 0) & (frame < 1e9) & (frame == np.round(frame)))
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise InputError(f"{path}: row {i + 2}: frame {frame[i]:g} is not a frame number")
+    if not np.all(np.isfinite(cols["time_s"])):
+        i = int(np.argmax(~np.isfinite(cols["time_s"])))
+        raise InputError(f"{path}: row {i + 2}: time_s {cols['time_s'][i]:g} is not a time")
     return cols
 
 
@@ -240,6 +248,9 @@ def _read_cycles(path: Path) -> dict[str, Cycles]:
         pick = sub.__getitem__
         nan = np.full(int(rows.sum()), np.nan)
         n = pick("n_strides") if "n_strides" in num else nan
+        if np.any(np.isfinite(n) & ~((n >= 0) & (n < 1e6) & (n == np.round(n)))) or np.any(np.isinf(n)):
+            raise InputError(f"{path}: side {s}: n_strides {n[~((n >= 0) & (n < 1e6))][:1].tolist()} "
+                             "is not a number of strides")  # fmt: skip
         out[s] = Cycles(
             percent=pick("percent"),
             n_strides=int(np.nanmax(n)) if np.isfinite(n).any() else 0,

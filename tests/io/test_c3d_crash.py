@@ -71,3 +71,21 @@ def test_the_child_reads_what_ezc3d_reads(tmp_path):
     (tmp_path / "text.c3d").write_text("not a c3d at all")
     with pytest.raises(InputError, match="text.c3d: not a readable c3d file"):
         load_c3d(tmp_path / "text.c3d")
+
+
+def test_a_file_on_which_the_reader_loops_for_ever_is_an_input_error(tmp_path, monkeypatch):
+    """A parameter name's length byte 7 -> 129 (the parameter CORNERS): ezc3d 1.6 never returns."""
+    import gaitfit.io.c3d_read as c3d_read
+
+    joints, angles, events = _trial(np.random.default_rng(0))
+    good = write_results_c3d(tmp_path / "good.c3d", fps=FPS, first_frame=0, joints=joints, angles=angles,
+                             events=events)  # fmt: skip
+    data = bytearray(Path(good).read_bytes())
+    at = data.index(b"\x07\x03CORNERS")  # name length 7, group 3 (FORCE_PLATFORM), the name
+    data[at] = 129
+    bad = tmp_path / "loops.c3d"
+    bad.write_bytes(bytes(data))
+    monkeypatch.setattr(c3d_read, "TIMEOUT_S", 2.0)
+    monkeypatch.setattr(c3d_read, "TIMEOUT_S_PER_MB", 0.0)
+    with pytest.raises(InputError, match=r"loops\.c3d: not a readable c3d file \(the C3D reader was still"):
+        load_c3d(bad)

@@ -204,6 +204,8 @@ def test_malformed_files(tmp_path, content):
         ('{"people": [{"pose_keypoints_2d": [' + ",".join(["1"] * 3 + ["9" * 400] + ["1"] * 71) + "]}]}",
          r"people\[0\].pose_keypoints_2d holds a number out of range"),
         ('{"people": ' + "[" * 100_000 + "]" * 100_000 + "}", "nested too deep"),
+        ('{"people": [{"pose_keypoints_2d": [' + ",".join(["1"] * 3 + ["1e308"] + ["1"] * 71) + "]}]}",
+         r"people\[0\] keypoint 1: \[1e\+308, 1\.0\] is no pixel position"),  # overflowed in the layout vote
     ],
 )  # fmt: skip
 def test_hostile_json_is_one_line_naming_the_file(tmp_path, content, why):

@@ -210,6 +210,10 @@ def _asf_pair(tmp_path):
         ("asf_third", r"s\.asf: no :hierarchy section \(the file is cut short\?\)"),
         ("asf_1e30", r"s\.asf: bone 'lfemur': length 1e30 is not a bone length"),
         ("amc_cut", r"s\.amc: "),
+        # found by bench/bench_fuzz.py: an einsum broadcast error, ragged arrays, cos(inf) warnings
+        ("asf_direction_2", r"s\.asf: cannot read the line 'direction 0 -1'"),
+        ("amc_ragged", r"s\.amc: bone 'lfemur' has 2 or 3 values in different frames"),
+        ("amc_inf", r"s\.amc: bone 'ltibia': value \[inf\] in frame 2 is not a number a recording holds"),
     ],
 )
 def test_damaged_asf_amc(tmp_path, damage, why):
@@ -218,6 +222,13 @@ def test_damaged_asf_amc(tmp_path, damage, why):
         asf = asf[: len(asf) // 3 * 2]  # the bones are there, the hierarchy is not
     elif damage == "asf_1e30":
         asf = asf.replace("length 18.0", "length 1e30", 1)
+    elif damage == "asf_direction_2":
+        asf = asf.replace("direction 0 -1 0", "direction 0 -1", 1)
+    elif damage == "amc_ragged":
+        amc = amc.replace("lfemur 0 0 0", "lfemur 0 0", 1)
+    elif damage == "amc_inf":
+        parts = amc.split("ltibia 0")
+        amc = parts[0] + "ltibia 0" + parts[1] + "ltibia inf" + "ltibia 0".join(parts[2:])
     else:
         amc = amc[: amc.index("rtibia", len(amc) // 2) + 4]  # mid-line
     (tmp_path / "s.asf").write_text(asf)
@@ -231,6 +242,12 @@ def test_bvh_frame_time_that_is_no_interval(tmp_path, frame_time):
     p = _bvh_file(tmp_path, [0.0, 10.0])
     p.write_text(p.read_text().replace("Frame Time: 0.02", f"Frame Time: {frame_time}"))
     with pytest.raises(InputError, match=rf"walk\.bvh: Frame Time: {frame_time} s is not a frame interval"):
+        read_joints(p)
+
+
+def test_bvh_motion_value_that_is_no_angle(tmp_path):
+    p = _bvh_file(tmp_path, [0.0, float("inf")])
+    with pytest.raises(InputError, match=r"walk\.bvh: MOTION frame 2, channel 11: inf is not an angle"):
         read_joints(p)
 
 

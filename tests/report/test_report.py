@@ -319,6 +319,27 @@ def test_damaged_results_files_are_one_line_naming_them(results, tmp_path, name,
     assert not (folder / "report.html").exists()
 
 
+@pytest.mark.parametrize(
+    ("name", "column", "value", "why"),
+    [  # found by bench/bench_fuzz.py: a RuntimeWarning casting nan to int, an OverflowError
+        ("angles.csv", "frame", "nan", "row 2: frame nan is not a frame number"),
+        ("angles.csv", "frame", "1e300", "row 2: frame 1e+300 is not a frame number"),
+        ("cycles.csv", "n_strides", "inf", "side l: n_strides [inf] is not a number of strides"),
+    ],
+)
+def test_numbers_no_results_file_holds(results, tmp_path, name, column, value, why):
+    folder = copy_results(results, tmp_path / "res")
+    lines = (folder / name).read_text().splitlines()
+    k = lines[0].split(",").index(column)
+    row = lines[1].split(",")
+    row[k] = value
+    lines[1] = ",".join(row)
+    (folder / name).write_text("\n".join(lines) + "\n")
+    with pytest.raises(InputError) as exc:
+        load_results(folder)
+    assert str(exc.value) == f"{folder / name}: {why}"
+
+
 def test_refuses_to_overwrite_without_force(results, tmp_path):
     folder = copy_results(results, tmp_path / "res")
     path = write_report([folder])
