@@ -8,6 +8,7 @@ one line with exit code 2.
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -56,6 +57,23 @@ def _fmt(value: float | int | None, decimals: int = 2, signed: bool = False) -> 
     if isinstance(value, int) and not signed:
         return str(value)
     return f"{value:+.{decimals}f}" if signed else f"{value:.{decimals}f}"
+
+
+_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f]")
+
+
+def _safe(value: Any) -> Any:  # noqa: ANN401 - any archived value
+    """Strings with their control characters written out (ESC as the four characters backslash-x1b).
+
+    An archived subject or session name cannot steer the terminal that lists it.
+    """
+    if isinstance(value, str):
+        return _CONTROL.sub(lambda m: f"\\x{ord(m.group()):02x}", value)
+    if isinstance(value, dict):
+        return {k: _safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return type(value)(_safe(v) for v in value)
+    return value
 
 
 def _print_json(data: Any) -> None:
@@ -133,6 +151,7 @@ def list_(
     if not rows:
         typer.echo(f"no trials in {archive.location} match", err=True)
         return
+    rows = _safe(rows)
     columns = list(_LIST_COLUMNS)
     if sort in PARAMETER_NAMES and sort not in dict(columns):
         columns.append((sort, sort))
@@ -202,6 +221,7 @@ def show(
     if as_json:
         _print_json(trial)
         return
+    trial = _safe(trial)
     console = _console()
     meta = Table(box=None, show_header=False, pad_edge=False)
     meta.add_column(style="bold")
@@ -265,7 +285,9 @@ def compare(
     table = Table(
         box=box.SIMPLE_HEAD,
         pad_edge=False,
-        title=f"A = trial {a} ({comparison.a['trial_name']}), B = trial {b} ({comparison.b['trial_name']})",
+        title=_safe(
+            f"A = trial {a} ({comparison.a['trial_name']}), B = trial {b} ({comparison.b['trial_name']})"
+        ),
     )
     table.add_column("parameter")
     table.add_column("unit")

@@ -213,3 +213,17 @@ def test_user_errors_exit_2_with_one_line(tmp_path, archive):
     assert_in_process_error(in_process(tmp_path, "list"), *default, "no archive there yet")
     assert in_process(tmp_path, "list", "--limit", "0", *d).exit_code == 2  # click's own usage error
     assert [r["id"] for r in json.loads(in_process(tmp_path, "list", "--json", *d).output)] == [1, 2, 3]
+
+
+def test_control_characters_in_names_do_not_reach_the_terminal(tmp_path):
+    """A subject of "\\x1b]0;pwned\\x07" (set the terminal's title) is printed written out."""
+    db = tmp_path / "lab.sqlite"
+    folder = write_results(tmp_path / "walk-esc", 110.0, 1.3, 4)
+    evil = "S\x1b]0;pwned\x07\x1b[2J"
+    with Archive(db) as a:
+        trial = a.add(folder, subject=evil, session="s\r1", tags=["t\x9b"])
+    for cmd in (["db", "list", "--db", str(db)], ["db", "show", str(trial), "--db", str(db)]):
+        (proc,) = gaitfit(tmp_path, cmd)
+        assert proc.returncode == 0, proc.stderr
+        assert not any(ch in proc.stdout for ch in "\x1b\x07\r\x9b"), repr(proc.stdout)
+        assert "S\\x1b]0;pwned\\x07\\x1b[2J" in proc.stdout or "S\\x1b]0;pwned" in proc.stdout, proc.stdout
