@@ -394,6 +394,8 @@ def demo(
     if frames < 40:
         raise InputError(f"--frames: the demo needs at least 40 (1.6 s, more than a stride), got {frames}")
     results = out / "results"
+    if (out / "trial").is_dir() and any((out / "trial").iterdir()) and not force:  # as synth itself refuses
+        raise InputError(f"{out / 'trial'}: holds a trial; use --force to overwrite")
     prepare_output_dir(results, force)
     with _progress_bar("rendering frames") as bar:
         task = bar.add_task("synth", total=None)

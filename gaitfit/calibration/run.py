@@ -36,6 +36,7 @@ from gaitfit.calibration.quality import volume_error
 from gaitfit.camera import INTERIOR_NAMES, read_cameras, write_cameras_toml
 from gaitfit.errors import InputError
 from gaitfit.io.atomic import atomic_write_text
+from gaitfit.io.publish import publish, staging
 from gaitfit.io.results import write_json
 
 __all__ = ["CalibrateOptions", "REPORT_JSON", "REPORT_HTML", "run_calibrate"]
@@ -298,11 +299,13 @@ def run_calibrate(
     page = render_calibration_html(doc, cameras, points_xyz)
     timings["report_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_start
-    # everything is computed before anything is written; the calibration itself comes last, so a
-    # failed write never leaves a new cameras.toml beside an old report
-    write_json(target.with_name(REPORT_JSON), doc)
-    atomic_write_text(target.with_name(REPORT_HTML), page)
-    write_cameras_toml(target, cameras)
+    # everything is computed before anything is written, and the three files are swapped in as one
+    # unit: a failure or Ctrl-C never leaves a new cameras.toml beside an old report
+    with staging(target.parent) as staged:
+        write_json(staged / REPORT_JSON, doc)
+        atomic_write_text(staged / REPORT_HTML, page)
+        write_cameras_toml(staged / target.name, cameras)
+        publish(staged, target.parent, (target.name, REPORT_JSON, REPORT_HTML))
     return doc
 
 

@@ -97,6 +97,25 @@ def test_existing_calibration_needs_force(tmp_path):
     run_calibrate(tmp_path / "c", options=CalibrateOptions(force=True))
 
 
+def test_a_forced_calibration_that_fails_while_writing_leaves_the_old_three_files(tmp_path, monkeypatch):
+    """cameras.toml and its two reports are swapped in as one unit: never a new report beside old cameras."""
+    import gaitfit.calibration.run as run
+
+    _make_folder(tmp_path / "c")
+    run_calibrate(tmp_path / "c")
+    names = ("cameras.toml", "calibration_report.json", "calibration_report.html")
+    before = {n: (tmp_path / "c" / n).read_bytes() for n in names}
+
+    def broken(path, cameras):  # noqa: ANN001 - the disk fills up while the last file is written
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(run, "write_cameras_toml", broken)
+    with pytest.raises(OSError, match="No space left"):
+        run_calibrate(tmp_path / "c", options=CalibrateOptions(force=True, sigma_px=0.2))
+    assert {n: (tmp_path / "c" / n).read_bytes() for n in names} == before
+    assert not [p.name for p in (tmp_path / "c").iterdir() if p.name.startswith(".gaitfit-")]
+
+
 def _refused(folder: Path, match: str) -> None:
     with pytest.raises(MeasurementError, match=match):
         run_calibrate(folder)

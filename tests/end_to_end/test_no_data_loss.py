@@ -202,3 +202,16 @@ def test_db_add_refuses_another_programs_database(results, tmp_path):
     proc = gaitfit_cli("db", "add", str(results), "--db", str(empty))
     assert proc.returncode == 0, proc.stderr
     assert "was an empty file; it is now a gaitfit results archive" in " ".join(proc.stderr.split())
+
+
+def test_demo_refuses_a_trial_folder_of_its_own_without_force(tmp_path):
+    """demo writes OUT/trial and OUT/results; it looked only at OUT/results and replaced the trial."""
+    trial = tmp_path / "demo" / "trial"
+    trial.mkdir(parents=True)
+    (trial / "trial.toml").write_text("[trial]\nname = 'mine'\n")
+    before = _snapshot(trial)
+    proc = gaitfit_cli("demo", "--out", str(tmp_path / "demo"))
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last == f"gaitfit: error: {trial}: holds a trial; use --force to overwrite"
+    assert _snapshot(trial) == before and not (tmp_path / "demo" / "results").exists()
