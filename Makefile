@@ -46,6 +46,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_init.py bench-init
 	$(BIN)/python bench/bench_calibration.py bench-calibration
 	$(BIN)/python bench/bench_calibration_boards.py
+	$(BIN)/python bench/bench_fuzz.py bench-fuzz
 
 clean:
-	rm -rf $(VENV) demo-results bench-analyze bench-motion bench-outcomes bench-init bench-calibration .pytest_cache
+	rm -rf $(VENV) demo-results bench-analyze bench-motion bench-outcomes bench-init bench-calibration bench-fuzz .pytest_cache

@@ -28,11 +28,16 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 WALK36 = ("--frames", "36", "--fps", "25", "--width", "320", "--height", "240", "--seed", "3", "--lossless")
 
 
+def shared_data_path() -> Path:
+    """Where the shared real data is looked for: env GAITFIT_SHARED_DATA or <repo>/../shared/data."""
+    env = os.environ.get("GAITFIT_SHARED_DATA")
+    return Path(env) if env else REPO_ROOT.parent / "shared" / "data"
+
+
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
-    """Shared real-data folder: env GAITFIT_SHARED_DATA or <repo>/../shared/data; skip if absent."""
-    env = os.environ.get("GAITFIT_SHARED_DATA")
-    path = Path(env) if env else REPO_ROOT.parent / "shared" / "data"
+    """Shared real-data folder (:func:`shared_data_path`); skip if absent."""
+    path = shared_data_path()
     if not path.is_dir():
         pytest.skip(
             f"shared real data not found at {path} (set GAITFIT_SHARED_DATA to the shared/data folder)"
