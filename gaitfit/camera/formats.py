@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 import tomllib
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping
@@ -206,18 +205,9 @@ def write_cameras_toml(path: str | os.PathLike[str], cameras: Mapping[str, Camer
         if cam.distortion is not None:
             table["distortion"] = [float(v) for v in cam.distortion]
         doc[str(key)] = table
-    target = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            tomli_w.dump(doc, fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    from gaitfit.io.atomic import atomic_write_text  # the permissions an ordinary write gives (mkstemp: 0600)
+
+    atomic_write_text(Path(path), tomli_w.dumps(doc))
 
 
 # ------------------------------------------------------------------- cameras.toml

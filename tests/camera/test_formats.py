@@ -303,3 +303,21 @@ def test_qualisys_distortion_reading_by_checkerboard_straightness(shared_data: P
                 rms[label].append(np.sqrt(np.mean(np.sum((fit - px) ** 2, axis=1))))
         assert rms["raw"], f"no board found for {name}"
         assert np.mean(rms["raw"]) < np.mean(rms["/64"]), (name, rms)
+
+
+def test_cameras_toml_gets_the_permissions_of_an_ordinary_file(tmp_path):
+    """It was written through mkstemp, 0600: a lab's other accounts could not read the calibration."""
+    import os
+    import stat
+
+    from gaitfit.camera import Camera, write_cameras_toml
+
+    cam = Camera.looking_at("cam0", [0.0, -4.0, 1.0], [0.0, 0.0, 0.9], 800.0, 640, 480)
+    old = os.umask(0o022)
+    try:
+        write_cameras_toml(tmp_path / "cameras.toml", {"cam0": cam})
+        open(tmp_path / "plain.txt", "w").close()
+    finally:
+        os.umask(old)
+    mode = stat.S_IMODE((tmp_path / "cameras.toml").stat().st_mode)
+    assert mode == stat.S_IMODE((tmp_path / "plain.txt").stat().st_mode) == 0o644
