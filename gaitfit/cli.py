@@ -264,6 +264,10 @@ def synth(
     rig: Annotated[
         Path | None, typer.Option(help="A real rig's calibration instead of the default rig.")
     ] = None,
+    backgrounds: Annotated[
+        str | None,
+        typer.Option(help="The rig's empty-scene footage: pattern with {cam} (video, image folder, image)."),
+    ] = None,
     frames: Annotated[int, typer.Option(help="Number of frames.")] = 60,
     fps: Annotated[
         float | None, typer.Option(help="Frame rate (Hz); default 50, or the recording's.")
@@ -302,6 +306,7 @@ def synth(
     options = SynthOptions(
         n_cameras=cameras,
         rig=rig,
+        backgrounds=backgrounds,
         frames=frames,
         fps=fps,
         width=width,

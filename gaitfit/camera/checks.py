@@ -17,7 +17,13 @@ from numpy.typing import NDArray
 from gaitfit.camera.model import Camera
 from gaitfit.errors import CalibrationError
 
-__all__ = ["check_cameras_clear_of_path", "check_plausible", "check_upright"]
+__all__ = [
+    "TURN_Z_DOWN_TO_UP",
+    "check_cameras_clear_of_path",
+    "check_plausible",
+    "check_upright",
+    "rotate_world",
+]
 
 #: Camera constants (focal lengths) outside this range (px) belong to no real camera.
 C_RANGE_PX = (1.0, 1e6)
@@ -54,6 +60,14 @@ def check_upright(cameras: Sequence[Camera], source: str) -> None:
         A camera sees the world upside down: its ``c`` has the wrong sign for gaitfit's convention,
         or the calibration's z axis points into the floor (all cameras then fail).
     """
+    below = [cam.name for cam in cameras if cam.position[2] < 0]
+    if cameras and len(below) == len(cameras):
+        raise CalibrationError(
+            f"{source}: every camera sits below the floor (z = "
+            f"{', '.join(f'{c.position[2]:.2f}' for c in cameras)} m): the calibration's z axis points "
+            "into the floor (a checkerboard's frame); gaitfit needs z up — turn the world 180° about x "
+            "(docs/conventions.md)"
+        )
     upside_down = []
     for cam in cameras:
         axis = cam.R_world_cam @ np.array([0.0, 0.0, 1.0])  # the optical axis in the world
@@ -106,3 +120,23 @@ def check_cameras_clear_of_path(
                 f"{source}: camera {cam.name} stands in the walkway, {d[f]:.2f} m from the subject's path "
                 f"(pelvis at {np.round(path[f, :2], 2).tolist()} m); check its position"
             )
+
+
+#: The world turned 180° about x: what a calibration whose z axis points into the floor needs.
+TURN_Z_DOWN_TO_UP = np.diag([1.0, -1.0, -1.0])
+
+
+def rotate_world(cameras: Sequence[Camera], R: NDArray) -> list[Camera]:
+    """The same cameras in a world turned by the rotation ``R`` (new = R · old coordinates).
+
+    The images do not change: every world point X of the old frame projects where R·X does now.
+    """
+    from gaitfit.camera.model import euler_from_rotation
+
+    R = np.asarray(R, dtype=float)
+    if R.shape != (3, 3) or np.max(np.abs(R.T @ R - np.eye(3))) > 1e-9 or np.linalg.det(R) < 0:
+        raise ValueError("R must be a proper rotation (3, 3)")
+    return [
+        cam.replace(position=R @ cam.position, rotation=euler_from_rotation(R @ cam.R_world_cam))
+        for cam in cameras
+    ]

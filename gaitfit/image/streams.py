@@ -36,6 +36,7 @@ __all__ = [
     "open_stream",
     "open_streams",
     "open_trial_streams",
+    "read_image",
 ]
 
 #: File name endings of the frames of an image folder (compared case-insensitively).
@@ -204,7 +205,7 @@ class CameraStream:
 
     def _iter_images(self, start: int, stop: int) -> Iterator[NDArray[np.uint8]]:
         for index in range(start, stop):
-            image = _read_image(self.files[index], self.camera_id, index)
+            image = read_image(self.files[index], self.camera_id, index)
             self._check_shape(image, index)
             yield image
 
@@ -262,11 +263,12 @@ def _check_range(start: int, stop: int | None, n: int, where: str) -> tuple[int,
     return int(start), int(stop)
 
 
-def _read_image(path: Path, camera_id: str, index: int) -> NDArray[np.uint8]:
-    """Read one frame image as RGB uint8, or raise InputError naming file, camera and frame."""
+def read_image(path: str | os.PathLike[str], camera_id: str, index: int | None = None) -> NDArray[np.uint8]:
+    """Read one image as RGB uint8 (H, W, 3), or raise InputError naming file, camera (and frame)."""
     import cv2
 
-    where = f"{path} (camera {camera_id}): frame {index}"
+    path = Path(path)
+    where = f"{path} (camera {camera_id})" + ("" if index is None else f": frame {index}")
     try:
         data = np.fromfile(path, dtype=np.uint8)
     except OSError as exc:
@@ -354,7 +356,7 @@ def _open_image_folder(camera_id: str, path: Path) -> CameraStream:
                 f"(frame {numbers.index(previous) + 1} missing)"
             )
     files = [numbered[n] for n in numbers]
-    first = _read_image(files[0], camera_id, 0)
+    first = read_image(files[0], camera_id, 0)
     return CameraStream(camera_id, path, len(files), None, first.shape[1], first.shape[0], files)
 
 

@@ -65,6 +65,7 @@ class SynthOptions:
 
     n_cameras: int = 4
     rig: str | Path | None = None
+    backgrounds: str | None = None  # a pattern with {cam}: the rig's real empty-scene footage
     frames: int = 60
     fps: float | None = None
     width: int = 640
@@ -107,6 +108,8 @@ class SynthOptions:
                 raise InputError(f"{flag}: must be a number > 0, got {value}")
         if not (math.isfinite(self.step_width_m) and 0 <= self.step_width_m < 0.5):
             raise InputError(f"--step-width: metres in [0, 0.5), got {self.step_width_m}")
+        if self.backgrounds is not None and self.rig is None:
+            raise InputError("--backgrounds: needs --rig (the footage belongs to a real rig's cameras)")
 
 
 @dataclass(frozen=True)
@@ -242,9 +245,19 @@ def synthesize(
 
         belt_m_s = belt_speed(legs, track.x, track.lengths, fps)
     t1 = time.perf_counter()
-    cast = {c.name: background_image(c, room, seed=opts.seed) for c in cameras}
-    backgrounds = {name: img for name, (img, _) in cast.items()}
-    belt_u = {name: u for name, (_, u) in cast.items()}
+    real = None
+    if opts.backgrounds is not None:
+        from gaitfit.synth.backgrounds import load_backgrounds
+
+        real = load_backgrounds(opts.backgrounds, cameras)
+        backgrounds = real.still
+        belt_u = {c.name: np.full((c.height, c.width), np.nan) for c in cameras}  # the footage has no belt
+        if track.treadmill:
+            log.warning("real backgrounds: the treadmill's belt is not painted into the footage")
+    else:
+        cast = {c.name: background_image(c, room, seed=opts.seed) for c in cameras}
+        backgrounds = {name: img for name, (img, _) in cast.items()}
+        belt_u = {name: u for name, (_, u) in cast.items()}
     timings["background_s"] = time.perf_counter() - t1
 
     # everything is written into a staging folder inside OUT and swapped in at the end: an error
@@ -281,7 +294,10 @@ def synthesize(
                     tr = time.perf_counter()
                     shade = render(c, shadow_vertices(verts), mesh.faces, None).silhouette.astype(np.float32)
                     shade = cv2.GaussianBlur(shade, (k_blur, k_blur), sensor.shadow_blur_px)
-                    empty = paint_belt(backgrounds[c.name], belt_u[c.name], belt_m_s * f / fps)
+                    if real is not None:
+                        empty = real.frame(c.name, f)
+                    else:
+                        empty = paint_belt(backgrounds[c.name], belt_u[c.name], belt_m_s * f / fps)
                     bg = (empty * (1.0 - sensor.shadow_strength * shade)[..., None]).astype(np.uint8)
                     body = render(c, verts, mesh.faces, mesh.colours, background=bg, light_dir=LIGHT_DIR)
                     color = body.color
@@ -295,6 +311,8 @@ def synthesize(
                     render_s += time.perf_counter() - tr
                     visible[c.name][f] = visible_points(c, pts[f], body.depth)
                     frame = apply_sensor(color, sensor, rng)
+                    if real is not None:  # the footage has its own noise and vignetting: the walker only
+                        frame = np.where(body.silhouette[..., None], frame, color)
                     writers[c.name].write(frame)
                     atomic_write_bytes(
                         root / "ground_truth" / "masks" / c.name / f"{f:06d}.png",
@@ -383,6 +401,8 @@ def synthesize(
         }
         if not opts.lossless:
             meta["synth"]["crf"] = opts.crf
+        if real is not None:
+            meta["synth"]["backgrounds"] = real.sources
         if events_check is not None:
             checked = {k: v for k, v in events_check.items() if v == v}  # drop nan
             meta["synth"]["events_vs_recorded"] = checked

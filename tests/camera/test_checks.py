@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from gaitfit.camera import Camera, read_cameras, write_cameras_toml
-from gaitfit.camera.checks import check_cameras_clear_of_path, check_plausible, check_upright
+from gaitfit.camera.checks import (
+    TURN_Z_DOWN_TO_UP,
+    check_cameras_clear_of_path,
+    check_plausible,
+    check_upright,
+    rotate_world,
+)
 from gaitfit.errors import CalibrationError
 from gaitfit.synth.scene import default_rig
 
@@ -42,17 +48,26 @@ def test_a_positive_c_or_a_world_with_z_into_the_floor_is_upside_down():
     with pytest.raises(CalibrationError, match=r"rig: camera cam1 sees the world upside down: .* c < 0 "
                                                r"\(it has c = 800"):  # fmt: skip
         check_upright(flipped, "rig")
-    # the same rig in a world whose z points down (turned 180° about x): every camera
-    turn = np.diag([1.0, -1.0, -1.0])
-    down = [Camera.from_opencv(c.name, c.width, c.height, *_turned(c, turn)) for c in rig]
-    why = r"camera cam0 \(and cam1, cam2, cam3\) sees the world upside down"
+    # the same rig in a world whose z points down (turned 180° about x): every camera below the floor
+    down = rotate_world(rig, TURN_Z_DOWN_TO_UP)
+    why = r"rig: every camera sits below the floor \(z = -[\d.]+, .* m\): the calibration's z axis"
     with pytest.raises(CalibrationError, match=why):
         check_upright(down, "rig")
+    # a rig seen upside down with its cameras above the floor: a world turned 180° about z and x
+    # is z up again; about y by 180° and the cameras rolled: each camera sees it upside down
+    rolled = [c.replace(c=-c.c, s_y=c.s_y) for c in rig]
+    with pytest.raises(CalibrationError, match=r"camera cam0 \(and cam1, cam2, cam3\) sees the world upside"):
+        check_upright(rolled, "rig")
 
 
-def _turned(cam: Camera, turn: np.ndarray):
-    K, dist, R, t = cam.to_opencv()  # x_cam = R·X + t; X' = turn·X  ⇒  x_cam = R·turnᵀ·X' + t
-    return K, dist, R @ turn.T, t
+def test_turning_the_world_keeps_every_image_point():
+    rig = _rig()
+    X = np.random.default_rng(0).uniform([-2, -1, 0], [2, 1, 1.8], (50, 3))
+    for R in (TURN_Z_DOWN_TO_UP, np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])):  # z-down; y-up to z-up
+        for old, new in zip(rig, rotate_world(rig, R), strict=True):
+            np.testing.assert_allclose(new.project(X @ R.T), old.project(X), atol=1e-9)
+    with pytest.raises(ValueError, match="proper rotation"):
+        rotate_world(rig, np.diag([1.0, 1.0, -1.0]))  # a mirror
 
 
 def test_a_camera_in_the_walkway_is_refused():
