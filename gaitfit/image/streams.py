@@ -14,6 +14,7 @@ file, the camera and (where it applies) the frame index.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import re
@@ -263,6 +264,27 @@ def _check_range(start: int, stop: int | None, n: int, where: str) -> tuple[int,
     return int(start), int(stop)
 
 
+@contextlib.contextmanager
+def _native_stderr_silenced() -> Iterator[None]:
+    """File descriptor 2 to /dev/null for the block: libpng prints every damaged image's fault there.
+
+    ("libpng error: IDAT: CRC error" before gaitfit's own one-line message.) A few microseconds.
+    """
+    try:
+        saved = os.dup(2)
+    except OSError:  # no stderr at all
+        yield
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
+
+
 def read_image(path: str | os.PathLike[str], camera_id: str, index: int | None = None) -> NDArray[np.uint8]:
     """Read one image as RGB uint8 (H, W, 3), or raise InputError naming file, camera (and frame)."""
     import cv2
@@ -273,7 +295,8 @@ def read_image(path: str | os.PathLike[str], camera_id: str, index: int | None =
         data = np.fromfile(path, dtype=np.uint8)
     except OSError as exc:
         raise InputError(f"{where}: cannot be read ({_one_line(exc)})") from None
-    image = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
+    with _native_stderr_silenced():
+        image = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
     if image is None:
         raise InputError(f"{where}: not a readable image (corrupt or empty file)")
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)

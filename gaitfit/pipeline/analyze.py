@@ -39,7 +39,7 @@ from gaitfit.fit.contours import (
 from gaitfit.fit.keypoints import choose_subject
 from gaitfit.gait.normative import load_normative
 from gaitfit.image import BackgroundModel, ColourSegmenter, open_trial_streams
-from gaitfit.image.streams import read_trial_table
+from gaitfit.image.streams import read_image, read_trial_table
 from gaitfit.init.manual import manual_phase
 from gaitfit.io.atomic import RESULTS_FOLDER_ENTRIES
 from gaitfit.io.exports import write_exports
@@ -228,16 +228,18 @@ def _trial(trial_dir: Path) -> dict[str, Any]:
 
 def _read_background(path: Path, camera: Camera) -> np.ndarray:
     """A trial's ``background/<cam>.png`` as RGB (H, W, 3), checked against the camera's size."""
-    image = cv2.imread(str(path), cv2.IMREAD_COLOR) if path.is_file() and path.stat().st_size else None
-    if image is None:
-        raise InputError(f"{path}: not a readable image (the empty-scene image of camera {camera.name})")
+    try:
+        image = read_image(path, camera.name)
+    except InputError:
+        what = f"the empty-scene image of camera {camera.name}"
+        raise InputError(f"{path}: not a readable image ({what})") from None
     h, w = image.shape[:2]
     if (w, h) != (camera.width, camera.height):
         raise InputError(
             f"{path}: {w}×{h} px, but camera {camera.name} is {camera.width}×{camera.height} px "
             "in cameras.toml"
         )
-    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+    return image
 
 
 def _overlay(image: np.ndarray, points: np.ndarray, targets: np.ndarray, min_height: int = 360) -> bytes:

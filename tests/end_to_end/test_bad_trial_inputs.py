@@ -28,6 +28,7 @@ def _analyze_refuses(trial: Path, out: Path, expected: str) -> None:
     assert proc.returncode == 2, proc.stderr[-2000:]
     lines = proc.stderr.strip().splitlines()
     assert "Traceback" not in proc.stderr and lines[-1] == f"gaitfit: error: {expected}", lines[-3:]
+    assert "libpng" not in proc.stderr  # the native decoder's own complaint is not passed on
     assert not out.exists()
 
 
@@ -45,7 +46,7 @@ def test_a_video_without_a_camera_in_cameras_toml(trial, tmp_path):
                                           f"{bad / 'video'} (the file has cam0)")  # fmt: skip
 
 
-@pytest.mark.parametrize("damage", ["empty", "garbage", "wrong size"])
+@pytest.mark.parametrize("damage", ["empty", "garbage", "one byte changed", "wrong size"])
 def test_a_bad_background_image(trial, tmp_path, damage):
     bad = shutil.copytree(trial, tmp_path / "t")
     png = bad / "background" / "cam1.png"
@@ -53,6 +54,10 @@ def test_a_bad_background_image(trial, tmp_path, damage):
         png.write_bytes(b"")
     elif damage == "garbage":
         png.write_bytes(b"\x89PNG\r\n\x1a\n" + bytes(range(200)))
+    elif damage == "one byte changed":  # libpng: "IDAT: CRC error" on stderr, before gaitfit's line
+        data = bytearray(png.read_bytes())
+        data[len(data) // 2] ^= 0xFF
+        png.write_bytes(bytes(data))
     else:
         cv2.imwrite(str(png), np.zeros((60, 80, 3), np.uint8))
     why = (
