@@ -282,6 +282,27 @@ def _euler(angles_deg: NDArray, order: str) -> NDArray:
     return R
 
 
+def _axis_order(token: str) -> str:
+    """An Euler axis order (``XYZ``, ``ZYX`` …): the three axes, each once."""
+    if sorted(token.upper()) != ["X", "Y", "Z"]:
+        raise ValueError(f"{token} is not an axis order")
+    return token.upper()
+
+
+def _plain_number(token: str) -> float:
+    """A number a motion file's skeleton holds (an offset, a direction, an angle): |v| < 1e6.
+
+    Raises
+    ------
+    ValueError
+        Not a number, nan, inf or beyond (forward kinematics would overflow or turn to nan).
+    """
+    v = float(token)
+    if not abs(v) < 1e6:
+        raise ValueError(f"{token} is not a number a skeleton holds")
+    return v
+
+
 def _read_asf(path: Path) -> tuple[dict[str, _AsfBone], list[str], str, float]:
     try:
         text = path.read_text(errors="replace")
@@ -306,12 +327,14 @@ def _read_asf(path: Path) -> tuple[dict[str, _AsfBone], list[str], str, float]:
             tok = line.split()
             if section == ":units" and tok[0] == "length":
                 length_unit = float(tok[1])
-                if not (math.isfinite(length_unit) and length_unit > 0):
-                    raise _fail(path, f":units length {tok[1]} is not a positive number")
+                if not 1e-6 < length_unit < 1e6:  # nan, inf, 0 and 1e-320 (0.0254 / it overflows)
+                    raise _fail(path, f":units length {tok[1]} is not a length unit (1e-6 … 1e6)")
             elif section == ":root" and tok[0] == "order":
                 root_order = [t.upper() for t in tok[1:]]
+                if not set(root_order) <= {"TX", "TY", "TZ", "RX", "RY", "RZ"}:
+                    raise ValueError("root order: channels are TX TY TZ RX RY RZ")
             elif section == ":root" and tok[0] == "axis":
-                root_axis = tok[1].upper()
+                root_axis = _axis_order(tok[1])
             elif section == ":bonedata":
                 if tok[0] == "begin":
                     cur = {"dofs": []}
@@ -327,7 +350,7 @@ def _read_asf(path: Path) -> tuple[dict[str, _AsfBone], list[str], str, float]:
                     if tok[0] in ("name",):
                         cur["name"] = tok[1]
                     elif tok[0] == "direction":
-                        cur["direction"] = [float(t) for t in tok[1:]]
+                        cur["direction"] = [_plain_number(t) for t in tok[1:]]
                         if len(cur["direction"]) != 3:
                             raise ValueError("a direction is three numbers")
                     elif tok[0] == "length":
@@ -336,7 +359,8 @@ def _read_asf(path: Path) -> tuple[dict[str, _AsfBone], list[str], str, float]:
                             name = cur.get("name", "?")
                             raise _fail(path, f"bone {name!r}: length {tok[1]} is not a bone length")
                     elif tok[0] == "axis":
-                        cur["axis"] = [float(t) for t in tok[1:4]] + [tok[4] if len(tok) > 4 else "XYZ"]
+                        order = _axis_order(tok[4] if len(tok) > 4 else "XYZ")
+                        cur["axis"] = [_plain_number(t) for t in tok[1:4]] + [order]
                     elif tok[0] == "dof":
                         cur["dofs"] = [t.lower() for t in tok[1:]]
             elif section == ":hierarchy":
@@ -553,7 +577,7 @@ def read_bvh(path: str | os.PathLike[str]) -> JointTrajectories:
                 stack.pop()
                 i += 1
             elif t == "OFFSET":
-                offsets[-1] = np.array([float(v) for v in tokens[i + 1 : i + 4]])
+                offsets[-1] = np.array([_plain_number(v) for v in tokens[i + 1 : i + 4]])
                 i += 4
             elif t == "CHANNELS":
                 n = int(tokens[i + 1])

@@ -158,7 +158,10 @@ def read_trc(path: str | os.PathLike[str]) -> TrcData:
             cells = cells[:width]
         cells += [""] * (width - len(cells))
         try:
-            frames.append(int(float(cells[0])))
+            frame = float(cells[0])
+            if not abs(frame) < 1e9:
+                raise ValueError(f"frame number {cells[0]} out of range")
+            frames.append(int(frame))
             times.append(float(cells[1]))
             rows.append([_value(c) for c in cells[2:]])
         except ValueError as exc:

@@ -272,6 +272,42 @@ def test_trc_values_out_of_any_lab_and_a_header_with_runs_of_tabs(tmp_path):
     why = r"big\.trc: \w+ is \[.*1e\+300.*\] m in frame 2: not a position in a lab"
     with pytest.raises(InputError, match=why):
         read_joints(tmp_path / "big.trc")
+    cells[0] = "9" * 30  # a frame number past any integer (an OverflowError, found by the fuzz bench)
+    big[row] = "\t".join(cells)
+    (tmp_path / "frame.trc").write_text("\n".join(big))
+    with pytest.raises(InputError, match=rf"frame\.trc: line {row + 1}: not a number \(frame number 9+ out of"):
+        read_joints(tmp_path / "frame.trc")
+
+
+@pytest.mark.parametrize(
+    ("edit", "why"),
+    [  # found by bench/bench_fuzz.py: overflows and nan in the forward kinematics, IndexError, ValueError
+        (("OFFSET 10 0 0", "OFFSET 1e308 0 0"), r"walk\.bvh: malformed BVH"),
+    ],
+)
+def test_bvh_skeleton_numbers_no_skeleton_has(tmp_path, edit, why):
+    p = _bvh_file(tmp_path, [0.0, 10.0])
+    p.write_text(p.read_text().replace(*edit, 1))
+    with pytest.raises(InputError, match=why):
+        read_joints(p)
+
+
+@pytest.mark.parametrize(
+    ("edit", "why"),
+    [
+        (("length 0.45", "length 1e-320"), r"s\.asf: :units length 1e-320 is not a length unit"),
+        (("axis 0 0 0 XYZ", "axis 0 0 0 XYW"), r"s\.asf: cannot read the line 'axis 0 0 0 XYW'"),
+        (("axis 0 0 0 XYZ", "axis 0 inf 0 XYZ"), r"s\.asf: cannot read the line 'axis 0 inf 0 XYZ'"),
+        (("order TX TY TZ RX RY RZ", "order TX TW TZ RX RY RZ"), r"s\.asf: cannot read the line 'order TX"),
+    ],
+)
+def test_asf_skeleton_numbers_no_skeleton_has(tmp_path, edit, why):
+    asf, amc = _asf_pair(tmp_path)
+    assert edit[0] in asf
+    (tmp_path / "s.asf").write_text(asf.replace(*edit, 1))
+    (tmp_path / "s.amc").write_text(amc)
+    with pytest.raises(InputError, match=why):
+        read_joints(tmp_path / "s.amc")
 
 
 def test_a_c3d_cut_short_is_not_read_as_a_shorter_recording(tmp_path):
