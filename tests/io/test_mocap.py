@@ -275,7 +275,8 @@ def test_trc_values_out_of_any_lab_and_a_header_with_runs_of_tabs(tmp_path):
     cells[0] = "9" * 30  # a frame number past any integer (an OverflowError, found by the fuzz bench)
     big[row] = "\t".join(cells)
     (tmp_path / "frame.trc").write_text("\n".join(big))
-    with pytest.raises(InputError, match=rf"frame\.trc: line {row + 1}: not a number \(frame number 9+ out of"):
+    why = rf"frame\.trc: line {row + 1}: not a number \(frame number 9+ out of range"
+    with pytest.raises(InputError, match=why):
         read_joints(tmp_path / "frame.trc")
 
 
