@@ -279,7 +279,10 @@ def synth(
     ] = None,
     start: Annotated[int, typer.Option(help="First frame of the motion file to use.")] = 0,
     direction: Annotated[str, typer.Option(help="Walking direction: +x or -x.")] = "+x",
-    subject_height: Annotated[float, typer.Option(help="Body height (m).")] = 1.75,
+    subject_height: Annotated[
+        float | None,
+        typer.Option(help="Body height (m); default 1.75 (mean gait) or the recording's own height."),
+    ] = None,
     seed: Annotated[int, typer.Option(help="Random seed (the trial is deterministic for a seed).")] = 0,
     noise: Annotated[float, typer.Option(help="Sensor noise level (1 = normal, 0 = none).")] = 1.0,
     overground: Annotated[

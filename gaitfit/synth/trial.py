@@ -54,6 +54,8 @@ level) to the top of the head: the middle of the skull in the synthetic body mes
 
 log = logging.getLogger(__name__)
 
+#: The mean gait's subject height (m) when none is given.
+DEFAULT_HEIGHT_M = 1.75
 #: What synthesize writes into a trial folder (all replaced as one unit under ``force``).
 _TRIAL_FOLDERS = ("video", "background", "keypoints", "ground_truth")
 _TRIAL_FILES = ("trial.toml", "cameras.toml", "preview.png")
@@ -73,7 +75,7 @@ class SynthOptions:
     motion: str | Path | None = None
     start: int = 0
     direction: float = 1.0
-    subject_height_m: float = 1.75
+    subject_height_m: float | None = None  # None: 1.75 m for the mean gait, a recording's own height
     seed: int = 0
     noise: float = 1.0
     overground: bool | None = None
@@ -97,7 +99,7 @@ class SynthOptions:
             )
         if self.direction not in (1.0, -1.0):
             raise InputError(f"--direction: +x or -x, got {self.direction}")
-        if not 0.5 <= self.subject_height_m <= 2.8:
+        if self.subject_height_m is not None and not 0.5 <= self.subject_height_m <= 2.8:
             raise InputError(f"--subject-height: a body height in metres, got {self.subject_height_m}")
         if self.start < 0:
             raise InputError(f"--start: must be ≥ 0, got {self.start}")
@@ -147,7 +149,7 @@ def _motion(opts: SynthOptions):  # noqa: ANN202 - MotionTrack
             speed_m_s=opts.speed_m_s,
             cadence_steps_per_min=opts.cadence_steps_per_min,
             step_width_m=opts.step_width_m,
-            height_m=opts.subject_height_m,
+            height_m=opts.subject_height_m or DEFAULT_HEIGHT_M,
             direction=opts.direction,
             seed=opts.seed,
         )

@@ -204,3 +204,13 @@ def test_mean_gait_direction_and_seed():
     assert a.x[-1, ix] < a.x[0, ix]
     P = landmark_positions(MODEL, a.x, a.lengths, ("hip_l", "hip_r"))
     assert np.all(P[:, 0, 1] < P[:, 1, 1])
+
+
+def test_synth_renders_a_recording_as_tall_as_its_subject(shared_data):
+    """test_small.c3d states 1.58 m; synth rendered it 1.75 m tall (legs 15 % short for that height)."""
+    from gaitfit.synth.trial import SynthOptions, _motion
+
+    path = shared_data / "mocap" / "test_small.c3d"
+    assert _motion(SynthOptions(motion=path, frames=10)).height_m == pytest.approx(1.58)
+    assert _motion(SynthOptions(motion=path, frames=10, subject_height_m=1.70)).height_m == 1.70
+    assert _motion(SynthOptions(frames=10)).height_m == 1.75  # the mean gait's subject
