@@ -45,6 +45,9 @@ class NormalBlock:
         Rows of non-zero weight.
     group_ss : dict of int to (float, int)
         Per group of ``kind_for_groups`` rows: Σ Δy² and count (for residual RMS per camera).
+    groups : dict of int to (ndarray, ndarray)
+        Per group label of the rows (a camera): that group's share (N_g, b_g) of ``N`` and ``b``, so
+        that the normal equations without one camera are (N − N_g, b − b_g) (a jackknife).
     """
 
     N: NDArray
@@ -53,6 +56,15 @@ class NormalBlock:
     wss: float
     n_rows: int
     group_ss: dict[int, tuple[float, int]] = field(default_factory=dict)
+    groups: dict[int, tuple[NDArray, NDArray]] = field(default_factory=dict)
+
+    def without(self, group: int) -> NormalBlock:
+        """The normal equations without the rows of ``group`` (itself when it has none)."""
+        if group not in self.groups:
+            return self
+        Ng, bg = self.groups[group]
+        rest = {g: v for g, v in self.groups.items() if g != group}
+        return NormalBlock(self.N - Ng, self.b - bg, self.cost, self.wss, self.n_rows, self.group_ss, rest)
 
 
 def robust_scale(blocks: Sequence[RowBlock], kinds: Sequence[str]) -> float:
@@ -98,6 +110,7 @@ def normal_block(
     cost = wss = 0.0
     n_rows = 0
     group_ss: dict[int, tuple[float, int]] = {}
+    groups: dict[int, tuple[NDArray, NDArray]] = {}
     for blk in blocks:
         if blk.n_rows == 0:
             continue
@@ -116,11 +129,18 @@ def normal_block(
         wss += float(np.sum(w * e**2))
         n_rows += int(np.count_nonzero(w > 0))
         Aw = blk.J * (np.sqrt(w) / blk.sigma)[:, None]
+        we = np.sqrt(w) * e
         N[np.ix_(blk.cols, blk.cols)] += Aw.T @ Aw
-        b[blk.cols] += Aw.T @ (np.sqrt(w) * e)
+        b[blk.cols] += Aw.T @ we
+        if blk.group is not None:
+            for g in np.unique(blk.group):
+                m = blk.group == g
+                Ng, bg = groups.setdefault(int(g), (np.zeros((u, u)), np.zeros(u)))
+                Ng[np.ix_(blk.cols, blk.cols)] += Aw[m].T @ Aw[m]
+                bg[blk.cols] += Aw[m].T @ we[m]
         if blk.kind == kind_for_groups and blk.group is not None:
             for g in np.unique(blk.group):
                 m = blk.group == g
                 ss, c = group_ss.get(int(g), (0.0, 0))
                 group_ss[int(g)] = (ss + float(np.sum(blk.r[m] ** 2)), c + int(m.sum()))
-    return NormalBlock(N, b, cost, wss, n_rows, group_ss)
+    return NormalBlock(N, b, cost, wss, n_rows, group_ss, groups)

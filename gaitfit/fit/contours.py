@@ -39,6 +39,7 @@ from gaitfit.body import BodyModel, bone_jacobians
 from gaitfit.body.kinematics import landmark_local
 from gaitfit.camera import Camera
 from gaitfit.estimation import AdjustmentResult, RowBlock, adjust, contour_rows, prior_rows
+from gaitfit.estimation.normal import normal_block, robust_scale
 from gaitfit.fit.keypoints import FIT_JOINTS, KeypointFitSettings, _LimitGuard, keypoint_rows
 from gaitfit.image import search_edges
 from gaitfit.render import render
@@ -1186,6 +1187,33 @@ def contour_fit_frame(
     return result, guard.last_violations
 
 
+
+def _leave_one_camera_out(
+    blocks: list[RowBlock], u: int, robust: bool, cols: NDArray, li: NDArray, n_lengths: int
+) -> dict[int, NDArray]:
+    """Per camera: the change of the lengths in one Gauss–Newton step without that camera's rows.
+
+    ``cols`` are the lengths' columns among the ``u`` unknowns of ``blocks``, placed at ``li`` of
+    ``n_lengths`` in the result.
+    """
+    scale = robust_scale(blocks, ("contour",)) if robust else None
+    nb = normal_block(blocks, u, scale=scale, robust_kinds=("contour",))
+    out: dict[int, NDArray] = {}
+    if len(nb.groups) < 3:
+        return out
+    for k in sorted(nb.groups):
+        red = nb.without(k)
+        ridge = 1e-9 * max(float(np.max(np.diag(red.N))), 1e-300)
+        try:
+            step = np.linalg.solve(red.N + ridge * np.eye(u), red.b)
+        except np.linalg.LinAlgError:
+            continue
+        d = np.zeros(n_lengths)
+        d[li] = step[cols]
+        out[k] = d
+    return out
+
+
 @dataclass(frozen=True)
 class ShapeFit:
     """Outcome of :func:`contour_fit_shape`.
@@ -1214,6 +1242,10 @@ class ShapeFit:
         The last joint adjustment (parameters ``dof@frame``, the free lengths, ``group.r_o`` …).
     rounds : int
         Correspondence searches done.
+    lengths_jackknife : dict of int to ndarray, shape (n_lengths,)
+        Per camera k: how the lengths change when the fit goes without camera k (one Gauss–Newton
+        step from the solution without its rows); the scatter over k estimates the lengths'
+        systematic error, which their σ̂ (independent rows) do not show.
     """
 
     lengths: NDArray
@@ -1228,6 +1260,7 @@ class ShapeFit:
     x: NDArray
     result: AdjustmentResult
     rounds: int
+    lengths_jackknife: dict[int, NDArray] = field(default_factory=dict)
 
 
 def contour_fit_shape(
@@ -1430,6 +1463,8 @@ def contour_fit_shape(
             break
     assert result is not None
     Lz, cz, tz = unpack(z)
+    cols = F * n_dof + np.arange(nl)
+    jackknife = _leave_one_camera_out(evaluate(z), z.size, settings.robust, cols, li, L.size)
     sd = np.asarray(result.sd)[F * n_dof :]
     lengths_sd = np.zeros(L.size)
     lengths_sd[li] = sd[:nl]
@@ -1452,4 +1487,5 @@ def contour_fit_shape(
         x=z[: F * n_dof].reshape(F, n_dof),
         result=result,
         rounds=rounds,
+        lengths_jackknife=jackknife,
     )

@@ -39,7 +39,7 @@ from gaitfit.estimation.normal import NormalBlock
 from gaitfit.motion.arrow import ArrowSystem, band_inverse_blocks
 from gaitfit.motion.fourier import basis, basis_derivative
 
-__all__ = ["SequenceLayout", "SequenceResult", "sequence_adjust"]
+__all__ = ["CameraJackknife", "SequenceLayout", "SequenceResult", "camera_jackknife", "sequence_adjust"]
 
 log = logging.getLogger(__name__)
 
@@ -878,3 +878,93 @@ def _analyse(
         n_observations=int(rows), iterations=iterations, status=status, undetermined=tuple(undetermined),
         cost=float(cost), frame_blocks=frames, shared=layout.shared_values(v), shared_sd=shared_sd,
     )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class CameraJackknife:
+    """How much the solution moves when one camera is left out, camera by camera.
+
+    Attributes
+    ----------
+    sd : ndarray, shape (F, n_dof)
+        Jackknife σ of every DOF at every frame: sqrt((K−1)/K · Σ_k (x_(−k) − x̄)²).
+    shared_sd : ndarray, shape (n_shared,)
+        The same of the shared parameters.
+    cameras : tuple of int
+        The cameras (row groups) left out in turn.
+    skipped : tuple of int
+        Cameras without which the equations are singular (the others cannot do without them).
+    deltas : dict of int to ndarray, shape (F, n_dof)
+        x_(−k) − x of every camera k left out.
+    """
+
+    sd: NDArray
+    shared_sd: NDArray
+    cameras: tuple[int, ...]
+    skipped: tuple[int, ...]
+    deltas: dict[int, NDArray] = field(default_factory=dict)
+
+    def with_shifts(self, shifts: dict[int, NDArray]) -> CameraJackknife:
+        """The jackknife with ``shifts[k]`` (F, n_dof) added to camera k's solution; σ recomputed.
+
+        E.g. what the segment lengths, estimated without camera k in the shape fit, do to the states.
+        """
+        D = {k: d + shifts.get(k, 0.0) for k, d in self.deltas.items()}
+        X = np.stack(list(D.values()))
+        K = len(D)
+        sd = np.sqrt((K - 1) / K * np.sum((X - X.mean(axis=0)) ** 2, axis=0))
+        return CameraJackknife(sd, self.shared_sd, self.cameras, self.skipped, D)
+
+
+def camera_jackknife(
+    layout: SequenceLayout,
+    result: SequenceResult,
+    *,
+    phase_sd: float | None = 0.05,
+    variable_sd: ArrayLike | None = None,
+    aperiodic_sd: ArrayLike | None = None,
+    shared_prior: tuple[ArrayLike, ArrayLike] | None = None,
+    mu: float = 1e-9,
+) -> CameraJackknife | None:
+    """The jackknife over cameras of a sequence adjustment (an estimate of its systematic error).
+
+    Each camera's rows are left out in turn and the adjustment takes one Gauss–Newton step from the
+    solution without them (the normal equations of every frame minus that camera's share,
+    :meth:`NormalBlock.without`; the conditions and priors unchanged). Errors common to all frames
+    that differ between views — a segment shape the cone does not fit, a shoe lost in one view's
+    mask, a camera's calibration — move the solution when their camera goes: the scatter of the K
+    solutions estimates them, where the σ̂ of the rows (which assume independent errors) cannot.
+
+    Returns
+    -------
+    CameraJackknife or None
+        None with fewer than three cameras (two solutions do not make a scatter).
+    """
+    frames = result.frame_blocks
+    cameras = sorted({g for nb in frames if nb is not None for g in nb.groups})
+    if len(cameras) < 3:
+        return None
+    conditions = (phase_sd, variable_sd, aperiodic_sd)
+    prior = _shared_prior(layout, shared_prior)
+    xs, ps, used, skipped = [], [], [], []
+    for k in cameras:
+        reduced = [None if nb is None else nb.without(k) for nb in frames]
+        system = _system(layout, result.v, reduced, conditions, prior)[0]
+        try:
+            dv = _to_v(layout, *system.solve(mu))
+        except (np.linalg.LinAlgError, ValueError):
+            skipped.append(k)
+            continue
+        v = result.v + dv
+        xs.append(layout.states(v))
+        ps.append(layout.shared_values(v))
+        used.append(k)
+    if len(used) < 3:
+        return None
+    K = len(used)
+    X, P = np.stack(xs)[:, :, : layout.n_dof], np.stack(ps)
+    sd = np.sqrt((K - 1) / K * np.sum((X - X.mean(axis=0)) ** 2, axis=0))
+    shared_sd = np.sqrt((K - 1) / K * np.sum((P - P.mean(axis=0)) ** 2, axis=0))
+    x = result.x[:, : layout.n_dof]
+    deltas = {k: X[i] - x for i, k in enumerate(used)}
+    return CameraJackknife(sd, shared_sd, tuple(used), tuple(skipped), deltas)

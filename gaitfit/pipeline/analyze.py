@@ -12,6 +12,7 @@ has no ``keypoints/``), from the keypoint fit of ``keypoints/`` (or ``--keypoint
 from __future__ import annotations
 
 import logging
+import math
 import os
 import shutil
 import tempfile
@@ -151,8 +152,10 @@ def _shape(
     lengths_source: dict[str, str],
     settings: ContourFitSettings,
     templates: Sequence,
-) -> tuple[dict[str, Any], np.ndarray, np.ndarray, list, list]:
-    """The shape fit (4.12) of analyze: its fit.json entry, lengths, their σ̂, cones and templates.
+) -> tuple[dict[str, Any], np.ndarray, np.ndarray, list, list, dict[int, np.ndarray]]:
+    """The shape fit (4.12) of analyze: fit.json entry, lengths, σ̂, cones, templates, jackknife.
+
+    The last are the lengths' changes without each camera (:attr:`ShapeFit.lengths_jackknife`).
 
     Lengths the frames leave undetermined (named by the rank check) are dropped from the unknowns
     and kept as given; ``lengths_source`` is updated for those estimated.
@@ -178,7 +181,7 @@ def _shape(
             ", ".join(sf.result.undetermined),
         )
         summary["status"] = f"rank defect ({', '.join(sf.result.undetermined)}); not used"
-        return summary, lengths, lengths_sd, cones, list(templates)
+        return summary, lengths, lengths_sd, cones, list(templates), {}
     summary.update(
         status="estimated",
         sigma0=float(sf.result.sigma0),
@@ -189,7 +192,7 @@ def _shape(
     )
     lengths_source.update({nm: "shape fit" for nm in sf.free})
     lengths_sd = np.where(sf.lengths_sd > 0, sf.lengths_sd, lengths_sd)
-    return summary, sf.lengths, lengths_sd, list(sf.cones), list(sf.templates)
+    return summary, sf.lengths, lengths_sd, list(sf.cones), list(sf.templates), sf.lengths_jackknife
 
 
 def start_mode(init: str | Path | None, kp_dir: Path, kp_given: bool = False) -> str:
@@ -224,6 +227,21 @@ def _trial(trial_dir: Path) -> dict[str, Any]:
     if h is not None and not (isinstance(h, (int, float)) and not isinstance(h, bool) and 0.5 <= h <= 2.8):
         raise InputError(f"{path}: [trial] subject_height_m must be a body height in m (0.5–2.8), got {h!r}")
     return meta
+
+
+def _jackknife_summary(model: BodyModel, sd_rows: np.ndarray, sd_jk: np.ndarray) -> dict[str, Any]:
+    """fit.json's record of the camera jackknife: per DOF the RMS of both σ̂ parts (deg / m)."""
+    out: dict[str, Any] = {}
+    for i, d in enumerate(model.dofs):
+        scale = math.degrees(1.0) if d.kind == "rotation" else 1.0
+        unit = "deg" if d.kind == "rotation" else "m"
+        rows, jk = sd_rows[:, i], sd_jk[:, i]
+        ok = np.isfinite(rows) & np.isfinite(jk)
+        out[d.name] = {
+            f"rows_sd_{unit}": float(np.sqrt(np.mean(rows[ok] ** 2)) * scale) if ok.any() else None,
+            f"jackknife_sd_{unit}": float(np.sqrt(np.mean(jk[ok] ** 2)) * scale) if ok.any() else None,
+        }
+    return out
 
 
 def _read_background(path: Path, camera: Camera) -> np.ndarray:
@@ -428,6 +446,7 @@ def run_analyze(
     with threadpool_limits(limits=1, user_api="blas"), worker_pool(jobs, context) as pool:
         t3 = time.perf_counter()
         shape_summary = None
+        length_shifts: dict[int, np.ndarray] = {}
         starts_ok = np.flatnonzero(np.all(np.isfinite(x0), axis=1))
         if options.estimate_shape and starts_ok.size >= 3:
             pick = np.linspace(0, starts_ok.size - 1, min(options.shape_frames, starts_ok.size)).astype(int)
@@ -441,7 +460,7 @@ def run_analyze(
                 used = [f for f in used if f not in poor]
             if len(used) >= 3:
                 xs = np.array([fits[f].x for f in used])
-                shape_summary, lengths, lengths_sd, cones, templates = _shape(
+                shape_summary, lengths, lengths_sd, cones, templates, length_shifts = _shape(
                     model, cones, cameras, [unpack_masks(packed[f], shapes) for f in used], used, xs,
                     lengths, lengths_sd, lengths_source, settings, templates,
                 )  # fmt: skip
@@ -468,7 +487,7 @@ def run_analyze(
                     x_frames[f] = fr.x
             seq = run_motion_model(
                 pool, model, cones, templates, lengths, x_frames, fps, options.motion, float(np.sqrt(factor)),
-                lengths_sd,
+                lengths_sd, length_shifts,
             )  # fmt: skip
             motion_summary = seq.summary
             timings["sequence_s"] = time.perf_counter() - t5
@@ -500,6 +519,15 @@ def run_analyze(
         rho_s, factor_s = serial_variance_factor(seq.serial)
         sd_seq = seq.sd * np.sqrt(factor_s)
         uncertainty.update(residual_serial_correlation=rho_s, sd_inflation=float(np.sqrt(factor_s)))
+        if seq.sd_jackknife is not None:  # errors shared by the frames but not by the views (docs)
+            sd_rows = sd_seq
+            sd_seq = np.sqrt(sd_rows**2 + seq.sd_jackknife**2)
+            uncertainty.update(
+                camera_jackknife=_jackknife_summary(model, sd_rows, seq.sd_jackknife),
+                note="σ̂ = sqrt(σ̂_rows² + σ̂_jackknife²): σ̂ from the rows times sqrt((1 + ρ)/(1 − ρ)), ρ the "
+                "lag-one correlation of the contour residuals along each line, and the scatter of the "
+                "solutions with one camera left out in turn (docs/motion-model.md)",
+            )
         motion_summary["per_frame_vs_sequence"] = compare_per_frame(model, x_all, sd_all, seq.x, sd_seq)
         x_all, sd_all, phase = seq.x.copy(), sd_seq, seq.phase.copy()
         if seq.lengths_estimated and seq.lengths is not None and seq.lengths_sd is not None:

@@ -22,7 +22,7 @@ from gaitfit.body import BodyModel, landmark_positions
 from gaitfit.errors import MeasurementError
 from gaitfit.estimation.normal import NormalBlock
 from gaitfit.motion import SequenceLayout, SequenceResult, basis, choose_harmonics, fit_series, period_search
-from gaitfit.motion.sequence import sequence_adjust
+from gaitfit.motion.sequence import camera_jackknife, sequence_adjust
 from gaitfit.pipeline.options import CYCLIC, SYMMETRIC_PAIRS, MotionModelOptions
 
 __all__ = [
@@ -297,7 +297,8 @@ def fit_motion_model(
     result : SequenceResult
         The last adjustment.
     info : dict
-        Rounds, iterations, converged.
+        Rounds, iterations, converged; ``jackknife``: the :class:`CameraJackknife` of the last
+        adjustment (None with fewer than three cameras).
     """
     rot = np.array([k == "rotation" for k in dof_kinds])
     tol = np.where(rot, tol_rad, tol_m)
@@ -367,7 +368,10 @@ def fit_motion_model(
             converged = True
             break
     assert result is not None
-    return result, {"rounds": rounds, "iterations": iterations, "converged": converged}
+    jackknife = camera_jackknife(layout, result, phase_sd=options.phase_sd, variable_sd=var_sd,
+                                 aperiodic_sd=ap_sd, shared_prior=shared_prior)  # fmt: skip
+    info = {"rounds": rounds, "iterations": iterations, "converged": converged, "jackknife": jackknife}
+    return result, info
 
 
 def heel_strike_phase(

@@ -65,6 +65,9 @@ class MotionResult:
         inflation); the others as given, σ̂ 0.
     lengths_estimated : tuple of str
         The lengths estimated in the sequence adjustment (empty: all held).
+    sd_jackknife : ndarray, shape (F, n_dof), or None
+        The camera jackknife's σ of every DOF (:func:`gaitfit.motion.sequence.camera_jackknife`);
+        None with fewer than three cameras.
     """
 
     x: NDArray
@@ -79,6 +82,7 @@ class MotionResult:
     lengths: NDArray | None = None
     lengths_sd: NDArray | None = None
     lengths_estimated: tuple[str, ...] = ()
+    sd_jackknife: NDArray | None = None
 
 
 def windows(n_frames: int, fps: float, stride_s: float, options: MotionModelOptions) -> list[tuple[int, int]]:
@@ -124,6 +128,47 @@ def compare_per_frame(
     return out
 
 
+def _length_responses(
+    model: BodyModel,
+    gather: Any,
+    chunks: list[list[int]],
+    cones: tuple,
+    templates: tuple,
+    lengths: NDArray,
+    X: NDArray,
+    corr: list,
+    frames: range,
+    shifts: dict[int, NDArray],
+) -> dict[int, NDArray]:
+    """What each camera's length shift does to every frame's state: −N_xx⁻¹·N_xL·ΔL_k per frame.
+
+    The frames' normal equations with the shifted lengths as extra columns, at the solution; a
+    frame whose states they do not determine gets no shift.
+    """
+    moved = sorted({model.length_names[i] for d in shifts.values() for i in np.flatnonzero(d)})
+    if not moved:
+        return {}
+    li = np.array([model.length_index(nm) for nm in moved], dtype=int)
+    n = len(model.dofs)
+    tasks = [
+        (cones, templates, lengths, c, X[np.asarray(c) - frames.start],
+         [corr[f - frames.start] for f in c], tuple(moved))
+        for c in chunks
+    ]  # fmt: skip
+    blocks = gather(normal_chunk, tasks)
+    out = {k: np.zeros((len(frames), n)) for k in shifts}
+    for t, nb in enumerate(blocks):
+        if nb is None:
+            continue
+        try:
+            R = -np.linalg.solve(nb.N[:n, :n], nb.N[:n, n:])  # (n, n_moved)
+        except np.linalg.LinAlgError:
+            continue
+        for k, d in shifts.items():
+            out[k][t] = R @ d[li]
+    return out
+
+
 def _window(
     pool: ProcessPoolExecutor | None,
     model: BodyModel,
@@ -137,8 +182,9 @@ def _window(
     sd_scale: float,
     length_names: tuple[str, ...] = (),
     length_prior_sd: NDArray | None = None,
-) -> tuple[Any, dict[str, Any], NDArray, list, NDArray]:
-    """One window's motion model: (SequenceResult, summary, phase in strides, serial sums, lengths).
+    length_shifts: dict[int, NDArray] | None = None,
+) -> tuple[Any, dict[str, Any], NDArray, list, NDArray, Any]:
+    """One window's motion model: SequenceResult, summary, phase (strides), serial sums, lengths, jackknife.
 
     ``length_names`` are estimated with priors at ``lengths`` of σ ``length_prior_sd`` (one each).
     """
@@ -194,7 +240,16 @@ def _window(
         layout, v0, [d.kind for d in model.dofs], search, normals, options, sd_scale=sd_scale,
         shared_prior=prior,
     )  # fmt: skip
+    jackknife = info.pop("jackknife")
+    if jackknife is not None and length_shifts:
+        jackknife = jackknife.with_shifts(_length_responses(
+            model, gather, chunks, cones, templates, lengths_at(layout.frame_states(seq.v)),
+            local(seq.x, list(frames)), [last[f - frames.start] for f in frames], frames, length_shifts,
+        ))  # fmt: skip
     summary.update(info)
+    summary["camera_jackknife"] = None if jackknife is None else {
+        "cameras": len(jackknife.cameras), "left_out_impossible": list(jackknife.skipped)
+    }  # fmt: skip
     fitted = lengths_at(layout.frame_states(seq.v))
     origin = heel_strike_phase(model, fitted, layout, seq.v)
     serial = gather(
@@ -217,7 +272,7 @@ def _window(
         sequence_variable=[model.dof_names[i] for i in layout.variable_index],
         symmetric=[list(p) for p in layout.symmetric],
     )  # fmt: skip
-    return seq, summary, (seq.theta - origin) * options.period_multiple, serial, fitted
+    return seq, summary, (seq.theta - origin) * options.period_multiple, serial, fitted, jackknife
 
 
 def run_motion_model(
@@ -231,12 +286,15 @@ def run_motion_model(
     options: MotionModelOptions,
     sd_scale: float,
     lengths_sd: NDArray | None = None,
+    length_shifts: dict[int, NDArray] | None = None,
 ) -> MotionResult:
     """The motion model (ch. 8) over the trial, started from the per-frame fits ``x_frames`` (F, n).
 
     ``lengths_sd`` are the σ̂ the ``lengths`` come with (the shape fit's; 0 where none), the
     priors' σ of the lengths ``options.estimate_lengths`` estimated here (unless
-    ``options.length_prior_sd_rel``).
+    ``options.length_prior_sd_rel``). ``length_shifts`` are the shape fit's length changes without
+    each camera (:attr:`gaitfit.fit.contours.ShapeFit.lengths_jackknife`): the camera jackknife
+    adds their effect on the states.
 
     Raises
     ------
@@ -266,6 +324,7 @@ def run_motion_model(
     weights = _weights(ranges, F)
     x = np.zeros((F, n))
     var = np.zeros((F, n))
+    var_jk: NDArray | None = np.zeros((F, n))
     phase = np.zeros(F)
     best = np.argmax(weights, axis=0)
     blocks: list = [None] * F
@@ -275,9 +334,9 @@ def run_motion_model(
     redundancy = 0
     previous: NDArray | None = None
     for k, (a, b) in enumerate(ranges):
-        seq, summ, ph, ser, fitted = _window(
+        seq, summ, ph, ser, fitted, jk = _window(
             pool, model, tuple(cones), tuple(templates), lengths, range(a, b), x_frames, fps, options,
-            sd_scale, names, prior_sd,
+            sd_scale, names, prior_sd, length_shifts or {},
         )  # fmt: skip
         if names:  # one window
             fitted_lengths, fitted_sd[li] = fitted, seq.shared_sd
@@ -291,6 +350,10 @@ def run_motion_model(
         w = weights[k, a:b, None]
         x[a:b] += w * seq.x
         var[a:b] += w * seq.sd**2
+        if jk is None or var_jk is None:
+            var_jk = None  # one window without a jackknife: none for the trial
+        else:
+            var_jk[a:b] += w * jk.sd**2
         phase[a:b] += weights[k, a:b] * ph
         for f in range(a, b):
             if best[f] == k:
@@ -302,6 +365,7 @@ def run_motion_model(
         summaries.append(summ)
     total = weights.sum(axis=0)[:, None]
     x, sd, phase = x / total, np.sqrt(var / total), phase / total[:, 0]
+    sd_jk = None if var_jk is None else np.sqrt(var_jk / total)
     t = np.arange(F) / fps
     slope = float(np.polyfit(t, phase, 1)[0])
     stride = 1.0 / slope if slope > 0 else math.nan
@@ -364,4 +428,5 @@ def run_motion_model(
         fitted_lengths,
         fitted_sd,
         names,
+        sd_jk,
     )

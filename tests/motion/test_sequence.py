@@ -464,3 +464,68 @@ def test_sequence_adjust_errors():
         sequence_adjust(lay, v0[None], direct(Y))
     with pytest.raises(InputError, match="frames"):
         sequence_adjust(lay, v0, lambda X: direct(Y)(X)[:-1])
+
+
+def _cameras(Y, bias, missing=()):
+    """evaluate(X): cameras each observe the cyclic DOF with σ = SIG and a bias of their own."""
+    from gaitfit.estimation import RowBlock
+
+    def evaluate(X):
+        out = []
+        for t in range(F):
+            rows = [RowBlock(np.array([0]), np.ones((1, 1)), np.array([Y[k, t] + bias[k] - X[t, 0]]),
+                             np.array([SIG]), "contour", np.array([k]))
+                    for k in range(len(bias)) if (t, k) not in missing]  # fmt: skip
+            out.append(normal_block(rows, 1))
+        return out
+
+    return evaluate
+
+
+def test_camera_jackknife_is_the_solution_without_each_camera():
+    """Rows linear in the unknowns: one step without camera k is the adjustment without camera k."""
+    from gaitfit.motion.sequence import camera_jackknife
+
+    rng = np.random.default_rng(15)
+    th = T_S / 1.08
+    y = basis(th, K) @ COEF[0]
+    bias = np.array([0.03, 0.01, 0.04, 0.0])  # their mean, 0.02, an error of every frame
+    Y = y + SIG * rng.standard_normal((4, F))
+    lay = SequenceLayout(("a",), ("a",), K, th, timing="fixed", fps=FPS)
+    r = sequence_adjust(lay, np.zeros(lay.u), _cameras(Y, bias))
+    jk = camera_jackknife(lay, r, phase_sd=None)
+    assert jk.cameras == (0, 1, 2, 3) and jk.skipped == ()
+    for k in range(4):
+        keep = [j for j in range(4) if j != k]
+        alone = sequence_adjust(lay, np.zeros(lay.u), _cameras(Y[keep], bias[keep]))
+        np.testing.assert_allclose(r.x[:, 0] + jk.deltas[k][:, 0], alone.x[:, 0], atol=1e-10)
+    X = np.stack([r.x[:, 0] + jk.deltas[k][:, 0] for k in range(4)])
+    np.testing.assert_allclose(jk.sd[:, 0], np.sqrt(0.75 * np.sum((X - X.mean(0)) ** 2, axis=0)))
+    # the mean of the views' biases is an error common to all frames: the rows' σ̂ do not show it,
+    # the scatter of the solutions without each camera does (sample σ of the biases / √4 = 0.009)
+    err = r.x[:, 0] - y
+    assert np.mean(np.abs(err) <= 3 * r.sd[:, 0]) < 0.5
+    total = np.sqrt(r.sd[:, 0] ** 2 + jk.sd[:, 0] ** 2)
+    assert np.mean(np.abs(err) <= 3 * total) > 0.9
+    # with two cameras there is no scatter to speak of
+    two = sequence_adjust(lay, np.zeros(lay.u), _cameras(Y[:2], bias[:2]))
+    assert camera_jackknife(lay, two, phase_sd=None) is None
+
+
+def test_normal_block_without_a_group_is_the_block_of_the_other_rows():
+    from gaitfit.estimation import RowBlock
+
+    rng = np.random.default_rng(16)
+    groups = np.array([0, 1, 1, 2, 0])
+    J5, r5, J2, r2 = rng.normal(size=(5, 2)), rng.normal(size=5), rng.normal(size=(2, 1)), rng.normal(size=2)
+    rows = [RowBlock(np.array([0, 2]), J5, r5, np.full(5, 0.5), "contour", groups),
+            RowBlock(np.array([1]), J2, r2, np.ones(2), "floor")]  # fmt: skip
+    nb = normal_block(rows, 3)
+    for g in (0, 1, 2):
+        m = rows[0].group != g
+        c = rows[0]
+        rest = [RowBlock(c.cols, c.J[m], c.r[m], c.sigma[m], "contour", c.group[m]), rows[1]]
+        ref = normal_block(rest, 3)
+        np.testing.assert_allclose(nb.without(g).N, ref.N, atol=1e-12)
+        np.testing.assert_allclose(nb.without(g).b, ref.b, atol=1e-12)
+    assert nb.without(7) is nb
