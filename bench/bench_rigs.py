@@ -51,6 +51,27 @@ TARGETS = {"hip_flex": 2.5, "knee_flex": 2.5, "ankle_flex": 3.0, "hip_add": 2.5,
 RESOLUTIONS = ((640, 480), (800, 600), (1280, 720), (1920, 1080))
 
 
+def _two_x(cam):  # noqa: ANN001, ANN202 - a Camera
+    return cam.replace(width=2 * cam.width, height=2 * cam.height, c=2 * cam.c, h=2 * np.asarray(cam.h))
+
+
+def _at_1m(cam):  # noqa: ANN001, ANN202
+    from gaitfit.camera import Camera
+
+    axis = cam.R_world_cam @ np.array([0.0, 0.0, 1.0])
+    pos = np.array([cam.position[0], cam.position[1], 1.0])
+    target = pos + 4.0 * np.array([axis[0], axis[1], 0.0]) / np.hypot(axis[0], axis[1]) + [0, 0, -0.1]
+    return Camera.looking_at(cam.name, pos, target, -cam.c, cam.width, cam.height, distortion=cam.distortion)
+
+
+#: The UU rig with one factor replaced by its ideal (the error budget, in the synthetic room).
+BUDGET = {
+    "uu_nodist": ("no lens distortion", lambda c: c.replace(distortion=None)),
+    "uu_1m": ("the cameras at 1 m height, looking level", _at_1m),
+    "uu_2x": ("twice the pixels (1288×972, the same lenses)", _two_x),
+}
+
+
 def generated_rig(seed: int) -> tuple[list, dict]:
     """A rig a lab could have, drawn from ``seed``; the cameras and what was drawn.
 
@@ -117,6 +138,13 @@ def rig_args(rig: str, work: Path) -> tuple[list[str], dict]:
         if rig == "uu_real":
             args += ["--backgrounds", str(UU / "{cam}" / "background.avi")]
         return args, {"rig": rig, "source": str(UU)}
+    if rig in BUDGET:
+        from gaitfit.camera import read_cameras, write_cameras_toml
+
+        cams = [BUDGET[rig][1](c) for c in read_cameras(_uu_up(work)).values()]
+        path = work / f"{rig}.toml"
+        write_cameras_toml(path, {c.name: c for c in cams})
+        return ["--rig", str(path)], {"rig": rig, "ideal": BUDGET[rig][0]}
     seed = int(rig.split("-")[1])
     from gaitfit.camera import write_cameras_toml
 
