@@ -47,6 +47,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_calibration.py bench-calibration
 	$(BIN)/python bench/bench_calibration_boards.py
 	$(BIN)/python bench/bench_fuzz.py bench-fuzz
+	$(BIN)/python bench/bench_rigs.py bench-rigs
 
 clean:
-	rm -rf $(VENV) demo-results bench-analyze bench-motion bench-outcomes bench-init bench-calibration bench-fuzz .pytest_cache
+	rm -rf $(VENV) demo-results bench-analyze bench-motion bench-outcomes bench-init bench-calibration bench-fuzz bench-rigs .pytest_cache
