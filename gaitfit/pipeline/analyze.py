@@ -519,6 +519,8 @@ def run_analyze(
         rho_s, factor_s = serial_variance_factor(seq.serial)
         sd_seq = seq.sd * np.sqrt(factor_s)
         uncertainty.update(residual_serial_correlation=rho_s, sd_inflation=float(np.sqrt(factor_s)))
+        # the precision of the two (R10.3): the σ̂ of their rows, before the jackknife
+        motion_summary["per_frame_vs_sequence"] = compare_per_frame(model, x_all, sd_all, seq.x, sd_seq)
         if seq.sd_jackknife is not None:  # errors shared by the frames but not by the views (docs)
             sd_rows = sd_seq
             sd_seq = np.sqrt(sd_rows**2 + seq.sd_jackknife**2)
@@ -528,7 +530,6 @@ def run_analyze(
                 "lag-one correlation of the contour residuals along each line, and the scatter of the "
                 "solutions with one camera left out in turn (docs/motion-model.md)",
             )
-        motion_summary["per_frame_vs_sequence"] = compare_per_frame(model, x_all, sd_all, seq.x, sd_seq)
         x_all, sd_all, phase = seq.x.copy(), sd_seq, seq.phase.copy()
         if seq.lengths_estimated and seq.lengths is not None and seq.lengths_sd is not None:
             lengths = seq.lengths.copy()

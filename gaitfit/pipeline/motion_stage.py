@@ -294,7 +294,8 @@ def run_motion_model(
     priors' σ of the lengths ``options.estimate_lengths`` estimated here (unless
     ``options.length_prior_sd_rel``). ``length_shifts`` are the shape fit's length changes without
     each camera (:attr:`gaitfit.fit.contours.ShapeFit.lengths_jackknife`): the camera jackknife
-    adds their effect on the states.
+    adds their effect on the states (when the lengths are held; estimated here, the sequence's own
+    jackknife moves them).
 
     Raises
     ------
@@ -336,7 +337,7 @@ def run_motion_model(
     for k, (a, b) in enumerate(ranges):
         seq, summ, ph, ser, fitted, jk = _window(
             pool, model, tuple(cones), tuple(templates), lengths, range(a, b), x_frames, fps, options,
-            sd_scale, names, prior_sd, length_shifts or {},
+            sd_scale, names, prior_sd, {} if names else (length_shifts or {}),
         )  # fmt: skip
         if names:  # one window
             fitted_lengths, fitted_sd[li] = fitted, seq.shared_sd

@@ -123,12 +123,11 @@ def test_lengths_estimated_in_the_sequence_adjustment(runs):
         assert prior["value"] == before["value"]
         assert abs(got["value"] - before["value"]) < 0.03
     assert fit["segment_lengths_m"]["foot"] == held["segment_lengths_m"]["foot"]
-    # the lengths' uncertainty reaches the states: σ̂ of the pelvis height grows
+    # the lengths' uncertainty reaches the states: the rows' σ̂ of the pelvis height grows (the
+    # camera jackknife of the held lengths brings the shape fit's length errors in either way)
+    rows = [f["uncertainty"]["camera_jackknife"]["pelvis_tz"]["rows_sd_m"] for f in (fit, held)]
+    assert rows[0] > rows[1]
     legs = load_model("legs")
-    sd_l = read_angles_csv(out["lengths"][0] / "angles.csv", legs)["sd"]
-    sd_h = read_angles_csv(out["fourier"][0] / "angles.csv", legs)["sd"]
-    tz = legs.dof_index("pelvis_tz")
-    assert np.mean(sd_l[:, tz]) > np.mean(sd_h[:, tz])
     truth = read_angles_csv(trial / "ground_truth" / "angles.csv", legs)["x"]
     x = read_angles_csv(out["lengths"][0] / "angles.csv", legs)["x"]
     assert float(np.sqrt(np.nanmean(np.degrees(x[:, JOINTS] - truth[:, JOINTS]) ** 2))) < 3.0
