@@ -410,6 +410,7 @@ def run_motion_model(
             for s in summaries
         ],
         "lengths_estimated": list(names),
+        "camera_jackknife": first.get("camera_jackknife"),
         "length_priors_m": {
             nm: {"value": float(lengths[i]), "sd": float(sd)}
             for nm, i, sd in zip(names, li, prior_sd, strict=True)
