@@ -15,6 +15,7 @@ from __future__ import annotations
 import fcntl
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from collections.abc import Callable
@@ -101,6 +102,18 @@ LONG_FIRST = (
     "end_to_end/test_pose2sim_real.py",
     "end_to_end/test_fit_keypoints_cli.py",
 )
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Ctrl-C works here and in the processes the tests start, however the suite was started.
+
+    A suite started in the background (``make test &``, some CI runners) inherits SIGINT ignored,
+    and so does every process it starts: the interrupt tests then interrupt nothing. Python's own
+    handler here means SIG_DFL in the children (exec resets a handled signal), where Python
+    installs its handler again.
+    """
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
