@@ -229,6 +229,19 @@ def _trial(trial_dir: Path) -> dict[str, Any]:
     return meta
 
 
+def _uncertainty_warnings(seq: Any, n_cameras: int) -> list[str]:  # noqa: ANN401 - MotionResult or None
+    """What the σ̂ of these results leave out, for fit.json ``warnings`` and the report."""
+    shared = "errors the frames share (a segment length, a shoe lost in one view) are not in them"
+    if seq is None:
+        return [f"σ̂ from the rows alone (per-frame fit, no camera jackknife): {shared}"]
+    if seq.sd_jackknife is None:
+        return [
+            f"σ̂ from the rows alone: the camera jackknife needs three cameras, this trial has "
+            f"{n_cameras}; {shared}"
+        ]
+    return []
+
+
 def _jackknife_summary(model: BodyModel, sd_rows: np.ndarray, sd_jk: np.ndarray) -> dict[str, Any]:
     """fit.json's record of the camera jackknife: per DOF the RMS of both σ̂ parts (deg / m)."""
     out: dict[str, Any] = {}
@@ -618,9 +631,12 @@ def run_analyze(
         "shape_fit": shape_summary,
         "floor_contact_sd_m": options.floor_sd_m,
         "uncertainty": uncertainty,
+        "warnings": _uncertainty_warnings(seq, K),
         "jobs": jobs,
         "timings_s": timings,
     }
+    for w in summary["warnings"]:
+        log.warning("%s", w)
     t_out = time.perf_counter()
     outcomes = compute_outcomes(model, lengths, frames, fps, x_all, sd_all, phase, joints,
                                 normative_path=normative.path if normative else None)  # fmt: skip

@@ -92,6 +92,20 @@ def _per_camera(trials: Sequence[TrialResults], key: str, digits: int) -> list[l
     return [[html.escape(c), *(_fmt((t.fit.get(key) or {}).get(c), digits) for t in trials)] for c in cams]
 
 
+def _jackknife_cell(fit: Mapping) -> str:
+    jk = (fit.get("motion") or {}).get("camera_jackknife") if isinstance(fit.get("motion"), Mapping) else None
+    if isinstance(jk, Mapping) and isinstance(jk.get("cameras"), int):
+        return f"yes ({jk['cameras']} cameras left out in turn)"
+    return "no"
+
+
+def _warnings_cell(fit: Mapping) -> str:
+    warnings = fit.get("warnings")
+    if not isinstance(warnings, list) or not warnings:
+        return "none"
+    return "<br>".join(html.escape(str(w)) for w in warnings)
+
+
 def _start_cell(fit: Mapping) -> str:
     """Where the starting values came from; for a start from the images its checks (ch. 9)."""
     text = _fmt(fit.get("starting_values"))
@@ -137,6 +151,8 @@ def summary_tables(trials: Sequence[TrialResults]) -> str:
             "σ̂ inflation for correlated residuals",
             *(_fmt((t.fit.get("uncertainty") or {}).get("sd_inflation"), 3) for t in trials),
         ],
+        ["σ̂ include the camera jackknife", *(_jackknife_cell(t.fit) for t in trials)],
+        ["warnings", *(_warnings_cell(t.fit) for t in trials)],
         [
             "software",
             *(

@@ -100,6 +100,15 @@ def results(small_trial, tmp_path_factory) -> Path:
     return out
 
 
+def test_results_say_what_their_sd_leave_out(results):
+    """Per-frame fit (no motion model): no camera jackknife, and fit.json says so."""
+    fit = json.loads((results / "fit.json").read_text())
+    assert fit["warnings"] == [
+        "σ̂ from the rows alone (per-frame fit, no camera jackknife): errors the frames share (a segment "
+        "length, a shoe lost in one view) are not in them"
+    ]
+
+
 @pytest.mark.parametrize("name", ["cameras.toml", "events.csv", "trial.c3d", "report.html", "overlays"])
 def test_analyze_refuses_a_folder_holding_any_file_it_would_replace(small_trial, tmp_path, name):
     out = tmp_path / "mine"

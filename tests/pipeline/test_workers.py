@@ -77,3 +77,14 @@ def test_a_collapsed_leg_is_found_and_fitted_again_from_its_neighbour(walk36):
     assert report["35"]["sigma0_after"] < 0.8 * report["35"]["sigma0_before"]
     assert abs(np.degrees(again[35].x[knee] - truth[35, knee])) < 5.0
     assert all(again[f] is results[f] for f in frames[:-1])  # the good fits are kept as they were
+
+
+def test_the_sd_warnings_name_what_is_left_out():
+    from types import SimpleNamespace
+
+    from gaitfit.pipeline.analyze import _uncertainty_warnings
+
+    (two,) = _uncertainty_warnings(SimpleNamespace(sd_jackknife=None), 2)
+    assert two.startswith("σ̂ from the rows alone: the camera jackknife needs three cameras, this trial has 2;")
+    assert _uncertainty_warnings(SimpleNamespace(sd_jackknife=np.zeros((3, 12))), 4) == []
+    assert "per-frame fit" in _uncertainty_warnings(None, 4)[0]

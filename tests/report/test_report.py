@@ -402,3 +402,17 @@ def test_a_start_from_the_images_shows_its_checks(results, tmp_path):
     assert "not seen: cam2 frames 22–35; cam3 frames 17–35" in cell
     plain = render_report([results])  # a keypoint start: the source alone
     assert re.search(r"<th>starting values</th><td>[^<]*</td>", plain)
+
+
+def test_what_the_sd_leave_out_is_in_the_report(results, tmp_path):
+    """fit.json's warnings (escaped) and whether σ̂ hold the camera jackknife, in the summary table."""
+    folder = copy_results(results, tmp_path / "res")
+    fit = json.loads((folder / "fit.json").read_text())
+    fit["warnings"] = ["σ̂ from the rows alone: <only 2 cameras>"]
+    fit.setdefault("motion", {})
+    if isinstance(fit["motion"], dict):
+        fit["motion"]["camera_jackknife"] = {"cameras": 4, "left_out_impossible": []}
+    (folder / "fit.json").write_text(json.dumps(fit))
+    page = write_report([folder]).read_text(encoding="utf-8")
+    assert "σ̂ from the rows alone: &lt;only 2 cameras&gt;" in page and "<only 2 cameras>" not in page
+    assert "yes (4 cameras left out in turn)" in page
