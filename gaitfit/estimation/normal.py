@@ -130,14 +130,19 @@ def normal_block(
         n_rows += int(np.count_nonzero(w > 0))
         Aw = blk.J * (np.sqrt(w) / blk.sigma)[:, None]
         we = np.sqrt(w) * e
-        N[np.ix_(blk.cols, blk.cols)] += Aw.T @ Aw
-        b[blk.cols] += Aw.T @ we
-        if blk.group is not None:
+        ix = np.ix_(blk.cols, blk.cols)
+        if blk.group is None:
+            N[ix] += Aw.T @ Aw
+            b[blk.cols] += Aw.T @ we
+        else:  # N and b as the sums of the groups' shares: no product computed twice
             for g in np.unique(blk.group):
                 m = blk.group == g
+                Ng_part, bg_part = Aw[m].T @ Aw[m], Aw[m].T @ we[m]
+                N[ix] += Ng_part
+                b[blk.cols] += bg_part
                 Ng, bg = groups.setdefault(int(g), (np.zeros((u, u)), np.zeros(u)))
-                Ng[np.ix_(blk.cols, blk.cols)] += Aw[m].T @ Aw[m]
-                bg[blk.cols] += Aw[m].T @ we[m]
+                Ng[ix] += Ng_part
+                bg[blk.cols] += bg_part
         if blk.kind == kind_for_groups and blk.group is not None:
             for g in np.unique(blk.group):
                 m = blk.group == g

@@ -1187,7 +1187,6 @@ def contour_fit_frame(
     return result, guard.last_violations
 
 
-
 def _leave_one_camera_out(
     blocks: list[RowBlock], u: int, robust: bool, cols: NDArray, li: NDArray, n_lengths: int
 ) -> dict[int, NDArray]:
