@@ -5,18 +5,27 @@ and to check fitted recordings against the events stored in their c3d files (R1.
 
 A sole point (heel or toe) touches the floor while it is less than ``height_m`` (3 cm) above the
 foot's stance level (median of its lowest sole point over the lowest 30 % of frames, ≈ 0 on the
-floor z = 0) *and* moves horizontally slower than ``speed_m_s`` (0.5 m/s) relative to the floor —
-on a treadmill relative to the belt, whose velocity is the median velocity of the lowest sole
-point while it is down. A foot is in contact while either point touches. The speed condition is
-what separates stance from a toe passing low over the floor in swing, which it does at 2–4 m/s.
-Both conditions are one margin, max((z − level − h)/h, (v − v_max)/v_max) < 0, so an event is the
-sub-frame instant (linear interpolation) where the smaller margin of the two points crosses zero.
-Runs of contact or swing shorter than ``min_phase_s`` are merged into their neighbours; contacts
-touching the first or last frame yield no event at that end. Against the force-plate / Vicon
-events of ``test_small.c3d`` and ``treadmill_events.c3d`` (100 Hz) the rule's heel strikes are
-within 1.9 and 1.4 frames (mean absolute) and its toe offs 2.3 and 2.1 frames late; 2, 3 or 4 cm
-make no difference there (the speed condition does the work), but 3 cm tolerates the 1–3 cm errors
-of a fitted heel height in early stance that made 2 cm miss heel strikes on a synthetic treadmill.
+floor z = 0) *and* moves horizontally slower than ``speed_m_s`` (0.5 m/s; the toe point
+``toe_speed_m_s``, 0.75 m/s) relative to the floor — on a treadmill relative to the belt, whose
+velocity is the median velocity of the lowest sole point while it is down. A foot is in contact
+while either point touches. The speed condition is what separates stance from a toe passing low
+over the floor in swing, which it does at 2–4 m/s. Both conditions are one margin,
+max((z − level − h)/h, (v − v_max)/v_max) < 0, so an event is the sub-frame instant (linear
+interpolation) where the smaller margin of the two points crosses zero. Runs of contact or swing
+shorter than ``min_phase_s`` are merged into their neighbours; contacts touching the first or last
+frame yield no event at that end.
+
+Against the force-plate / Vicon events of ``test_small.c3d`` and ``treadmill_events.c3d`` (100 Hz)
+the rule's heel strikes are 1.9 and 1.4 frames from the recorded ones (mean absolute) and its toe
+offs 2.7 and 3.1 frames late; 2, 3 or 4 cm make no difference there (the speed condition does the
+work), but 3 cm tolerates the 1–3 cm errors of a fitted heel height in early stance that made 2 cm
+miss heel strikes on a synthetic treadmill. The toe's own, higher speed limit makes the toe off
+well-conditioned: a trailing toe that creeps while the foot unloads (0.4–0.6 m/s over 5 frames in
+the synthetic mean gait, whose rigid foot rolls about its toe) crossed the 0.5 m/s limit at a
+shallow angle, so that 1 cm/s of fit error moved a toe off by 4 frames; at 0.75 m/s the limit
+falls in the steep rise of the lift-off (0.4 → 1.9 m/s in one frame at 50 Hz). It costs 0.4 and
+1.0 frames (4–10 ms) of toe-off lateness against the force plates above (2.3 and 2.1 frames at
+0.5 m/s).
 """
 
 from __future__ import annotations
@@ -103,7 +112,7 @@ def contact_events(
     fps : float
         Frame rate (Hz).
     **rule
-        ``height_m``, ``speed_m_s``, ``min_phase_s`` of :func:`contact_events_from_points`.
+        ``height_m``, ``speed_m_s``, ``toe_speed_m_s``, ``min_phase_s`` of :func:`contact_events_from_points`.
 
     Returns
     -------
@@ -121,6 +130,7 @@ def contact_events_from_points(
     *,
     height_m: float = 0.03,
     speed_m_s: float = 0.5,
+    toe_speed_m_s: float = 0.75,
     min_phase_s: float = 0.08,
 ) -> list[Event]:
     """Heel strikes and toe offs from the heel and toe sole points (the rule of the module docstring).
@@ -134,7 +144,9 @@ def contact_events_from_points(
     height_m : float, default 0.03
         A sole point touches the floor when it is less than this above the foot's stance level …
     speed_m_s : float, default 0.5
-        … and moves horizontally slower than this relative to the floor (the belt on a treadmill).
+        … and moves horizontally slower than this relative to the floor (the belt on a treadmill);
+    toe_speed_m_s : float, default 0.75
+        the same limit for the toe point.
     min_phase_s : float, default 0.08
         Shorter contacts or swings are merged away.
 
@@ -161,7 +173,8 @@ def contact_events_from_points(
         belt = np.median(lowest[near], axis=0) if near.sum() >= 3 else np.zeros(2)
         speed = np.linalg.norm(v - belt, axis=-1)
         # < 0 while a point touches: low enough and still enough; the foot touches with either point
-        margin = np.maximum((z - level - height_m) / height_m, (speed - speed_m_s) / speed_m_s).min(axis=0)
+        v_max = np.array([[speed_m_s], [toe_speed_m_s]])
+        margin = np.maximum((z - level - height_m) / height_m, (speed - v_max) / v_max).min(axis=0)
         contact = _clean(margin < 0.0, min_len)
         for a, b, on in _runs(contact):
             if not on:

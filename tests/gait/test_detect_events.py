@@ -79,18 +79,24 @@ def test_a_two_frame_gap_is_bridged_without_changing_the_events(walk):
     np.testing.assert_allclose(_frames(got), _frames(ev), atol=1e-9)
 
 
-def test_a_two_frame_gap_over_an_event_moves_it_less_than_a_frame(walk):
+def test_a_two_frame_gap_over_a_toe_off_moves_it_by_less_than_the_gap(walk):
+    # the toe's lift-off lies inside the gap, so where its speed crosses the limit is only
+    # interpolated: every toe off moves by less than the gap + 1 frame, most by under 1.5 frames
     P, ev = walk
-    near = [e for e in ev if 249.0 < e[2] < 252.0]
-    assert near  # the right toe off at ≈ 250.4
-    Q = P.copy()
-    Q[250:252, JOINT_NAMES.index("toe_r")] = np.nan  # one joint missing counts as a missing frame
-    got, info = detect_events(Q, JOINT_NAMES, FPS)
-    assert info["bridged_frames"] == [250, 251]
-    assert _kinds(got) == _kinds(ev)
-    d = np.abs(_frames(got) - _frames(ev))
-    assert d.max() < 1.0
-    assert np.all(d[np.abs(_frames(ev) - 250.5) > 5] < 1e-9)  # the others are untouched
+    toe_offs = [e for e in ev if e[1] == "toe_off"]
+    assert len(toe_offs) >= 8
+    moved = []
+    for side, _, frame, _ in toe_offs:
+        f = int(np.floor(frame))
+        Q = P.copy()
+        Q[f : f + 2, JOINT_NAMES.index(f"toe_{side}")] = np.nan  # one joint missing counts as a missing frame
+        got, info = detect_events(Q, JOINT_NAMES, FPS)
+        assert info["bridged_frames"] == [f, f + 1]
+        assert _kinds(got) == _kinds(ev)
+        d = np.abs(_frames(got) - _frames(ev))
+        assert np.all(d[np.abs(_frames(ev) - f - 0.5) > 5] < 1e-9)  # the others are untouched
+        moved.append(d.max())
+    assert max(moved) < 3.0 and np.median(moved) < 1.5, moved
 
 
 @pytest.mark.parametrize(("gap", "bridged"), [(20, True), (21, False)])
