@@ -4,6 +4,7 @@ from gaitfit.image.search_rays import EdgeMatches, search_edges
 from gaitfit.image.segmentation import (
     BackgroundModel,
     ColourSegmenter,
+    IlluminationTracker,
     Segmenter,
     ThresholdSegmenter,
     iou,
@@ -25,6 +26,7 @@ __all__ = [
     "CameraStream",
     "ColourSegmenter",
     "EdgeMatches",
+    "IlluminationTracker",
     "Segmenter",
     "SyncedStreams",
     "ThresholdSegmenter",

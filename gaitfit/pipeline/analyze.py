@@ -39,7 +39,7 @@ from gaitfit.fit.contours import (
 )
 from gaitfit.fit.keypoints import choose_subject
 from gaitfit.gait.normative import load_normative
-from gaitfit.image import BackgroundModel, ColourSegmenter, open_trial_streams
+from gaitfit.image import BackgroundModel, ColourSegmenter, IlluminationTracker, open_trial_streams
 from gaitfit.image.streams import read_image, read_trial_table
 from gaitfit.init.manual import manual_phase
 from gaitfit.io.atomic import RESULTS_FOLDER_ENTRIES
@@ -57,6 +57,7 @@ from gaitfit.pipeline.motion_fit import search_range
 from gaitfit.pipeline.motion_stage import compare_per_frame, run_motion_model
 from gaitfit.pipeline.options import AnalyzeOptions
 from gaitfit.pipeline.outcomes import compute_outcomes, write_outcomes
+from gaitfit.pipeline.views import view_coverage
 from gaitfit.pipeline.workers import (
     CHUNK,
     MAX_JOBS,
@@ -435,16 +436,19 @@ def run_analyze(
         overlay_images = {}
         packed = []
         segmenter = ColourSegmenter()
+        light = {c: IlluminationTracker(backgrounds[c]) for c in streams.cameras}
         for f, images in streams.frames():
             boxes = (
                 subject_boxes(legs, cameras, x0[f], lengths, height)
                 if np.all(np.isfinite(x0[f]))
                 else [None] * K
             )
-            packed.append(
-                [np.packbits(segmenter.segment(images[c], backgrounds[c], roi=boxes[k]).mask_)
-                 for k, c in enumerate(streams.cameras)]
-            )  # fmt: skip
+            row = []
+            for k, c in enumerate(streams.cameras):
+                mask = segmenter.segment(images[c], light[c].model, roi=boxes[k]).mask_
+                light[c].update(images[c], mask, boxes[k])
+                row.append(np.packbits(mask))
+            packed.append(row)
             if f in overlay_at:
                 overlay_images[f] = {c: images[c] for c in streams.cameras}
             if progress is not None:
@@ -584,6 +588,7 @@ def run_analyze(
 
     frames = np.arange(F)
     joints = landmark_positions(model, x_all, lengths, JOINT_NAMES)
+    views = view_coverage(model, cameras, x_all, lengths, height)
     summary = {
         "software": "gaitfit",
         "software_version": gaitfit.__version__,
@@ -631,7 +636,8 @@ def run_analyze(
         "shape_fit": shape_summary,
         "floor_contact_sd_m": options.floor_sd_m,
         "uncertainty": uncertainty,
-        "warnings": _uncertainty_warnings(seq, K),
+        "views": views.summary(),
+        "warnings": _uncertainty_warnings(seq, K) + views.warnings(),
         "jobs": jobs,
         "timings_s": timings,
     }

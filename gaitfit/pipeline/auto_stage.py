@@ -19,7 +19,7 @@ import numpy as np
 from gaitfit.body import BodyModel
 from gaitfit.camera import Camera
 from gaitfit.errors import MeasurementError
-from gaitfit.image import BackgroundModel, ColourSegmenter
+from gaitfit.image import BackgroundModel, ColourSegmenter, IlluminationTracker
 from gaitfit.init.auto import AutoStart, automatic_start, frame_ranges
 from gaitfit.init.head import HeadObservation, find_head, people_in_mask
 from gaitfit.pipeline.workers import unpack_masks
@@ -52,12 +52,14 @@ def segment_whole(
     t0 = time.perf_counter()
     t_head = 0.0
     segmenter = ColourSegmenter()
+    light = {c: IlluminationTracker(backgrounds[c]) for c in streams.cameras}
     packed, heads, people = [], [], []
     overlays: dict[int, dict[str, np.ndarray]] = {}
     for f, images in streams.frames():
         row_p, row_h, row_n = [], [], []
         for c in streams.cameras:
-            seg = segmenter.segment(images[c], backgrounds[c])
+            seg = segmenter.segment(images[c], light[c].model)
+            light[c].update(images[c], seg.mask_)
             row_p.append(np.packbits(seg.mask_))
             t1 = time.perf_counter()
             row_h.append(find_head(seg.mask_))
