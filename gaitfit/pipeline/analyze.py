@@ -38,6 +38,7 @@ from gaitfit.fit.contours import (
     serial_variance_factor,
 )
 from gaitfit.fit.keypoints import choose_subject
+from gaitfit.fit.model_error import model_error_sd
 from gaitfit.gait.normative import load_normative
 from gaitfit.image import BackgroundModel, ColourSegmenter, IlluminationTracker, open_trial_streams
 from gaitfit.image.streams import read_image, read_trial_table
@@ -566,6 +567,17 @@ def run_analyze(
                 rms[f, k], n_obs[f, k] = np.sqrt(ss / c), c
         for f in failed:  # a state the model interpolates is not a measurement of that frame
             x_all[f], sd_all[f], phase[f] = np.nan, np.nan, np.nan
+    # what every view shares and no trial shows: the contour model's own error (gaitfit/fit/model_error.py)
+    floor = model_error_sd(model)
+    sd_all = np.sqrt(sd_all**2 + floor**2)
+    uncertainty["model_error_sd"] = {
+        d.name: round(math.degrees(v), 3) if d.kind == "rotation" else round(1000.0 * v, 3)
+        for d, v in zip(model.dofs, floor, strict=True)
+        if v > 0
+    }
+    uncertainty["note"] += (
+        "; and, in quadrature, the contour model's own error σ_model (model_error_sd, deg / mm)"
+    )
 
     def masks_of(f: int) -> list[np.ndarray]:
         return unpack_masks(packed[f], shapes)
@@ -637,7 +649,7 @@ def run_analyze(
         "floor_contact_sd_m": options.floor_sd_m,
         "uncertainty": uncertainty,
         "views": views.summary(),
-        "warnings": _uncertainty_warnings(seq, K) + views.warnings(),
+        "warnings": _uncertainty_warnings(seq, K) + views.warnings(model, sd_all),
         "jobs": jobs,
         "timings_s": timings,
     }

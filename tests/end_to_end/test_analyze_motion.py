@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from gaitfit.body import load_model
+from gaitfit.fit.model_error import model_error_sd
 from gaitfit.io.results import read_angles_csv
 
 REPO = Path(__file__).resolve().parents[2]
@@ -82,6 +83,15 @@ def test_motion_model_results_folder(runs):
     for dof in ("hip_flex_l", "knee_flex_l", "hip_flex_r", "knee_flex_r", "pelvis_tz"):
         assert cmp[dof]["mean_sd_sequence"] < cmp[dof]["mean_sd_per_frame"]
     assert fit["uncertainty"]["sd_inflation"] > 1.0
+    # the contour model's own error is in every σ̂ (gaitfit/fit/model_error.py)
+    legs = load_model("legs")
+    floor = model_error_sd(legs)
+    assert fit["uncertainty"]["model_error_sd"] == {"pelvis_tx": 3.0, "pelvis_rz": 0.5, "hip_flex_l": 0.5,
+        "hip_add_l": 0.5, "knee_flex_l": 0.5, "ankle_flex_l": 0.5, "hip_flex_r": 0.5, "hip_add_r": 0.5,
+        "knee_flex_r": 0.5, "ankle_flex_r": 0.5}  # fmt: skip
+    sd = read_angles_csv(res / "angles.csv", legs)["sd"]
+    ok = np.isfinite(sd).all(axis=1)
+    assert ok.any() and np.all(sd[ok] >= floor * (1 - 1e-6))
 
 
 def test_motion_model_beats_per_frame_and_recovers_the_phase(runs):

@@ -7,7 +7,7 @@ import pytest
 
 from gaitfit.body import landmark_positions, lengths_from_height, load_model
 from gaitfit.camera import Camera
-from gaitfit.pipeline.views import SMALL_SUBJECT_PX, view_coverage
+from gaitfit.pipeline.views import SMALL_SUBJECT_PX, accuracy_over_bounds, view_coverage
 
 MODEL = load_model("legs")
 H = 1.75
@@ -51,7 +51,7 @@ def test_feet_in_view_follow_the_image_edges():
     s = cov.summary()
     assert s["per_camera"]["wide"]["feet_in_view_share"] == 1.0
     assert s["frames_feet_in_fewer_than_two_cameras"] == [int(f) for f in np.flatnonzero(~expected)]
-    (w,) = [w for w in cov.warnings() if w.startswith("feet in view of fewer than two cameras")]
+    w = cov.feet_warning()
     assert f"in {int((~expected).sum())} of 20 frames" in w and "high 0 %" in w and "wide 100 %" in w
 
 
@@ -63,15 +63,35 @@ def test_a_camera_behind_which_the_subject_walks_sees_nothing():
     assert cov.summary()["subject_px_median"] is None
 
 
-def test_warnings_name_the_small_subject_and_stay_quiet_on_a_good_rig():
+def _sd(deg: float, mm: float, n: int = 20) -> np.ndarray:
+    sd = np.full((n, len(MODEL.dofs)), np.radians(deg))
+    for i, d in enumerate(MODEL.dofs):
+        if d.kind == "translation":
+            sd[:, i] = mm / 1000.0
+    return sd
+
+
+def test_wide_sd_are_warned_of_with_the_causes_the_views_show():
     x = _walk()
     good = [_side(f"c{k}", 4.0, 700.0, x0=x0) for k, x0 in enumerate((-1.0, 0.0, 1.0))]
-    assert view_coverage(MODEL, good, x, LENGTHS, H).warnings() == []
-    far = [_side(f"f{k}", 6.0, 500.0, x0=x0) for k, x0 in enumerate((-1.0, 0.0, 1.0))]
+    cov = view_coverage(MODEL, good, x, LENGTHS, H)
+    assert cov.causes() == [] and cov.warnings(MODEL, _sd(1.0, 5.0)) == []
+    # σ̂ over the bounds on a good rig: said, with no cause in the views
+    (w,) = cov.warnings(MODEL, _sd(2.8, 5.0))
+    assert w.startswith("σ̂ above what a gait analysis needs: hip_flex_l 2.8°")
+    assert "ankle_flex_l" not in w and "pelvis" not in w.split("(")[0]  # 2.8° is within the ankle's 3°
+    assert "no cause in the views" in w
+    # a far rig of two cameras: both causes named
+    far = [_side(f"f{k}", 6.0, 500.0, x0=x0) for k, x0 in enumerate((-1.0, 1.0))]
     cov = view_coverage(MODEL, far, x, LENGTHS, H)
     assert cov.summary()["subject_px_median"] < SMALL_SUBJECT_PX
-    (w,) = cov.warnings()
-    assert w.startswith("the subject is small in the images") and "f0 " in w and "f2 " in w
+    (w,) = cov.warnings(MODEL, _sd(1.0, 25.0))
+    assert "pelvis_tx 25 mm" in w and "2 cameras only" in w and "the subject small in the images" in w
+    assert "f0 " in w and "f1 " in w
+    # NaN frames (no fit) do not count
+    sd = _sd(1.0, 5.0)
+    sd[:5] = np.nan
+    assert accuracy_over_bounds(MODEL, sd) == {}
 
 
 def test_frames_without_a_fit_are_left_out():
