@@ -20,6 +20,8 @@ Rigs:
   (its calibration's z axis points into the floor), in the synthetic room;
 - ``uu_real``: the same, the walker composited onto the rig's own empty-scene videos
   (``--backgrounds .../{cam}/background.avi``);
+- ``uu_two``, ``uu_two_real``: two of the UU rig's cameras only (a rig that cannot reach the
+  bounds: its σ̂ must say so, and fit.json warn, naming the cause);
 - ``gen-KK``: generated rigs spanning real labs (:func:`generated_rig`): 4–8 cameras 0.8–3 m high,
   3–7 m from the walkway, looking down up to 30°, 640×480 to 1920×1080, wide lenses with barrel
   distortion, and in some rigs a camera that loses the feet or sees only half the walkway.
@@ -49,6 +51,7 @@ SHARED = Path(os.environ.get("GAITFIT_SHARED_DATA", REPO.parent / "shared" / "da
 UU = SHARED / "multicam" / "uu_4cam"
 TARGETS = {"hip_flex": 2.5, "knee_flex": 2.5, "ankle_flex": 3.0, "hip_add": 2.5, "pelvis_t": 20.0}
 RESOLUTIONS = ((640, 480), (800, 600), (1280, 720), (1920, 1080))
+TWO = ("cam1", "cam2")  # the UU rig's cameras of ``uu_two``: two neighbouring corners
 
 
 def _two_x(cam):  # noqa: ANN001, ANN202 - a Camera
@@ -138,6 +141,16 @@ def rig_args(rig: str, work: Path) -> tuple[list[str], dict]:
         if rig == "uu_real":
             args += ["--backgrounds", str(UU / "{cam}" / "background.avi")]
         return args, {"rig": rig, "source": str(UU)}
+    if rig in ("uu_two", "uu_two_real"):  # two of its cameras: what a rig too small to reach the bounds gives
+        from gaitfit.camera import read_cameras, write_cameras_toml
+
+        cams = [c for c in read_cameras(_uu_up(work)).values() if c.name in TWO]
+        path = work / "uu_two.toml"
+        write_cameras_toml(path, {c.name: c for c in cams})
+        args = ["--rig", str(path)]
+        if rig == "uu_two_real":
+            args += ["--backgrounds", str(UU / "{cam}" / "background.avi")]
+        return args, {"rig": rig, "cameras": list(TWO)}
     if rig in BUDGET:
         from gaitfit.camera import read_cameras, write_cameras_toml
 

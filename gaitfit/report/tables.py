@@ -99,6 +99,19 @@ def _jackknife_cell(fit: Mapping) -> str:
     return "no"
 
 
+def _model_error_cell(fit: Mapping) -> str:
+    """The contour model's own error in the σ̂ (gaitfit/fit/model_error.py): "0.5° angles, 3 mm pelvis_tx"."""
+    unc = fit.get("uncertainty")
+    sd = unc.get("model_error_sd") if isinstance(unc, Mapping) else None
+    if not isinstance(sd, Mapping) or not sd:
+        return "no"
+    angles = sorted({float(v) for k, v in sd.items() if not str(k).startswith("pelvis_t")})
+    parts = ["/".join(f"{a:g}" for a in angles) + "° angles"] if angles else []
+    moves = {str(k): float(v) for k, v in sd.items() if str(k).startswith("pelvis_t")}
+    parts += [f"{v:g} mm {html.escape(k)}" for k, v in moves.items()]
+    return ", ".join(parts)
+
+
 def _warnings_cell(fit: Mapping) -> str:
     warnings = fit.get("warnings")
     if not isinstance(warnings, list) or not warnings:
@@ -152,6 +165,7 @@ def summary_tables(trials: Sequence[TrialResults]) -> str:
             *(_fmt((t.fit.get("uncertainty") or {}).get("sd_inflation"), 3) for t in trials),
         ],
         ["σ̂ include the camera jackknife", *(_jackknife_cell(t.fit) for t in trials)],
+        ["σ̂ include the contour model's own error", *(_model_error_cell(t.fit) for t in trials)],
         ["warnings", *(_warnings_cell(t.fit) for t in trials)],
         [
             "software",

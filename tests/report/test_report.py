@@ -416,3 +416,5 @@ def test_what_the_sd_leave_out_is_in_the_report(results, tmp_path):
     page = write_report([folder]).read_text(encoding="utf-8")
     assert "σ̂ from the rows alone: &lt;only 2 cameras&gt;" in page and "<only 2 cameras>" not in page
     assert "yes (4 cameras left out in turn)" in page
+    # and the contour model's own error the σ̂ hold (fit.json uncertainty.model_error_sd)
+    assert "own error" in page and "0.5° angles, 3 mm pelvis_tx" in page
