@@ -55,7 +55,7 @@ from gaitfit.pipeline.fit_keypoints import (
     run_fit_keypoints,
 )
 from gaitfit.pipeline.motion_fit import search_range
-from gaitfit.pipeline.motion_stage import compare_per_frame, run_motion_model
+from gaitfit.pipeline.motion_stage import compare_per_frame, frame_disagreement, run_motion_model
 from gaitfit.pipeline.options import AnalyzeOptions
 from gaitfit.pipeline.outcomes import compute_outcomes, write_outcomes
 from gaitfit.pipeline.views import view_coverage
@@ -238,8 +238,9 @@ def _uncertainty_warnings(seq: Any, n_cameras: int) -> list[str]:  # noqa: ANN40
         return [f"σ̂ from the rows alone (per-frame fit, no camera jackknife): {shared}"]
     if seq.sd_jackknife is None:
         return [
-            f"σ̂ from the rows alone: the camera jackknife needs three cameras, this trial has "
-            f"{n_cameras}; {shared}"
+            f"no camera jackknife: it needs three cameras, this trial has {n_cameras}; σ̂ hold the rows, "
+            f"the per-frame fits' disagreement with the motion model and the contour model's own "
+            f"error instead, which measure errors the frames share only roughly"
         ]
     return []
 
@@ -547,6 +548,17 @@ def run_analyze(
                 note="σ̂ = sqrt(σ̂_rows² + σ̂_jackknife²): σ̂ from the rows times sqrt((1 + ρ)/(1 − ρ)), ρ the "
                 "lag-one correlation of the contour residuals along each line, and the scatter of the "
                 "solutions with one camera left out in turn (docs/motion-model.md)",
+            )
+        else:  # no jackknife (fewer than three cameras): the frames' disagreement stands in
+            scatter = frame_disagreement(x_all, seq.x)
+            sd_seq = np.sqrt(sd_seq**2 + np.nan_to_num(scatter)[None, :] ** 2)
+            uncertainty["frame_disagreement_sd"] = {
+                d.name: round(math.degrees(v), 3) if d.kind == "rotation" else round(1000.0 * v, 3)
+                for d, v in zip(model.dofs, np.nan_to_num(scatter), strict=True)
+            }
+            uncertainty["note"] += (
+                "; and, with fewer than three cameras (no camera jackknife), the RMS disagreement of the "
+                "per-frame fits with the motion model (frame_disagreement_sd, deg / mm)"
             )
         x_all, sd_all, phase = seq.x.copy(), sd_seq, seq.phase.copy()
         if seq.lengths_estimated and seq.lengths is not None and seq.lengths_sd is not None:

@@ -109,20 +109,33 @@ def _weights(ranges: list[tuple[int, int]], n_frames: int) -> NDArray:
     return w
 
 
+def frame_disagreement(x_frames: NDArray, x_seq: NDArray) -> NDArray:
+    """RMS over the frames of per-frame fit − motion model per DOF, shape (n_dof,) (rad, m; NaN: none).
+
+    With fewer than three cameras there is no camera jackknife; this is what stands in for it
+    (docs/motion-model.md, Uncertainty): the frames disagree with the motion model by about as
+    much as the motion model errs where the views leave a DOF weakly determined.
+    """
+    d = np.asarray(x_frames, dtype=float) - np.asarray(x_seq, dtype=float)
+    ok = np.isfinite(d)
+    n = ok.sum(axis=0)
+    ss = np.where(ok, d, 0.0) ** 2
+    return np.where(n > 0, np.sqrt(ss.sum(axis=0) / np.maximum(n, 1)), np.nan)
+
+
 def compare_per_frame(
     model: BodyModel, x_frames: NDArray, sd_frames: NDArray, x_seq: NDArray, sd_seq: NDArray
 ) -> dict:
     """Per DOF: mean σ̂ per frame vs with the motion model, and their RMS difference (deg / mm)."""
     out: dict[str, Any] = {}
+    rms = frame_disagreement(x_frames, x_seq)
     for i, d in enumerate(model.dofs):
         scale = np.degrees(1.0) if d.kind == "rotation" else 1000.0
-        ok = np.isfinite(x_frames[:, i]) & np.isfinite(x_seq[:, i])
+        seen = bool(np.isfinite(rms[i]))
         out[d.name] = {
-            "mean_sd_per_frame": float(np.nanmean(sd_frames[:, i]) * scale) if ok.any() else None,
+            "mean_sd_per_frame": float(np.nanmean(sd_frames[:, i]) * scale) if seen else None,
             "mean_sd_sequence": float(np.nanmean(sd_seq[:, i]) * scale),
-            "rms_difference": (
-                float(np.sqrt(np.mean((x_frames[ok, i] - x_seq[ok, i]) ** 2)) * scale) if ok.any() else None
-            ),
+            "rms_difference": float(rms[i] * scale) if seen else None,
         }
     out["units"] = "deg for rotations, mm for translations"
     return out

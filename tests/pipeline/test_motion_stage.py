@@ -43,3 +43,17 @@ def test_window_options_are_checked():
         MotionModelOptions(window_strides=1)
     with pytest.raises(InputError, match="window overlap"):
         MotionModelOptions(window_strides=3, window_overlap_strides=2.5)
+
+
+def test_frame_disagreement_is_the_rms_over_the_frames_with_a_fit():
+    from gaitfit.pipeline.motion_stage import frame_disagreement
+
+    rng = np.random.default_rng(0)
+    seq = rng.normal(size=(50, 3))
+    d = np.array([0.01, 0.02, 0.0])
+    frames = seq + d * rng.choice([-1.0, 1.0], size=(50, 3))
+    frames[10:15, 0] = np.nan  # frames without a per-frame fit do not count
+    frames[:, 2] = np.nan  # nor does a DOF never fitted
+    got = frame_disagreement(frames, seq)
+    np.testing.assert_allclose(got[:2], d[:2], rtol=1e-12)
+    assert np.isnan(got[2])

@@ -85,6 +85,7 @@ def test_the_sd_warnings_name_what_is_left_out():
     from gaitfit.pipeline.analyze import _uncertainty_warnings
 
     (two,) = _uncertainty_warnings(SimpleNamespace(sd_jackknife=None), 2)
-    assert two.startswith("σ̂ from the rows alone: the camera jackknife needs three cameras, this trial has 2")
+    assert two.startswith("no camera jackknife: it needs three cameras, this trial has 2")
+    assert "disagreement with the motion model" in two
     assert _uncertainty_warnings(SimpleNamespace(sd_jackknife=np.zeros((3, 12))), 4) == []
     assert "per-frame fit" in _uncertainty_warnings(None, 4)[0]
