@@ -161,6 +161,12 @@ def analyze(
     floor_sd: Annotated[
         float | None, typer.Option(help="σ (m) of 'the lowest sole point is on the floor'; 0 = off.")
     ] = 0.003,
+    masks: Annotated[
+        Path | None,
+        typer.Option(
+            help="Silhouettes to use instead of segmenting: DIR/<camera>/<frame:06d>.png, non-zero = subject."
+        ),
+    ] = None,
     jobs: Annotated[
         int, typer.Option(help="Worker processes for the per-frame fits (0 = one per core).")
     ] = 0,
@@ -213,7 +219,7 @@ def analyze(
                                    if sequence_lengths is not None else {}))  # fmt: skip
     options = AnalyzeOptions(motion_model=motion_model, observations=observations, keypoints_dir=keypoints,
                              init=init, estimate_shape=estimate_shape, floor_sd_m=floor_sd or None,
-                             jobs=jobs, motion=motion, force=force)  # fmt: skip
+                             masks_dir=masks, jobs=jobs, motion=motion, force=force)  # fmt: skip
     from gaitfit.pipeline.analyze import run_analyze
 
     with _progress_bar("analysing frames") as bar:

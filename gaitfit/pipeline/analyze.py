@@ -41,6 +41,7 @@ from gaitfit.fit.keypoints import choose_subject
 from gaitfit.fit.model_error import model_error_sd
 from gaitfit.gait.normative import load_normative
 from gaitfit.image import BackgroundModel, ColourSegmenter, IlluminationTracker, open_trial_streams
+from gaitfit.image.masks import MaskFolder
 from gaitfit.image.streams import read_image, read_trial_table
 from gaitfit.init.manual import manual_phase
 from gaitfit.io.atomic import RESULTS_FOLDER_ENTRIES
@@ -365,6 +366,8 @@ def run_analyze(
             backgrounds[cam.name] = BackgroundModel.from_images([backgrounds[cam.name]])
         else:
             backgrounds[cam.name] = BackgroundModel.from_frames(streams[cam.name].iter_frames())
+    # silhouettes given instead of segmented (--masks): every file checked now, before the work
+    given = MaskFolder(options.masks_dir, cameras, len(streams)) if options.masks_dir is not None else None
     timings["read_s"] = time.perf_counter() - t0
 
     # starting values: the keypoint fit (with segment lengths), a given angles.csv, or the images
@@ -386,7 +389,7 @@ def run_analyze(
     if images_only:
         # nothing is known of the subject: every image is segmented whole, the heads are found
         seg = segment_whole(streams, backgrounds, overlay_at,
-                            None if progress is None else (lambda d: progress(d, 2 * F)))  # fmt: skip
+                            None if progress is None else (lambda d: progress(d, 2 * F)), given)  # fmt: skip
         timings["segmentation_s"], timings["heads_s"] = seg.seconds, seg.head_seconds
         t1 = time.perf_counter()
         auto = run_automatic_start(str(trial), model, cameras, seg, fps, meta.get("subject_height_m"), manual)
@@ -447,8 +450,11 @@ def run_analyze(
             )
             row = []
             for k, c in enumerate(streams.cameras):
-                mask = segmenter.segment(images[c], light[c].model, roi=boxes[k]).mask_
-                light[c].update(images[c], mask, boxes[k])
+                if given is not None:
+                    mask = given.mask(f, k)
+                else:
+                    mask = segmenter.segment(images[c], light[c].model, roi=boxes[k]).mask_
+                    light[c].update(images[c], mask, boxes[k])
                 row.append(np.packbits(mask))
             packed.append(row)
             if f in overlay_at:
@@ -645,6 +651,7 @@ def run_analyze(
         "per_frame_refitted": refitted,
         "fps": fps,
         "observations": options.observations,
+        "silhouettes": "segmented" if given is None else f"given: {given.root}",
         "motion_model": options.motion_model,
         "starting_values": {
             "auto": "automatic from the images (ch. 9): head track, Gabor phase, mean gait",

@@ -20,6 +20,7 @@ from gaitfit.body import BodyModel
 from gaitfit.camera import Camera
 from gaitfit.errors import MeasurementError
 from gaitfit.image import BackgroundModel, ColourSegmenter, IlluminationTracker
+from gaitfit.image.masks import MaskFolder
 from gaitfit.init.auto import AutoStart, automatic_start, frame_ranges
 from gaitfit.init.head import HeadObservation, find_head, people_in_mask
 from gaitfit.pipeline.workers import unpack_masks
@@ -47,8 +48,9 @@ def segment_whole(
     backgrounds: dict[str, BackgroundModel],
     overlay_at: set[int],
     progress: Callable[[int], None] | None = None,
+    given: MaskFolder | None = None,
 ) -> SegmentedTrial:
-    """Segment every camera image whole, find the head and count the people in each."""
+    """Segment every camera image whole (or take ``given`` silhouettes); find the heads, count the people."""
     t0 = time.perf_counter()
     t_head = 0.0
     segmenter = ColourSegmenter()
@@ -57,13 +59,17 @@ def segment_whole(
     overlays: dict[int, dict[str, np.ndarray]] = {}
     for f, images in streams.frames():
         row_p, row_h, row_n = [], [], []
-        for c in streams.cameras:
-            seg = segmenter.segment(images[c], light[c].model)
-            light[c].update(images[c], seg.mask_)
-            row_p.append(np.packbits(seg.mask_))
+        for k, c in enumerate(streams.cameras):
+            if given is not None:
+                mask = raw = given.mask(f, k)
+            else:
+                seg = segmenter.segment(images[c], light[c].model)
+                light[c].update(images[c], seg.mask_)
+                mask, raw = seg.mask_, seg.raw_mask_
+            row_p.append(np.packbits(mask))
             t1 = time.perf_counter()
-            row_h.append(find_head(seg.mask_))
-            row_n.append(people_in_mask(seg.raw_mask_))
+            row_h.append(find_head(mask))
+            row_n.append(people_in_mask(raw))
             t_head += time.perf_counter() - t1
         packed.append(row_p)
         heads.append(row_h)

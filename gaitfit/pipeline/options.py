@@ -145,6 +145,7 @@ class AnalyzeOptions:
     estimate_shape: bool = True
     shape_frames: int = 12
     floor_sd_m: float | None = 0.003
+    masks_dir: str | Path | None = None
     jobs: int = 0
     motion: MotionModelOptions = field(default_factory=MotionModelOptions)
     force: bool = False

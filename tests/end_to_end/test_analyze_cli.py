@@ -178,3 +178,28 @@ def test_motion_model_needs_a_stride(trial, tmp_path):
     assert proc.returncode != 0 and "Traceback" not in proc.stderr
     assert "motion model" in proc.stderr and "--motion-model none" in proc.stderr
     assert not (tmp_path / "r" / "angles.csv").exists()
+
+
+def test_given_masks_are_used_instead_of_the_segmentation(trial, tmp_path):
+    import shutil
+
+    import cv2
+
+    masks = tmp_path / "masks"
+    shutil.copytree(trial / "ground_truth" / "masks", masks)
+    for png in (masks / "cam3").glob("*.png"):  # a camera whose silhouettes are empty sees nothing
+        cv2.imwrite(str(png), np.zeros((240, 320), np.uint8))
+    out = tmp_path / "res"
+    proc = gaitfit("analyze", str(trial), "--out", str(out), "--motion-model", "none", "--masks", str(masks))
+    assert proc.returncode == 0, proc.stderr
+    fit = json.loads((out / "fit.json").read_text())
+    assert fit["silhouettes"] == f"given: {masks}"
+    obs = fit["observations_per_camera"]
+    assert obs["cam3"] == 0 and min(obs["cam0"], obs["cam1"], obs["cam2"]) > 0
+    # a frame missing: refused before anything is written, naming the file
+    (masks / "cam1" / "000004.png").unlink()
+    bad = tmp_path / "bad"
+    proc = gaitfit("analyze", str(trial), "--out", str(bad), "--motion-model", "none", "--masks", str(masks))
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert f"{masks / 'cam1' / '000004.png'}: --masks: missing (1 of 5 frames of camera cam1" in proc.stderr
+    assert not bad.exists()
