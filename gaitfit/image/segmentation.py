@@ -49,6 +49,7 @@ __all__ = [
 Roi = tuple[int, int, int, int]
 
 _MAD_TO_SIGMA = 1.4826  # MAD of a normal distribution times this is its standard deviation
+_GREY_SATURATION = 0.25  # a background up to this saturation counts as grey (the synthetic floor: 0.15)
 
 
 def _as_image(image: ArrayLike, name: str) -> NDArray:
@@ -650,6 +651,7 @@ class ColourSegmenter(Segmenter):
         edge_spread_px: float = 0.0,
         refine_px: int = 2,
         refine_alpha_min: float = 1.0,
+        refine_alpha_min_chromatic: float = 0.7,
         open_px: int = 3,
         close_px: int = 5,
         keep: str = "largest",
@@ -685,6 +687,11 @@ class ColourSegmenter(Segmenter):
             [``refine_alpha_min``, ``highlight_alpha_max``]). 1 compares band pixels with the unshadowed
             background: with ``shadow_alpha_min`` dark subject edges (shoes, shorts) would be
             explained as shadowed floor and dropped.
+        refine_alpha_min_chromatic : float, optional
+            The same limit where the background is coloured (saturation (max − min)/max ≥ 0.5 of its
+            channels; linear from ``refine_alpha_min`` at 0.25): a shadow on a green mat stays
+            green, a dark shoe does not, so there the band's shadowed floor beside a shoe goes to
+            the background (on the UU rig's footage the feet's extra pixels 20 → 6 %).
         open_px, close_px, keep, min_component_fraction, expected_xy, fill_holes_max_fraction
             Mask cleaning, see :class:`Segmenter`.
         """
@@ -719,6 +726,12 @@ class ColourSegmenter(Segmenter):
         if not 0.0 <= float(refine_alpha_min) <= float(highlight_alpha_max):
             raise InputError(f"refine_alpha_min: must be in [0, highlight_alpha_max], got {refine_alpha_min}")
         self.refine_alpha_min = float(refine_alpha_min)
+        if not 0.0 <= float(refine_alpha_min_chromatic) <= float(highlight_alpha_max):
+            raise InputError(
+                "refine_alpha_min_chromatic: must be in [0, highlight_alpha_max], got "
+                f"{refine_alpha_min_chromatic}"
+            )
+        self.refine_alpha_min_chromatic = float(refine_alpha_min_chromatic)
         # per background model (camera): (weak reference to the model, settings key, full-image weights)
         self._cache: dict[
             int, tuple[weakref.ref, tuple[float, float, float], tuple[NDArray, NDArray, NDArray]]
@@ -811,11 +824,15 @@ class ColourSegmenter(Segmenter):
         fg = fsum[ok] / wsum[ok][:, None]
         e = background.mean[y0:y1, x0:x1][ok]
         ii = i[ok]
-        alpha = np.clip(
-            (ii * e).sum(1) / np.maximum((e * e).sum(1), 1e-6),
-            self.refine_alpha_min,
-            self.highlight_alpha_max,
-        )
+        lo: float | NDArray = self.refine_alpha_min
+        if self.refine_alpha_min_chromatic < self.refine_alpha_min:
+            # on a coloured floor a shadow keeps the floor's hue, which a dark shoe does not share:
+            # there band pixels may be explained as shadowed background (saturation 0.25 → 0.5)
+            top = e.max(1)
+            sat = (top - e.min(1)) / np.maximum(top, 1.0)
+            w = np.clip((sat - _GREY_SATURATION) / _GREY_SATURATION, 0.0, 1.0)
+            lo = self.refine_alpha_min + w * (self.refine_alpha_min_chromatic - self.refine_alpha_min)
+        alpha = np.clip((ii * e).sum(1) / np.maximum((e * e).sum(1), 1e-6), lo, self.highlight_alpha_max)
         d_bg = ((ii - alpha[:, None] * e) ** 2).sum(1)
         d_fg = ((ii - fg) ** 2).sum(1)
         out = sub.astype(bool)

@@ -208,3 +208,35 @@ def test_uu_real_video_one_main_component(shared_data):
         n, _, stats, _ = cv2.connectedComponentsWithStats(seg.mask_.view(np.uint8))
         assert n == 2, cam  # exactly one silhouette
         assert 0.01 < seg.mask_.mean() < 0.15, cam
+
+
+def _shoe_scene(floor_rgb):
+    """A dark shoe on a floor with its soft shadow beside it, blurred as a lens and codec do."""
+    H, W = 80, 120
+    floor = np.zeros((H, W, 3), np.float32) + np.array(floor_rgb, np.float32)
+    img = floor.copy()
+    shadow = np.zeros((H, W), np.float32)
+    shadow[40:60, 30:95] = 1.0
+    shadow = cv2.GaussianBlur(shadow, (9, 9), 3.0)
+    img *= (1.0 - 0.45 * shadow)[..., None]
+    truth = np.zeros((H, W), bool)
+    truth[35:55, 35:80] = True
+    img[truth] = (60.0, 55.0, 62.0)  # a dark grey shoe
+    img = cv2.GaussianBlur(img, (3, 3), 0.8)
+    return np.clip(img, 0, 255).astype(np.uint8), BackgroundModel.from_images(floor.astype(np.uint8)), truth
+
+
+def test_on_a_coloured_floor_the_shadow_beside_a_shoe_goes_to_the_background():
+    img, bg, truth = _shoe_scene((40, 170, 140))  # the UU rig's green mat
+    grey_rule = ColourSegmenter(refine_alpha_min_chromatic=1.0).segment(img, bg).mask_
+    coloured = ColourSegmenter().segment(img, bg).mask_
+    extra = lambda m: int(np.count_nonzero(m & ~truth))  # noqa: E731
+    assert extra(coloured) < extra(grey_rule)
+    assert iou(coloured, truth) >= iou(grey_rule, truth)
+
+
+def test_on_a_grey_floor_the_chromatic_limit_changes_nothing():
+    img, bg, _ = _shoe_scene((120, 118, 112))  # saturation 0.07, as the synthetic floor's 0.15
+    a = ColourSegmenter(refine_alpha_min_chromatic=1.0).segment(img, bg).mask_
+    b = ColourSegmenter().segment(img, bg).mask_
+    np.testing.assert_array_equal(a, b)
