@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from gaitfit.errors import InputError
 from gaitfit.estimation.observations import RowBlock
 
-__all__ = ["NormalBlock", "normal_block", "robust_scale"]
+__all__ = ["NormalBlock", "leave_one_group_out", "normal_block", "robust_scale"]
 
 HUBER_K = 1.345
 
@@ -65,6 +65,38 @@ class NormalBlock:
         Ng, bg = self.groups[group]
         rest = {g: v for g, v in self.groups.items() if g != group}
         return NormalBlock(self.N - Ng, self.b - bg, self.cost, self.wss, self.n_rows, self.group_ss, rest)
+
+
+def leave_one_group_out(
+    nb: NormalBlock,
+    n: int,
+    shifts: dict[int, NDArray] | None = None,
+    max_condition: float = 1e12,
+) -> dict[int, NDArray]:
+    """One Gauss–Newton step from the solution without each group's rows: the jackknife's solutions.
+
+    For the normal equations (N, b) at a solution over ``n`` unknowns (and, when ``nb`` has more
+    columns, parameters held fixed after them, such as segment lengths), leaving out group g gives
+    (N − N_g)·Δx = (b − b_g) − N_xL·ΔL_g: the rows without that group, and the held parameters
+    moved by ``shifts[g]`` (ΔL_g, e.g. the shape fit's own jackknife; none: not moved). For a
+    linear problem the step is exactly the solution without the group.
+
+    Returns
+    -------
+    dict of group to ndarray, shape (n,)
+        Δx per group; a group without which the unknowns are not determined (the condition of
+        N − N_g above ``max_condition``) is left out.
+    """
+    out: dict[int, NDArray] = {}
+    for g in nb.groups:
+        r = nb.without(g)
+        N, b = r.N[:n, :n], r.b[:n].copy()
+        if shifts is not None and g in shifts and r.N.shape[0] > n:
+            b -= r.N[:n, n:] @ np.asarray(shifts[g], dtype=float)
+        if not np.all(np.isfinite(N)) or np.linalg.cond(N) > max_condition:
+            continue
+        out[g] = np.linalg.solve(N, b)
+    return out
 
 
 def robust_scale(blocks: Sequence[RowBlock], kinds: Sequence[str]) -> float:

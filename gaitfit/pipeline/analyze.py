@@ -65,6 +65,7 @@ from gaitfit.pipeline.workers import (
     MAX_JOBS,
     FitContext,
     fit_frames,
+    frame_jackknife,
     poor_fits,
     refit_poor_frames,
     unpack_masks,
@@ -232,11 +233,20 @@ def _trial(trial_dir: Path) -> dict[str, Any]:
     return meta
 
 
-def _uncertainty_warnings(seq: Any, n_cameras: int) -> list[str]:  # noqa: ANN401 - MotionResult or None
+def _uncertainty_warnings(
+    seq: Any,  # noqa: ANN401 - MotionResult or None
+    n_cameras: int,
+    frame_jackknife: bool = False,
+) -> list[str]:
     """What the σ̂ of these results leave out, for fit.json ``warnings`` and the report."""
     shared = "errors the frames share (a segment length, a shoe lost in one view) are not in them"
+    if seq is None and frame_jackknife:
+        return []
     if seq is None:
-        return [f"σ̂ from the rows alone (per-frame fit, no camera jackknife): {shared}"]
+        return [
+            f"σ̂ of the per-frame fit without a camera jackknife (it needs three cameras, this trial has "
+            f"{n_cameras}): {shared}"
+        ]
     if seq.sd_jackknife is None:
         return [
             f"no camera jackknife: it needs three cameras, this trial has {n_cameras}; σ̂ hold the rows, "
@@ -503,7 +513,11 @@ def run_analyze(
         rho, factor = serial_variance_factor(
             [fr.serial for _, fr in sorted(results.items()) if fr.failure is None]
         )
-        seq, motion_summary = None, None
+        seq, motion_summary, frame_jk = None, None, None
+        if options.motion_model == "none" and K >= 3:  # the per-frame fits' camera jackknife
+            t_jk = time.perf_counter()
+            frame_jk = frame_jackknife(pool, model, cones, templates, lengths, results, length_shifts)
+            timings["jackknife_s"] = time.perf_counter() - t_jk
         if options.motion_model == "fourier":
             t5 = time.perf_counter()
             x_frames = np.full((F, n), np.nan)
@@ -538,6 +552,17 @@ def run_analyze(
         "note": "σ̂ from the rows times sqrt((1 + ρ)/(1 − ρ)), ρ the lag-one correlation of the "
         "contour residuals along each line (docs/motion-model.md)",
     }
+    if frame_jk:  # per-frame mode: the scatter of the fits with each camera left out, in quadrature
+        sd_jk = np.full((F, n), np.nan)
+        for f, s in frame_jk.items():
+            sd_jk[f] = s
+        has = np.isfinite(sd_jk).all(axis=1) & np.isfinite(sd_all).all(axis=1)
+        uncertainty["camera_jackknife"] = _jackknife_summary(model, sd_all[has], sd_jk[has])
+        sd_all[has] = np.sqrt(sd_all[has] ** 2 + sd_jk[has] ** 2)
+        uncertainty["camera_jackknife_frames"] = int(has.sum())
+        uncertainty["note"] += (
+            "; and the scatter of each frame's fit with one camera left out in turn (camera_jackknife)"
+        )
     phase = None
     per_frame_failed = failed
     if seq is not None and motion_summary is not None:
@@ -668,7 +693,7 @@ def run_analyze(
         "floor_contact_sd_m": options.floor_sd_m,
         "uncertainty": uncertainty,
         "views": views.summary(),
-        "warnings": _uncertainty_warnings(seq, K) + views.warnings(model, sd_all),
+        "warnings": _uncertainty_warnings(seq, K, bool(frame_jk)) + views.warnings(model, sd_all),
         "jobs": jobs,
         "timings_s": timings,
     }

@@ -21,7 +21,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from gaitfit.body import BodyModel
-from gaitfit.estimation.normal import NormalBlock, normal_block, robust_scale
+from gaitfit.estimation.normal import NormalBlock, leave_one_group_out, normal_block, robust_scale
 from gaitfit.fit.contours import (
     ContourFitSettings,
     contour_fit_frame,
@@ -246,6 +246,48 @@ def fit_frames(
         out.update(outcome)
         if progress is not None:
             progress(len(out))
+    return out
+
+
+def frame_jackknife(
+    pool: ProcessPoolExecutor | None,
+    model: BodyModel,
+    cones: Sequence[Cone],
+    templates: Sequence[TemplateAttachment],
+    lengths: np.ndarray,
+    results: dict[int, FrameResult],
+    length_shifts: dict[int, np.ndarray] | None = None,
+) -> dict[int, np.ndarray]:
+    """The camera jackknife of the per-frame fits (``--motion-model none``): σ per frame and DOF.
+
+    At each frame's fit the rows are built once more (correspondences at the solution), and each
+    camera is left out in turn — its rows, and the segment lengths moved as the shape fit's
+    jackknife moved them without that camera (``length_shifts``, camera index → ΔL) —, one
+    Gauss–Newton step each (:func:`gaitfit.estimation.normal.leave_one_group_out`). The σ is
+    sqrt((K−1)/K·Σ_k (x_(−k) − x̄)²) over the K cameras whose leaving out leaves the frame
+    determined; a frame with fewer than three gets none (no entry).
+    """
+    frames = sorted(f for f, fr in results.items() if fr.failure is None)
+    shifts = length_shifts or {}
+    moved = sorted({model.length_names[i] for d in shifts.values() for i in np.flatnonzero(d)})
+    li = np.array([model.length_index(nm) for nm in moved], dtype=int)
+    chunks = [frames[a : a + CHUNK] for a in range(0, len(frames), CHUNK)]
+    cones, templates = tuple(cones), tuple(templates)
+    tasks = [
+        (cones, templates, lengths, c, np.array([results[f].x for f in c]), tuple(moved)) for c in chunks
+    ]
+    n = len(model.dofs)
+    out: dict[int, np.ndarray] = {}
+    for outcome in run_chunks(pool, search_chunk, tasks):
+        for f, (_, nb) in outcome:
+            if nb is None:
+                continue
+            steps = leave_one_group_out(nb, n, {k: d[li] for k, d in shifts.items()} if moved else None)
+            if len(steps) < 3:
+                continue
+            X = np.stack(list(steps.values()))
+            K = X.shape[0]
+            out[f] = np.sqrt((K - 1) / K * np.sum((X - X.mean(axis=0)) ** 2, axis=0))
     return out
 
 

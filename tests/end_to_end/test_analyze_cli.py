@@ -43,6 +43,10 @@ def test_analyze_writes_results_and_beats_the_keypoint_start(trial, tmp_path):
     assert np.all(np.isfinite(got["x"])) and np.all(np.isfinite(got["sd"][:, 4:]))
     fit = json.loads((out / "fit.json").read_text())
     assert fit["frames"]["fitted"] == 5 and fit["observations"] == "contours"
+    # the per-frame fits' camera jackknife: in every frame's σ̂, so no warning that it is missing
+    jk = fit["uncertainty"]["camera_jackknife"]
+    assert fit["uncertainty"]["camera_jackknife_frames"] == 5 and jk["knee_flex_l"]["jackknife_sd_deg"] > 0
+    assert not any("jackknife" in w for w in fit["warnings"])
     assert all(v is not None and v < 3.0 for v in fit["residual_rms_px"].values())
     assert len(list((out / "overlays").glob("*.png"))) == 3 * 4
     kp = tmp_path / "kp"

@@ -241,3 +241,61 @@ def test_robust_scale_of_gaussian_residuals():
     assert robust_scale([], ("contour",)) == 1.0
     zero = RowBlock(cols=np.array([0]), J=np.ones((3, 1)), r=np.zeros(3), sigma=np.ones(3), kind="contour")
     assert robust_scale([zero], ("contour",)) == 1.0
+
+
+def _groups_problem(seed=0, n=4, m=2, rows=12, groups=4):
+    """A linear least-squares problem A x + C L ≈ y whose rows come in groups (cameras)."""
+    rng = np.random.default_rng(seed)
+    A = [rng.normal(size=(rows, n)) for _ in range(groups)]
+    C = [rng.normal(size=(rows, m)) for _ in range(groups)]
+    y = [rng.normal(size=rows) for _ in range(groups)]
+    return A, C, y
+
+
+def _block(A, C, y, x, L):
+    """NormalBlock over [x, L] at (x, L) with one group per camera, as normal_block builds it."""
+    J = [np.hstack([a, c]) for a, c in zip(A, C, strict=True)]
+    r = [yy - a @ x - c @ L for yy, a, c in zip(y, A, C, strict=True)]
+    groups = {g: (j.T @ j, j.T @ rr) for g, (j, rr) in enumerate(zip(J, r, strict=True))}
+    N = sum(v[0] for v in groups.values())
+    b = sum(v[1] for v in groups.values())
+    return NormalBlock(N, b, 0.0, 0.0, sum(len(rr) for rr in r), {}, groups)
+
+
+def _without(A, C, y, g):
+    keep = [k for k in range(len(A)) if k != g]
+    Ak, Ck = np.vstack([A[k] for k in keep]), np.vstack([C[k] for k in keep])
+    return Ak, Ck, np.concatenate([y[k] for k in keep])
+
+
+def test_leave_one_group_out_is_the_exact_solution_without_the_group_for_a_linear_problem():
+    from gaitfit.estimation.normal import leave_one_group_out
+
+    A, C, y = _groups_problem()
+    L = np.array([0.3, -0.2])  # held parameters (segment lengths)
+    Aall, Call, yall = np.vstack(A), np.vstack(C), np.concatenate(y)
+    x_hat = np.linalg.lstsq(Aall, yall - Call @ L, rcond=None)[0]
+    nb = _block(A, C, y, x_hat, L)
+    shifts = {g: np.array([0.01 * g, -0.02]) for g in range(4)}  # what the lengths do without g
+    steps = leave_one_group_out(nb, 4, shifts)
+    assert sorted(steps) == [0, 1, 2, 3]
+    for g, dx in steps.items():
+        Ak, Ck, yk = _without(A, C, y, g)
+        x_g = np.linalg.lstsq(Ak, yk - Ck @ (L + shifts[g]), rcond=None)[0]
+        np.testing.assert_allclose(x_hat + dx, x_g, atol=1e-10)
+    # without shifts: the held parameters stay where they are
+    for g, dx in leave_one_group_out(nb, 4).items():
+        Ak, Ck, yk = _without(A, C, y, g)
+        np.testing.assert_allclose(x_hat + dx, np.linalg.lstsq(Ak, yk - Ck @ L, rcond=None)[0], atol=1e-10)
+
+
+def test_a_group_without_which_the_unknowns_are_not_determined_is_left_out():
+    from gaitfit.estimation.normal import leave_one_group_out
+
+    A, C, y = _groups_problem(n=3, m=0, rows=5, groups=3)
+    A[0][:, 2] = 5.0 + np.arange(5)  # only group 0 sees the third unknown
+    A[1][:, 2] = 0.0
+    A[2][:, 2] = 0.0
+    C = [np.zeros((5, 0))] * 3
+    nb = _block(A, C, y, np.zeros(3), np.zeros(0))
+    assert sorted(leave_one_group_out(nb, 3)) == [1, 2]
