@@ -71,7 +71,7 @@ def leave_one_group_out(
     nb: NormalBlock,
     n: int,
     shifts: dict[int, NDArray] | None = None,
-    max_condition: float = 1e12,
+    max_sd_growth: float = 10.0,
 ) -> dict[int, NDArray]:
     """One Gauss–Newton step from the solution without each group's rows: the jackknife's solutions.
 
@@ -81,21 +81,34 @@ def leave_one_group_out(
     moved by ``shifts[g]`` (ΔL_g, e.g. the shape fit's own jackknife; none: not moved). For a
     linear problem the step is exactly the solution without the group.
 
+    A group without which some unknown is barely determined — its σ from (N − N_g)⁻¹ more than
+    ``max_sd_growth`` times its σ from N⁻¹, as a foot that only one camera sees — is left out:
+    such a step measures what the other groups cannot see, not an error the group brings, and
+    one of them would dominate the scatter.
+
     Returns
     -------
     dict of group to ndarray, shape (n,)
-        Δx per group; a group without which the unknowns are not determined (the condition of
-        N − N_g above ``max_condition``) is left out.
+        Δx per group kept.
     """
     out: dict[int, NDArray] = {}
+    try:
+        var_all = np.diag(np.linalg.inv(nb.N[:n, :n]))
+    except np.linalg.LinAlgError:
+        return out
     for g in nb.groups:
         r = nb.without(g)
         N, b = r.N[:n, :n], r.b[:n].copy()
         if shifts is not None and g in shifts and r.N.shape[0] > n:
             b -= r.N[:n, n:] @ np.asarray(shifts[g], dtype=float)
-        if not np.all(np.isfinite(N)) or np.linalg.cond(N) > max_condition:
+        try:
+            inv = np.linalg.inv(N)
+        except np.linalg.LinAlgError:
             continue
-        out[g] = np.linalg.solve(N, b)
+        var = np.diag(inv)
+        if not (np.all(np.isfinite(inv)) and np.all(var > 0) and np.all(var <= max_sd_growth**2 * var_all)):
+            continue
+        out[g] = inv @ b
     return out
 
 

@@ -299,3 +299,14 @@ def test_a_group_without_which_the_unknowns_are_not_determined_is_left_out():
     C = [np.zeros((5, 0))] * 3
     nb = _block(A, C, y, np.zeros(3), np.zeros(0))
     assert sorted(leave_one_group_out(nb, 3)) == [1, 2]
+
+
+def test_a_group_that_alone_determines_an_unknown_well_is_left_out():
+    from gaitfit.estimation.normal import leave_one_group_out
+
+    A, C, y = _groups_problem(n=3, m=0, rows=6, groups=3, seed=2)
+    A[0][:, 2] *= 50.0  # group 0 sees the third unknown 50 times better than the others
+    C = [np.zeros((6, 0))] * 3
+    nb = _block(A, C, y, np.zeros(3), np.zeros(0))
+    assert 0 not in leave_one_group_out(nb, 3)
+    assert 0 in leave_one_group_out(nb, 3, max_sd_growth=1e6)
