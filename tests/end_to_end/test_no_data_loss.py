@@ -101,12 +101,13 @@ def results(small_trial, tmp_path_factory) -> Path:
 
 
 def test_results_say_what_their_sd_leave_out(results):
-    """Per-frame fit (no motion model): no camera jackknife, and fit.json says so."""
+    """Per-frame fit (no motion model) of two cameras: no camera jackknife, and fit.json says so."""
     fit = json.loads((results / "fit.json").read_text())
-    assert fit["warnings"] == [
-        "σ̂ from the rows alone (per-frame fit, no camera jackknife): errors the frames share (a segment "
-        "length, a shoe lost in one view) are not in them"
-    ]
+    assert fit["warnings"][0] == (
+        "σ̂ of the per-frame fit without a camera jackknife (it needs three cameras, this trial has 2): "
+        "errors the frames share (a segment length, a shoe lost in one view) are not in them"
+    )
+    assert "camera_jackknife" not in fit["uncertainty"] and fit["uncertainty"]["model_error_sd"]
 
 
 @pytest.mark.parametrize("name", ["cameras.toml", "events.csv", "trial.c3d", "report.html", "overlays"])
