@@ -96,6 +96,10 @@ def _jackknife_cell(fit: Mapping) -> str:
     jk = (fit.get("motion") or {}).get("camera_jackknife") if isinstance(fit.get("motion"), Mapping) else None
     if isinstance(jk, Mapping) and isinstance(jk.get("cameras"), int):
         return f"yes ({jk['cameras']} cameras left out in turn)"
+    unc = fit.get("uncertainty")
+    frames = unc.get("camera_jackknife_frames") if isinstance(unc, Mapping) else None
+    if isinstance(frames, int) and frames > 0:  # the per-frame fit's own
+        return f"yes (per frame, in {frames} frames)"
     return "no"
 
 

@@ -418,3 +418,8 @@ def test_what_the_sd_leave_out_is_in_the_report(results, tmp_path):
     assert "yes (4 cameras left out in turn)" in page
     # and the contour model's own error the σ̂ hold (fit.json uncertainty.model_error_sd)
     assert "own error" in page and "0.5° angles, 3 mm pelvis_tx" in page
+    # a per-frame fit (no motion model) with its own jackknife says so too
+    fit["motion"] = None
+    fit["uncertainty"]["camera_jackknife_frames"] = 36
+    (folder / "fit.json").write_text(json.dumps(fit))
+    assert "yes (per frame, in 36 frames)" in write_report([folder], force=True).read_text(encoding="utf-8")
