@@ -49,7 +49,6 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("GAITFIT_SHARED_DATA", REPO.parent / "shared" / "data"))
 UU = SHARED / "multicam" / "uu_4cam"
-TARGETS = {"hip_flex": 2.5, "knee_flex": 2.5, "ankle_flex": 3.0, "hip_add": 2.5, "pelvis_t": 20.0}
 RESOLUTIONS = ((640, 480), (800, 600), (1280, 720), (1920, 1080))
 TWO = ("cam1", "cam2")  # the UU rig's cameras of ``uu_two``: two neighbouring corners
 
@@ -189,6 +188,7 @@ def evaluate(trial: Path, results: Path) -> dict:
     from gaitfit.body import load_model
     from gaitfit.gait.events import compare_events
     from gaitfit.io.results import read_angles_csv, read_events_csv
+    from gaitfit.pipeline.views import ACCURACY_BOUNDS
 
     legs = load_model("legs")
     truth = read_angles_csv(trial / "ground_truth" / "angles.csv", legs)["x"]
@@ -209,7 +209,7 @@ def evaluate(trial: Path, results: Path) -> dict:
     cmp = compare_events(read_events_csv(trial / "ground_truth" / "events.csv"),
                          read_events_csv(results / "events.csv"), 10.0)  # fmt: skip
     fit = json.loads((results / "fit.json").read_text())
-    over = {n: v["rmse"] for n, v in dofs.items() for k, lim in TARGETS.items()
+    over = {n: v["rmse"] for n, v in dofs.items() for k, lim in ACCURACY_BOUNDS.items()
             if n.startswith(k) and not v["rmse"] <= lim}  # fmt: skip
     low = {n: v["coverage_3sd"] for n, v in dofs.items() if not (v["coverage_3sd"] or 0) >= 0.9}
     events_ok = bool(cmp["pairs"]) and cmp["max_abs_diff"] <= 1.0 and not cmp["unmatched_truth"]

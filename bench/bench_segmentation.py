@@ -17,7 +17,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from gaitfit.image.segmentation import BackgroundModel, ColourSegmenter, IlluminationTracker, iou
+from gaitfit.image import BackgroundModel, ColourSegmenter, IlluminationTracker, iou
 from gaitfit.io.video import read_frames
 
 REPO = Path(__file__).resolve().parents[1]

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from gaitfit.errors import InputError
 from gaitfit.estimation.observations import RowBlock
 
-__all__ = ["NormalBlock", "leave_one_group_out", "normal_block", "robust_scale"]
+__all__ = ["NormalBlock", "jackknife_sd", "leave_one_group_out", "normal_block", "robust_scale"]
 
 HUBER_K = 1.345
 
@@ -65,6 +65,13 @@ class NormalBlock:
         Ng, bg = self.groups[group]
         rest = {g: v for g, v in self.groups.items() if g != group}
         return NormalBlock(self.N - Ng, self.b - bg, self.cost, self.wss, self.n_rows, self.group_ss, rest)
+
+
+def jackknife_sd(solutions: NDArray) -> NDArray:
+    """The jackknife's σ from its K leave-one-out solutions (K, ...): sqrt((K−1)/K·Σ_k (x_k − x̄)²)."""
+    X = np.asarray(solutions, dtype=float)
+    K = X.shape[0]
+    return np.sqrt((K - 1) / K * np.sum((X - X.mean(axis=0)) ** 2, axis=0))
 
 
 def leave_one_group_out(

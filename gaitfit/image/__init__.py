@@ -1,10 +1,10 @@
 """Image input and processing: synchronised camera streams, silhouette segmentation, search rays."""
 
+from gaitfit.image.illumination import IlluminationTracker
 from gaitfit.image.search_rays import EdgeMatches, search_edges
 from gaitfit.image.segmentation import (
     BackgroundModel,
     ColourSegmenter,
-    IlluminationTracker,
     Segmenter,
     ThresholdSegmenter,
     iou,

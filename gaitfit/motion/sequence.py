@@ -35,7 +35,7 @@ import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 
 from gaitfit.errors import InputError
-from gaitfit.estimation.normal import NormalBlock
+from gaitfit.estimation.normal import NormalBlock, jackknife_sd
 from gaitfit.motion.arrow import ArrowSystem, band_inverse_blocks
 from gaitfit.motion.fourier import basis, basis_derivative
 
@@ -910,9 +910,7 @@ class CameraJackknife:
         E.g. what the segment lengths, estimated without camera k in the shape fit, do to the states.
         """
         D = {k: d + shifts.get(k, 0.0) for k, d in self.deltas.items()}
-        X = np.stack(list(D.values()))
-        K = len(D)
-        sd = np.sqrt((K - 1) / K * np.sum((X - X.mean(axis=0)) ** 2, axis=0))
+        sd = jackknife_sd(np.stack(list(D.values())))
         return CameraJackknife(sd, self.shared_sd, self.cameras, self.skipped, D)
 
 
@@ -961,10 +959,8 @@ def camera_jackknife(
         used.append(k)
     if len(used) < 3:
         return None
-    K = len(used)
     X, P = np.stack(xs)[:, :, : layout.n_dof], np.stack(ps)
-    sd = np.sqrt((K - 1) / K * np.sum((X - X.mean(axis=0)) ** 2, axis=0))
-    shared_sd = np.sqrt((K - 1) / K * np.sum((P - P.mean(axis=0)) ** 2, axis=0))
+    sd, shared_sd = jackknife_sd(X), jackknife_sd(P)
     x = result.x[:, : layout.n_dof]
     deltas = {k: X[i] - x for i, k in enumerate(used)}
     return CameraJackknife(sd, shared_sd, tuple(used), tuple(skipped), deltas)

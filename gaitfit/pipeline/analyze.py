@@ -12,7 +12,6 @@ has no ``keypoints/``), from the keypoint fit of ``keypoints/`` (or ``--keypoint
 from __future__ import annotations
 
 import logging
-import math
 import os
 import shutil
 import tempfile
@@ -38,7 +37,6 @@ from gaitfit.fit.contours import (
     serial_variance_factor,
 )
 from gaitfit.fit.keypoints import choose_subject
-from gaitfit.fit.model_error import model_error_sd
 from gaitfit.gait.normative import load_normative
 from gaitfit.image import BackgroundModel, ColourSegmenter, IlluminationTracker, open_trial_streams
 from gaitfit.image.masks import MaskFolder
@@ -56,9 +54,16 @@ from gaitfit.pipeline.fit_keypoints import (
     run_fit_keypoints,
 )
 from gaitfit.pipeline.motion_fit import search_range
-from gaitfit.pipeline.motion_stage import compare_per_frame, frame_disagreement, run_motion_model
+from gaitfit.pipeline.motion_stage import compare_per_frame, run_motion_model
 from gaitfit.pipeline.options import AnalyzeOptions
 from gaitfit.pipeline.outcomes import compute_outcomes, write_outcomes
+from gaitfit.pipeline.uncertainty import (
+    add_frame_disagreement,
+    add_model_error,
+    add_per_frame_jackknife,
+    jackknife_summary,
+    uncertainty_warnings,
+)
 from gaitfit.pipeline.views import view_coverage
 from gaitfit.pipeline.workers import (
     CHUNK,
@@ -231,44 +236,6 @@ def _trial(trial_dir: Path) -> dict[str, Any]:
     if h is not None and not (isinstance(h, (int, float)) and not isinstance(h, bool) and 0.5 <= h <= 2.8):
         raise InputError(f"{path}: [trial] subject_height_m must be a body height in m (0.5–2.8), got {h!r}")
     return meta
-
-
-def _uncertainty_warnings(
-    seq: Any,  # noqa: ANN401 - MotionResult or None
-    n_cameras: int,
-    frame_jackknife: bool = False,
-) -> list[str]:
-    """What the σ̂ of these results leave out, for fit.json ``warnings`` and the report."""
-    shared = "errors the frames share (a segment length, a shoe lost in one view) are not in them"
-    if seq is None and frame_jackknife:
-        return []
-    if seq is None:
-        return [
-            f"σ̂ of the per-frame fit without a camera jackknife (it needs three cameras, this trial has "
-            f"{n_cameras}): {shared}"
-        ]
-    if seq.sd_jackknife is None:
-        return [
-            f"no camera jackknife: it needs three cameras, this trial has {n_cameras}; σ̂ hold the rows, "
-            f"the per-frame fits' disagreement with the motion model and the contour model's own "
-            f"error instead, which measure errors the frames share only roughly"
-        ]
-    return []
-
-
-def _jackknife_summary(model: BodyModel, sd_rows: np.ndarray, sd_jk: np.ndarray) -> dict[str, Any]:
-    """fit.json's record of the camera jackknife: per DOF the RMS of both σ̂ parts (deg / m)."""
-    out: dict[str, Any] = {}
-    for i, d in enumerate(model.dofs):
-        scale = math.degrees(1.0) if d.kind == "rotation" else 1.0
-        unit = "deg" if d.kind == "rotation" else "m"
-        rows, jk = sd_rows[:, i], sd_jk[:, i]
-        ok = np.isfinite(rows) & np.isfinite(jk)
-        out[d.name] = {
-            f"rows_sd_{unit}": float(np.sqrt(np.mean(rows[ok] ** 2)) * scale) if ok.any() else None,
-            f"jackknife_sd_{unit}": float(np.sqrt(np.mean(jk[ok] ** 2)) * scale) if ok.any() else None,
-        }
-    return out
 
 
 def _read_background(path: Path, camera: Camera) -> np.ndarray:
@@ -553,16 +520,7 @@ def run_analyze(
         "contour residuals along each line (docs/motion-model.md)",
     }
     if frame_jk:  # per-frame mode: the scatter of the fits with each camera left out, in quadrature
-        sd_jk = np.full((F, n), np.nan)
-        for f, s in frame_jk.items():
-            sd_jk[f] = s
-        has = np.isfinite(sd_jk).all(axis=1) & np.isfinite(sd_all).all(axis=1)
-        uncertainty["camera_jackknife"] = _jackknife_summary(model, sd_all[has], sd_jk[has])
-        sd_all[has] = np.sqrt(sd_all[has] ** 2 + sd_jk[has] ** 2)
-        uncertainty["camera_jackknife_frames"] = int(has.sum())
-        uncertainty["note"] += (
-            "; and the scatter of each frame's fit with one camera left out in turn (camera_jackknife)"
-        )
+        sd_all = add_per_frame_jackknife(uncertainty, model, sd_all, frame_jk)
     phase = None
     per_frame_failed = failed
     if seq is not None and motion_summary is not None:
@@ -575,22 +533,13 @@ def run_analyze(
             sd_rows = sd_seq
             sd_seq = np.sqrt(sd_rows**2 + seq.sd_jackknife**2)
             uncertainty.update(
-                camera_jackknife=_jackknife_summary(model, sd_rows, seq.sd_jackknife),
+                camera_jackknife=jackknife_summary(model, sd_rows, seq.sd_jackknife),
                 note="σ̂ = sqrt(σ̂_rows² + σ̂_jackknife²): σ̂ from the rows times sqrt((1 + ρ)/(1 − ρ)), ρ the "
                 "lag-one correlation of the contour residuals along each line, and the scatter of the "
                 "solutions with one camera left out in turn (docs/motion-model.md)",
             )
         else:  # no jackknife (fewer than three cameras): the frames' disagreement stands in
-            scatter = frame_disagreement(x_all, seq.x)
-            sd_seq = np.sqrt(sd_seq**2 + np.nan_to_num(scatter)[None, :] ** 2)
-            uncertainty["frame_disagreement_sd"] = {
-                d.name: round(math.degrees(v), 3) if d.kind == "rotation" else round(1000.0 * v, 3)
-                for d, v in zip(model.dofs, np.nan_to_num(scatter), strict=True)
-            }
-            uncertainty["note"] += (
-                "; and, with fewer than three cameras (no camera jackknife), the RMS disagreement of the "
-                "per-frame fits with the motion model (frame_disagreement_sd, deg / mm)"
-            )
+            sd_seq = add_frame_disagreement(uncertainty, model, sd_seq, x_all, seq.x)
         x_all, sd_all, phase = seq.x.copy(), sd_seq, seq.phase.copy()
         if seq.lengths_estimated and seq.lengths is not None and seq.lengths_sd is not None:
             lengths = seq.lengths.copy()
@@ -610,17 +559,7 @@ def run_analyze(
                 rms[f, k], n_obs[f, k] = np.sqrt(ss / c), c
         for f in failed:  # a state the model interpolates is not a measurement of that frame
             x_all[f], sd_all[f], phase[f] = np.nan, np.nan, np.nan
-    # what every view shares and no trial shows: the contour model's own error (gaitfit/fit/model_error.py)
-    floor = model_error_sd(model)
-    sd_all = np.sqrt(sd_all**2 + floor**2)
-    uncertainty["model_error_sd"] = {
-        d.name: round(math.degrees(v), 3) if d.kind == "rotation" else round(1000.0 * v, 3)
-        for d, v in zip(model.dofs, floor, strict=True)
-        if v > 0
-    }
-    uncertainty["note"] += (
-        "; and, in quadrature, the contour model's own error σ_model (model_error_sd, deg / mm)"
-    )
+    sd_all = add_model_error(uncertainty, model, sd_all)
 
     def masks_of(f: int) -> list[np.ndarray]:
         return unpack_masks(packed[f], shapes)
@@ -693,7 +632,7 @@ def run_analyze(
         "floor_contact_sd_m": options.floor_sd_m,
         "uncertainty": uncertainty,
         "views": views.summary(),
-        "warnings": _uncertainty_warnings(seq, K, bool(frame_jk)) + views.warnings(model, sd_all),
+        "warnings": uncertainty_warnings(seq, K, bool(frame_jk)) + views.warnings(model, sd_all),
         "jobs": jobs,
         "timings_s": timings,
     }

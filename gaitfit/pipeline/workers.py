@@ -21,7 +21,13 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from gaitfit.body import BodyModel
-from gaitfit.estimation.normal import NormalBlock, leave_one_group_out, normal_block, robust_scale
+from gaitfit.estimation.normal import (
+    NormalBlock,
+    jackknife_sd,
+    leave_one_group_out,
+    normal_block,
+    robust_scale,
+)
 from gaitfit.fit.contours import (
     ContourFitSettings,
     contour_fit_frame,
@@ -285,9 +291,7 @@ def frame_jackknife(
             steps = leave_one_group_out(nb, n, {k: d[li] for k, d in shifts.items()} if moved else None)
             if len(steps) < 3:
                 continue
-            X = np.stack(list(steps.values()))
-            K = X.shape[0]
-            out[f] = np.sqrt((K - 1) / K * np.sum((X - X.mean(axis=0)) ** 2, axis=0))
+            out[f] = jackknife_sd(np.stack(list(steps.values())))
     return out
 
 

@@ -82,7 +82,7 @@ def test_a_collapsed_leg_is_found_and_fitted_again_from_its_neighbour(walk36):
 def test_the_sd_warnings_name_what_is_left_out():
     from types import SimpleNamespace
 
-    from gaitfit.pipeline.analyze import _uncertainty_warnings
+    from gaitfit.pipeline.uncertainty import uncertainty_warnings as _uncertainty_warnings
 
     (two,) = _uncertainty_warnings(SimpleNamespace(sd_jackknife=None), 2)
     assert two.startswith("no camera jackknife: it needs three cameras, this trial has 2")
