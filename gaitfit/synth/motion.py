@@ -26,13 +26,15 @@ Steps, in order:
 7. **Floor**: z is shifted so that the soles of the flat stance feet lie at z = 0 (median over
    the frames where an ankle is low and still); x, y so that the path's midpoint is at the
    origin. A rigid foot cannot roll over its toes: where a heel or toe point would dip below
-   the floor, the ankle is turned until it touches z = 0 (:func:`clamp_feet_to_floor`).
+   the floor, the ankle is turned until it touches z = 0, and where the ankle is too low for
+   that, the foot is put flat and the body lifted onto it (:func:`clamp_feet_to_floor`).
 8. **Treadmill**: ``treadmill=True``; ``overground=True`` adds the belt speed estimated from the
    stance feet to ``pelvis_tx``.
 """
 
 from __future__ import annotations
 
+import logging
 import os
 from dataclasses import dataclass
 
@@ -52,6 +54,8 @@ from gaitfit.estimation import RowBlock, adjust, point3d_rows
 from gaitfit.io.mocap import JointTrajectories, read_joints
 
 __all__ = ["MotionTrack", "clamp_feet_to_floor", "fit_legs_to_joints", "load_motion", "to_contract_frame"]
+
+log = logging.getLogger(__name__)
 
 _FIT_JOINTS = ("hip_l", "knee_l", "ankle_l", "hip_r", "knee_r", "ankle_r")
 _SIGMA_JOINT = 0.005
@@ -345,14 +349,16 @@ def _stance_level(model: BodyModel, x: NDArray, lengths: NDArray, fps: float) ->
 
 
 def clamp_feet_to_floor(model: BodyModel, x: NDArray, lengths: NDArray) -> NDArray:
-    """Turn the ankles so that no heel or toe point lies below the floor z = 0.
+    """Turn the ankles, and lift the body where that is not enough, so that no sole point is below z = 0.
 
     A rigid foot cannot roll over the toes, so at push-off its toe point would dip below the
     floor (and the heel at heel strike); the ankle of such a frame is dorsiflexed (toe) or
     plantarflexed (heel) by the smallest angle that lifts the offending point to z = 0. The foot
     turns about the shank's y axis, so a sole point's height is z_a + A·cos α + B·sin α and the
-    angle is found in closed form. Frames where no ankle angle can do it (ankle too low) keep
-    the angle that lifts the point highest.
+    angle is found in closed form. Where the ankle is too low for both heel and toe to be on or
+    above the floor at any angle (a recorded ankle centre a few mm lower than the rigid leg's in
+    stance), the foot is put flat and the body (``pelvis_tz``) lifted until it stands on the
+    floor: the truth of a synthetic trial is a pose a person can take, not a foot through the floor.
 
     Parameters
     ----------
@@ -369,19 +375,19 @@ def clamp_feet_to_floor(model: BodyModel, x: NDArray, lengths: NDArray) -> NDArr
     L = np.asarray(lengths, dtype=float)
     foot, ah = L[model.length_index("foot")], L[model.length_index("ankle_height")]
     local = {"heel": (-0.25 * foot, -ah), "toe": (0.75 * foot, -ah)}
+    transforms = bone_transforms(model, x, L)
+    lift = np.zeros(len(x))
     for s in "lr":
         k = model.dof_index(f"ankle_flex_{s}")
+        T = transforms[f"foot_{s}"]  # the ankle and the shank do not move with the ankle angle
+        Rs = T[:, :3, :3] @ _ry(x[:, k])  # shank orientation (foot = shank · Ry(−α))
+        za = T[:, 2, 3]
+        g = Rs[:, 2, :]  # world up in shank coordinates
+        AB = {p: (g[:, 0] * lx + g[:, 2] * lz, -g[:, 0] * lz + g[:, 2] * lx) for p, (lx, lz) in local.items()}
         for point in ("toe", "heel"):
-            T = bone_transforms(model, x, L)[f"foot_{s}"]
-            Rs = T[:, :3, :3] @ _ry(x[:, k])  # shank orientation (foot = shank · Ry(−α))
-            za = T[:, 2, 3]
-            g = Rs[:, 2, :]  # world up in shank coordinates
-            lx, lz = local[point]
-            A = g[:, 0] * lx + g[:, 2] * lz
-            B = -g[:, 0] * lz + g[:, 2] * lx
             alpha = x[:, k]
-            z = za + A * np.cos(alpha) + B * np.sin(alpha)
-            bad = z < 0.0
+            A, B = AB[point]
+            bad = _sole_z(za, A, B, alpha) < 0.0
             if not bad.any():
                 continue
             r = np.hypot(A, B)
@@ -391,7 +397,28 @@ def clamp_feet_to_floor(model: BodyModel, x: NDArray, lengths: NDArray) -> NDArr
             cand = (cand - alpha + np.pi) % (2 * np.pi) - np.pi + alpha  # nearest branch
             best = cand[np.argmin(np.abs(cand - alpha), axis=0), np.arange(alpha.size)]
             x[bad, k] = best[bad]
+        # the heel's turn can push the toe back under: then no angle keeps both up; the highest
+        # the lower of the two can be is with the sole level (z_toe = z_heel)
+        low = np.minimum(_sole_z(za, *AB["toe"], x[:, k]), _sole_z(za, *AB["heel"], x[:, k])) < -1e-9
+        if low.any():
+            dA, dB = AB["toe"][0] - AB["heel"][0], AB["toe"][1] - AB["heel"][1]
+            level = np.arctan(-dA / np.where(np.abs(dB) > 1e-12, dB, 1e-12))
+            x[low, k] = level[low]
+            lift[low] = np.maximum(lift[low], -_sole_z(za, *AB["heel"], level)[low])
+    if lift.any():
+        x[:, model.dof_index("pelvis_tz")] += lift
+        log.info(
+            "recording: the stance ankle is too low for a flat foot in %d frames; "
+            "the body lifted by up to %.1f mm there",
+            int(np.count_nonzero(lift)),
+            1e3 * float(lift.max()),
+        )
     return x
+
+
+def _sole_z(za: NDArray, A: NDArray, B: NDArray, alpha: NDArray) -> NDArray:
+    """Height of a sole point at ankle angle α: z_a + A·cos α + B·sin α (:func:`clamp_feet_to_floor`)."""
+    return za + A * np.cos(alpha) + B * np.sin(alpha)
 
 
 def _ry(a: NDArray) -> NDArray:

@@ -10,7 +10,7 @@ from gaitfit.errors import InputError
 from gaitfit.gait.events import compare_events, contact_events
 from gaitfit.io.mocap import read_joints
 from gaitfit.synth.mean_gait import fourier_curve, mean_gait, mean_gait_coefficients
-from gaitfit.synth.motion import load_motion
+from gaitfit.synth.motion import clamp_feet_to_floor, load_motion
 
 MODEL = load_model("legs")
 
@@ -39,8 +39,9 @@ def _knee_r(track, ref_l, ref_r):
 def test_c3d_joint_rms_and_knee(small):
     path, m = small
     assert m.x.shape == (337, 12) and m.fps == 100.0
+    # measured 5–16 mm; includes the lift of the body onto a flat stance foot (≤ 7 mm, a few frames)
     for j in ("hip_l", "knee_l", "ankle_l", "hip_r", "knee_r", "ankle_r"):
-        assert m.joint_rms_mm[j] < 15.0, (j, m.joint_rms_mm)
+        assert m.joint_rms_mm[j] < 18.0, (j, m.joint_rms_mm)
     jt = read_joints(path)
     r = _knee_r(m, jt.angles["LKneeAngles"][:, 0], jt.angles["RKneeAngles"][:, 0])
     assert min(r) > 0.95, r
@@ -53,7 +54,7 @@ def test_c3d_world_frame(small):
     P = landmark_positions(MODEL, m.x, m.lengths, ("hip_l", "hip_r", "heel_l", "toe_l", "heel_r", "toe_r"))
     assert np.all(P[:, 0, 1] > P[:, 1, 1])  # left stays left (+y when walking along +x)
     sole = P[:, 2:, 2].min(axis=1)
-    assert abs(np.median(sole)) < 0.01 and sole.min() > -0.05
+    assert abs(np.median(sole)) < 0.01 and sole.min() > -1e-9  # no foot through the floor
     assert not m.treadmill
 
 
@@ -96,6 +97,29 @@ def test_cmu_asf_amc(cmu):
     assert min(r) > 0.95, r
     ix = MODEL.dof_index("pelvis_tx")
     assert m.x[-1, ix] - m.x[0, ix] > 2.5  # Y-up file walking along its z: now +x
+    P = landmark_positions(MODEL, m.x, m.lengths, ("heel_l", "toe_l", "heel_r", "toe_r"))
+    assert P[..., 2].min() > -1e-9
+
+
+def test_clamp_feet_to_floor_turns_ankles_and_lifts_a_body_whose_ankle_is_too_low():
+    gait = mean_gait(60, 50.0, variation=0.0)
+    x, lengths = gait.x.copy(), gait.lengths
+    iz, ia = MODEL.dof_index("pelvis_tz"), MODEL.dof_index("ankle_flex_l")
+    sole = ("heel_l", "toe_l", "heel_r", "toe_r")
+    P = landmark_positions(MODEL, x, lengths, sole)[..., 2]
+    f = int(np.argmax(P[:, 2:].min(axis=1) - P[:, :2].max(axis=1)))
+    assert P[f, :2].max() < 1e-3 and P[f, 2:].min() > 0.011  # left foot flat, the right one in swing
+    g = (f + 20) % 60  # left foot in the air, not touched
+    x[f, iz] -= 0.010  # the body 10 mm too low: the left foot into the floor at any ankle angle
+    x[f, ia] += np.radians(3.0)  # toe up: the heel the lowest point
+    before = x.copy()
+    out = clamp_feet_to_floor(MODEL, x, lengths)
+    Q = landmark_positions(MODEL, out, lengths, sole)[..., 2]
+    assert Q.min() > -1e-9  # no sole point below the floor in any frame
+    np.testing.assert_allclose(Q[f, 0], Q[f, 1], atol=1e-9)  # that foot put flat ...
+    np.testing.assert_allclose(Q[f, :2].min(), 0.0, atol=1e-9)  # ... on the floor
+    np.testing.assert_allclose(out[f, iz] - before[f, iz], 0.010, atol=1e-3)  # lifted back onto it
+    np.testing.assert_array_equal(out[g], before[g])
 
 
 def test_treadmill_detected(shared_data):
