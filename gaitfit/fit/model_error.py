@@ -25,12 +25,22 @@ ankle l/r                 −0.63 … +0.76°, RMS 0.47°        0.5°
 pelvis rotation           +0.09 … +0.89°, RMS 0.47°        0.5°
 pelvis_tx (along the      −4.54 … −0.84 mm, RMS 3.1 mm     3 mm
 walk)
+pelvis_tz (height)        −1.5 … +12.6 mm, RMS 7.4 mm      6 mm
 ========================  ==============================  ========
 
-pelvis_ty (RMS 0.6 mm) and pelvis_tz get none: the height's error comes from the segment
-lengths and differs between cameras' views enough for the camera jackknife to cover it on every
-bench rig (±3σ̂ coverage 1.00); a floor would only widen bands that are already as wide as the
-errors. The keypoint fit (`fit-keypoints`) has its own error model and no floor from here.
+The pelvis height's error comes from the segment lengths: the cones and the foot template fitted
+to a leg with a calf, a knee and a shoe put the knee 1.5–2.5 cm high, and with the soles on the
+floor the shank comes out 1–3 cm long and the thigh up to 2 cm short, even with the true
+silhouettes and the true pose to start from (docs/rigs.md). The views disagree about it enough
+for the camera jackknife to hold part of it; σ_model(pelvis_tz) is the part it does not:
+sqrt(mean over the six runs of max(0, bias² − σ̂²)) = 6.1 mm, σ̂ the RMS σ̂ without the floor.
+pelvis_ty (RMS 0.6 mm) gets none. The keypoint fit (`fit-keypoints`) has its own error model and
+no floor from here.
+
+The segment lengths the contours estimate (shape fit, sequence adjustment) carry the same model
+error in the σ̂ that ``fit.json`` reports (the rows' σ̂ are 1–3 mm, the errors on the bench rigs
+centimetres): the RMS of their errors over the same six runs, :data:`LENGTH_MODEL_ERROR_SD`. Only
+the reported σ̂ hold it; the σ̂ that weigh the lengths as priors in the motion model do not.
 """
 
 from __future__ import annotations
@@ -40,7 +50,7 @@ from numpy.typing import NDArray
 
 from gaitfit.body import BodyModel
 
-__all__ = ["MODEL_ERROR_SD", "model_error_sd"]
+__all__ = ["LENGTH_MODEL_ERROR_SD", "MODEL_ERROR_SD", "length_model_error_sd", "model_error_sd"]
 
 #: σ_model per DOF name prefix (deg for rotations, mm for translations); DOFs not listed get 0.
 MODEL_ERROR_SD: dict[str, float] = {
@@ -50,7 +60,13 @@ MODEL_ERROR_SD: dict[str, float] = {
     "ankle_flex": 0.5,
     "pelvis_rz": 0.5,
     "pelvis_tx": 3.0,
+    "pelvis_tz": 6.0,
 }
+
+#: σ_model of the segment lengths the contours estimate (mm), the RMS of their errors over the six
+#: runs: hip_half_width −2.6 … +0.1 mm (RMS 1.7), thigh −21.3 … −0.6 mm (RMS 13.7), shank
+#: +12.3 … +22.3 mm (RMS 18.2). The others come from body height and get none.
+LENGTH_MODEL_ERROR_SD: dict[str, float] = {"hip_half_width": 2.0, "thigh": 14.0, "shank": 18.0}
 
 
 def model_error_sd(model: BodyModel) -> NDArray:
@@ -60,3 +76,8 @@ def model_error_sd(model: BodyModel) -> NDArray:
         v = next((s for prefix, s in MODEL_ERROR_SD.items() if d.name.startswith(prefix)), 0.0)
         out[i] = np.radians(v) if d.kind == "rotation" else v / 1000.0
     return out
+
+
+def length_model_error_sd(model: BodyModel) -> NDArray:
+    """σ_model of every segment length of ``model``, shape (n_lengths,), in m (0 where none)."""
+    return np.array([LENGTH_MODEL_ERROR_SD.get(nm, 0.0) / 1000.0 for nm in model.length_names])

@@ -62,6 +62,7 @@ from gaitfit.pipeline.uncertainty import (
     add_model_error,
     add_per_frame_jackknife,
     jackknife_summary,
+    reported_lengths,
     uncertainty_warnings,
 )
 from gaitfit.pipeline.views import view_coverage
@@ -624,10 +625,7 @@ def run_analyze(
             "file": str(options.init),
         }[start],
         "initialisation": dict(auto.summary) if auto is not None else None,
-        "segment_lengths_m": {
-            nm: {"value": float(lengths[i]), "sd": float(lengths_sd[i]), "estimated_in": lengths_source[nm]}
-            for i, nm in enumerate(model.length_names)
-        },
+        "segment_lengths_m": reported_lengths(model, lengths, lengths_sd, lengths_source),
         "shape_fit": shape_summary,
         "floor_contact_sd_m": options.floor_sd_m,
         "uncertainty": uncertainty,

@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gaitfit.body import BodyModel
-from gaitfit.fit.model_error import model_error_sd
+from gaitfit.fit.model_error import length_model_error_sd, model_error_sd
 from gaitfit.pipeline.motion_stage import frame_disagreement
 
 __all__ = [
@@ -24,6 +24,7 @@ __all__ = [
     "add_model_error",
     "add_per_frame_jackknife",
     "jackknife_summary",
+    "reported_lengths",
     "uncertainty_warnings",
 ]
 
@@ -91,6 +92,30 @@ def add_model_error(uncertainty: dict[str, Any], model: BodyModel, sd: NDArray) 
         "; and, in quadrature, the contour model's own error σ_model (model_error_sd, deg / mm)"
     )
     return np.sqrt(sd**2 + floor**2)
+
+
+#: where a length comes from when the contours estimated it (its σ̂ then holds the model's error)
+CONTOUR_LENGTH_SOURCES = ("shape fit", "sequence adjustment")
+
+
+def reported_lengths(
+    model: BodyModel, lengths: NDArray, lengths_sd: NDArray, source: dict[str, str]
+) -> dict[str, dict[str, Any]]:
+    """fit.json ``segment_lengths_m``: value, σ̂ and where each length comes from.
+
+    A length the contours estimated has the contour model's own length error in its σ̂
+    (:data:`gaitfit.fit.model_error.LENGTH_MODEL_ERROR_SD`, recorded as ``model_error_sd``).
+    """
+    floor = length_model_error_sd(model)
+    out = {}
+    for i, nm in enumerate(model.length_names):
+        entry: dict[str, Any] = {"value": float(lengths[i]), "sd": float(lengths_sd[i])}
+        entry["estimated_in"] = source[nm]
+        if source[nm] in CONTOUR_LENGTH_SOURCES and floor[i] > 0:
+            entry["sd"] = float(np.hypot(lengths_sd[i], floor[i]))
+            entry["model_error_sd"] = float(floor[i])
+        out[nm] = entry
+    return out
 
 
 def uncertainty_warnings(

@@ -86,9 +86,9 @@ def test_motion_model_results_folder(runs):
     # the contour model's own error is in every σ̂ (gaitfit/fit/model_error.py)
     legs = load_model("legs")
     floor = model_error_sd(legs)
-    assert fit["uncertainty"]["model_error_sd"] == {"pelvis_tx": 3.0, "pelvis_rz": 0.5, "hip_flex_l": 0.5,
-        "hip_add_l": 0.5, "knee_flex_l": 0.5, "ankle_flex_l": 0.5, "hip_flex_r": 0.5, "hip_add_r": 0.5,
-        "knee_flex_r": 0.5, "ankle_flex_r": 0.5}  # fmt: skip
+    assert fit["uncertainty"]["model_error_sd"] == {"pelvis_tx": 3.0, "pelvis_tz": 6.0, "pelvis_rz": 0.5,
+        "hip_flex_l": 0.5, "hip_add_l": 0.5, "knee_flex_l": 0.5, "ankle_flex_l": 0.5, "hip_flex_r": 0.5,
+        "hip_add_r": 0.5, "knee_flex_r": 0.5, "ankle_flex_r": 0.5}  # fmt: skip
     sd = read_angles_csv(res / "angles.csv", legs)["sd"]
     ok = np.isfinite(sd).all(axis=1)
     assert ok.any() and np.all(sd[ok] >= floor * (1 - 1e-6))
@@ -128,7 +128,9 @@ def test_lengths_estimated_in_the_sequence_adjustment(runs):
     for nm in names:
         got, before = fit["segment_lengths_m"][nm], held["segment_lengths_m"][nm]
         assert got["estimated_in"] == "sequence adjustment" and before["estimated_in"] != got["estimated_in"]
-        assert 0 < got["sd"] < 0.01
+        floor = got.get("model_error_sd", 0.0)  # the cone model's length error (gaitfit/fit/model_error.py)
+        assert floor == {"hip_half_width": 0.002, "thigh": 0.014, "shank": 0.018}.get(nm, 0.0)
+        assert 0 < np.sqrt(got["sd"] ** 2 - floor**2) < 0.01
         prior = fit["motion"]["length_priors_m"][nm]
         assert prior["value"] == before["value"]
         assert abs(got["value"] - before["value"]) < 0.03
