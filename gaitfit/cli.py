@@ -347,6 +347,49 @@ def synth(
     typer.echo(f"preview: {(result.folder / 'preview.png').resolve()}")
 
 
+@app.command("trial")
+def trial(
+    out: Annotated[Path, typer.Argument(help="Trial folder to write.")],
+    videos: Annotated[
+        str, typer.Option(help="The videos or image folders: pattern with {cam}, e.g. 'rig/{cam}/video.avi'.")
+    ],
+    calibration: Annotated[
+        Path, typer.Option(help="The cameras: cameras.toml, Pose2Sim TOML, OpenCV XML or folder, Qualisys.")
+    ],
+    backgrounds: Annotated[
+        str | None, typer.Option(help="Empty-scene footage per camera: pattern with {cam} (video or image).")
+    ] = None,
+    fps: Annotated[float | None, typer.Option(help="Frame rate (Hz); default the videos'.")] = None,
+    subject_height: Annotated[float | None, typer.Option(help="The subject's body height (m).")] = None,
+    name: Annotated[str | None, typer.Option(help="Trial name; default the folder's.")] = None,
+    up: Annotated[
+        str, typer.Option(help="The calibration's up axis: auto, +z, -z, +y or -y (turned so that z is up).")
+    ] = "auto",
+    force: Annotated[bool, typer.Option(help="Overwrite an existing trial.")] = False,
+) -> None:
+    """Make a trial folder from a lab's videos and calibration, the world turned z-up.
+
+    Example: gaitfit trial trials/uu --videos 'uu_4cam/{cam}/video.avi' --calibration uu_4cam
+    --backgrounds 'uu_4cam/{cam}/background.avi' --subject-height 1.75
+    """
+    from gaitfit.pipeline.make_trial import make_trial
+
+    with _progress_bar("storing videos") as bar:
+        task = bar.add_task("trial", total=None)
+        result = make_trial(
+            out, videos, calibration, backgrounds=backgrounds, fps=fps, subject_height_m=subject_height,
+            name=name, up=up, force=force,
+            progress=lambda done, total: bar.update(task, completed=done, total=total),
+        )  # fmt: skip
+    turned = "" if result.up == "+z" else f"; the calibration's {result.up} axis is up now (world turned)"
+    how = ", ".join(f"{c} {h}" for c, h in result.videos.items())
+    bg = "; backgrounds from the empty-scene footage" if result.backgrounds else ""
+    typer.echo(
+        f"trial: {len(result.cameras)} cameras × {result.n_frames} frames at {result.fps:g} Hz ({how})"
+        f"{turned}{bg}: {result.folder}"
+    )
+
+
 def _outcome_lines(results: Path) -> list[str]:
     """One-line summaries of the gait outcomes in a results folder (what a lab reads first)."""
     import json
