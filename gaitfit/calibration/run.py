@@ -34,6 +34,7 @@ from gaitfit.calibration.led_solve import (
 )
 from gaitfit.calibration.quality import volume_error
 from gaitfit.camera import INTERIOR_NAMES, read_cameras, write_cameras_toml
+from gaitfit.camera.checks import check_upright
 from gaitfit.errors import InputError
 from gaitfit.io.atomic import atomic_write_text
 from gaitfit.io.publish import publish, staging
@@ -252,6 +253,8 @@ def run_calibrate(
         names = list(data.xy)
         sizes = data.sizes
         initial = read_cameras(initial_path, size=sizes or None) if initial_path is not None else None
+        if initial is not None:  # rough poses in the floor frame: z up, every camera above the floor
+            check_upright(list(initial.values()), str(initial_path))
         if not sizes and initial is not None:
             data = LedData(data.points, data.xy, {c: (initial[c].width, initial[c].height)
                                                    for c in names if c in initial}, None, None)  # fmt: skip

@@ -288,6 +288,22 @@ def test_without_initial_cameras_the_start_comes_from_the_control_points(led, tm
         assert abs(a[name].c - b[name].c) < 1e-3 and np.abs(a[name].h - b[name].h).max() < 1e-3, name
 
 
+def test_rough_cameras_below_their_floor_are_refused(led, tmp_path):
+    """--initial poses in a checkerboard's frame (z into the floor): refused before any work."""
+    from gaitfit.camera import write_cameras_toml
+    from gaitfit.camera.checks import TURN_Z_DOWN_TO_UP, rotate_world
+
+    folder = _copy(led.folder, tmp_path / "down", ("led", "points.csv", "calibration.toml"))
+    rough = read_cameras(led.folder / "initial_cameras.toml")
+    down = rotate_world(list(rough.values()), TURN_Z_DOWN_TO_UP)
+    write_cameras_toml(tmp_path / "down.toml", {c.name: c for c in down})
+    run = _calibrate(folder, "--initial", str(tmp_path / "down.toml"))
+    assert run.proc.returncode == 2, run.proc.stderr
+    line = run.proc.stderr.strip().splitlines()[-1]
+    assert f"{tmp_path / 'down.toml'}: every camera sits below the floor" in line and "turn the world" in line
+    assert not (folder / "cameras.toml").exists()
+
+
 def test_a_camera_one_frame_late(tmp_path):
     folder = tmp_path / "delay"
     _synth(folder, *LED_320, "--frames-per-point", "4", "--delay", "cam2")
