@@ -320,3 +320,54 @@ def test_a_c3d_cut_short_is_not_read_as_a_shorter_recording(tmp_path):
     (tmp_path / "cut.c3d").write_bytes(data[: len(data) // 2])
     with pytest.raises(InputError, match=r"cut\.c3d: holds \d+ of the 200 frames its header declares"):
         read_joints(tmp_path / "cut.c3d")
+
+
+# --- a lab's TRC of anatomical markers --------------------------------------------------------------
+_OPENSIM = {"LASI": "L.ASIS", "RASI": "R.ASIS", "SACR": "S2", "LKNE": "L.Knee", "RKNE": "R.Knee",
+            "LANK": "L.Ankle", "RANK": "R.Ankle", "LHEE": "L.Heel", "RHEE": "R.Heel", "LTOE": "L.Toe",
+            "RTOE": "R.Toe"}  # fmt: skip
+
+
+def _c3d_markers(shared_data, names):  # noqa: ANN001, ANN202
+    from gaitfit.io.c3d_read import load_c3d
+
+    c = load_c3d(shared_data / "mocap" / "test_small.c3d")
+    labels = [str(s).strip() for s in c["parameters"]["POINT"]["LABELS"]["value"]]
+    data = np.asarray(c["data"]["points"], dtype=float)[:3]
+    return np.stack([data[:, labels.index(k)].T for k in names], axis=1) / 1000.0  # m
+
+
+def test_trc_of_anatomical_markers_gives_the_joint_centres_plug_in_gait_does(shared_data, tmp_path):
+    from gaitfit.io.trc import write_trc
+    from gaitfit.synth.motion import load_motion
+
+    pts = _c3d_markers(shared_data, _OPENSIM)
+    write_trc(tmp_path / "lab.trc", list(_OPENSIM.values()), pts, 100.0)
+    got = read_joints(tmp_path / "lab.trc")
+    pig = read_joints(shared_data / "mocap" / "test_small.c3d")  # its own LFEP/LFEO/LTIO outputs
+    for j in ("hip_l", "knee_l", "ankle_l", "hip_r", "knee_r", "ankle_r"):
+        d = np.linalg.norm(got.joint(j) - pig.joint(j), axis=1)
+        # measured 9–13 mm median, ≤ 26 mm: PiG uses the subject's knee/ankle widths, we the defaults
+        assert np.median(d) < 0.016 and d.max() < 0.035, (j, np.median(d), d.max())
+    np.testing.assert_allclose(got.joint("heel_l"), pig.joint("heel_l"), atol=1e-6)
+    assert got.fps == 100.0
+    assert load_motion(tmp_path / "lab.trc").joint_rms_mm["all"] < 20.0  # synth --motion takes it
+
+
+def test_anatomical_marker_names_by_their_aliases(shared_data, tmp_path):
+    from gaitfit.io.trc import write_trc
+
+    pts = _c3d_markers(shared_data, _OPENSIM)
+    write_trc(tmp_path / "pig.trc", list(_OPENSIM), pts, 100.0)  # LASI RASI SACR LKNE …
+    write_trc(tmp_path / "osim.trc", list(_OPENSIM.values()), pts, 100.0)  # L.ASIS R.ASIS S2 L.Knee …
+    osim = read_joints(tmp_path / "osim.trc").points
+    np.testing.assert_array_equal(read_joints(tmp_path / "pig.trc").points, osim)
+    # both PSIS where the sacrum marker is: their midpoint is the sacrum
+    psis = [n if n != "S2" else "L.PSIS" for n in _OPENSIM.values()] + ["R.PSIS"]
+    write_trc(tmp_path / "psis.trc", psis, np.concatenate([pts, pts[:, 2:3]], axis=1), 100.0)
+    np.testing.assert_allclose(read_joints(tmp_path / "psis.trc").points, osim, atol=1e-9)
+    keep = [k for k, n in enumerate(_OPENSIM.values()) if n != "R.Knee"]
+    write_trc(tmp_path / "gap.trc", [list(_OPENSIM.values())[k] for k in keep], pts[:, keep], 100.0)
+    with pytest.raises(InputError, match=r"gap\.trc: has the pelvis markers of an anatomical set but not "
+                                         r"R\.Knee \(or RKNE\)"):  # fmt: skip
+        read_joints(tmp_path / "gap.trc")
