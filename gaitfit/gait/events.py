@@ -30,6 +30,7 @@ falls in the steep rise of the lift-off (0.4 → 1.9 m/s in one frame at 50 Hz).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -43,9 +44,16 @@ __all__ = [
     "contact_events",
     "contact_events_from_points",
     "detect_events",
+    "not_a_walk",
     "phase_consistency",
     "spatiotemporal",
 ]
+
+#: What a walk has, pathological ones included (outside: running, sitting, standing, a bad fit):
+#: every foot on the ground for more than half its stride (double support; running < 40 %), the
+#: feet side by side less than this far apart (normal 0.05–0.15 m, a wide-based gait ≈ 0.3 m).
+WALK_STANCE_PCT = (45.0, 90.0)
+WALK_MAX_STEP_WIDTH_M = 0.45
 
 Event = tuple[str, str, float, float]
 """``(side 'l'|'r', event 'heel_strike'|'toe_off', frame (sub-frame float), time_s)``."""
@@ -358,6 +366,28 @@ def _belt_velocity(heel: dict, hs: dict, to: dict, fps: float, min_speed_m_s: fl
                 v += list(vel[i0 : i1 + 1])
     med = np.nanmedian(np.asarray(v), axis=0) if v else np.zeros(2)
     return med if np.all(np.isfinite(med)) and np.linalg.norm(med) >= min_speed_m_s else np.zeros(2)
+
+
+def not_a_walk(st: dict) -> str | None:
+    """Why the spatio-temporal parameters ``st`` (:func:`spatiotemporal`) are not a walk's, or None.
+
+    A seated or standing subject, or one the fit lost, still gets contact events from feet that
+    happen to move; their stance share and step width give it away (:data:`WALK_STANCE_PCT`,
+    :data:`WALK_MAX_STEP_WIDTH_M`).
+    """
+    lo, hi = WALK_STANCE_PCT
+    stance, width = st.get("stance_pct", math.nan), st.get("step_width_m", math.nan)
+    odd = []
+    if math.isfinite(stance) and not lo <= stance <= hi:
+        odd.append(f"stance {stance:.0f} % of the stride (a walk: {lo:.0f}–{hi:.0f} %)")
+    if math.isfinite(width) and width > WALK_MAX_STEP_WIDTH_M:
+        odd.append(f"step width {width:.2f} m (a walk: under {WALK_MAX_STEP_WIDTH_M:.2f} m)")
+    if not odd:
+        return None
+    return (
+        "this does not look like walking: " + ", ".join(odd)
+        + "; the gait outcomes (events, spatio-temporal parameters, scores) are not a gait's"
+    )
 
 
 def spatiotemporal(events: Sequence[Event], joints: ArrayLike, names: Sequence[str], fps: float) -> dict:

@@ -104,6 +104,7 @@ def track_head(
         for k, o in enumerate(row):
             if o.present:
                 xy[f, k], top[f, k] = o.xy, o.top
+    seen_per_camera = np.isfinite(xy[..., 0]).sum(axis=0)
     tri = triangulate(cameras, xy)
     # the view whose "head" is furthest off the triangulated one, if by more than half a head (a
     # silhouette cut by the image border, whose top is a shoulder), is left out and the head
@@ -122,8 +123,10 @@ def track_head(
     head = np.asarray(tri.points, dtype=float)
     ok = np.all(np.isfinite(head), axis=1)
     if ok.sum() < 2:
+        per_camera = ", ".join(f"{c.name} {int(n)}" for c, n in zip(cameras, seen_per_camera, strict=True))
         raise MeasurementError(
-            f"the head is seen by two cameras in {int(ok.sum())} of {F} frames: no path of the subject"
+            f"the head is seen by two cameras in {int(ok.sum())} of {F} frames: no path of the subject "
+            f"(frames with a head per camera: {per_camera}; is someone walking in view of two cameras?)"
         )
     frames = np.arange(F)
     floor = np.stack([np.interp(frames, frames[ok], head[ok, i]) for i in range(2)], axis=1)

@@ -37,6 +37,7 @@ from gaitfit.fit.contours import (
     serial_variance_factor,
 )
 from gaitfit.fit.keypoints import choose_subject
+from gaitfit.gait.events import not_a_walk
 from gaitfit.gait.normative import load_normative
 from gaitfit.image import BackgroundModel, ColourSegmenter, IlluminationTracker, open_trial_streams
 from gaitfit.image.masks import MaskFolder
@@ -640,6 +641,10 @@ def run_analyze(
     outcomes = compute_outcomes(model, lengths, frames, fps, x_all, sd_all, phase, joints,
                                 normative_path=normative.path if normative else None)  # fmt: skip
     timings["outcomes"] = time.perf_counter() - t_out
+    odd = not_a_walk(outcomes.spatiotemporal)
+    if odd is not None:  # a seated subject is measured, not passed off as a walk
+        summary["warnings"].append(odd)
+        log.warning("%s", odd)
     if auto is not None:  # the Gabor cadence against the measured one (ch. 10.4.1)
         summary["initialisation"]["cadence_after_fit_steps_per_min"] = outcomes.spatiotemporal.get(
             "cadence_steps_per_min"

@@ -387,3 +387,17 @@ def test_symmetry_index_of_the_mean_gait_without_variation():
 def test_symmetry_index_is_nan_without_values():
     st = spatiotemporal([], np.zeros((50, 2, 3)), ["heel_l", "heel_r"], FPS)
     assert all(np.isnan(v) for v in st["symmetry_index_pct"].values())
+
+
+def test_not_a_walk_names_what_gives_it_away():
+    from gaitfit.gait.events import not_a_walk
+
+    assert not_a_walk({"stance_pct": 62.0, "step_width_m": 0.10}) is None  # a walk
+    assert not_a_walk({"stance_pct": 48.0, "step_width_m": 0.33}) is None  # slow-ish, wide-based: still one
+    assert not_a_walk({"stance_pct": float("nan"), "step_width_m": float("nan")}) is None  # nothing known
+    # the UU rig's seated subject, measured as if walking
+    why = not_a_walk({"stance_pct": 16.8, "step_width_m": 0.743})
+    assert why == ("this does not look like walking: stance 17 % of the stride (a walk: 45–90 %), step width "
+                   "0.74 m (a walk: under 0.45 m); the gait outcomes (events, spatio-temporal parameters, "
+                   "scores) are not a gait's")  # fmt: skip
+    assert "stance 35 %" in not_a_walk({"stance_pct": 35.0, "step_width_m": 0.1})  # running

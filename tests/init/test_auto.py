@@ -186,7 +186,9 @@ def test_the_given_gait_phase_is_kept_and_checked(runs, caplog):
 def test_no_head_anywhere_is_a_measurement_error():
     cams = default_rig(np.array([[-1.5, 0.0], [1.5, 0.0]]), 2, width=320, height=240)
     empty = np.zeros((240, 320), bool)
-    with pytest.raises(MeasurementError, match="head is seen by two cameras in 0 of 10"):
+    why = (r"head is seen by two cameras in 0 of 10 frames: no path of the subject "
+           r"\(frames with a head per camera: cam0 0, cam1 0; is someone walking")  # fmt: skip
+    with pytest.raises(MeasurementError, match=why):
         automatic_start(load_model("legs_cones"), cams, lambda f, k: empty, [[ABSENT, ABSENT]] * 10, FPS)
 
 
