@@ -20,6 +20,7 @@ from gaitfit.errors import InputError
 __all__ = [
     "RESULTS_FOLDER_ENTRIES",
     "RESULT_FILES",
+    "TRIAL_FOLDER_ENTRIES",
     "atomic_write_bytes",
     "atomic_write_text",
     "check_output_folder",
@@ -47,6 +48,11 @@ RESULT_FILES: tuple[str, ...] = (
 #: Every entry an analysis writes (or removes) in a results folder: its files, the calibration it
 #: used and ``overlays/``. A run replaces all of them as one unit (:mod:`gaitfit.io.publish`).
 RESULTS_FOLDER_ENTRIES: tuple[str, ...] = (*RESULT_FILES, "cameras.toml", "overlays")
+#: Every entry gaitfit writes (or removes) in a trial folder (DESIGN §4), ``synth`` and ``trial``:
+#: a new trial replaces all of them, so an earlier synthetic trial's truth does not stay behind.
+TRIAL_FOLDER_ENTRIES: tuple[str, ...] = (
+    "trial.toml", "cameras.toml", "preview.png", "video", "background", "keypoints", "ground_truth",
+)  # fmt: skip
 
 
 def _open_temp(folder: Path, name: str) -> tuple[int, Path]:

@@ -37,7 +37,7 @@ from gaitfit.camera.checks import TURN_Z_DOWN_TO_UP, check_upright, rotate_world
 from gaitfit.camera.formats import write_cameras_toml
 from gaitfit.errors import CalibrationError, InputError
 from gaitfit.image.streams import open_stream, open_streams
-from gaitfit.io.atomic import atomic_write_text, check_output_folder
+from gaitfit.io.atomic import TRIAL_FOLDER_ENTRIES, atomic_write_text, check_output_folder
 from gaitfit.io.images import png_bytes
 from gaitfit.io.publish import publish, staging
 
@@ -57,7 +57,6 @@ _TURN_WORDS = {"+z": "none", "-z": "180° about x", "+y": "+90° about x", "-y":
 CODEC_PADDING_PX = 16
 #: A camera lower than this above the floor (m) is not a camera of a gait lab looking at a walk.
 MIN_CAMERA_HEIGHT_M = 0.2
-_TRIAL_ENTRIES = ("trial.toml", "cameras.toml", "video", "background")
 
 
 @dataclass(frozen=True)
@@ -323,5 +322,5 @@ def make_trial(
                 (root / "background" / f"{c}.png").write_bytes(png_bytes(image))
         write_cameras_toml(root / "cameras.toml", {c.name: c for c in cameras})
         atomic_write_text(root / "trial.toml", tomli_w.dumps(meta))
-        publish(root, final, _TRIAL_ENTRIES)
+        publish(root, final, TRIAL_FOLDER_ENTRIES)
     return TrialImport(final, tuple(names), int(synced.n_frames), float(synced.fps), axis, how, bool(still))

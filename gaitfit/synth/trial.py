@@ -28,7 +28,7 @@ from gaitfit.body import BodyModel, landmark_positions, lengths_from_height, loa
 from gaitfit.camera import Camera, read_cameras, write_cameras_toml
 from gaitfit.camera.checks import check_cameras_clear_of_path, check_upright
 from gaitfit.errors import InputError
-from gaitfit.io.atomic import atomic_write_bytes, atomic_write_text, check_output_folder
+from gaitfit.io.atomic import TRIAL_FOLDER_ENTRIES, atomic_write_bytes, atomic_write_text, check_output_folder
 from gaitfit.io.images import png_bytes
 from gaitfit.io.publish import publish, staging
 from gaitfit.io.results import JOINT_NAMES, write_angles_csv, write_events_csv, write_joints_csv, write_json
@@ -57,8 +57,6 @@ log = logging.getLogger(__name__)
 #: The mean gait's subject height (m) when none is given.
 DEFAULT_HEIGHT_M = 1.75
 #: What synthesize writes into a trial folder (all replaced as one unit under ``force``).
-_TRIAL_FOLDERS = ("video", "background", "keypoints", "ground_truth")
-_TRIAL_FILES = ("trial.toml", "cameras.toml", "preview.png")
 
 
 @dataclass(frozen=True)
@@ -412,7 +410,7 @@ def synthesize(
         atomic_write_bytes(
             root / "preview.png", png_bytes(_preview(preview, [c.name for c in cameras], preview_frames))
         )
-        publish(root, final, (*_TRIAL_FOLDERS, *_TRIAL_FILES))
+        publish(root, final, TRIAL_FOLDER_ENTRIES)
     timings["total_s"] = time.perf_counter() - t0
     log.info(
         "synthesised %d frames × %d cameras in %.1f s (render %.1f s)",

@@ -170,6 +170,13 @@ def test_codec_padding_is_let_through_and_an_existing_trial_kept(tmp_path: Path)
     proc = gaitfit_cli("trial", str(out), "--videos", videos, "--calibration", str(calib))
     assert proc.returncode == 2 and "a trial exists; use --force to overwrite" in proc.stderr
     assert (out / "trial.toml").read_bytes() == before
+    # --force replaces the whole trial: an earlier one's truth does not stay behind
+    (out / "ground_truth").mkdir()
+    (out / "ground_truth" / "angles.csv").write_text("frame\n")
+    (out / "notes.txt").write_text("mine")
+    proc = gaitfit_cli("trial", str(out), "--videos", videos, "--calibration", str(calib), "--force")
+    assert proc.returncode == 0, proc.stderr
+    assert not (out / "ground_truth").exists() and (out / "notes.txt").read_text() == "mine"
 
 
 def test_the_uu_rig_files_become_a_z_up_trial(shared_data: Path, tmp_path: Path) -> None:
