@@ -33,7 +33,8 @@ from numpy.typing import NDArray
 
 from gaitfit.errors import InputError
 from gaitfit.io.c3d import int_from_words
-from gaitfit.io.trc import TrcData, read_trc
+from gaitfit.io.markers import joints_from_markers, side_match, trc_joints
+from gaitfit.io.trc import read_trc
 
 __all__ = [
     "JOINT_NAMES",
@@ -131,46 +132,6 @@ def _c3d_param(params: dict, group: str, name: str) -> object | None:
         return None
 
 
-def _unit(v: NDArray) -> NDArray:
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
-
-
-def _harrington_hips(lasi: NDArray, rasi: NDArray, sacr: NDArray) -> tuple[NDArray, NDArray]:
-    """Hip-joint centres of Harrington et al. (2007) from the ASIS markers and the sacrum (m)."""
-    mid = 0.5 * (lasi + rasi)
-    z = _unit(rasi - lasi)  # right
-    x = mid - sacr
-    x = _unit(x - np.sum(x * z, axis=-1, keepdims=True) * z)  # anterior
-    y = np.cross(z, x)  # superior
-    pw = np.linalg.norm(rasi - lasi, axis=-1, keepdims=True)
-    pd = np.linalg.norm(mid - sacr, axis=-1, keepdims=True)
-    ax, ay, az = -0.24 * pd - 0.0099, -0.30 * pw - 0.0109, 0.33 * pw + 0.0073  # (mm constants in m)
-    right = mid + ax * x + ay * y + az * z
-    left = mid + ax * x + ay * y - az * z
-    return left, right
-
-
-#: Lateral knee and ankle markers sit this far (m) from the joint centre: half a default knee
-#: (100 mm) and ankle (70 mm) width plus a 7 mm marker radius, as the Plug-in Gait defaults.
-_KNEE_OFFSET_M, _ANKLE_OFFSET_M = 0.057, 0.042
-
-
-def _joints_from_markers(m: dict[str, NDArray]) -> dict[str, NDArray]:
-    """Hip, knee and ankle centres of both legs from pelvis and lateral leg markers (m).
-
-    ``m`` holds ``lasi rasi sacr knee_l ankle_l knee_r ankle_r`` (the sacrum, or the PSIS
-    midpoint): hips by Harrington, knee and ankle offset medially (along LASI→RASI) from the
-    lateral markers by :data:`_KNEE_OFFSET_M`, :data:`_ANKLE_OFFSET_M`.
-    """
-    hl, hr = _harrington_hips(m["lasi"], m["rasi"], m["sacr"])
-    right = _unit(m["rasi"] - m["lasi"])
-    out = {"hip_l": hl, "hip_r": hr}
-    for s, medial in (("l", right), ("r", -right)):
-        out[f"knee_{s}"] = m[f"knee_{s}"] + _KNEE_OFFSET_M * medial
-        out[f"ankle_{s}"] = m[f"ankle_{s}"] + _ANKLE_OFFSET_M * medial
-    return out
-
-
 def read_c3d(path: str | os.PathLike[str]) -> JointTrajectories:
     """Read Plug-in Gait / CGM joint centres, heel and toe markers, angles and events of a c3d.
 
@@ -236,7 +197,7 @@ def read_c3d(path: str | os.PathLike[str]) -> JointTrajectories:
         markers = {"lasi": get("LASI"), "rasi": get("RASI"), "sacr": sacr}
         for s, S in (("l", "L"), ("r", "R")):
             markers[f"knee_{s}"], markers[f"ankle_{s}"] = get(f"{S}KNE"), get(f"{S}ANK")
-        out.update(_joints_from_markers(markers))
+        out.update(joints_from_markers(markers))
     points = np.stack([out[n] for n in JOINT_NAMES], axis=1)
     angles = {n: data[:3, index[n], :].T.copy() for n in labels if n.endswith("Angles") and n in index}
     events = _c3d_events(p, fps)
@@ -539,22 +500,10 @@ _BVH_NAMES = {
 }
 
 
-def _side_match(name: str, side: str, words: Sequence[str]) -> bool:
-    n = name.lower()
-    for ch in "_ :.-":
-        n = n.replace(ch, "")
-    for pre in ("left", "l") if side == "l" else ("right", "r"):
-        if n.startswith(pre) and n[len(pre) :] in words:
-            return True
-        if n.endswith(pre) and n[: -len(pre)] in words:
-            return True
-    return False
-
-
 def _find_joint(names: Sequence[str], side: str, kind: str, path: Path) -> int:
     for word in _BVH_NAMES[kind]:  # most specific first
         for i, n in enumerate(names):
-            if _side_match(n, side, (word,)):
+            if side_match(n, side, (word,)):
                 return i
     raise _fail(path, f"no {'left' if side == 'l' else 'right'} {kind} joint among {list(names)}")
 
@@ -669,44 +618,14 @@ def read_bvh(path: str | os.PathLike[str]) -> JointTrajectories:
 # ---------------------------------------------------------------------------------------------
 # TRC
 
-_TRC_NAMES = {
-    "hip": ("hip", "hjc", "hipjc"),
-    "knee": ("knee", "kjc", "kneejc", "fe"),
-    "ankle": ("ankle", "ajc", "anklejc", "ti"),
-    "heel": ("heel", "hee"),
-    "toe": ("bigtoe", "toe", "bigtoes"),
-}
-
-
-#: Anatomical markers of a lab's TRC (OpenSim-style ``R.ASIS``, Plug-in-Gait-style ``RASI`` …),
-#: the side given by an L/R/Left/Right prefix or suffix; the sacrum has no side.
-_TRC_MARKERS = {
-    "asis": ("asis", "asi"),
-    "psis": ("psis", "psi"),
-    "knee": ("knee", "kne", "latknee", "kneelat", "lfe", "latepicondyle"),
-    "ankle": ("ankle", "ank", "latankle", "anklelat", "lmal", "latmalleolus", "malleolus"),
-    "heel": ("heel", "hee", "calc"),
-    "toe": ("toe", "bigtoe", "mt2", "met2", "toetip"),
-}
-_SACRUM = ("sacr", "sacrum", "s2", "vsacral", "sacral")
-
-
-def _trc_marker(markers: Sequence[str], side: str | None, words: Sequence[str]) -> int | None:
-    if side is None:
-        plain = ["".join(ch for ch in n.lower() if ch.isalnum()) for n in markers]
-        return next((i for i, n in enumerate(plain) if n in words), None)
-    return next((i for w in words for i, n in enumerate(markers) if _side_match(n, side, (w,))), None)
-
-
 def read_trc_joints(path: str | os.PathLike[str]) -> JointTrajectories:
-    """Joint centres from a ``.trc`` marker file (markers found by name).
+    """Joint centres from a ``.trc`` marker file (found by name: :func:`gaitfit.io.markers.trc_joints`).
 
     Two kinds of file: joint centres (Pose2Sim, OpenSim: ``LHip``/``LHJC``, ``LKnee``, ``LAnkle``,
     ``LHeel``, ``LBigToe``) taken as they are; or, when it has the pelvis markers (``L.ASIS``/``LASI``,
     ``R.ASIS``, and ``S2``/``SACR`` or both PSIS), a lab's anatomical markers, from which the joint
-    centres follow by the rules of a Plug-in-Gait c3d without its outputs (hips by Harrington, knee
-    and ankle medial of the lateral markers, :func:`_joints_from_markers`); heel and toe markers
-    as they are.
+    centres follow by the rules of a Plug-in-Gait c3d without its outputs; heel and toe markers as
+    they are.
 
     Raises
     ------
@@ -714,47 +633,14 @@ def read_trc_joints(path: str | os.PathLike[str]) -> JointTrajectories:
         Unreadable file, or the needed markers are missing (named in the message).
     """
     trc = read_trc(path)
-    find = lambda side, words: _trc_marker(trc.markers, side, words)  # noqa: E731
-    asis = {s: find(s, _TRC_MARKERS["asis"]) for s in "lr"}
-    psis = {s: find(s, _TRC_MARKERS["psis"]) for s in "lr"}
-    sacrum = find(None, _SACRUM)
-    if None not in asis.values() and (sacrum is not None or None not in psis.values()):
-        return _trc_anatomical(path, trc, asis, psis, sacrum)
-    cols = []
-    missing = []
-    for s in "lr":
-        for kind in ("hip", "knee", "ankle", "heel", "toe"):
-            idx = find(s, _TRC_NAMES[kind])
-            if idx is None:
-                missing.append(f"{'L' if s == 'l' else 'R'}{kind.capitalize()}")
-                cols.append(np.full((trc.points.shape[0], 3), np.nan))
-            else:
-                cols.append(trc.points[:, idx])
-    hard = [m for m in missing if not m.endswith(("Heel",))]
+    joints, missing, anatomical = trc_joints(trc.markers, trc.points)
+    if anatomical and missing:
+        raise _fail(path, "has the pelvis markers of an anatomical set but not " + ", ".join(missing))
+    hard = [m for m in missing if not m.endswith("Heel")]
     if hard:
         raise _fail(path, "missing markers " + ", ".join(hard)
                     + " (joint centres such as LHip/LKnee/LAnkle/LBigToe, or the anatomical markers "
                     "L.ASIS R.ASIS S2 L.Knee L.Ankle L.Heel L.Toe …)")  # fmt: skip
-    return JointTrajectories(float(trc.rate_hz), JOINT_NAMES, np.stack(cols, axis=1), str(path))
-
-
-def _trc_anatomical(
-    path: str | os.PathLike[str], trc: TrcData, asis: dict, psis: dict, sacrum: int | None
-) -> JointTrajectories:
-    P = trc.points
-    sacr = P[:, sacrum] if sacrum is not None else 0.5 * (P[:, psis["l"]] + P[:, psis["r"]])
-    markers = {"lasi": P[:, asis["l"]], "rasi": P[:, asis["r"]], "sacr": sacr}
-    feet, missing = {}, []
-    for s, S in (("l", "L"), ("r", "R")):
-        for kind in ("knee", "ankle", "heel", "toe"):
-            idx = _trc_marker(trc.markers, s, _TRC_MARKERS[kind])
-            if idx is None:
-                missing.append(f"{S}.{kind.capitalize()} (or {S}{_TRC_MARKERS[kind][1].upper()})")
-                continue
-            (markers if kind in ("knee", "ankle") else feet)[f"{kind}_{s}"] = P[:, idx]
-    if missing:
-        raise _fail(path, "has the pelvis markers of an anatomical set but not " + ", ".join(missing))
-    joints = {**_joints_from_markers(markers), **feet}
     points = np.stack([joints[n] for n in JOINT_NAMES], axis=1)
     return JointTrajectories(float(trc.rate_hz), JOINT_NAMES, points, str(path))
 
