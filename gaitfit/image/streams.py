@@ -38,6 +38,7 @@ __all__ = [
     "open_streams",
     "open_trial_streams",
     "read_image",
+    "split_cam_pattern",
 ]
 
 #: File name endings of the frames of an image folder (compared case-insensitively).
@@ -283,6 +284,22 @@ def _native_stderr_silenced() -> Iterator[None]:
         os.dup2(saved, 2)
         os.close(saved)
         os.close(devnull)
+
+
+def split_cam_pattern(pattern: str, option: str, example: str) -> tuple[str, str]:
+    """The text before and after the one ``{cam}`` of a per-camera file pattern.
+
+    Raises
+    ------
+    InputError
+        Naming ``option``: no ``{cam}`` (with ``example``), or another placeholder.
+    """
+    if "{cam}" not in pattern:
+        raise InputError(f"{option}: {pattern!r} has no {{cam}} placeholder (e.g. {example!r})")
+    head, _, tail = pattern.partition("{cam}")
+    if "{" in head + tail or "}" in head + tail:
+        raise InputError(f"{option}: {pattern!r}: only the placeholder {{cam}} is known")
+    return head, tail
 
 
 def read_image(path: str | os.PathLike[str], camera_id: str, index: int | None = None) -> NDArray[np.uint8]:

@@ -36,7 +36,7 @@ from gaitfit.camera import Camera, read_cameras
 from gaitfit.camera.checks import TURN_Z_DOWN_TO_UP, check_upright, rotate_world
 from gaitfit.camera.formats import write_cameras_toml
 from gaitfit.errors import CalibrationError, InputError
-from gaitfit.image.streams import open_stream, open_streams
+from gaitfit.image.streams import open_stream, open_streams, split_cam_pattern
 from gaitfit.io.atomic import TRIAL_FOLDER_ENTRIES, atomic_write_text, check_output_folder
 from gaitfit.io.images import png_bytes
 from gaitfit.io.publish import publish, staging
@@ -53,6 +53,7 @@ UP_TURNS: dict[str, NDArray] = {
     "-y": np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]]),  # −90° about x
 }
 _TURN_WORDS = {"+z": "none", "-z": "180° about x", "+y": "+90° about x", "-y": "−90° about x"}
+_VIDEOS_EXAMPLE = "rig/{cam}/video.avi"
 #: A calibration this much (px) or less larger than its video is the codec's padding (16-px blocks).
 CODEC_PADDING_PX = 16
 #: A camera lower than this above the floor (m) is not a camera of a gait lab looking at a walk.
@@ -120,18 +121,9 @@ def choose_world_up(cameras: Sequence[Camera], up: str, source: str) -> str:
     )
 
 
-def _pattern_paths(pattern: str, option: str) -> tuple[str, str]:
-    if "{cam}" not in pattern:
-        raise InputError(f"{option}: {pattern!r} has no {{cam}} placeholder (e.g. 'rig/{{cam}}/video.avi')")
-    head, _, tail = pattern.partition("{cam}")
-    if "{" in head + tail or "}" in head + tail or "{cam}" in tail:
-        raise InputError(f"{option}: {pattern!r}: only one placeholder {{cam}} is known")
-    return head, tail
-
-
 def _videos_without_camera(pattern: str, names: Sequence[str]) -> list[str]:
     """The {cam} of every file or folder the pattern matches that is no camera of the calibration."""
-    head, tail = _pattern_paths(pattern, "--videos")
+    head, tail = split_cam_pattern(pattern, "--videos", _VIDEOS_EXAMPLE)
     form = re.compile(re.escape(head) + r"(?P<cam>[^/\\]+)" + re.escape(tail))
     found = []
     for path in sorted(glob.glob(glob.escape(head) + "*" + glob.escape(tail))):
@@ -256,9 +248,9 @@ def make_trial(
         raise InputError(f"{final}: {what}; use --force to overwrite")
     if subject_height_m is not None and not 0.5 <= subject_height_m <= 2.8:
         raise InputError(f"--subject-height: expected a body height in m (0.5–2.8), got {subject_height_m:g}")
-    _pattern_paths(videos, "--videos")
-    if backgrounds is not None:
-        _pattern_paths(backgrounds, "--backgrounds")
+    split_cam_pattern(videos, "--videos", _VIDEOS_EXAMPLE)
+    if backgrounds is not None:  # checked now, read after the videos
+        split_cam_pattern(backgrounds, "--backgrounds", "rig/{cam}/background.avi")
     by_name = read_cameras(calibration)
     names = list(by_name)
     sources = {c: Path(videos.replace("{cam}", c)) for c in names}

@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from gaitfit.camera.model import Camera
 from gaitfit.errors import InputError
-from gaitfit.image.streams import IMAGE_SUFFIXES, open_stream, read_image
+from gaitfit.image.streams import IMAGE_SUFFIXES, open_stream, read_image, split_cam_pattern
 
 __all__ = ["MEDIAN_FRAMES", "RealBackgrounds", "load_backgrounds"]
 
@@ -66,11 +66,7 @@ def load_backgrounds(pattern: str, cameras: Sequence[Camera]) -> RealBackgrounds
         ``pattern`` has no ``{cam}`` (or another placeholder), a camera's file is missing or
         unreadable, or its frames are not of the camera's size; the message names camera and file.
     """
-    if "{cam}" not in pattern:
-        raise InputError(f"--backgrounds: {pattern!r} has no {{cam}} placeholder (e.g. 'rig/{{cam}}/bg.avi')")
-    rest = pattern.replace("{cam}", "")
-    if "{" in rest or "}" in rest:
-        raise InputError(f"--backgrounds: {pattern!r}: only the placeholder {{cam}} is known")
+    split_cam_pattern(pattern, "--backgrounds", "rig/{cam}/bg.avi")
     frames, still, sources = {}, {}, {}
     for cam in cameras:
         path = _source(pattern, cam.name)
