@@ -19,6 +19,7 @@ from gaitfit.io.keypoints import (
     match_cameras,
     read_keypoints_dir,
     read_openpose_folder,
+    write_openpose_folder,
 )
 from gaitfit.io.trc import TrcData, read_trc, trc_to_z_up, write_trc, z_up_to_trc
 
@@ -42,6 +43,7 @@ __all__ = [
     "read_openpose_folder",
     "read_trc",
     "trc_to_z_up",
+    "write_openpose_folder",
     "write_trc",
     "z_up_to_trc",
 ]

@@ -11,6 +11,7 @@ apart from the data.
 
 from __future__ import annotations
 
+import json
 import logging
 import re
 from collections.abc import Mapping, Sequence
@@ -22,6 +23,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gaitfit.errors import InputError, KeypointError
+from gaitfit.io.atomic import atomic_write_text
 from gaitfit.io.jsonfile import read_json
 
 __all__ = [
@@ -37,6 +39,7 @@ __all__ = [
     "match_cameras",
     "read_keypoints_dir",
     "read_openpose_folder",
+    "write_openpose_folder",
 ]
 
 log = logging.getLogger(__name__)
@@ -383,6 +386,55 @@ def read_openpose_folder(folder: str | Path, layout: str = "auto") -> KeypointSe
     if layout == "auto":
         layout = detect_layout(people, str(path))
     return KeypointSequence(path.name, layout, frames, people, path)
+
+
+def write_openpose_folder(
+    folder: str | Path, camera: str, frames: Sequence[int], keypoints: ArrayLike, decimals: int = 3
+) -> list[Path]:
+    """Write one camera's keypoints as OpenPose JSON, one file per frame (the format read here).
+
+    Each file is ``<camera>_<frame:012d>_keypoints.json`` holding one person (or none), with
+    ``(0, 0, 0)`` for a keypoint that is missing (nan or confidence 0), as OpenPose writes it.
+    Every file is written atomically.
+
+    Parameters
+    ----------
+    folder : str or pathlib.Path
+        The camera's folder (created with its parents).
+    camera : str
+        Camera id, the prefix of the file names.
+    frames : sequence of int
+        Frame numbers, shape (F,).
+    keypoints : array_like, shape (F, 25, 3)
+        x (px), y (px), confidence per frame; a frame whose keypoints are all missing is written
+        with an empty ``people`` list.
+    decimals : int, optional
+        Decimals kept of every value.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written, in frame order.
+
+    Raises
+    ------
+    InputError
+        If the shapes do not agree.
+    """
+    kp = np.asarray(keypoints, dtype=np.float64)
+    if kp.ndim != 3 or kp.shape[1:] != (N_KEYPOINTS, 3) or len(kp) != len(frames):
+        raise InputError(f"keypoints: expected shape ({len(frames)}, {N_KEYPOINTS}, 3), got {kp.shape}")
+    root = Path(folder)
+    root.mkdir(parents=True, exist_ok=True)
+    found = np.isfinite(kp).all(axis=-1) & (kp[..., 2] > 0)
+    kp = np.where(found[..., None], kp, 0.0)
+    written = []
+    for f, points, ok in zip(frames, kp, found, strict=True):
+        values = [round(float(v), decimals) for v in points.ravel()]
+        people = [{"person_id": [-1], "pose_keypoints_2d": values}] if ok.any() else []
+        doc = {"version": 1.3, "people": people}
+        written.append(atomic_write_text(root / f"{camera}_{int(f):012d}_keypoints.json", json.dumps(doc)))
+    return written
 
 
 def read_keypoints_dir(keypoints_dir: str | Path, layout: str = "auto") -> dict[str, KeypointSequence]:

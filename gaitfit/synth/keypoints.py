@@ -9,7 +9,6 @@ misses) and written as OpenPose JSON with ``cameras.toml``, ``trial.toml`` and
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,7 +20,7 @@ from numpy.typing import NDArray
 from gaitfit.body import BodyModel, landmark_positions, lengths_from_height, load_model
 from gaitfit.camera import Camera, write_cameras_toml
 from gaitfit.io.atomic import atomic_write_text
-from gaitfit.io.keypoints import BODY_25, N_KEYPOINTS
+from gaitfit.io.keypoints import BODY_25, N_KEYPOINTS, write_openpose_folder
 from gaitfit.io.results import JOINT_NAMES, write_angles_csv, write_joints_csv
 from gaitfit.synth.detector import body25_points
 from gaitfit.synth.mean_gait import mean_gait
@@ -99,20 +98,8 @@ def write_keypoint_trial(
     }
     atomic_write_text(root / "trial.toml", tomli_w.dumps(trial))
     for k, cam in enumerate(cams):
-        out = root / "keypoints" / cam.name
-        out.mkdir(parents=True, exist_ok=True)
-        for f in frames:
-            kp = np.zeros((N_KEYPOINTS, 3))
-            ok = np.all(np.isfinite(xy25[f, k]), axis=-1)
-            kp[ok, :2] = xy25[f, k][ok]
-            kp[ok, 2] = confidence
-            doc = {
-                "version": 1.3,
-                "people": [
-                    {"person_id": [-1], "pose_keypoints_2d": [round(float(v), 4) for v in kp.ravel()]}
-                ],
-            }
-            atomic_write_text(out / f"{cam.name}_{f:012d}_keypoints.json", json.dumps(doc))
+        kp = np.concatenate([xy25[:, k], np.full((n_frames, N_KEYPOINTS, 1), confidence)], axis=-1)
+        write_openpose_folder(root / "keypoints" / cam.name, cam.name, frames, kp, decimals=4)
     write_angles_csv(root / "ground_truth" / "angles.csv", model, frames, fps, x)
     write_joints_csv(root / "ground_truth" / "joints.csv", frames, fps, w)
     return SyntheticKeypointTrial(root, cams, model, frames, fps, x, lengths, xy)

@@ -10,7 +10,6 @@ spatio-temporal parameters and the true silhouettes).
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import time
@@ -30,6 +29,7 @@ from gaitfit.camera.checks import check_cameras_clear_of_path, check_upright
 from gaitfit.errors import InputError
 from gaitfit.io.atomic import TRIAL_FOLDER_ENTRIES, atomic_write_bytes, atomic_write_text, check_output_folder
 from gaitfit.io.images import png_bytes
+from gaitfit.io.keypoints import write_openpose_folder
 from gaitfit.io.publish import publish, staging
 from gaitfit.io.results import JOINT_NAMES, write_angles_csv, write_events_csv, write_joints_csv, write_json
 from gaitfit.io.video import ImageFolderWriter, VideoWriter
@@ -333,16 +333,7 @@ def synthesize(
         # detector-like keypoints (BODY_25 JSON, one file per frame and camera)
         for c in cameras:
             det = detect(c, pts, opts.detector, rng, visible=visible[c.name])
-            for f in range(F):
-                doc = {
-                    "version": 1.3,
-                    "people": [
-                        {"person_id": [-1], "pose_keypoints_2d": [round(float(v), 3) for v in det[f].ravel()]}
-                    ],
-                }
-                atomic_write_text(
-                    root / "keypoints" / c.name / f"{c.name}_{f:012d}_keypoints.json", json.dumps(doc)
-                )
+            write_openpose_folder(root / "keypoints" / c.name, c.name, range(F), det)
 
         # ground truth in the results-folder format
         frames = np.arange(F)
