@@ -46,10 +46,32 @@ def shared_data() -> Path:
     return path
 
 
-def gaitfit_cli(*args: str, timeout: float = 900) -> subprocess.CompletedProcess:
-    """``python -m gaitfit.cli ARGS`` as a user runs it, output captured."""
+def compact_rig() -> list:
+    """Four oblique views, f = 600 px, 640×480, 4 m from the walkway (the keypoint-fit tests' rig).
+
+    With it one camera alone exceeds the keypoint fit's condition bound of 10³ (the default rig's
+    far side views, f = 800 px at 5 m, stay below it).
+    """
+    import numpy as np
+
+    from gaitfit.camera import Camera
+
+    return [
+        Camera.looking_at(f"cam{i}", np.array(p), np.array([0.0, 0.0, 0.8]), 600.0, 640, 480)
+        for i, p in enumerate([(-2.0, -4.0, 1.3), (2.0, -4.0, 1.1), (2.0, 4.0, 1.3), (-2.0, 4.0, 1.1)])
+    ]
+
+
+def gaitfit_cli(
+    *args: str, timeout: float = 900, env: dict[str, str] | None = None
+) -> subprocess.CompletedProcess:
+    """``python -m gaitfit.cli ARGS`` as a user runs it, output captured; ``env`` added to the environment."""
     return subprocess.run(
-        [sys.executable, "-m", "gaitfit.cli", *args], capture_output=True, text=True, timeout=timeout
+        [sys.executable, "-m", "gaitfit.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=None if env is None else {**os.environ, **env},
     )
 
 

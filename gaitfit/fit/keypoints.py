@@ -27,6 +27,7 @@ from gaitfit.body import (
 from gaitfit.camera import Camera, triangulate
 from gaitfit.errors import MeasurementError
 from gaitfit.estimation import AdjustmentResult, RowBlock, adjust, point2d_rows, prior_rows
+from gaitfit.fit.left_right import exchange_left_right, find_left_right_swaps, left_right_permutation
 from gaitfit.io.keypoints import choose_person
 from gaitfit.io.results import JOINT_NAMES
 
@@ -39,6 +40,7 @@ __all__ = [
     "TrialFit",
     "fit_frame",
     "fit_trial",
+    "frame_subject",
     "initial_state",
     "keypoint_rows",
     "reprojection_errors",
@@ -142,6 +144,9 @@ class KeypointFitSettings:
     tol : float
         Convergence: the step is below ``tol`` relative to the state (1e-6 ≈ µm and µrad; the
         robust weights change from step to step, so a far tighter tolerance is never met).
+    check_left_right : bool
+        Exchange a camera's left/right labels in a frame when the other cameras (or the previous
+        frame's fit) say clearly that the detector swapped them (:mod:`gaitfit.fit.left_right`).
     """
 
     sigma_px: float = 5.0
@@ -152,6 +157,7 @@ class KeypointFitSettings:
     max_iterations: int = 50
     tol: float = 1e-6
     max_condition: float = 1e3
+    check_left_right: bool = True
 
 
 def _observation_mask(conf: NDArray, xy: NDArray, settings: KeypointFitSettings) -> NDArray:
@@ -326,8 +332,12 @@ class TrialFit:
         The per-frame adjustment results.
     trial_result : AdjustmentResult or None
         The joint adjustment of all frames and the lengths, when lengths were estimated.
+    observations : KeypointObservations
+        The keypoints the fit used: the chosen person per camera, left/right labels corrected.
     failed : dict of int to str
         Frame number → reason, for frames not fitted.
+    swapped : dict of int to tuple of str
+        Frame number → the cameras whose left/right labels were exchanged in that frame.
     """
 
     frames: NDArray
@@ -340,6 +350,7 @@ class TrialFit:
     trial_result: AdjustmentResult | None
     observations: KeypointObservations
     failed: dict[int, str] = field(default_factory=dict)
+    swapped: dict[int, tuple[str, ...]] = field(default_factory=dict)
 
 
 def reprojection_errors(
@@ -369,10 +380,13 @@ def choose_subject(
 
     With a prediction (the previous frame's fit projected), each camera takes the person nearest
     to it, but none farther than one projected leg length (hip to ankle): a view that shows only
-    somebody else gives no observations. Without a prediction each camera first takes its most
-    confident person; then every camera with several people takes the one nearest the
-    projection of what the *other* cameras triangulate, so a bystander is not picked in one view
-    while the subject is picked in the others.
+    somebody else gives no observations. Nearest counts the prediction as it is or mirrored
+    (left and right exchanged), whichever is nearer: a view whose detector swapped the subject's
+    sides is still the subject (the swap is caught afterwards, :mod:`gaitfit.fit.left_right`).
+    Without a prediction each camera first takes its most confident person; then every camera
+    with several people takes the one nearest the projection of what the *other* cameras
+    triangulate, so a bystander is not picked in one view while the subject is picked in the
+    others.
     """
     K = len(people)
     J = people[0].shape[1] if K else 0
@@ -382,6 +396,7 @@ def choose_subject(
     xy = np.full((K, J, 2), np.nan)
     conf = np.zeros((K, J))
     j = {n: i for i, n in enumerate(joints)}
+    perm = left_right_permutation(joints)
     for k, cand in enumerate(people):
         if cand.shape[0] == 0:
             continue
@@ -390,20 +405,26 @@ def choose_subject(
         if i is None:
             continue
         if pred is not None:
+            mirrored = choose_person(cand, pred[perm], idx, min_confidence=min_confidence)
+            dist = _median_distance(cand[i], pred, min_confidence)
+            dist_mirrored = _median_distance(cand[mirrored], pred[perm], min_confidence)
+            if dist_mirrored < dist:
+                i, dist = mirrored, dist_mirrored
             limit = np.nanmedian([np.linalg.norm(pred[j[f"hip_{s}"]] - pred[j[f"ankle_{s}"]]) for s in "lr"])
-            ok = (cand[i, :, 2] >= min_confidence) & np.all(np.isfinite(pred), axis=-1)
-            dist = np.linalg.norm(cand[i, ok, :2] - pred[ok], axis=-1)
-            if dist.size and np.isfinite(limit) and np.median(dist) > limit:
-                log.debug(
-                    "camera %d: nearest person %.0f px from the prediction (limit %.0f px); none taken",
-                    k,
-                    np.median(dist),
-                    limit,
-                )
+            if np.isfinite(dist) and np.isfinite(limit) and dist > limit:
+                log.debug("camera %d: nearest person %.0f px from the prediction (limit %.0f px); none taken",
+                          k, dist, limit)  # fmt: skip
                 continue
         xy[k], conf[k] = cand[i, :, :2], cand[i, :, 2]
     conf = np.where(np.all(np.isfinite(xy), axis=-1), conf, 0.0)
     return xy, conf
+
+
+def _median_distance(person: NDArray, pred: NDArray, min_confidence: float) -> float:
+    """Median px distance of one person's keypoints (J, 3) to predicted points (J, 2); nan if none shared."""
+    ok = (person[:, 2] >= min_confidence) & np.all(np.isfinite(pred), axis=-1)
+    ok &= np.all(np.isfinite(person), axis=-1)
+    return float(np.median(np.linalg.norm(person[ok, :2] - pred[ok], axis=-1))) if ok.any() else float("nan")
 
 
 def _cross_view_prediction(
@@ -451,7 +472,11 @@ def fit_trial(
     of the previous frame's fit (the most confident one before the first fit). Frames whose fit
     fails (hips not seen by two cameras, rank defect, a joint limit still violated at
     convergence) are reported in ``failed`` with the reason and left out of the joint
-    adjustment — never returned as numbers without warning.
+    adjustment — never returned as numbers without warning. With
+    ``settings.check_left_right`` a camera whose detector swapped left and right in a frame has
+    its labels exchanged before the fit (:func:`gaitfit.fit.left_right.find_left_right_swaps`;
+    the reference is the previous frame's fit when that frame was fitted, else the other
+    cameras); ``swapped`` records them and ``observations`` holds the corrected keypoints.
     """
     if isinstance(candidates, KeypointObservations):
         candidates = KeypointCandidates.from_observations(candidates)
@@ -465,7 +490,9 @@ def fit_trial(
     sd_all = np.full((F, n), np.nan)
     results: list[AdjustmentResult | None] = [None] * F
     failed: dict[int, str] = {}
+    swapped: dict[int, tuple[str, ...]] = {}
     previous: NDArray | None = None
+    previous_index = -1
     translation = np.isin(np.arange(n), [model.dof_index(d) for d in ("pelvis_tx", "pelvis_ty", "pelvis_tz")])
     for f in range(F):
         frame = int(cand.frames[f])
@@ -473,7 +500,14 @@ def fit_trial(
         if previous is not None:
             w = landmark_positions(model, previous, lengths, cand.joints)
             predicted = np.stack([cam.project(w) for cam in cameras])
-        xy, conf = choose_subject(cand.people[f], predicted, cameras, cand.joints, settings.min_confidence)
+        reference = predicted if previous_index == f - 1 else None
+        xy, conf, flip = frame_subject(
+            cand.people[f], predicted, reference, cameras, cand.joints, settings.min_confidence,
+            settings.check_left_right,
+        )  # fmt: skip
+        if flip.any():
+            swapped[frame] = tuple(cand.cameras[k] for k in np.flatnonzero(flip))
+            log.debug("frame %d: left/right labels exchanged in %s", frame, ", ".join(swapped[frame]))
         xy_all[f], conf_all[f] = xy, conf
         start = initial_state(model, cameras, lengths, xy, conf, settings, cand.joints)
         if start is None:
@@ -489,40 +523,119 @@ def fit_trial(
                 failed[frame] = "joint limit at convergence: " + "; ".join(str(v) for v in violations)
             else:
                 x_all[f], sd_all[f] = res.x, res.sd
-                previous = res.x
+                previous, previous_index = res.x, f
         if frame in failed:
             log.warning("frame %d not fitted: %s", frame, failed[frame])
         if progress is not None:
             progress(f)
     obs = KeypointObservations(cand.cameras, cand.joints, cand.frames, xy_all, conf_all)
+    if settings.check_left_right:
+        _log_swaps(cand.cameras, swapped, F)
     good = np.flatnonzero(np.all(np.isfinite(x_all), axis=1))
     lengths_sd = np.zeros(len(lengths))
     trial_result = None
     if settings.estimate_lengths and good.size:
-        trial_result, violations = _fit_lengths(model, cameras, obs, x_all, lengths, good, settings)
-        if not trial_result.success:
-            raise MeasurementError(f"trial fit with estimated lengths failed: {trial_result.message}")
-        for v in violations:  # a frame pushed against a joint limit in the trial fit fails too
-            frame = int(obs.frames[good[v.frame if v.frame is not None else 0]])
-            failed[frame] = f"joint limit at convergence of the trial fit: {v}"
-            log.warning("frame %d not fitted: %s", frame, failed[frame])
-        li = [model.length_index(name) for name in settings.estimate_lengths]
-        z, zsd = trial_result.x, trial_result.sd
-        x_all[good] = z[: good.size * n].reshape(-1, n)
-        sd_all[good] = zsd[: good.size * n].reshape(-1, n)
-        bad = [i for i, f in enumerate(cand.frames) if int(f) in failed]
-        x_all[bad], sd_all[bad] = np.nan, np.nan
-        lengths = lengths.copy()
-        lengths[li] = z[good.size * n :]
-        lengths_sd[li] = zsd[good.size * n :]
+        trial_result, lengths, lengths_sd = _trial_adjustment(
+            model, cameras, obs, x_all, sd_all, lengths, good, settings, failed
+        )
     reproj = np.full(obs.confidence.shape, np.nan)
     if good.size:
         errs = reprojection_errors(model, cameras, x_all[good], lengths, obs.xy[good], obs.joints)
         mask = _observation_mask(obs.confidence[good], obs.xy[good], settings)
         reproj[good] = np.where(mask, errs, np.nan)
     return TrialFit(
-        cand.frames, x_all, sd_all, lengths, lengths_sd, reproj, tuple(results), trial_result, obs, failed
-    )
+        cand.frames, x_all, sd_all, lengths, lengths_sd, reproj, tuple(results), trial_result, obs, failed,
+        swapped,
+    )  # fmt: skip
+
+
+def _trial_adjustment(
+    model: BodyModel,
+    cameras: Sequence[Camera],
+    obs: KeypointObservations,
+    x_all: NDArray,
+    sd_all: NDArray,
+    lengths: NDArray,
+    good: NDArray,
+    settings: KeypointFitSettings,
+    failed: dict[int, str],
+) -> tuple[AdjustmentResult, NDArray, NDArray]:
+    """The joint adjustment of the good frames and the lengths; returns it, lengths and their σ̂.
+
+    Writes the frames' new states and σ̂ into ``x_all`` and ``sd_all`` (F, n_dof) and the frames
+    the trial fit pushed against a joint limit into ``failed`` (their rows become nan).
+    """
+    n = len(model.dofs)
+    trial_result, violations = _fit_lengths(model, cameras, obs, x_all, lengths, good, settings)
+    if not trial_result.success:
+        raise MeasurementError(f"trial fit with estimated lengths failed: {trial_result.message}")
+    for v in violations:  # a frame pushed against a joint limit in the trial fit fails too
+        frame = int(obs.frames[good[v.frame if v.frame is not None else 0]])
+        failed[frame] = f"joint limit at convergence of the trial fit: {v}"
+        log.warning("frame %d not fitted: %s", frame, failed[frame])
+    li = [model.length_index(name) for name in settings.estimate_lengths]
+    z, zsd = trial_result.x, trial_result.sd
+    x_all[good] = z[: good.size * n].reshape(-1, n)
+    sd_all[good] = zsd[: good.size * n].reshape(-1, n)
+    bad = [i for i, f in enumerate(obs.frames) if int(f) in failed]
+    x_all[bad], sd_all[bad] = np.nan, np.nan
+    lengths, lengths_sd = lengths.copy(), np.zeros(len(lengths))
+    lengths[li] = z[good.size * n :]
+    lengths_sd[li] = zsd[good.size * n :]
+    return trial_result, lengths, lengths_sd
+
+
+def frame_subject(
+    people: Sequence[NDArray],
+    predicted: NDArray | None,
+    reference: NDArray | None,
+    cameras: Sequence[Camera],
+    joints: Sequence[str],
+    min_confidence: float,
+    check_left_right: bool = True,
+) -> tuple[NDArray, NDArray, NDArray]:
+    """The subject's keypoints of one frame, left/right corrected, and the cameras exchanged.
+
+    Parameters
+    ----------
+    people : sequence of ndarray, one (P, J, 3) per camera
+        The frame's candidates (:class:`KeypointCandidates` ``people[f]``).
+    predicted : ndarray, shape (K, J, 2), or None
+        Chooses the person (:func:`choose_subject`).
+    reference : ndarray, shape (K, J, 2), or None
+        Judges left and right (:func:`gaitfit.fit.left_right.find_left_right_swaps`): a
+        prediction for this very frame (the previous frame's fit, the frame's start state), not
+        an older one, which has moved on; None compares the cameras with each other.
+    check_left_right : bool, optional
+        False: labels as the detector gave them.
+
+    Returns
+    -------
+    xy : ndarray, shape (K, J, 2)
+    confidence : ndarray, shape (K, J)
+    exchanged : ndarray of bool, shape (K,)
+    """
+    xy, conf = choose_subject(people, predicted, cameras, joints, min_confidence)
+    flip = np.zeros(len(cameras), bool)
+    if check_left_right:
+        flip = find_left_right_swaps(xy, conf, cameras, joints, min_confidence, reference)
+    if flip.any():
+        xy, conf = exchange_left_right(xy, conf, flip, joints)
+    return xy, conf, flip
+
+
+def _log_swaps(camera_names: Sequence[str], swapped: Mapping[int, tuple[str, ...]], n_frames: int) -> None:
+    """One INFO line per camera: in how many (and which first) frames left and right were exchanged."""
+    for name in camera_names:
+        frames = [f for f, names in sorted(swapped.items()) if name in names]
+        shown = ", ".join(str(f) for f in frames[:10]) + (" …" if len(frames) > 10 else "")
+        log.info(
+            "camera %s: left/right labels exchanged in %d of %d frames%s",
+            name,
+            len(frames),
+            n_frames,
+            f" ({shown})" if frames else "",
+        )
 
 
 def _fit_lengths(

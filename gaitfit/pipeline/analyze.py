@@ -36,7 +36,7 @@ from gaitfit.fit.contours import (
     model_contours,
     serial_variance_factor,
 )
-from gaitfit.fit.keypoints import choose_subject
+from gaitfit.fit.keypoints import frame_subject
 from gaitfit.gait.events import not_a_walk
 from gaitfit.gait.normative import load_normative
 from gaitfit.image import BackgroundModel, ColourSegmenter, IlluminationTracker, open_trial_streams
@@ -129,7 +129,8 @@ def subject_keypoints(
     """The subject's 2D keypoints (xy (K, J, 2), confidence (K, J)) per frame, for contours+keypoints.
 
     In every camera the person nearest the projection of the frame's starting state (the keypoint
-    fit) is taken, as the keypoint fit chooses (:func:`gaitfit.fit.keypoints.choose_subject`).
+    fit) is taken, and a camera whose left/right labels are swapped against it is corrected, as the
+    keypoint fit does (:func:`gaitfit.fit.keypoints.frame_subject`).
     """
     from gaitfit.io.keypoints import read_keypoints_dir
     from gaitfit.pipeline.fit_keypoints import candidates_from_sequences
@@ -147,7 +148,12 @@ def subject_keypoints(
         if np.all(np.isfinite(x0[f])):
             w = landmark_positions(model, x0[f], lengths, cand.joints)
             predicted = np.stack([cam.project(w) for cam in cameras])
-        out[f] = choose_subject(cand.people[i], predicted, cameras, cand.joints, min_confidence)
+        people = cand.people[i]
+        xy, conf, flip = frame_subject(people, predicted, predicted, cameras, cand.joints, min_confidence)
+        if flip.any():
+            names = [cameras[k].name for k in np.flatnonzero(flip)]
+            log.debug("frame %d: left/right labels exchanged in %s", f, names)
+        out[f] = xy, conf
     return out
 
 

@@ -271,6 +271,7 @@ def run_fit_keypoints(
             "keypoints_dir": str(options.static_keypoints_dir),
             "frames_fitted": int(np.all(np.isfinite(st.x), axis=1).sum()),
             "reprojection_median_px": float(np.nanmedian(st.reprojection_px)),
+            "left_right_swaps": _swaps_summary(st),
             "segment_lengths_m": {
                 n: {"value": float(lengths0[i]), "sd": float(static_sd[i])}
                 for i, n in enumerate(model.length_names)
@@ -324,6 +325,17 @@ def run_fit_keypoints(
         write_json(staged / "fit.json", summary)
         publish(staged, out, RESULTS_FOLDER_ENTRIES)
     return summary
+
+
+def _swaps_summary(r: TrialFit) -> dict[str, Any]:
+    """``fit.json`` ``left_right_swaps``: the (frame, camera) whose left/right labels were exchanged.
+
+    ``count`` is the number of camera frames, ``frames`` the frame numbers per camera (every
+    camera listed, an empty list where none).
+    """
+    swapped = sorted(r.swapped.items())
+    per_camera = {n: [f for f, cams in swapped if n in cams] for n in r.observations.cameras}
+    return {"count": sum(len(v) for v in per_camera.values()), "frames": per_camera}
 
 
 def _summary(
@@ -385,6 +397,7 @@ def _summary(
         "residual_rms_px": per_cam_rms,
         "observations_per_camera": n_obs,
         "reprojection_px": {"median": float(np.nanmedian(reproj)), "per_camera": per_cam_median},
+        "left_right_swaps": _swaps_summary(r),
         "frames": {
             "total": len(r.frames),
             "fitted": int(np.all(np.isfinite(r.x), axis=1).sum()),

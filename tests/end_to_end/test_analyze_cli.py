@@ -159,6 +159,23 @@ def test_contours_and_keypoints_take_the_subject_not_a_bystander(trial, tmp_path
     for (xy0, c0), (xy1, c1) in zip(plain, picked, strict=True):
         np.testing.assert_array_equal(xy1, xy0)
         np.testing.assert_array_equal(c1, c0)
+    # a view with its left and right swapped (as BlazePose does facing the subject) is corrected
+    from gaitfit.io.keypoints import BODY_25
+
+    mirror = tmp_path / "mirror"
+    shutil.copytree(trial, mirror)
+    pairs = [(BODY_25[f"{j}_l"], BODY_25[f"{j}_r"]) for j in ("hip", "knee", "ankle", "heel", "toe")]
+    for path in sorted((mirror / "keypoints" / cams[1].name).glob("*_keypoints.json"))[2::3]:
+        doc = json.loads(path.read_text())
+        kp = np.array(doc["people"][0]["pose_keypoints_2d"], float).reshape(-1, 3)
+        for a, b in pairs:
+            kp[[a, b]] = kp[[b, a]]
+        doc["people"][0]["pose_keypoints_2d"] = kp.ravel().tolist()
+        path.write_text(json.dumps(doc))
+    corrected = subject_keypoints(mirror / "keypoints", cams, len(truth), legs, truth, L, 0.3)
+    for (xy0, c0), (xy1, c1) in zip(plain, corrected, strict=True):
+        np.testing.assert_array_equal(xy1, xy0)
+        np.testing.assert_array_equal(c1, c0)
     out = tmp_path / "both"
     proc = gaitfit(
         "analyze",

@@ -2,9 +2,9 @@
 
 import numpy as np
 import pytest
+from conftest import compact_rig
 
 from gaitfit.body import landmark_positions, lengths_from_height, load_model
-from gaitfit.camera import Camera
 from gaitfit.estimation.numdiff import check_jacobian
 from gaitfit.fit.keypoints import (
     FIT_JOINTS,
@@ -18,12 +18,7 @@ from gaitfit.synth import mean_gait
 
 LEGS = load_model("legs")
 L = lengths_from_height(LEGS, 1.75)
-# A compact rig (f = 600 px, 4 m from the walkway): with it one camera alone exceeds the
-# condition bound of 10³ (the default rig's far side views, f = 800 px at 5 m, stay below it).
-CAMS = [
-    Camera.looking_at(f"cam{i}", np.array(p), np.array([0.0, 0.0, 0.8]), 600.0, 640, 480)
-    for i, p in enumerate([(-2.0, -4.0, 1.3), (2.0, -4.0, 1.1), (2.0, 4.0, 1.3), (-2.0, 4.0, 1.1)])
-]
+CAMS = compact_rig()
 PLAIN = KeypointFitSettings(sigma_px=1.0, robust=None, min_confidence=0.0)
 
 
