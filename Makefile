@@ -17,8 +17,12 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e .
 	touch $@
 
+# dev includes the detector (gaitfit[detect]). mediapipe pulls opencv-contrib-python, a GUI build
+# (needs libGL) that overwrites the cv2/ files of opencv-python-headless: put the headless ones back.
 $(DEVSTAMP): pyproject.toml $(STAMP)
-	$(BIN)/python -m pip install --quiet -e ".[dev]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,detect]"
+	$(BIN)/python -m pip install --quiet --force-reinstall --no-deps \
+		"opencv-python-headless==$$($(BIN)/python -c 'import importlib.metadata as m; print(m.version("opencv-python-headless"))')"
 	touch $@
 
 install: $(STAMP)
@@ -48,6 +52,7 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_calibration_boards.py
 	$(BIN)/python bench/bench_fuzz.py bench-fuzz
 	$(BIN)/python bench/bench_rigs.py bench-rigs
+	$(BIN)/python bench/bench_real_video.py bench-real-video
 
 clean:
-	rm -rf $(VENV) demo-results bench-analyze bench-motion bench-outcomes bench-init bench-calibration bench-fuzz bench-rigs .pytest_cache
+	rm -rf $(VENV) demo-results bench-analyze bench-motion bench-outcomes bench-init bench-calibration bench-fuzz bench-rigs bench-real-video .pytest_cache

@@ -390,6 +390,32 @@ def trial(
     )
 
 
+@app.command("detect")
+def detect(
+    trial: Annotated[Path, typer.Argument(help="Trial folder (trial.toml, video/<cam>).")],
+    out: Annotated[Path | None, typer.Option(help="Keypoints folder; default TRIAL/keypoints.")] = None,
+    force: Annotated[bool, typer.Option(help="Replace keypoints that exist.")] = False,
+) -> None:
+    r"""2D keypoints of every camera with the built-in detector (BlazePose; extra gaitfit\[detect]).
+
+    Written as OpenPose BODY_25 JSON, one file per frame, in TRIAL/keypoints/<cam>/, which
+    fit-keypoints and analyze read. Example: gaitfit detect trials/walk01
+    """
+    from gaitfit.pipeline.detect import run_detect
+
+    with _progress_bar("detecting {task.description}") as bar:  # one bar per camera
+        tasks: dict[str, int] = {}
+
+        def progress(cam: str, done: int, total: int) -> None:
+            if cam not in tasks:
+                tasks[cam] = bar.add_task(cam, total=total)
+            bar.update(tasks[cam], completed=done)
+
+        result = run_detect(trial, out, force=force, progress=progress)
+    found = ", ".join(f"{c} {n}/{result.n_frames}" for c, n in result.with_person.items())
+    typer.echo(f"keypoints: a person in {found} frames ({result.seconds:.1f} s): {result.folder}")
+
+
 def _outcome_lines(results: Path) -> list[str]:
     """One-line summaries of the gait outcomes in a results folder (what a lab reads first)."""
     import json

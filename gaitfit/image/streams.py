@@ -266,7 +266,7 @@ def _check_range(start: int, stop: int | None, n: int, where: str) -> tuple[int,
 
 
 @contextlib.contextmanager
-def _native_stderr_silenced() -> Iterator[None]:
+def native_stderr_silenced() -> Iterator[None]:
     """File descriptor 2 to /dev/null for the block: libpng prints every damaged image's fault there.
 
     ("libpng error: IDAT: CRC error" before gaitfit's own one-line message.) A few microseconds.
@@ -312,7 +312,7 @@ def read_image(path: str | os.PathLike[str], camera_id: str, index: int | None =
         data = np.fromfile(path, dtype=np.uint8)
     except OSError as exc:
         raise InputError(f"{where}: cannot be read ({_one_line(exc)})") from None
-    with _native_stderr_silenced():
+    with native_stderr_silenced():
         image = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
     if image is None:
         raise InputError(f"{where}: not a readable image (corrupt or empty file)")
