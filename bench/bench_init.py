@@ -30,11 +30,12 @@ import platform
 import subprocess
 import sys
 import time
-import tomllib
 from pathlib import Path
 
 import cv2
 import numpy as np
+
+from gaitfit.io.trial import read_trial
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_analyze import SHARED, errors, gaitfit  # noqa: E402
@@ -67,14 +68,15 @@ def evaluate(trial: Path) -> dict:
     streams = open_trial_streams(trial)
     names = streams.cameras
     cameras = [cams[c] for c in names]
-    fps = float(tomllib.loads((trial / "trial.toml").read_text())["trial"]["fps"])
+    described = read_trial(trial)
+    fps = float(described.fps)
     bgs = {}
     for c in names:
         img = cv2.cvtColor(cv2.imread(str(trial / "background" / f"{c}.png")), cv2.COLOR_BGR2RGB)
         bgs[c] = BackgroundModel.from_images([img])
     seg = segment_whole(streams, bgs, set())
     t0 = time.perf_counter()
-    height = tomllib.loads((trial / "trial.toml").read_text())["trial"].get("subject_height_m")
+    height = described.subject_height_m
     auto = run_automatic_start(str(trial), load_model("legs_cones"), cameras, seg, fps, height)
     t_init = time.perf_counter() - t0
     heads, track = seg.heads, auto.track

@@ -24,7 +24,6 @@ import subprocess
 import sys
 import tempfile
 import time
-import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +34,7 @@ from gaitfit.io.keypoints import BODY_25, BODY_25B, read_keypoints_dir
 from gaitfit.io.markers import trc_joints
 from gaitfit.io.results import JOINT_NAMES, read_angles_csv, read_joints_csv
 from gaitfit.io.trc import read_trc, trc_to_z_up
+from gaitfit.io.trial import read_trial
 from gaitfit.pipeline.fit_keypoints import FitKeypointsOptions, run_fit_keypoints
 from gaitfit.pipeline.make_trial import make_trial
 
@@ -201,7 +201,7 @@ def pose2sim(work: Path) -> dict:
     )
     trial_s = time.perf_counter() - t0
     detected = run_detect(trial, force=True)
-    turn = np.array(tomllib.loads((trial / "trial.toml").read_text())["source"]["world_rotation"])
+    turn = np.array(read_trial(trial).tables["source"]["world_rotation"])
     trc = read_trc(session / "pose-3d" / "S00_P00_T01_BalancingTrial_0-100.trc")
     found = trc_joints(trc.markers, trc_to_z_up(trc.points))[0]
     ref = np.stack([found[n] for n in JOINTS], axis=1) @ turn.T

@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gaitfit.errors import InputError
+from gaitfit.io.trial import read_trial
 
 __all__ = [
     "IMAGE_SUFFIXES",
@@ -648,17 +649,6 @@ def _camera_path(video_dir: Path, camera_id: str) -> Path:
     return found[0]
 
 
-def read_trial_table(path: Path) -> dict[str, Any]:
-    """The ``[trial]`` table of a ``trial.toml`` (an InputError naming the file when it is not one)."""
-    try:
-        trial = tomllib.loads(path.read_text(encoding="utf-8")).get("trial", {})
-    except (tomllib.TOMLDecodeError, OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: not a valid trial.toml ({_one_line(exc)})") from None
-    if not isinstance(trial, dict):
-        raise InputError(f"{path}: [trial] must be a table")
-    return trial
-
-
 def _calibration_sizes(path: Path) -> dict[str, Size]:
     """``(width, height)`` per camera table of a ``cameras.toml`` (tables without both are skipped)."""
     try:
@@ -707,44 +697,29 @@ def open_trial_streams(
         No camera list, a missing or unreadable video (the message names the camera and the paths
         looked for), or cameras that disagree in frame count, rate or calibrated size.
     """
-    root = Path(trial_dir)
-    if not root.is_dir():
-        raise InputError(f"{root}: no such trial folder")
-    toml_path = root / "trial.toml"
-    trial = read_trial_table(toml_path) if toml_path.is_file() else {}
+    trial = read_trial(trial_dir, missing_ok=True)
+    root, toml_path = trial.folder, trial.path
     if cameras is None:
-        if "cameras" not in trial:
+        if trial.cameras is None:
             raise InputError(
                 f"{toml_path}: no [trial] cameras list (or trial.toml missing); give the cameras"
             )
-        cameras = trial["cameras"]
-        if not isinstance(cameras, list) or not all(isinstance(c, str) and c for c in cameras):
-            raise InputError(f"{toml_path}: [trial] cameras must be a list of camera ids, got {cameras!r}")
+        cameras = trial.cameras
     cameras = [str(c) for c in cameras]
     if not cameras:
         raise InputError(f"{root}: no cameras given")
     if len(set(cameras)) != len(cameras):
         twice = sorted({c for c in cameras if cameras.count(c) > 1})
         raise InputError(f"{toml_path}: camera ids listed twice: {', '.join(twice)}")
-    if fps is None and "fps" in trial:
-        value = trial["fps"]
-        if (
-            isinstance(value, bool)
-            or not isinstance(value, int | float)
-            or not (math.isfinite(value) and value > 0)
-        ):
-            raise InputError(f"{toml_path}: [trial] fps must be a number > 0, got {value!r}")
-        fps = float(value)
+    fps = trial.fps if fps is None else fps
     video_dir = root / "video"
     paths = {cid: _camera_path(video_dir, cid) for cid in cameras}
     calib = root / "cameras.toml"
     synced = open_streams(paths, fps)
     if calib.is_file():
         _check_sizes(synced.streams, _calibration_sizes(calib), f"{calib} says")
-    if "frames" in trial:  # a trial.toml that contradicts its videos belongs to other videos
-        n = trial["frames"]
-        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-            raise InputError(f"{toml_path}: [trial] frames must be a whole number ≥ 1, got {n!r}")
+    n = trial.frames
+    if n is not None:  # a trial.toml that contradicts its videos belongs to other videos
         if n != len(synced):
             raise InputError(
                 f"{toml_path}: [trial] frames = {n}, but the videos have {len(synced)} frames each"

@@ -41,13 +41,14 @@ from gaitfit.gait.events import not_a_walk
 from gaitfit.gait.normative import load_normative
 from gaitfit.image import BackgroundModel, ColourSegmenter, IlluminationTracker, open_trial_streams
 from gaitfit.image.masks import MaskFolder
-from gaitfit.image.streams import read_image, read_trial_table
+from gaitfit.image.streams import read_image
 from gaitfit.init.manual import manual_phase
 from gaitfit.io.atomic import RESULTS_FOLDER_ENTRIES
 from gaitfit.io.exports import write_exports
 from gaitfit.io.images import png_bytes
 from gaitfit.io.publish import publish, staging
 from gaitfit.io.results import JOINT_NAMES, read_angles_csv, write_angles_csv, write_joints_csv, write_json
+from gaitfit.io.trial import read_trial
 from gaitfit.pipeline.auto_stage import run_automatic_start, segment_whole
 from gaitfit.pipeline.fit_keypoints import (
     FitKeypointsOptions,
@@ -235,17 +236,6 @@ def start_mode(init: str | Path | None, kp_dir: Path, kp_given: bool = False) ->
     return "manual" if Path(init).suffix.lower() == ".toml" else "file"
 
 
-def _trial(trial_dir: Path) -> dict[str, Any]:
-    path = trial_dir / "trial.toml"
-    if not path.exists():
-        raise InputError(f"{trial_dir}: not a trial folder (no trial.toml)")
-    meta = dict(read_trial_table(path))
-    h = meta.get("subject_height_m")
-    if h is not None and not (isinstance(h, (int, float)) and not isinstance(h, bool) and 0.5 <= h <= 2.8):
-        raise InputError(f"{path}: [trial] subject_height_m must be a body height in m (0.5–2.8), got {h!r}")
-    return meta
-
-
 def _read_background(path: Path, camera: Camera) -> np.ndarray:
     """A trial's ``background/<cam>.png`` as RGB (H, W, 3), checked against the camera's size."""
     try:
@@ -308,7 +298,7 @@ def run_analyze(
     t0 = time.perf_counter()
     trial, out = Path(trial_dir), Path(out_dir)
     refuse_existing_results(out, options.force)
-    meta = _trial(trial)
+    meta = read_trial(trial)
     normative = load_normative()  # a bad $GAITFIT_NORMATIVE fails now, not after the fit
     if options.observations == "keypoints":  # the keypoint fit alone is fit-keypoints
         kp = Path(options.keypoints_dir) if options.keypoints_dir else trial / "keypoints"
@@ -317,7 +307,7 @@ def run_analyze(
             trial / "cameras.toml",
             out,
             FitKeypointsOptions(
-                fps=meta.get("fps"), height_m=meta.get("subject_height_m"), force=options.force
+                fps=meta.fps, height_m=meta.subject_height_m, force=options.force
             ),
         )
     streams = open_trial_streams(trial)
@@ -330,7 +320,7 @@ def run_analyze(
         )
     cameras = [cams_by_name[c] for c in streams.cameras]
     check_upright(cameras, str(trial / "cameras.toml"))
-    fps = float(streams.fps or meta.get("fps") or 0) or None
+    fps = float(streams.fps or meta.fps or 0) or None
     if fps is None:
         raise InputError(f"{trial}: frame rate unknown (trial.toml [trial] fps)")
     if options.motion_model == "fourier":  # fail before the work, not after
@@ -370,14 +360,14 @@ def run_analyze(
     overlay_at = set(np.linspace(0, F - 1, min(options.overlay_frames, F)).astype(int).tolist())
     shapes = [(cam.height, cam.width) for cam in cameras]
     auto = seg = None
-    height = float(meta.get("subject_height_m") or 1.75)
+    height = float(meta.subject_height_m or 1.75)
     if images_only:
         # nothing is known of the subject: every image is segmented whole, the heads are found
         seg = segment_whole(streams, backgrounds, overlay_at,
                             None if progress is None else (lambda d: progress(d, 2 * F)), given)  # fmt: skip
         timings["segmentation_s"], timings["heads_s"] = seg.seconds, seg.head_seconds
         t1 = time.perf_counter()
-        auto = run_automatic_start(str(trial), model, cameras, seg, fps, meta.get("subject_height_m"), manual)
+        auto = run_automatic_start(str(trial), model, cameras, seg, fps, meta.subject_height_m, manual)
         x0, lengths, height = auto.x, auto.lengths, auto.height_m
         lengths_sd = np.zeros(len(legs.length_names))
         where = auto.summary["body_height_m"]["source"]
@@ -655,7 +645,7 @@ def run_analyze(
         summary["initialisation"]["cadence_after_fit_steps_per_min"] = outcomes.spatiotemporal.get(
             "cadence_steps_per_min"
         )
-    summary["trial"] = {"path": str(trial.resolve()), "name": meta.get("name", trial.name)}
+    summary["trial"] = {"path": str(trial.resolve()), "name": meta.name}
     refuse_existing_results(out, options.force)  # again: another run may have written there since
     with staging(out) as staged:
         # the complete set (files and overlays/) first, then swapped in for the earlier one

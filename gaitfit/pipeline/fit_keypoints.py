@@ -10,7 +10,6 @@ import hashlib
 import logging
 import math
 import time
-import tomllib
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -28,6 +27,7 @@ from gaitfit.io.atomic import RESULTS_FOLDER_ENTRIES, refuse_existing_outputs
 from gaitfit.io.keypoints import KeypointSequence, layout_indices, match_cameras, read_keypoints_dir
 from gaitfit.io.publish import publish, staging
 from gaitfit.io.results import JOINT_NAMES, write_angles_csv, write_joints_csv, write_json
+from gaitfit.io.trial import TRIAL_FILE, read_trial
 
 __all__ = ["FitKeypointsOptions", "candidates_from_sequences", "refuse_existing_results", "run_fit_keypoints"]
 
@@ -78,32 +78,15 @@ class FitKeypointsOptions:
 
 
 def _trial_meta(keypoints_dir: Path) -> dict[str, Any]:
-    """``fps`` and ``subject_height_m`` of a ``trial.toml`` next to (or in) the keypoints folder.
+    """``fps`` and ``subject_height_m`` of a ``trial.toml`` in (or next to) the keypoints folder.
 
-    Returns only the keys present, checked: each a finite number > 0.
+    Returns only the keys the file has (checked by :func:`gaitfit.io.trial.read_trial`).
     """
-    for candidate in (keypoints_dir / "trial.toml", keypoints_dir.parent / "trial.toml"):
-        if not candidate.exists():
-            continue
-        try:
-            trial = tomllib.loads(candidate.read_text(encoding="utf-8")).get("trial", {})
-        except (tomllib.TOMLDecodeError, OSError, UnicodeDecodeError) as exc:
-            raise InputError(f"{candidate}: not a valid trial.toml ({exc})") from None
-        if not isinstance(trial, dict):
-            raise InputError(f"{candidate}: [trial] must be a table")
-        meta = {}
-        for key in ("fps", "subject_height_m"):
-            if key not in trial:
-                continue
-            value = trial[key]
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, int | float)
-                or not (math.isfinite(value) and value > 0)
-            ):
-                raise InputError(f"{candidate}: [trial] {key} must be a number > 0, got {value!r}")
-            meta[key] = float(value)
-        return meta
+    for folder in (keypoints_dir, keypoints_dir.parent):
+        if (folder / TRIAL_FILE).is_file():
+            trial = read_trial(folder)
+            values = {"fps": trial.fps, "subject_height_m": trial.subject_height_m}
+            return {k: v for k, v in values.items() if v is not None}
     return {}
 
 

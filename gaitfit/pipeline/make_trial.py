@@ -29,7 +29,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import tomli_w
 from numpy.typing import NDArray
 
 from gaitfit.camera import Camera, read_cameras
@@ -37,9 +36,10 @@ from gaitfit.camera.checks import TURN_Z_DOWN_TO_UP, check_upright, rotate_world
 from gaitfit.camera.formats import write_cameras_toml
 from gaitfit.errors import CalibrationError, InputError
 from gaitfit.image.streams import open_stream, open_streams, split_cam_pattern
-from gaitfit.io.atomic import TRIAL_FOLDER_ENTRIES, atomic_write_text, check_output_folder
+from gaitfit.io.atomic import TRIAL_FOLDER_ENTRIES, check_output_folder
 from gaitfit.io.images import png_bytes
 from gaitfit.io.publish import publish, staging
+from gaitfit.io.trial import Trial, write_trial
 
 __all__ = ["UP_TURNS", "TrialImport", "choose_world_up", "make_trial"]
 
@@ -279,33 +279,23 @@ def make_trial(
         )  # fmt: skip
     still = load_backgrounds(backgrounds, cameras).still if backgrounds is not None else {}
 
-    meta: dict[str, Any] = {
-        "trial": {
-            "name": name or final.name,
-            "fps": float(synced.fps),
-            "cameras": names,
-            "frames": int(synced.n_frames),
-        },
-        "source": {
-            "videos": videos,
-            "calibration": str(calibration),
-            "world_up": axis,
-            "world_turn": _TURN_WORDS[axis],
-            "world_rotation": UP_TURNS[axis].tolist(),
-        },
+    source: dict[str, Any] = {
+        "videos": videos,
+        "calibration": str(calibration),
+        "world_up": axis,
+        "world_turn": _TURN_WORDS[axis],
+        "world_rotation": UP_TURNS[axis].tolist(),
     }
-    if subject_height_m is not None:
-        meta["trial"]["subject_height_m"] = float(subject_height_m)
     if backgrounds is not None:
-        meta["source"]["backgrounds"] = backgrounds
+        source["backgrounds"] = backgrounds
     if padded:
-        meta["source"]["calibrated_size_cropped"] = padded
+        source["calibrated_size_cropped"] = padded
     how: dict[str, str] = {}
     with staging(final) as root:
         (root / "video").mkdir()
         for i, c in enumerate(names):
             how[c] = _store_video(sources[c], root / "video", c)
-            meta["source"].setdefault("video_storage", {})[c] = how[c]
+            source.setdefault("video_storage", {})[c] = how[c]
             if progress is not None:
                 progress(i + 1, len(names))
         if still:
@@ -313,6 +303,8 @@ def make_trial(
             for c, image in still.items():
                 (root / "background" / f"{c}.png").write_bytes(png_bytes(image))
         write_cameras_toml(root / "cameras.toml", {c.name: c for c in cameras})
-        atomic_write_text(root / "trial.toml", tomli_w.dumps(meta))
+        height = None if subject_height_m is None else float(subject_height_m)
+        rate, n_frames = float(synced.fps), int(synced.n_frames)
+        write_trial(Trial(root, name or final.name, rate, tuple(names), n_frames, height, {"source": source}))
         publish(root, final, TRIAL_FOLDER_ENTRIES)
     return TrialImport(final, tuple(names), int(synced.n_frames), float(synced.fps), axis, how, bool(still))

@@ -14,14 +14,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import tomli_w
 from numpy.typing import NDArray
 
 from gaitfit.body import BodyModel, landmark_positions, lengths_from_height, load_model
 from gaitfit.camera import Camera, write_cameras_toml
-from gaitfit.io.atomic import atomic_write_text
 from gaitfit.io.keypoints import BODY_25, N_KEYPOINTS, write_openpose_folder
 from gaitfit.io.results import JOINT_NAMES, write_angles_csv, write_joints_csv
+from gaitfit.io.trial import Trial, write_trial
 from gaitfit.synth.detector import body25_points
 from gaitfit.synth.mean_gait import mean_gait
 from gaitfit.synth.scene import default_rig
@@ -88,15 +87,8 @@ def write_keypoint_trial(
     xy = xy25[:, :, [BODY_25[n] for n in JOINT_NAMES]]
     (root / "ground_truth").mkdir(parents=True, exist_ok=True)
     write_cameras_toml(root / "cameras.toml", {c.name: c for c in cams})
-    trial = {
-        "trial": {
-            "name": root.name,
-            "fps": fps,
-            "cameras": [c.name for c in cams],
-            "subject_height_m": height_m,
-        }
-    }
-    atomic_write_text(root / "trial.toml", tomli_w.dumps(trial))
+    names = tuple(c.name for c in cams)
+    write_trial(Trial(root, root.name, fps=fps, cameras=names, subject_height_m=height_m))
     for k, cam in enumerate(cams):
         kp = np.concatenate([xy25[:, k], np.full((n_frames, N_KEYPOINTS, 1), confidence)], axis=-1)
         write_openpose_folder(root / "keypoints" / cam.name, cam.name, frames, kp, decimals=4)

@@ -19,7 +19,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import tomli_w
 from numpy.typing import NDArray
 
 import gaitfit
@@ -27,11 +26,12 @@ from gaitfit.body import BodyModel, landmark_positions, lengths_from_height, loa
 from gaitfit.camera import Camera, read_cameras, write_cameras_toml
 from gaitfit.camera.checks import check_cameras_clear_of_path, check_upright
 from gaitfit.errors import InputError
-from gaitfit.io.atomic import TRIAL_FOLDER_ENTRIES, atomic_write_bytes, atomic_write_text, check_output_folder
+from gaitfit.io.atomic import TRIAL_FOLDER_ENTRIES, atomic_write_bytes, check_output_folder
 from gaitfit.io.images import png_bytes
 from gaitfit.io.keypoints import write_openpose_folder
 from gaitfit.io.publish import publish, staging
 from gaitfit.io.results import JOINT_NAMES, write_angles_csv, write_events_csv, write_joints_csv, write_json
+from gaitfit.io.trial import Trial, write_trial
 from gaitfit.io.video import ImageFolderWriter, VideoWriter
 from gaitfit.synth.detector import DetectorErrors, body25_points, detect, visible_points
 from gaitfit.synth.scene import (
@@ -368,36 +368,27 @@ def synthesize(
         )
 
         write_cameras_toml(root / "cameras.toml", {c.name: c for c in cameras})
-        meta = {
-            "trial": {
-                "name": final.name,
-                "fps": fps,
-                "cameras": [c.name for c in cameras],
-                "subject_height_m": track.height_m,
-                "frames": F,
-            },
-            "synth": {
-                "software_version": gaitfit.__version__,
-                "seed": opts.seed,
-                "motion": track.source,
-                "treadmill": bool(track.treadmill),
-                "belt_speed_m_s": belt_m_s,
-                "direction": "+x" if opts.direction > 0 else "-x",
-                "noise": opts.noise,
-                "video": "png" if opts.lossless else "h264",
-                "start": opts.start,
-                "motion_blur": opts.motion_blur,
-            },
-            "detector": opts.detector.to_dict(),
+        synth = {
+            "software_version": gaitfit.__version__,
+            "seed": opts.seed,
+            "motion": track.source,
+            "treadmill": bool(track.treadmill),
+            "belt_speed_m_s": belt_m_s,
+            "direction": "+x" if opts.direction > 0 else "-x",
+            "noise": opts.noise,
+            "video": "png" if opts.lossless else "h264",
+            "start": opts.start,
+            "motion_blur": opts.motion_blur,
         }
         if not opts.lossless:
-            meta["synth"]["crf"] = opts.crf
+            synth["crf"] = opts.crf
         if real is not None:
-            meta["synth"]["backgrounds"] = real.sources
+            synth["backgrounds"] = real.sources
         if events_check is not None:
-            checked = {k: v for k, v in events_check.items() if v == v}  # drop nan
-            meta["synth"]["events_vs_recorded"] = checked
-        atomic_write_text(root / "trial.toml", tomli_w.dumps(meta))
+            synth["events_vs_recorded"] = {k: v for k, v in events_check.items() if v == v}  # drop nan
+        names = tuple(c.name for c in cameras)
+        tables = {"synth": synth, "detector": opts.detector.to_dict()}
+        write_trial(Trial(root, final.name, fps, names, F, track.height_m, tables))
         atomic_write_bytes(
             root / "preview.png", png_bytes(_preview(preview, [c.name for c in cameras], preview_frames))
         )
