@@ -625,17 +625,14 @@ def frame_subject(
 
 
 def _log_swaps(camera_names: Sequence[str], swapped: Mapping[int, tuple[str, ...]], n_frames: int) -> None:
-    """One INFO line per camera: in how many (and which first) frames left and right were exchanged."""
+    """One INFO line per camera with exchanged labels: in how many (and which first) frames."""
     for name in camera_names:
         frames = [f for f, names in sorted(swapped.items()) if name in names]
+        if not frames:
+            continue
         shown = ", ".join(str(f) for f in frames[:10]) + (" …" if len(frames) > 10 else "")
-        log.info(
-            "camera %s: left/right labels exchanged in %d of %d frames%s",
-            name,
-            len(frames),
-            n_frames,
-            f" ({shown})" if frames else "",
-        )
+        what = "camera %s: left/right labels exchanged in %d of %d frames (%s)"
+        log.info(what, name, len(frames), n_frames, shown)
 
 
 def _fit_lengths(

@@ -89,7 +89,7 @@ def test_a_swapped_camera_is_found_exactly_and_the_fit_is_the_unswapped_one(capl
     np.testing.assert_array_equal(fixed.observations.xy, xy)  # the corrected labels are kept
     np.testing.assert_allclose(fixed.x, clean.x, atol=1e-9)
     lines = [r.getMessage() for r in caplog.records if "left/right" in r.getMessage()]
-    assert len(lines) == 4 and "camera cam1: left/right labels exchanged in 5 of 20 frames" in lines[1]
+    assert lines == ["camera cam1: left/right labels exchanged in 5 of 20 frames (0, 4, 9, 13, 17)"]
     as_is = fit_trial(LEGS, CAMS, swapped_obs, L, replace(SETTINGS, check_left_right=False))
     assert as_is.swapped == {}
     worst_deg = np.degrees(np.abs(as_is.x - clean.x)[frames][:, ANGLES]).max(axis=1)
