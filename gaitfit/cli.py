@@ -14,6 +14,8 @@ from typing import Annotated
 
 import typer
 
+from gaitfit.cli_progress import progress_bar
+
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="Markerless multi-camera gait analysis.")
 
 log = logging.getLogger("gaitfit")
@@ -34,24 +36,10 @@ def _root(verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Debug l
     _setup_logging(verbose)
 
 
-def _progress_bar(total_label: str):  # noqa: ANN202 - rich types imported lazily
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-    return Progress(
-        TextColumn(total_label),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeRemainingColumn(),
-        console=Console(stderr=True),
-        transient=True,
-    )
-
-
 def _fit(keypoints_dir: Path, cameras: Path, out: Path, options) -> dict:  # noqa: ANN001
     from gaitfit.pipeline.fit_keypoints import run_fit_keypoints
 
-    with _progress_bar("fitting frames") as bar:
+    with progress_bar("fitting frames") as bar:
         task = bar.add_task("fit", total=None)
         summary = run_fit_keypoints(
             keypoints_dir,
@@ -222,7 +210,7 @@ def analyze(
                              masks_dir=masks, jobs=jobs, motion=motion, force=force)  # fmt: skip
     from gaitfit.pipeline.analyze import run_analyze
 
-    with _progress_bar("analysing frames") as bar:
+    with progress_bar("analysing frames") as bar:
         task = bar.add_task("analyze", total=None)
         summary = run_analyze(
             trial, out, options, progress=lambda d, t: bar.update(task, completed=d, total=t)
@@ -334,7 +322,7 @@ def synth(
         motion_blur=motion_blur,
         lossless=lossless,
     )
-    with _progress_bar("rendering frames") as bar:
+    with progress_bar("rendering frames") as bar:
         task = bar.add_task("synth", total=None)
         result = synthesize(
             out, options, progress=lambda done, total: bar.update(task, completed=done, total=total)
@@ -374,7 +362,7 @@ def trial(
     """
     from gaitfit.pipeline.make_trial import make_trial
 
-    with _progress_bar("storing videos") as bar:
+    with progress_bar("storing videos") as bar:
         task = bar.add_task("trial", total=None)
         result = make_trial(
             out, videos, calibration, backgrounds=backgrounds, fps=fps, subject_height_m=subject_height,
@@ -403,7 +391,7 @@ def detect(
     """
     from gaitfit.pipeline.detect import run_detect
 
-    with _progress_bar("detecting {task.description}") as bar:  # one bar per camera
+    with progress_bar("detecting {task.description}") as bar:  # one bar per camera
         tasks: dict[str, int] = {}
 
         def progress(cam: str, done: int, total: int) -> None:
@@ -480,14 +468,14 @@ def demo(
     if (out / "trial").is_dir() and any((out / "trial").iterdir()) and not force:  # as synth itself refuses
         raise InputError(f"{out / 'trial'}: holds a trial; use --force to overwrite")
     prepare_output_dir(results, force)
-    with _progress_bar("rendering frames") as bar:
+    with progress_bar("rendering frames") as bar:
         task = bar.add_task("synth", total=None)
         trial = synthesize(
             out / "trial",
             SynthOptions(frames=frames, fps=25.0, seed=1, force=True),
             progress=lambda done, total: bar.update(task, completed=done, total=total),
         )
-    with _progress_bar("analysing frames") as bar:
+    with progress_bar("analysing frames") as bar:
         task = bar.add_task("analyze", total=None)
         summary = run_analyze(
             trial.folder, results, AnalyzeOptions(init="auto", force=True),

@@ -51,7 +51,7 @@ def calibrate(
     (or: gaitfit calibrate calib/ --initial rough.toml)
     """
     from gaitfit.calibration.run import REPORT_HTML, CalibrateOptions, run_calibrate
-    from gaitfit.cli import _progress_bar
+    from gaitfit.cli_progress import progress_bar
     from gaitfit.errors import InputError
 
     names = None
@@ -63,7 +63,7 @@ def calibrate(
             raise InputError("--interior: give parameters, e.g. 'c,hx,hy', or 'none' to keep the lenses")
     options = CalibrateOptions(led=led, board=board, initial=initial, interior=names, sigma_px=sigma_px,
                                origin_frame=origin_frame, force=force)  # fmt: skip
-    with _progress_bar("reading calibration videos") as bar:
+    with progress_bar("reading calibration videos") as bar:
         task = bar.add_task("calibrate", total=None)
         doc = run_calibrate(
             folder, out, options, progress=lambda d, t: bar.update(task, completed=d, total=t)

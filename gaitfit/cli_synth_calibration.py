@@ -42,7 +42,7 @@ def synth_calibration(
 
     Example: gaitfit synth-calibration calib/synth01 --seed 1 --delay cam2
     """
-    from gaitfit.cli import _progress_bar
+    from gaitfit.cli_progress import progress_bar
     from gaitfit.synth.calibration import CalibrationSynthOptions, synthesize_calibration
 
     options = CalibrationSynthOptions(
@@ -61,7 +61,7 @@ def synth_calibration(
         crf=crf,
         force=force,
     )
-    with _progress_bar("rendering frames") as bar:
+    with progress_bar("rendering frames") as bar:
         task = bar.add_task("synth-calibration", total=None)
         result = synthesize_calibration(
             out, options, progress=lambda done, total: bar.update(task, completed=done, total=total)

@@ -1,0 +1,138 @@
+"""How the code is cut (issue 19): no import cycle, no function over 120 lines, no module over 700.
+
+The modules and functions over the limits when this check came are listed with their length then:
+they may shrink (and leave the list: the test says when one can be removed), never grow, and no new
+one may join. Imports inside functions count as imports.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+from conftest import REPO_ROOT
+
+PACKAGE = REPO_ROOT / "gaitfit"
+MAX_FUNCTION_LINES = 120
+MAX_MODULE_LINES = 700
+
+#: Over the limits when the check came (lines then); to be cut by issue 19.
+LONG_MODULES = {
+    "gaitfit/estimation/adjustment.py": 766,
+    "gaitfit/fit/contours.py": 1490,
+    "gaitfit/image/segmentation.py": 810,
+    "gaitfit/image/streams.py": 727,
+    "gaitfit/io/mocap.py": 705,
+    "gaitfit/motion/sequence.py": 966,
+    "gaitfit/synth/calibration.py": 763,
+}
+LONG_FUNCTIONS = {
+    "gaitfit/calibration/run.py:run_calibrate": 132,
+    "gaitfit/estimation/adjustment.py:adjust": 203,
+    "gaitfit/fit/contours.py:contour_fit_frame": 127,
+    "gaitfit/fit/contours.py:contour_fit_shape": 226,
+    "gaitfit/image/search_rays.py:search_edges": 148,
+    "gaitfit/init/auto.py:automatic_start": 208,
+    "gaitfit/io/c3d.py:write_results_c3d": 142,
+    "gaitfit/pipeline/analyze.py:run_analyze": 385,
+    "gaitfit/pipeline/motion_stage.py:run_motion_model": 157,
+    "gaitfit/render/render.py:render": 138,
+    "gaitfit/report/animation.py:animation_figure": 204,
+    "gaitfit/report/figures.py:cycles_figure": 159,
+    "gaitfit/shape/body_mesh.py:_parts": 125,
+    "gaitfit/synth/calibration.py:synthesize_calibration": 139,
+    "gaitfit/synth/trial.py:synthesize": 205,
+}
+
+
+def _sources() -> dict[str, Path]:
+    return {p.relative_to(REPO_ROOT).as_posix(): p for p in sorted(PACKAGE.rglob("*.py"))}
+
+
+def _module_name(rel: str) -> str:
+    name = rel.removesuffix(".py").replace("/", ".")
+    return name.removesuffix(".__init__")
+
+
+def _imports(tree: ast.AST, modules: set[str]) -> set[str]:
+    """The gaitfit modules a module imports anywhere in it (``from a.b import c`` → ``a.b.c`` if a module)."""
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            for alias in node.names:
+                sub = f"{node.module}.{alias.name}"
+                out.add(sub if sub in modules else node.module)
+        elif isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+    return out & modules
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components with more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    found: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while (w := stack.pop()) != v:
+                component.append(w)
+            if component:
+                found.append(sorted([v, *component]))
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    return found
+
+
+def test_no_import_cycle() -> None:
+    sources = _sources()
+    modules = {_module_name(rel) for rel in sources}
+    graph = {}
+    for rel, path in sources.items():
+        name = _module_name(rel)
+        graph[name] = _imports(ast.parse(path.read_text(encoding="utf-8")), modules) - {name}
+    assert _cycles(graph) == []
+
+
+def test_the_cycle_finder_finds_one() -> None:
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+def _lengths() -> tuple[dict[str, int], dict[str, int]]:
+    modules, functions = {}, {}
+    for rel, path in _sources().items():
+        text = path.read_text(encoding="utf-8")
+        modules[rel] = len(text.splitlines())
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                key = f"{rel}:{node.name}"
+                functions[key] = max(functions.get(key, 0), node.end_lineno - node.lineno + 1)
+    return modules, functions
+
+
+LIMITS = [("module", MAX_MODULE_LINES, LONG_MODULES), ("function", MAX_FUNCTION_LINES, LONG_FUNCTIONS)]
+
+
+@pytest.mark.parametrize(("kind", "limit", "listed"), LIMITS)
+def test_nothing_grows_over_the_limit(kind: str, limit: int, listed: dict[str, int]) -> None:
+    lengths = _lengths()[0 if kind == "module" else 1]
+    over = {k: n for k, n in lengths.items() if n > limit}
+    new = {k: n for k, n in over.items() if k not in listed}
+    assert not new, f"{kind}s over {limit} lines: {new} — cut them"
+    grown = {k: (listed[k], n) for k, n in over.items() if n > listed[k]}
+    assert not grown, f"listed {kind}s grew (then, now): {grown}"
+    done = sorted(k for k in listed if lengths.get(k, 0) <= limit)
+    assert not done, f"{done}: now within {limit} lines — remove from the list in tests/test_architecture.py"
