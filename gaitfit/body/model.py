@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
@@ -134,6 +134,17 @@ class BodyModel:
         object.__setattr__(
             self, "_length_pos", MappingProxyType({n: i for i, n in enumerate(self.length_names)})
         )
+
+    def __getstate__(self) -> dict[str, Any]:
+        """The fields for pickle (worker processes): read-only mappings as dicts, look-ups rebuilt."""
+        state = {f.name: getattr(self, f.name) for f in fields(self) if f.init}
+        state["shapes"] = dict(self.shapes)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        for name, value in state.items():
+            object.__setattr__(self, name, MappingProxyType(value) if name == "shapes" else value)
+        self.__post_init__()
 
     @property
     def dof_names(self) -> tuple[str, ...]:

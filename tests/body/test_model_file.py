@@ -97,3 +97,25 @@ def test_model_file_error_reaches_the_cli_as_one_line(tmp_path):
     code = "from gaitfit.body import load_model\nimport sys\nload_model(sys.argv[1])"
     proc = subprocess.run([sys.executable, "-c", code, str(bad)], capture_output=True, text=True)
     assert proc.returncode != 0 and "cycle in the bone tree" in proc.stderr
+
+
+@pytest.mark.parametrize("name", ["legs", "legs_obliquity", "legs_cones", "full_body"])
+def test_a_model_pickles_for_worker_processes(name):
+    """A spawned worker gets the model by pickle: same DOFs, lengths, shapes and kinematics."""
+    import pickle
+    from types import MappingProxyType
+
+    from gaitfit.body import landmark_positions
+
+    model = load_model(name)
+    copy = pickle.loads(pickle.dumps(model))
+    assert copy.dof_names == model.dof_names and copy.length_names == model.length_names
+    assert copy.bones == model.bones and copy.landmarks == model.landmarks and copy.dofs == model.dofs
+    np.testing.assert_array_equal(copy.length_fractions, model.length_fractions)
+    assert isinstance(copy.shapes, MappingProxyType) and dict(copy.shapes) == dict(model.shapes)
+    x = np.random.default_rng(0).normal(0.0, 0.2, (3, len(model.dofs)))
+    lengths = lengths_from_height(model, 1.75)
+    names = model.landmark_names
+    expected = landmark_positions(model, x, lengths, names)
+    np.testing.assert_array_equal(landmark_positions(copy, x, lengths, names), expected)
+    assert copy.dof_index(model.dof_names[-1]) == len(model.dofs) - 1
