@@ -451,60 +451,33 @@ def demo(
     from the images alone, ch. 9) into OUT/results, writes OUT/results/report.html, adds
     the trial to the archive and prints the report's path. Example: gaitfit demo --out demo-results
     """
-    import numpy as np
+    from gaitfit.pipeline.demo import run_demo
 
-    from gaitfit.body import load_model
-    from gaitfit.errors import InputError
-    from gaitfit.io.atomic import prepare_output_dir
-    from gaitfit.io.results import read_angles_csv
-    from gaitfit.pipeline.analyze import AnalyzeOptions, run_analyze
-    from gaitfit.report import write_report
-    from gaitfit.store import Archive, DuplicateTrialError
-    from gaitfit.synth.trial import SynthOptions, synthesize
-
-    if frames < 40:
-        raise InputError(f"--frames: the demo needs at least 40 (1.6 s, more than a stride), got {frames}")
-    results = out / "results"
-    if (out / "trial").is_dir() and any((out / "trial").iterdir()) and not force:  # as synth itself refuses
-        raise InputError(f"{out / 'trial'}: holds a trial; use --force to overwrite")
-    prepare_output_dir(results, force)
-    with progress_bar("rendering frames") as bar:
-        task = bar.add_task("synth", total=None)
-        trial = synthesize(
-            out / "trial",
-            SynthOptions(frames=frames, fps=25.0, seed=1, force=True),
-            progress=lambda done, total: bar.update(task, completed=done, total=total),
-        )
-    with progress_bar("analysing frames") as bar:
-        task = bar.add_task("analyze", total=None)
-        summary = run_analyze(
-            trial.folder, results, AnalyzeOptions(init="auto", force=True),
-            progress=lambda d, t: bar.update(task, completed=d, total=t),
+    with progress_bar("{task.description}") as bar:
+        rendering = bar.add_task("rendering frames", total=None)
+        fitting = bar.add_task("analysing frames", total=None)
+        done = run_demo(
+            out, force, frames, db,
+            on_synth=lambda d, t: bar.update(rendering, completed=d, total=t),
+            on_analyze=lambda d, t: bar.update(fitting, completed=d, total=t),
         )  # fmt: skip
+    summary = done.summary
     _echo_start(summary)
-    legs = load_model("legs")
-    got = read_angles_csv(results / "angles.csv", legs)["x"]
-    err = np.degrees(np.sqrt(np.nanmean((got - trial.x)[:, 4:] ** 2, axis=0)))
-    typer.echo(
-        "joint-angle RMS error vs ground truth (deg): "
-        + ", ".join(f"{n} {e:.2f}" for n, e in zip(legs.dof_names[4:], err, strict=True))
-    )
+    errors = ", ".join(f"{n} {e:.2f}" for n, e in done.angle_rms_deg.items())
+    typer.echo(f"joint-angle RMS error vs ground truth (deg): {errors}")
     m = summary["motion"]
     typer.echo(f"fitted {summary['frames']['fitted']}/{summary['frames']['total']} frames; motion model "
                f"K = {m['harmonics']}, {m['status']}; sigma0 {summary['sigma0']:.3f}")  # fmt: skip
-    for line in _outcome_lines(results):
+    for line in _outcome_lines(done.results):
         typer.echo(line)
-    report = write_report([results], None, True)
-    url = db if db is not None else str(out / "archive.sqlite")
-    with Archive(url) as archive:
-        try:
-            trial_id = archive.add(results, subject="demo", session="synthetic", tags=["demo", "mean-gait"])
-            typer.echo(f"archive: added as trial {trial_id} to {url} (gaitfit db list --db {url})")
-        except DuplicateTrialError as exc:
-            typer.echo(f"archive: already there as trial {exc.existing_id} ({url})")
-    typer.echo(f"synthetic trial: {trial.folder.resolve()} (look at preview.png)")
-    typer.echo(f"results: {results.resolve()}")
-    typer.echo(f"report: {report.resolve()}")
+    url = done.archive
+    if done.added:
+        typer.echo(f"archive: added as trial {done.trial_id} to {url} (gaitfit db list --db {url})")
+    else:
+        typer.echo(f"archive: already there as trial {done.trial_id} ({url})")
+    typer.echo(f"synthetic trial: {done.trial.resolve()} (look at preview.png)")
+    typer.echo(f"results: {done.results.resolve()}")
+    typer.echo(f"report: {done.report.resolve()}")
 
 
 from gaitfit.cli_calibrate import calibrate  # noqa: E402 - light (typer only); the calibration is imported per call
