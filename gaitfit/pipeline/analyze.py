@@ -302,14 +302,8 @@ def run_analyze(
     normative = load_normative()  # a bad $GAITFIT_NORMATIVE fails now, not after the fit
     if options.observations == "keypoints":  # the keypoint fit alone is fit-keypoints
         kp = Path(options.keypoints_dir) if options.keypoints_dir else trial / "keypoints"
-        return run_fit_keypoints(
-            kp,
-            trial / "cameras.toml",
-            out,
-            FitKeypointsOptions(
-                fps=meta.fps, height_m=meta.subject_height_m, force=options.force
-            ),
-        )
+        kp_options = FitKeypointsOptions(fps=meta.fps, height_m=meta.subject_height_m, force=options.force)
+        return run_fit_keypoints(kp, trial / "cameras.toml", out, kp_options)
     streams = open_trial_streams(trial)
     cams_by_name = read_cameras(trial / "cameras.toml")
     missing = [c for c in streams.cameras if c not in cams_by_name]
@@ -443,7 +437,8 @@ def run_analyze(
     n = len(model.dofs)
     jobs = min(options.jobs or (os.cpu_count() or 1), max(1, -(-F // CHUNK)), MAX_JOBS)
     context = FitContext(model, tuple(cameras), settings, shapes, packed, kp_all)
-    with threadpool_limits(limits=1, user_api="blas"), worker_pool(jobs, context) as pool:
+    pool_of = worker_pool(jobs, context, options.start_method)
+    with threadpool_limits(limits=1, user_api="blas"), pool_of as pool:
         t3 = time.perf_counter()
         shape_summary = None
         length_shifts: dict[int, np.ndarray] = {}

@@ -149,6 +149,7 @@ class AnalyzeOptions:
     jobs: int = 0
     motion: MotionModelOptions = field(default_factory=MotionModelOptions)
     force: bool = False
+    start_method: str = "fork"  # the worker processes': fork, spawn or forkserver (same results)
 
     def __post_init__(self) -> None:
         if self.motion_model not in ("none", "fourier"):
@@ -159,5 +160,7 @@ class AnalyzeOptions:
             )
         if self.jobs < 0:
             raise InputError(f"--jobs: expected 0 (automatic) or more, got {self.jobs}")
+        if self.start_method not in ("fork", "spawn", "forkserver"):
+            raise InputError(f"start method: expected fork, spawn or forkserver, got {self.start_method!r}")
         if self.floor_sd_m is not None and not self.floor_sd_m > 0:
             raise InputError(f"--floor-sd: expected a σ > 0 in metres, got {self.floor_sd_m}")

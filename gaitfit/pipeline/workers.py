@@ -1,10 +1,11 @@
 """Worker processes of ``gaitfit analyze``: what every frame's fit shares, and the per-frame tasks.
 
-The pool is forked after the segmentation, so the workers inherit the :class:`FitContext` —
-model, cameras, settings, every frame's bit-packed masks and keypoints — and tasks carry only
-frame indices, states and shapes. Workers never decode video: PyAV's frame conversion hung in a
-child forked from a process that had decoded before. Chunks of consecutive frames are the tasks;
-results never depend on the number of workers.
+The pool starts after the segmentation; every worker gets the :class:`FitContext` — model,
+cameras, settings, every frame's bit-packed masks and keypoints — once, when it starts
+(inherited with the ``fork`` start method, pickled with ``spawn``: the results are the same), and
+tasks carry only frame indices, states and shapes. Workers never decode video: PyAV's frame
+conversion hung in a child forked from a process that had decoded before. Chunks of consecutive
+frames are the tasks; results never depend on the number of workers.
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ from gaitfit.shape import Cone, TemplateAttachment
 __all__ = [
     "CHUNK",
     "MAX_JOBS",
+    "START_METHODS",
     "FitContext",
     "FrameResult",
     "fit_frames",
@@ -70,8 +72,10 @@ class FitContext:
     keypoints: list[tuple[np.ndarray, np.ndarray] | None]  # every frame's keypoint rows' data, or None
 
 
-# set by worker_pool before it forks, so the workers inherit it (a BodyModel does not pickle)
+# the process's FitContext: set by worker_pool here, and by _init_worker in every worker
 _CONTEXT: FitContext | None = None
+#: Start methods of the worker processes.
+START_METHODS = ("fork", "spawn", "forkserver")
 
 
 @dataclass(frozen=True)
@@ -114,7 +118,9 @@ def frame_failure(res: Any, violations: list, info: Any) -> str | None:
     return None
 
 
-def _init_worker() -> None:
+def _init_worker(context: FitContext) -> None:
+    global _CONTEXT
+    _CONTEXT = context
     # One thread per worker. The fits' normal matrices are small (12–150 unknowns), so BLAS threads
     # only contend for the cores; OpenCV runs without its thread pool, whose threads a forked child
     # does not inherit (a precaution). The workers never decode video: PyAV's frame conversion hung
@@ -375,10 +381,19 @@ def refit_poor_frames(
     return out, report
 
 
-def worker_pool(jobs: int, context: FitContext) -> AbstractContextManager[ProcessPoolExecutor | None]:
-    """``jobs`` forked worker processes sharing ``context``, or None (work here) for one job."""
+def worker_pool(
+    jobs: int, context: FitContext, start_method: str = "fork"
+) -> AbstractContextManager[ProcessPoolExecutor | None]:
+    """``jobs`` worker processes sharing ``context``, or None (work here) for one job.
+
+    ``start_method`` is :mod:`multiprocessing`'s: ``fork`` (the default here: the context is
+    inherited, no copy), ``spawn`` or ``forkserver`` (the context is pickled to every worker once).
+    """
     global _CONTEXT
     _CONTEXT = context
     if jobs <= 1:
         return nullcontext(None)
-    return ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("fork"), initializer=_init_worker)
+    if start_method not in START_METHODS:
+        raise ValueError(f"start_method: expected one of {START_METHODS}, got {start_method!r}")
+    method = multiprocessing.get_context(start_method)
+    return ProcessPoolExecutor(jobs, mp_context=method, initializer=_init_worker, initargs=(context,))

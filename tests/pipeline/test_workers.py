@@ -89,3 +89,22 @@ def test_the_sd_warnings_name_what_is_left_out():
     assert "disagreement with the motion model" in two
     assert _uncertainty_warnings(SimpleNamespace(sd_jackknife=np.zeros((3, 12))), 4) == []
     assert "per-frame fit" in _uncertainty_warnings(None, 4)[0]
+
+
+def test_spawned_workers_give_the_forked_workers_results(walk36, tmp_path):
+    """The workers' start method changes nothing: the context is inherited (fork) or pickled (spawn)."""
+    import pytest
+
+    from gaitfit.errors import InputError
+    from gaitfit.pipeline.analyze import AnalyzeOptions, run_analyze
+
+    texts = {}
+    for method in ("fork", "spawn"):
+        out = tmp_path / method
+        options = AnalyzeOptions(motion_model="none", jobs=2, start_method=method, overlay_frames=0)
+        summary = run_analyze(walk36, out, options)
+        assert summary["jobs"] == 2
+        texts[method] = (out / "angles.csv").read_text()
+    assert texts["spawn"] == texts["fork"]
+    with pytest.raises(InputError, match="start method: expected fork, spawn or forkserver, got 'thread'"):
+        AnalyzeOptions(start_method="thread")
