@@ -18,7 +18,6 @@ import contextlib
 import math
 import os
 import re
-import tomllib
 from collections import Counter
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
@@ -649,33 +648,17 @@ def _camera_path(video_dir: Path, camera_id: str) -> Path:
     return found[0]
 
 
-def _calibration_sizes(path: Path) -> dict[str, Size]:
-    """``(width, height)`` per camera table of a ``cameras.toml`` (tables without both are skipped)."""
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: not a valid cameras.toml ({_one_line(exc)})") from None
-    sizes: dict[str, Size] = {}
-    for name, table in data.items():
-        if not isinstance(table, dict) or "width" not in table or "height" not in table:
-            continue
-        w, h = table["width"], table["height"]
-        if isinstance(w, bool) or isinstance(h, bool) or not isinstance(w, int) or not isinstance(h, int):
-            raise InputError(f"{path}: [{name}] width and height must be integers, got {w!r}, {h!r}")
-        sizes[str(name)] = (w, h)
-    return sizes
-
-
 def open_trial_streams(
     trial_dir: str | os.PathLike[str],
     cameras: Sequence[str] | None = None,
     fps: float | None = None,
+    sizes: Mapping[str, Size] | None = None,
+    sizes_from: str = "the calibration says",
 ) -> SyncedStreams:
     """Open the synchronised camera inputs of a trial folder (DESIGN §4).
 
     Each camera ``<id>`` is read from ``video/<id>.mp4`` (or ``.avi``, ``.mov``, ``.mkv``) or from
-    the image folder ``video/<id>/``. When the trial has a ``cameras.toml``, each camera's frame
-    size must match its ``width`` and ``height`` there.
+    the image folder ``video/<id>/``; ``trial.toml`` is read by :func:`gaitfit.io.trial.read_trial`.
 
     Parameters
     ----------
@@ -685,6 +668,11 @@ def open_trial_streams(
         Camera ids in order; default ``[trial] cameras`` of ``trial.toml``.
     fps : float, optional
         Frame rate (Hz); default ``[trial] fps`` of ``trial.toml``, else the videos' rate.
+    sizes : mapping of str to (width, height), optional
+        The calibrated image size per camera, e.g. of the trial's ``cameras.toml``: each camera's
+        frames must have it.
+    sizes_from : str, optional
+        Where the sizes come from, for the message ("…: frames are 34×24, <sizes_from> 32×24").
 
     Returns
     -------
@@ -714,10 +702,8 @@ def open_trial_streams(
     fps = trial.fps if fps is None else fps
     video_dir = root / "video"
     paths = {cid: _camera_path(video_dir, cid) for cid in cameras}
-    calib = root / "cameras.toml"
     synced = open_streams(paths, fps)
-    if calib.is_file():
-        _check_sizes(synced.streams, _calibration_sizes(calib), f"{calib} says")
+    _check_sizes(synced.streams, sizes or {}, sizes_from)
     n = trial.frames
     if n is not None:  # a trial.toml that contradicts its videos belongs to other videos
         if n != len(synced):

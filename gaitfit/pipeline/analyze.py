@@ -304,8 +304,9 @@ def run_analyze(
         kp = Path(options.keypoints_dir) if options.keypoints_dir else trial / "keypoints"
         kp_options = FitKeypointsOptions(fps=meta.fps, height_m=meta.subject_height_m, force=options.force)
         return run_fit_keypoints(kp, trial / "cameras.toml", out, kp_options)
-    streams = open_trial_streams(trial)
     cams_by_name = read_cameras(trial / "cameras.toml")
+    sizes = {n: (c.width, c.height) for n, c in cams_by_name.items()}
+    streams = open_trial_streams(trial, sizes=sizes, sizes_from=f"{trial / 'cameras.toml'} says")
     missing = [c for c in streams.cameras if c not in cams_by_name]
     if missing:
         raise InputError(

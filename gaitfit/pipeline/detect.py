@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gaitfit.camera import read_cameras
 from gaitfit.errors import InputError, MeasurementError
 from gaitfit.image.pose_detector import BlazePose, python_stderr_only, require_blazepose
 from gaitfit.image.streams import CameraStream, open_trial_streams
@@ -141,7 +142,9 @@ def run_detect(
     """
     mp = require_blazepose()
     root = Path(trial)
-    streams = open_trial_streams(root)
+    calib = root / "cameras.toml"  # keypoints are in the calibrated images' pixels: sizes checked
+    sizes = {n: (c.width, c.height) for n, c in read_cameras(calib).items()} if calib.is_file() else None
+    streams = open_trial_streams(root, sizes=sizes, sizes_from=f"{calib} says")
     folder = _out_folder(root, out, force)
     t0 = time.perf_counter()
     summary: dict[str, dict] = {}

@@ -124,3 +124,15 @@ def test_an_unforeseen_error_is_one_line_and_v_shows_the_traceback(tmp_path):
         assert last.startswith("gaitfit: internal error: RuntimeError: an unforeseen problem on two lines")
         assert ("Traceback" in proc.stderr) is verbose
         assert last.endswith("(run with -v for the traceback)") is not verbose
+
+
+def test_videos_of_another_size_than_calibrated(trial, tmp_path):
+    bad = shutil.copytree(trial, tmp_path / "t")
+    calib = bad / "cameras.toml"
+    doc = tomllib.loads(calib.read_text())
+    w, h = doc["cam1"]["width"], doc["cam1"]["height"]
+    doc["cam1"]["width"] = w + 4
+    calib.write_text(tomli_w.dumps(doc))
+    video = next((bad / "video").glob("cam1*"))
+    expected = f"{video} (camera cam1): frames are {w}×{h}, {calib} says {w + 4}×{h}"
+    _analyze_refuses(bad, tmp_path / "r", expected)

@@ -269,13 +269,10 @@ def test_size_differs_from_cameras_toml(tmp_path: Path) -> None:
     root = _trial(tmp_path / "trial", ["cam0", "cam1"])
     _write_video(root / "video" / "cam0.mp4", 3, 0)
     _write_video(root / "video" / "cam1.mp4", 3, 1, width=W + 2)
-    (root / "cameras.toml").write_text(
-        f"[cam0]\nwidth = {W}\nheight = {H}\n\n[cam1]\nwidth = {W}\nheight = {H}\n", encoding="utf-8"
-    )
-    with pytest.raises(InputError, match=r"camera cam1\): frames are 34×24, .*cameras\.toml says 32×24"):
-        open_trial_streams(root)
-    # without a calibration, differing sizes are reported, not an error (unless asked)
-    (root / "cameras.toml").unlink()
+    sizes = {"cam0": (W, H), "cam1": (W, H)}
+    with pytest.raises(InputError, match=r"camera cam1\): frames are 34×24, cameras\.toml says 32×24"):
+        open_trial_streams(root, sizes=sizes, sizes_from="cameras.toml says")
+    # without calibrated sizes, differing sizes are reported, not an error (unless asked)
     assert open_trial_streams(root).sizes == {"cam0": (W, H), "cam1": (W + 2, H)}
     paths = {c: root / "video" / f"{c}.mp4" for c in ("cam0", "cam1")}
     with pytest.raises(InputError, match=r"camera cam1\): frames are 34×24, the other cameras' 32×24"):
