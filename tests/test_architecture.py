@@ -1,8 +1,8 @@
 """How the code is cut (issue 19): no import cycle, no function over 120 lines, no module over 700.
 
-The modules and functions over the limits when this check came are listed with their length then:
-they may shrink (and leave the list: the test says when one can be removed), never grow, and no new
-one may join. Imports inside functions count as imports.
+The modules and functions over the limits when this check came are listed with their length (kept
+at the current one as they shrink): they may shrink (and leave the list: the test says when one can
+be removed), never grow, and no new one may join. Imports inside functions count as imports.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ LONG_MODULES = {
     "gaitfit/estimation/adjustment.py": 766,
     "gaitfit/fit/contours.py": 1490,
     "gaitfit/image/segmentation.py": 810,
-    "gaitfit/image/streams.py": 727,
+    "gaitfit/image/streams.py": 713,
     "gaitfit/io/mocap.py": 705,
     "gaitfit/motion/sequence.py": 966,
     "gaitfit/synth/calibration.py": 763,
@@ -35,7 +35,7 @@ LONG_FUNCTIONS = {
     "gaitfit/image/search_rays.py:search_edges": 148,
     "gaitfit/init/auto.py:automatic_start": 208,
     "gaitfit/io/c3d.py:write_results_c3d": 142,
-    "gaitfit/pipeline/analyze.py:run_analyze": 385,
+    "gaitfit/pipeline/analyze.py:run_analyze": 381,
     "gaitfit/pipeline/motion_stage.py:run_motion_model": 157,
     "gaitfit/render/render.py:render": 138,
     "gaitfit/report/animation.py:animation_figure": 204,
