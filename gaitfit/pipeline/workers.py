@@ -388,6 +388,11 @@ def worker_pool(
 
     ``start_method`` is :mod:`multiprocessing`'s: ``fork`` (the default here: the context is
     inherited, no copy), ``spawn`` or ``forkserver`` (the context is pickled to every worker once).
+
+    Raises
+    ------
+    ValueError
+        Another start method (a programming error: :class:`AnalyzeOptions` checks the option).
     """
     global _CONTEXT
     _CONTEXT = context
