@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gaitfit.errors import InputError
+from gaitfit.image.streams import native_stderr_silenced
 from gaitfit.io.keypoints import BODY_25, N_KEYPOINTS
 
 __all__ = [
@@ -139,25 +140,20 @@ def python_stderr_only() -> Iterator[None]:
     users. For the block, ``sys.stderr`` writes to a duplicate of the real stderr and fd 2 goes to
     /dev/null.
     """
-    try:
-        saved = os.dup(2)
-    except OSError:  # no stderr at all
-        yield
-        return
     previous = sys.stderr
-    previous.flush()
-    kept = os.fdopen(saved, "w", buffering=1, encoding=getattr(previous, "encoding", None) or "utf-8")
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, 2)
-        sys.stderr = kept
-        yield
-    finally:
-        kept.flush()
-        sys.stderr = previous
-        os.dup2(saved, 2)
-        kept.close()
-        os.close(devnull)
+    previous.flush()  # what Python holds goes out before fd 2 is closed off
+    with native_stderr_silenced() as real:
+        if real is None:  # no stderr at all
+            yield
+            return
+        encoding = getattr(previous, "encoding", None) or "utf-8"
+        with os.fdopen(os.dup(real), "w", buffering=1, encoding=encoding) as kept:
+            sys.stderr = kept
+            try:
+                yield
+            finally:
+                kept.flush()
+                sys.stderr = previous
 
 
 class BlazePose:

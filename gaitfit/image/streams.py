@@ -266,20 +266,21 @@ def _check_range(start: int, stop: int | None, n: int, where: str) -> tuple[int,
 
 
 @contextlib.contextmanager
-def native_stderr_silenced() -> Iterator[None]:
+def native_stderr_silenced() -> Iterator[int | None]:
     """File descriptor 2 to /dev/null for the block: libpng prints every damaged image's fault there.
 
     ("libpng error: IDAT: CRC error" before gaitfit's own one-line message.) A few microseconds.
+    Yields a descriptor of the real stderr, valid inside the block (None when there is none).
     """
     try:
         saved = os.dup(2)
     except OSError:  # no stderr at all
-        yield
+        yield None
         return
     devnull = os.open(os.devnull, os.O_WRONLY)
     try:
         os.dup2(devnull, 2)
-        yield
+        yield saved
     finally:
         os.dup2(saved, 2)
         os.close(saved)
