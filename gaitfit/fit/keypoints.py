@@ -529,8 +529,7 @@ def fit_trial(
         if progress is not None:
             progress(f)
     obs = KeypointObservations(cand.cameras, cand.joints, cand.frames, xy_all, conf_all)
-    if settings.check_left_right:
-        _log_swaps(cand.cameras, swapped, F)
+    _log_swaps(cand.cameras, swapped, F)
     good = np.flatnonzero(np.all(np.isfinite(x_all), axis=1))
     lengths_sd = np.zeros(len(lengths))
     trial_result = None
@@ -643,8 +642,11 @@ def _fit_lengths(
     lengths: NDArray,
     good: NDArray,
     settings: KeypointFitSettings,
-) -> AdjustmentResult:
-    """One adjustment of all good frames' DOFs and the chosen lengths (sparse normal system)."""
+) -> tuple[AdjustmentResult, list]:
+    """One adjustment of all good frames' DOFs and the chosen lengths (sparse normal system).
+
+    Returns the result and the joint-limit violations left at convergence.
+    """
     n, G = len(model.dofs), good.size
     li = [model.length_index(name) for name in settings.estimate_lengths]
     length_cols = {i: G * n + k for k, i in enumerate(li)}
