@@ -24,6 +24,7 @@ from gaitfit.camera import read_cameras
 from gaitfit.errors import InputError, MeasurementError
 from gaitfit.image.pose_detector import BlazePose, python_stderr_only, require_blazepose
 from gaitfit.image.streams import CameraStream, open_trial_streams
+from gaitfit.init.auto import frame_ranges
 from gaitfit.io.atomic import check_output_folder
 from gaitfit.io.keypoints import BODY_25, N_KEYPOINTS, write_openpose_folder
 from gaitfit.io.publish import publish, staging
@@ -92,11 +93,10 @@ def _detect_camera(
     return keypoints
 
 
-def _log_camera(cam: str, s: dict) -> None:
-    runs = s["frames_without_person"]
-    lost = ", ".join(f"{a}–{b}" if a != b else str(a) for a, b in runs[:5]) + (" …" if len(runs) > 5 else "")
-    none = f" (none in frames {lost})" if runs else ""
-    log.info("%s: a person in %d of %d frames%s", cam, s["with_person"], s["frames"], none)
+def _log_camera(cam: str, keypoints: np.ndarray) -> None:
+    missing = np.flatnonzero(~(keypoints[..., 2] > 0).any(axis=1))
+    none = f" (none in frames {frame_ranges(missing)})" if missing.size else ""
+    log.info("%s: a person in %d of %d frames%s", cam, len(keypoints) - missing.size, len(keypoints), none)
 
 
 def _out_folder(trial: Path, out: str | os.PathLike[str] | None, force: bool) -> Path:
@@ -154,7 +154,7 @@ def run_detect(
             keypoints = _detect_camera(streams[cam], cam, progress)
             write_openpose_folder(stage / folder.name / cam, cam, range(len(keypoints)), keypoints)
             summary[cam] = _camera_summary(keypoints)
-            _log_camera(cam, summary[cam])
+            _log_camera(cam, keypoints)
         if not any(s["with_person"] for s in summary.values()):
             cams = ", ".join(summary)
             raise MeasurementError(f"{root}: no person found in any frame of its cameras ({cams})")
