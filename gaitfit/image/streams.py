@@ -705,8 +705,7 @@ def open_trial_streams(
     paths = {cid: _camera_path(video_dir, cid) for cid in cameras}
     synced = open_streams(paths, fps)
     _check_sizes(synced.streams, sizes or {}, sizes_from)
-    n = trial.frames
-    if n is not None:  # a trial.toml that contradicts its videos belongs to other videos
+    if (n := trial.frames) is not None:  # a trial.toml that contradicts its videos is another's
         if n != len(synced):
             raise InputError(
                 f"{toml_path}: [trial] frames = {n}, but the videos have {len(synced)} frames each"
