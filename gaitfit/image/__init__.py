@@ -1,14 +1,10 @@
 """Image input and processing: synchronised camera streams, silhouette segmentation, search rays."""
 
+from gaitfit.image.background import BackgroundModel
+from gaitfit.image.colour_segmenter import ColourSegmenter
 from gaitfit.image.illumination import IlluminationTracker
 from gaitfit.image.search_rays import EdgeMatches, search_edges
-from gaitfit.image.segmentation import (
-    BackgroundModel,
-    ColourSegmenter,
-    Segmenter,
-    ThresholdSegmenter,
-    iou,
-)
+from gaitfit.image.segmentation import Segmenter, ThresholdSegmenter, iou
 from gaitfit.image.streams import (
     IMAGE_SUFFIXES,
     VIDEO_SUFFIXES,

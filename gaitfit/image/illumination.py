@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gaitfit.errors import InputError
-from gaitfit.image.segmentation import _MAD_TO_SIGMA, BackgroundModel, _as_image, _check_roi
+from gaitfit.image.background import _MAD_TO_SIGMA, BackgroundModel, _as_image, _check_roi
 
 __all__ = ["IlluminationTracker"]
 

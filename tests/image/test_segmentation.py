@@ -7,13 +7,9 @@ import numpy as np
 import pytest
 
 from gaitfit.errors import InputError
-from gaitfit.image.segmentation import (
-    BackgroundModel,
-    ColourSegmenter,
-    Segmenter,
-    ThresholdSegmenter,
-    iou,
-)
+from gaitfit.image.background import BackgroundModel
+from gaitfit.image.colour_segmenter import ColourSegmenter
+from gaitfit.image.segmentation import Segmenter, ThresholdSegmenter, iou
 from gaitfit.io.video import read_frames
 
 GAITFIT = Path(sys.executable).parent / "gaitfit"
