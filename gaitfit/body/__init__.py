@@ -21,19 +21,13 @@ from gaitfit.body.model import (
     Dof,
     Landmark,
     Operation,
+    PigChannel,
     builtin_model_path,
     load_model,
     parse_model,
 )
 
-LEG_DOFS = (
-    "pelvis_tx", "pelvis_ty", "pelvis_tz", "pelvis_rz",
-    "hip_flex_l", "hip_add_l", "knee_flex_l", "ankle_flex_l",
-    "hip_flex_r", "hip_add_r", "knee_flex_r", "ankle_flex_r",
-)  # fmt: skip
-
 __all__ = [
-    "LEG_DOFS",
     "BodyModel",
     "Bone",
     "Coordinate",
@@ -42,6 +36,7 @@ __all__ = [
     "LandmarkJacobian",
     "LimitViolation",
     "Operation",
+    "PigChannel",
     "bone_jacobians",
     "bone_transforms",
     "builtin_model_path",

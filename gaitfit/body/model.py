@@ -4,12 +4,19 @@ A model is a tree of bones. Each bone's frame is its parent's frame times an ord
 elementary operations (app. D); each operation takes a constant, a named degree of freedom (DOF)
 or a named segment length, times a sign. Landmarks (joint centres, heel, toe …) are points fixed
 in a bone's frame. Segment lengths are fractions of body height (anthropometric scaling) unless
-given explicitly. The file format is documented in ``docs/formats.md``.
+given explicitly. A file may ``extends`` another model and only add or replace entries. The file
+format is documented in ``docs/formats.md``.
+
+Each DOF's entry is the one place that knows its facts: contract name, kind and with it the file
+unit (degrees or metres), limits, the clinical name the report shows, and the Plug-in-Gait angle
+channels it is exported to (with their signs). Readers, writers, exports, normal bands and the
+report take these from :class:`Dof`.
 """
 
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
@@ -30,6 +37,7 @@ __all__ = [
     "Dof",
     "Landmark",
     "Operation",
+    "PigChannel",
     "builtin_model_path",
     "load_model",
     "parse_model",
@@ -37,9 +45,10 @@ __all__ = [
 
 _MODELS_DIR = Path(__file__).parent / "models"
 
-_TOP_KEYS = {"model", "dofs", "lengths", "bones", "landmarks", "shapes"}
+_TOP_KEYS = {"extends", "model", "dofs", "lengths", "bones", "landmarks", "shapes"}
 _MODEL_KEYS = {"name", "description", "anthropometry"}
-_DOF_KEYS = {"kind", "limits", "default", "description"}
+_DOF_KEYS = {"kind", "limits", "default", "description", "clinical", "pig"}
+_PIG_CHANNEL = re.compile(r"^(?P<sign>-?)(?P<channel>[LR][A-Za-z]+Angles)\.(?P<axis>[XYZ])$")
 _LENGTH_KEYS = {"fraction", "value", "description"}
 _BONE_KEYS = {"name", "parent", "ops"}
 _OP_KEYS = {"op", "dof", "length", "value", "sign"}
@@ -47,19 +56,50 @@ _LANDMARK_KEYS = {"bone", "at", "description"}
 
 
 @dataclass(frozen=True)
+class PigChannel:
+    """One Plug-in-Gait angle channel component a DOF is exported to: ``sign · dof`` (degrees).
+
+    Attributes
+    ----------
+    channel : str
+        PiG channel with its side, e.g. ``LKneeAngles``.
+    component : int
+        0, 1, 2 = X (sagittal), Y (frontal), Z (transverse).
+    sign : float
+        ±1: the channel's clinical sense relative to the DOF's.
+    """
+
+    channel: str
+    component: int
+    sign: float = 1.0
+
+    @property
+    def generic(self) -> str:
+        """The channel without its side letter, as normative files name it (``KneeAngles``)."""
+        return self.channel[1:]
+
+
+@dataclass(frozen=True)
 class Dof:
-    """One degree of freedom.
+    """One degree of freedom and what the files and the report need to know of it.
 
     Attributes
     ----------
     name : str
         Contract name, e.g. ``hip_flex_l``.
     kind : {"translation", "rotation"}
-        Translations are in metres, rotations in radians.
+        Translations are in metres, rotations in radians; in files (``angles.csv``, exports)
+        rotations are in degrees, see :attr:`unit`, :attr:`to_file`, :attr:`from_file`.
     lower, upper : float
         Joint limits (m or rad; ±inf when free), checked after each update (ch. 3.6).
     default : float
         Neutral value (m or rad).
+    clinical : str
+        Clinical name without side, e.g. ``"knee flexion"`` (the report's titles); the DOF's
+        name if the file gives none.
+    pig : tuple of PigChannel
+        Plug-in-Gait angle channels the DOF is written to (``trial.c3d``) and whose normal bands
+        it is compared with; empty when it has none.
     """
 
     name: str
@@ -67,6 +107,38 @@ class Dof:
     lower: float = -math.inf
     upper: float = math.inf
     default: float = 0.0
+    clinical: str = ""
+    pig: tuple[PigChannel, ...] = ()
+
+    @property
+    def unit(self) -> str:
+        """Unit in files: ``"deg"`` for rotations, ``"m"`` for translations."""
+        return "deg" if self.kind == "rotation" else "m"
+
+    @property
+    def to_file(self) -> float:
+        """Factor from the internal unit (rad, m) to the file unit (deg, m)."""
+        return math.degrees(1.0) if self.kind == "rotation" else 1.0
+
+    @property
+    def from_file(self) -> float:
+        """Factor from the file unit (deg, m) to the internal unit (rad, m)."""
+        return math.radians(1.0) if self.kind == "rotation" else 1.0
+
+    @property
+    def label(self) -> str:
+        """Clinical name with the file unit, e.g. ``"knee flexion (deg)"`` (axis titles)."""
+        return f"{self.clinical or self.name} ({self.unit})"
+
+    @property
+    def side(self) -> str | None:
+        """``"l"`` or ``"r"`` for a DOF of one side (name ending ``_l``/``_r``), else None."""
+        return self.name[-1] if self.name[-2:] in ("_l", "_r") else None
+
+    @property
+    def base(self) -> str:
+        """The name without its side (``knee_flex`` for ``knee_flex_l``)."""
+        return self.name[:-2] if self.side else self.name
 
 
 @dataclass(frozen=True)
@@ -197,6 +269,20 @@ class BodyModel:
         """State vector of the DOFs' default values, shape (n_dof,)."""
         return np.array([d.default for d in self.dofs], dtype=float)
 
+    def dof(self, name: str) -> Dof:
+        """The DOF called ``name``."""
+        return self.dofs[self.dof_index(name)]
+
+    @property
+    def to_file(self) -> NDArray:
+        """Factors from internal units (rad, m) to file units (deg, m), shape (n_dof,)."""
+        return np.array([d.to_file for d in self.dofs])
+
+    @property
+    def from_file(self) -> NDArray:
+        """Factors from file units (deg, m) to internal units (rad, m), shape (n_dof,)."""
+        return np.array([d.from_file for d in self.dofs])
+
     @property
     def lower(self) -> NDArray:
         """Lower joint limits, shape (n_dof,)."""
@@ -237,12 +323,73 @@ def load_model(path_or_name: str | Path) -> BodyModel:
 
 
 def parse_model(text: str, source: str = "<string>") -> BodyModel:
-    """Parse the TOML text of a model description (see :func:`load_model`)."""
+    """Parse the TOML text of a model description (see :func:`load_model`).
+
+    An ``extends`` key names the model the file builds on: a built-in model (``"legs"``) or a
+    file, relative to the folder of ``source``. The base's tables are laid under the file's
+    (:func:`_extended`).
+    """
+    return _Parser(source).model(_extended(_toml(text, source), source, (source,)))
+
+
+def _toml(text: str, source: str) -> dict[str, Any]:
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ModelFileError(f"{source}: not valid TOML ({exc})") from None
-    return _Parser(source).model(data)
+
+
+def _extended(data: dict[str, Any], source: str, chain: tuple[str, ...]) -> dict[str, Any]:
+    """A file's tables over those of the model it ``extends`` (itself extended first).
+
+    Tables merge key by key (a DOF, length, landmark or shape given again is merged into the
+    base's, new ones follow the base's in file order); values and arrays replace the base's;
+    ``[[bones]]`` are matched by ``name`` the same way. ``[model] name`` is not inherited.
+    """
+    if "extends" not in data:
+        return data
+    name = data["extends"]
+    if not isinstance(name, str) or not name:
+        raise ModelFileError(f"{source}: top level: 'extends' must name a model, got {name!r}")
+    path = Path(name)
+    if path.suffix == ".toml" and not path.is_absolute() and Path(source).parent.is_dir():
+        path = Path(source).parent / path
+    elif path.suffix != ".toml":
+        path = builtin_model_path(name)
+    if str(path) in chain:
+        raise ModelFileError(f"{source}: 'extends' makes a cycle: {' -> '.join((*chain, str(path)))}")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ModelFileError(f"{source}: extends {path}: cannot read ({exc.strerror or exc})") from None
+    base = _extended(_toml(text, str(path)), str(path), (*chain, str(path)))
+    own = {k: v for k, v in data.items() if k != "extends"}
+    if not isinstance(own.get("model"), dict) or "name" not in own["model"]:
+        raise ModelFileError(f"{source}: [model]: a model that extends another needs its own 'name'")
+    merged = _merge_tables({k: v for k, v in base.items() if k != "bones"},
+                           {k: v for k, v in own.items() if k != "bones"})  # fmt: skip
+    if "bones" in base or "bones" in own:
+        merged["bones"] = _merge_bones(base.get("bones", []), own.get("bones", []), source)
+    return merged
+
+
+def _merge_tables(base: Any, top: Any) -> Any:
+    if not (isinstance(base, dict) and isinstance(top, dict)):
+        return top
+    out = dict(base)
+    for key, value in top.items():
+        out[key] = _merge_tables(base[key], value) if key in base else value
+    return out
+
+
+def _merge_bones(base: Any, top: Any, source: str) -> list[Any]:
+    if not isinstance(base, list) or not isinstance(top, list):
+        raise ModelFileError(f"{source}: [[bones]]: must be an array of tables")
+    out = {str(b.get("name")) if isinstance(b, dict) else f"#{i}": b for i, b in enumerate(base)}
+    for i, b in enumerate(top):
+        key = str(b.get("name")) if isinstance(b, dict) else f"#top{i}"
+        out[key] = _merge_tables(out[key], b) if key in out else b
+    return list(out.values())
 
 
 class _Parser:
@@ -318,7 +465,22 @@ class _Parser:
         default = self.number(t.get("default", 0.0), where + ".default") * scale
         if not lower <= default <= upper:
             raise self.fail(where, "default lies outside the limits")
-        return Dof(name, kind, lower, upper, default)
+        clinical = t.get("clinical", "")
+        if not isinstance(clinical, str):
+            raise self.fail(where, f"'clinical' must be a string, got {clinical!r}")
+        return Dof(name, kind, lower, upper, default, clinical, self.pig(t.get("pig", []), where))
+
+    def pig(self, value: Any, where: str) -> tuple[PigChannel, ...]:
+        """``pig = ["LKneeAngles.X", "-RPelvisAngles.Y"]``: channel.axis, a leading − for the sign."""
+        if not isinstance(value, list):
+            raise self.fail(where, f"'pig' must be a list of channels like 'LKneeAngles.X', got {value!r}")
+        out = []
+        for item in value:
+            m = _PIG_CHANNEL.match(item) if isinstance(item, str) else None
+            if m is None:
+                raise self.fail(where, f"'pig': {item!r} is not a channel like 'LKneeAngles.X'")
+            out.append(PigChannel(m["channel"], "XYZ".index(m["axis"]), -1.0 if m["sign"] else 1.0))
+        return tuple(out)
 
     def lengths(self, table: Any) -> tuple[tuple[str, ...], NDArray, NDArray]:
         t = self.keys(table, set(table) if isinstance(table, dict) else set(), "[lengths]")

@@ -4,8 +4,15 @@ import sys
 import numpy as np
 import pytest
 
-from gaitfit.body import LEG_DOFS, lengths_from_height, load_model, parse_model
+from gaitfit.body import PigChannel, lengths_from_height, load_model, parse_model
 from gaitfit.errors import ModelFileError
+
+#: The DOFs of the leg model (DESIGN §3), in state-vector and angles.csv order.
+LEG_DOFS = (
+    "pelvis_tx", "pelvis_ty", "pelvis_tz", "pelvis_rz",
+    "hip_flex_l", "hip_add_l", "knee_flex_l", "ankle_flex_l",
+    "hip_flex_r", "hip_add_r", "knee_flex_r", "ankle_flex_r",
+)  # fmt: skip
 
 MINIMAL = """
 [model]
@@ -37,6 +44,66 @@ def test_full_body_model_extends_the_legs():
     fb = load_model("full_body")
     assert fb.dof_names[:12] == LEG_DOFS
     assert {"head_top", "shoulder_l", "wrist_r"} <= set(fb.landmark_names)
+
+
+def test_models_that_extend_legs_keep_its_chain_and_order():
+    legs = load_model("legs")
+    obl, cones = load_model("legs_obliquity"), load_model("legs_cones")
+    assert obl.dof_names == (*LEG_DOFS, "pelvis_obliquity", "hip_rot_l", "hip_rot_r")
+    assert [b.name for b in obl.bones] == [b.name for b in legs.bones]
+    assert obl.bone("shank_l") == legs.bone("shank_l")
+    assert [op.dof for op in obl.bone("pelvis").ops][-1] == "pelvis_obliquity"
+    assert obl.anthropometry == legs.anthropometry and obl.landmarks == legs.landmarks
+    assert cones.dofs == legs.dofs and cones.bones == legs.bones and "cones" in cones.shapes
+
+
+def test_dof_metadata_from_the_model_file():
+    legs = load_model("legs")
+    knee = legs.dof("knee_flex_l")
+    assert (knee.clinical, knee.label, knee.unit, knee.side, knee.base) == (
+        "knee flexion", "knee flexion (deg)", "deg", "l", "knee_flex")
+    assert knee.pig == (PigChannel("LKneeAngles", 0, 1.0),) and knee.pig[0].generic == "KneeAngles"
+    tx = legs.dof("pelvis_tx")
+    assert (tx.unit, tx.to_file, tx.from_file, tx.side) == ("m", 1.0, 1.0, None)
+    assert legs.to_file[legs.dof_index("hip_flex_r")] == np.degrees(1.0)
+    assert legs.from_file[legs.dof_index("hip_flex_r")] == np.radians(1.0)
+    obl = load_model("legs_obliquity").dof("pelvis_obliquity")
+    assert obl.pig == (PigChannel("LPelvisAngles", 1, 1.0), PigChannel("RPelvisAngles", 1, -1.0))
+
+
+def test_extends_a_file_beside_it_merging_entries(tmp_path):
+    (tmp_path / "base.toml").write_text(MINIMAL)
+    (tmp_path / "more.toml").write_text(
+        'extends = "base.toml"\n[model]\nname = "more"\n'
+        '[dofs]\na = { limits = [-10, 10] }\nb = { kind = "translation" }\n'
+        '[[bones]]\nname = "root"\nops = [{ op = "rz", dof = "a" }, { op = "tx", dof = "b" }]\n'
+    )
+    m = load_model(tmp_path / "more.toml")
+    assert m.name == "more" and m.dof_names == ("a", "b") and m.dofs[0].kind == "rotation"
+    assert m.dofs[0].upper == pytest.approx(np.radians(10.0))
+    assert [b.name for b in m.bones] == ["root", "child"] and len(m.bone("root").ops) == 2
+    assert m.landmark_names == ("tip",)
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ('extends = "legs"\n', "needs its own 'name'"),
+        ('extends = "nope"\n[model]\nname = "x"\n', "no built-in model 'nope'"),
+        ('extends = 3\n[model]\nname = "x"\n', "'extends' must name a model"),
+        ('extends = "self.toml"\n[model]\nname = "x"\n', "makes a cycle"),
+    ],
+)
+def test_extends_errors(tmp_path, text, message):
+    (tmp_path / "self.toml").write_text(text)
+    with pytest.raises(ModelFileError, match=message):
+        load_model(tmp_path / "self.toml")
+
+
+@pytest.mark.parametrize("pig", ['"LKneeAngles.X"', '["KneeAngles.X"]', '["LKneeAngles.W"]', "[1]"])
+def test_bad_pig_channel_is_refused(pig):
+    with pytest.raises(ModelFileError, match=r"\[dofs\.a\]: 'pig'"):
+        parse_model(MINIMAL.replace("limits = [-90, 90]", f"limits = [-90, 90], pig = {pig}"), "m.toml")
 
 
 def test_minimal_model_parses_with_degrees_and_lengths():
