@@ -56,7 +56,8 @@ def _readers() -> list[Reader]:
     from gaitfit.calibration.points import read_observations_csv, read_points_csv
     from gaitfit.camera import read_cameras
     from gaitfit.gait.normative import load_normative
-    from gaitfit.image.streams import open_stream, open_trial_streams
+    from gaitfit.image.camera_stream import open_stream
+    from gaitfit.image.streams import open_trial_streams
     from gaitfit.io.bvh import read_bvh_angles
     from gaitfit.io.c3d import read_results_c3d
     from gaitfit.io.keypoints import read_openpose_folder

@@ -21,7 +21,6 @@ MAX_MODULE_LINES = 700
 LONG_MODULES = {
     "gaitfit/estimation/adjustment.py": 766,
     "gaitfit/fit/contours.py": 1490,
-    "gaitfit/image/streams.py": 713,
     "gaitfit/io/mocap.py": 705,
     "gaitfit/motion/sequence.py": 966,
     "gaitfit/synth/calibration.py": 763,

@@ -500,7 +500,7 @@ def detect_board_video(
     camera : str
         Camera id (named in errors, stored in the result).
     path : path-like
-        Video file or folder of numbered images (:func:`gaitfit.image.streams.open_stream`).
+        Video file or folder of numbered images (:func:`gaitfit.image.camera_stream.open_stream`).
     every : int
         Step between the frames searched (1 = all).
     progress : callable, optional
@@ -515,7 +515,7 @@ def detect_board_video(
     InputError
         ``every`` < 1, or the video / images cannot be read.
     """
-    from gaitfit.image.streams import open_stream
+    from gaitfit.image.camera_stream import open_stream
 
     if isinstance(every, bool) or not isinstance(every, int) or every < 1:
         raise InputError(f"every must be an integer ≥ 1, got {every!r}")

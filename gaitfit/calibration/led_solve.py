@@ -26,7 +26,7 @@ from gaitfit.calibration.quality import check_result, image_coverage, preflight,
 from gaitfit.calibration.start import starting_camera
 from gaitfit.camera import Camera, triangulate
 from gaitfit.errors import InputError, MeasurementError
-from gaitfit.image.streams import open_stream
+from gaitfit.image.camera_stream import open_stream
 
 __all__ = ["JOINT_LENS", "LED_INTERIOR", "OUTLIER_PX", "LedData", "LedSolution", "check_board_for_led",
            "led_tables", "read_led_data", "solve_led", "starting_cameras"]  # fmt: skip

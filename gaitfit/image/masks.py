@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from gaitfit.camera import Camera
 from gaitfit.errors import InputError
-from gaitfit.image.streams import read_image
+from gaitfit.image.image_files import read_image
 
 __all__ = ["MaskFolder"]
 

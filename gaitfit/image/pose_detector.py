@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gaitfit.errors import InputError
-from gaitfit.image.streams import native_stderr_silenced
+from gaitfit.image.image_files import native_stderr_silenced
 from gaitfit.io.keypoints import BODY_25, N_KEYPOINTS
 
 __all__ = [

@@ -40,8 +40,8 @@ from gaitfit.fit.keypoints import frame_subject
 from gaitfit.gait.events import not_a_walk
 from gaitfit.gait.normative import load_normative
 from gaitfit.image import BackgroundModel, ColourSegmenter, IlluminationTracker, open_trial_streams
+from gaitfit.image.image_files import read_image
 from gaitfit.image.masks import MaskFolder
-from gaitfit.image.streams import read_image
 from gaitfit.init.manual import manual_phase
 from gaitfit.io.atomic import RESULTS_FOLDER_ENTRIES
 from gaitfit.io.exports import write_exports

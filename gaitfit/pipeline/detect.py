@@ -22,8 +22,9 @@ import numpy as np
 
 from gaitfit.camera import read_cameras
 from gaitfit.errors import InputError, MeasurementError
+from gaitfit.image.camera_stream import CameraStream
 from gaitfit.image.pose_detector import BlazePose, python_stderr_only, require_blazepose
-from gaitfit.image.streams import CameraStream, open_trial_streams
+from gaitfit.image.streams import open_trial_streams
 from gaitfit.init.auto import frame_ranges
 from gaitfit.io.atomic import check_output_folder
 from gaitfit.io.keypoints import BODY_25, N_KEYPOINTS, write_openpose_folder

@@ -35,7 +35,8 @@ from gaitfit.camera import Camera, read_cameras
 from gaitfit.camera.checks import TURN_Z_DOWN_TO_UP, check_upright, rotate_world
 from gaitfit.camera.formats import write_cameras_toml
 from gaitfit.errors import CalibrationError, InputError
-from gaitfit.image.streams import open_stream, open_streams, split_cam_pattern
+from gaitfit.image.camera_stream import open_stream
+from gaitfit.image.streams import open_streams, split_cam_pattern
 from gaitfit.io.atomic import TRIAL_FOLDER_ENTRIES, check_output_folder
 from gaitfit.io.images import png_bytes
 from gaitfit.io.publish import publish, staging

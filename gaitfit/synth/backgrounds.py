@@ -26,7 +26,9 @@ from numpy.typing import NDArray
 
 from gaitfit.camera.model import Camera
 from gaitfit.errors import InputError
-from gaitfit.image.streams import IMAGE_SUFFIXES, open_stream, read_image, split_cam_pattern
+from gaitfit.image.camera_stream import open_stream
+from gaitfit.image.image_files import IMAGE_SUFFIXES, read_image
+from gaitfit.image.streams import split_cam_pattern
 
 __all__ = ["MEDIAN_FRAMES", "RealBackgrounds", "load_backgrounds"]
 

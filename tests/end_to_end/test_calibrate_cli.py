@@ -31,7 +31,7 @@ import pytest
 from gaitfit.calibration.led import detect_led
 from gaitfit.calibration.points import read_points_csv
 from gaitfit.camera import Camera, read_cameras, write_cameras_toml
-from gaitfit.image.streams import open_stream
+from gaitfit.image.camera_stream import open_stream
 from gaitfit.synth.scene import default_rig
 
 OUTPUTS = ("cameras.toml", "calibration_report.json", "calibration_report.html")

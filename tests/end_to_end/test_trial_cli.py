@@ -15,7 +15,7 @@ from gaitfit.camera import read_cameras, write_cameras_toml
 from gaitfit.camera.checks import rotate_world
 from gaitfit.errors import InputError
 from gaitfit.image import open_trial_streams
-from gaitfit.image.streams import open_stream
+from gaitfit.image.camera_stream import open_stream
 from gaitfit.pipeline.make_trial import UP_TURNS, choose_world_up
 from gaitfit.synth.scene import default_rig
 
