@@ -30,7 +30,6 @@ LONG_FUNCTIONS = {
     "gaitfit/estimation/adjustment.py:adjust": 203,
     "gaitfit/fit/contours.py:contour_fit_frame": 127,
     "gaitfit/fit/contours.py:contour_fit_shape": 226,
-    "gaitfit/image/search_rays.py:search_edges": 148,
     "gaitfit/init/auto.py:automatic_start": 208,
     "gaitfit/io/c3d.py:write_results_c3d": 142,
     "gaitfit/pipeline/analyze.py:run_analyze": 381,

@@ -159,6 +159,59 @@ def _as_points(a: ArrayLike, name: str) -> NDArray[np.float64]:
     return arr
 
 
+def _as_mask(mask: ArrayLike) -> NDArray:
+    """The mask as a contiguous (H, W) array the kernel samples: uint8 0/1 (bool, integer) or float."""
+    m = np.asarray(mask)
+    if m.ndim != 2 or m.shape[0] == 0 or m.shape[1] == 0:
+        raise InputError(f"mask: expected a non-empty 2-D array (H, W), got shape {m.shape}")
+    if m.dtype == np.bool_:
+        m = np.ascontiguousarray(m).view(np.uint8)
+    elif np.issubdtype(m.dtype, np.integer):
+        m = (m != 0).view(np.uint8)
+    elif not np.issubdtype(m.dtype, np.floating):
+        raise InputError(f"mask: expected a bool, integer or float array, got dtype {m.dtype}")
+    return np.ascontiguousarray(m)
+
+
+def _points_and_normals(points: ArrayLike, normals: ArrayLike) -> tuple[NDArray, NDArray]:
+    """Points p_i (M, 2) px and the normals n_i (M, 2) scaled to unit length."""
+    p = _as_points(points, "points")
+    n = _as_points(normals, "normals")
+    if n.shape[0] != p.shape[0]:
+        raise InputError(f"normals: expected {p.shape[0]} rows like points, got {n.shape[0]}")
+    norm = np.hypot(n[:, 0], n[:, 1])
+    if np.any(norm == 0.0):
+        raise InputError(f"normals: zero-length normal in row {int(np.flatnonzero(norm == 0.0)[0])}")
+    return p, n / norm[:, None]
+
+
+def _gradient_images(gradient: ArrayLike | None, shape: tuple[int, int]) -> tuple[NDArray, NDArray, int]:
+    """The kernel's gradient inputs (gx, gy, mode): mode 0 none, 1 a magnitude, 2 the components."""
+    if gradient is None:
+        none = np.zeros((1, 1), dtype=np.float64)
+        return none, none, 0
+    H, W = shape
+    g = np.asarray(gradient)
+    if not (np.issubdtype(g.dtype, np.floating) or np.issubdtype(g.dtype, np.integer)):
+        raise InputError(f"gradient: expected a numeric array, got dtype {g.dtype}")
+    if g.dtype not in (np.float32, np.float64):
+        g = g.astype(np.float64)
+    if g.shape == (H, W):
+        magnitude = np.ascontiguousarray(g)
+        return magnitude, magnitude, 1
+    if g.shape == (H, W, 2):
+        gx_img = np.ascontiguousarray(g[:, :, 0])
+        gy_img = np.ascontiguousarray(g[:, :, 1]).astype(gx_img.dtype, copy=False)
+        return gx_img, gy_img, 2
+    raise InputError(f"gradient: expected shape ({H}, {W}) or ({H}, {W}, 2), got {g.shape}")
+
+
+def _ray_offsets(radius: float, step: float) -> NDArray[np.float64]:
+    """Sample positions t along a ray, spacing R / ceil(R / step) so that 0 and ±R are samples."""
+    n_half = math.ceil(radius / step - 1e-9)
+    return np.arange(-n_half, n_half + 1, dtype=np.float64) * (radius / n_half)
+
+
 def search_edges(
     mask: ArrayLike,
     points: ArrayLike,
@@ -230,27 +283,8 @@ def search_edges(
     The search is one compiled loop over the rays (numba); 2 000 rays with R = 15 px take well below a
     millisecond.
     """
-    m = np.asarray(mask)
-    if m.ndim != 2 or m.shape[0] == 0 or m.shape[1] == 0:
-        raise InputError(f"mask: expected a non-empty 2-D array (H, W), got shape {m.shape}")
-    if m.dtype == np.bool_:
-        m = np.ascontiguousarray(m).view(np.uint8)
-    elif np.issubdtype(m.dtype, np.integer):
-        m = (m != 0).view(np.uint8)
-    elif not np.issubdtype(m.dtype, np.floating):
-        raise InputError(f"mask: expected a bool, integer or float array, got dtype {m.dtype}")
-    m = np.ascontiguousarray(m)
-    H, W = m.shape
-
-    p = _as_points(points, "points")
-    n = _as_points(normals, "normals")
-    if n.shape[0] != p.shape[0]:
-        raise InputError(f"normals: expected {p.shape[0]} rows like points, got {n.shape[0]}")
-    norm = np.hypot(n[:, 0], n[:, 1])
-    if np.any(norm == 0.0):
-        raise InputError(f"normals: zero-length normal in row {int(np.flatnonzero(norm == 0.0)[0])}")
-    n = n / norm[:, None]
-
+    m = _as_mask(mask)
+    p, n = _points_and_normals(points, normals)
     radius = float(radius_px)
     step = float(step_px)
     if not (np.isfinite(radius) and radius > 0.0):
@@ -261,28 +295,8 @@ def search_edges(
         raise InputError(f"expected: one of {sorted(_EXPECTED)}, got {expected!r}")
     if choose not in _CHOOSE:
         raise InputError(f"choose: one of {sorted(_CHOOSE)}, got {choose!r}")
-
-    if gradient is None:
-        gx_img = gy_img = np.zeros((1, 1), dtype=np.float64)
-        gmode = 0
-    else:
-        g = np.asarray(gradient)
-        if not (np.issubdtype(g.dtype, np.floating) or np.issubdtype(g.dtype, np.integer)):
-            raise InputError(f"gradient: expected a numeric array, got dtype {g.dtype}")
-        if g.dtype not in (np.float32, np.float64):
-            g = g.astype(np.float64)
-        if g.shape == (H, W):
-            gx_img = gy_img = np.ascontiguousarray(g)
-            gmode = 1
-        elif g.shape == (H, W, 2):
-            gx_img = np.ascontiguousarray(g[:, :, 0])
-            gy_img = np.ascontiguousarray(g[:, :, 1]).astype(gx_img.dtype, copy=False)
-            gmode = 2
-        else:
-            raise InputError(f"gradient: expected shape ({H}, {W}) or ({H}, {W}, 2), got {g.shape}")
-
-    n_half = math.ceil(radius / step - 1e-9)
-    t = np.arange(-n_half, n_half + 1, dtype=np.float64) * (radius / n_half)
+    gx_img, gy_img, gmode = _gradient_images(gradient, m.shape)
+    t = _ray_offsets(radius, step)
 
     M = p.shape[0]
     dist = np.empty(M, dtype=np.float64)
