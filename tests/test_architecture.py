@@ -34,7 +34,6 @@ LONG_FUNCTIONS = {
     "gaitfit/io/c3d.py:write_results_c3d": 142,
     "gaitfit/pipeline/analyze.py:run_analyze": 381,
     "gaitfit/pipeline/motion_stage.py:run_motion_model": 157,
-    "gaitfit/render/render.py:render": 138,
     "gaitfit/report/animation.py:animation_figure": 204,
     "gaitfit/report/figures.py:cycles_figure": 159,
     "gaitfit/shape/body_mesh.py:_parts": 125,

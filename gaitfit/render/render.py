@@ -136,6 +136,84 @@ def _lambert(normals: NDArray, light: NDArray, ambient: float) -> NDArray:
     return ambient + (1.0 - ambient) * np.clip(normals @ light, 0.0, None)
 
 
+def _vertex_colours(colors: ArrayLike | None, n_vertices: int) -> NDArray:
+    """Vertex colours (V, 3) RGB in [0, 1]; a uniform light grey for None."""
+    if colors is None:
+        return np.broadcast_to(np.array(_DEFAULT_COLOR), (n_vertices, 3))
+    rgb = _points("colors", colors, n_vertices)
+    if rgb.size and (rgb.min() < 0.0 or rgb.max() > 1.0):
+        raise InputError(f"colors must lie in [0, 1], got [{rgb.min()}, {rgb.max()}]")
+    return rgb
+
+
+def _unit_light(light_dir: ArrayLike) -> NDArray:
+    """The direction towards the light (3,), normalised."""
+    light = np.asarray(light_dir, dtype=np.float64)
+    if light.shape != (3,) or not np.all(np.isfinite(light)) or not np.any(light):
+        raise InputError(f"light_dir must be a finite non-zero 3-vector, got {light_dir!r}")
+    return light / np.linalg.norm(light)
+
+
+def _canvas(background: ArrayLike | None, height: int, width: int) -> NDArray:
+    """The colour image (H, W, 3) uint8 to draw into: a copy of the background, or black."""
+    if background is None:
+        return np.zeros((height, width, 3), dtype=np.uint8)
+    bg = np.asarray(background)
+    if bg.shape != (height, width, 3) or bg.dtype != np.uint8:
+        raise InputError(
+            f"background must be a uint8 array of shape ({height}, {width}, 3), got {bg.dtype} {bg.shape}"
+        )
+    return bg.copy()
+
+
+def _projected(camera: Camera, v: NDArray, f: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+    """Image points (V, 2) px and depths l_z (V,) m of the vertices, and which faces (F,) are drawn.
+
+    A face is drawn when all its vertices lie beyond :data:`NEAR_M`, inside the radius where the
+    radial distortion is monotonic, and project to finite points.
+    """
+    l_cam = camera.world_to_camera(v)
+    lz = np.ascontiguousarray(l_cam[:, 2])
+    px = np.ascontiguousarray(camera.project(v))
+    ok_v = lz > NEAR_M
+    r2_max = _max_radius2(camera.distortion)
+    if np.isfinite(r2_max):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r2 = (l_cam[:, 0] ** 2 + l_cam[:, 1] ** 2) / lz**2
+        ok_v &= r2 < r2_max
+    ok_v &= np.isfinite(px).all(axis=1)
+    face_ok = ok_v[f].all(axis=1) if f.size else np.zeros(0, dtype=bool)
+    return px, lz, face_ok
+
+
+def _shaded_colours(
+    v: NDArray,
+    f: NDArray,
+    rgb: NDArray,
+    light: NDArray,
+    ambient: float,
+    normals: ArrayLike | None,
+    shading: str,
+) -> tuple[NDArray, NDArray]:
+    """Lambert-shaded colours: per vertex (V, 3) for Gouraud shading, per face (F, 3) for flat.
+
+    The other of the two is empty, shape (0, 3).
+    """
+    if shading == "gouraud":
+        if normals is None:
+            nrm = vertex_normals_kernel(v, f)
+        else:
+            nrm = _points("normals", normals, v.shape[0])
+            length = np.linalg.norm(nrm, axis=1, keepdims=True)
+            nrm = np.divide(nrm, length, out=np.zeros_like(nrm), where=length > 0)
+        return np.ascontiguousarray(rgb * _lambert(nrm, light, ambient)[:, None]), np.zeros((0, 3))
+    tri = v[f]
+    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    length = np.linalg.norm(fn, axis=1, keepdims=True)
+    fn = np.divide(fn, length, out=np.zeros_like(fn), where=length > 0)
+    return np.zeros((0, 3)), np.ascontiguousarray(rgb[f].mean(axis=1) * _lambert(fn, light, ambient)[:, None])
+
+
 # ------------------------------------------------------------------------------ public API
 def render(
     camera: Camera,
@@ -214,65 +292,23 @@ def render(
     v = _points("vertices", vertices)
     n_vertices = v.shape[0]
     f = _faces(faces, n_vertices)
-    if colors is None:
-        rgb = np.broadcast_to(np.array(_DEFAULT_COLOR), (n_vertices, 3))
-    else:
-        rgb = _points("colors", colors, n_vertices)
-        if rgb.size and (rgb.min() < 0.0 or rgb.max() > 1.0):
-            raise InputError(f"colors must lie in [0, 1], got [{rgb.min()}, {rgb.max()}]")
-    light = np.asarray(light_dir, dtype=np.float64)
-    if light.shape != (3,) or not np.all(np.isfinite(light)) or not np.any(light):
-        raise InputError(f"light_dir must be a finite non-zero 3-vector, got {light_dir!r}")
-    light = light / np.linalg.norm(light)
+    rgb = _vertex_colours(colors, n_vertices)
+    light = _unit_light(light_dir)
     ambient = float(ambient)
     if not 0.0 <= ambient <= 1.0:
         raise InputError(f"ambient must lie in [0, 1], got {ambient!r}")
     if shading not in ("gouraud", "flat"):
         raise InputError(f"shading must be 'gouraud' or 'flat', got {shading!r}")
     height, width = camera.height, camera.width
-    if background is None:
-        color = np.zeros((height, width, 3), dtype=np.uint8)
-    else:
-        bg = np.asarray(background)
-        if bg.shape != (height, width, 3) or bg.dtype != np.uint8:
-            raise InputError(
-                f"background must be a uint8 array of shape ({height}, {width}, 3), got {bg.dtype} {bg.shape}"
-            )
-        color = bg.copy()
+    color = _canvas(background, height, width)
 
-    l_cam = camera.world_to_camera(v)
-    lz = np.ascontiguousarray(l_cam[:, 2])
-    px = np.ascontiguousarray(camera.project(v))
-    ok_v = lz > NEAR_M
-    r2_max = _max_radius2(camera.distortion)
-    if np.isfinite(r2_max):
-        with np.errstate(divide="ignore", invalid="ignore"):
-            r2 = (l_cam[:, 0] ** 2 + l_cam[:, 1] ** 2) / lz**2
-        ok_v &= r2 < r2_max
-    ok_v &= np.isfinite(px).all(axis=1)
-    face_ok = ok_v[f].all(axis=1) if f.size else np.zeros(0, dtype=bool)
-
+    px, lz, face_ok = _projected(camera, v, f)
     index = np.zeros((height, width), dtype=np.int32)
     bary = np.zeros((height, width, 3), dtype=np.float32)
     depth = np.full((height, width), np.inf, dtype=np.float32)
     rasterize_kernel(px, lz, f, face_ok, index, bary, depth)
 
-    if shading == "gouraud":
-        if normals is None:
-            nrm = vertex_normals_kernel(v, f)
-        else:
-            nrm = _points("normals", normals, n_vertices)
-            length = np.linalg.norm(nrm, axis=1, keepdims=True)
-            nrm = np.divide(nrm, length, out=np.zeros_like(nrm), where=length > 0)
-        vertex_rgb = np.ascontiguousarray(rgb * _lambert(nrm, light, ambient)[:, None])
-        face_rgb = np.zeros((0, 3))
-    else:
-        tri = v[f]
-        fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        length = np.linalg.norm(fn, axis=1, keepdims=True)
-        fn = np.divide(fn, length, out=np.zeros_like(fn), where=length > 0)
-        face_rgb = np.ascontiguousarray(rgb[f].mean(axis=1) * _lambert(fn, light, ambient)[:, None])
-        vertex_rgb = np.zeros((0, 3))
+    vertex_rgb, face_rgb = _shaded_colours(v, f, rgb, light, ambient, normals, shading)
     shade_kernel(index, bary, f, vertex_rgb, face_rgb, shading == "gouraud", color)
     return Rendering(color=color, silhouette=index > 0, index=index, bary=bary, depth=depth)
 
