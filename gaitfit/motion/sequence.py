@@ -36,7 +36,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from gaitfit.errors import InputError
 from gaitfit.estimation.normal import NormalBlock, jackknife_sd
-from gaitfit.motion.arrow import ArrowSystem, band_inverse_blocks
+from gaitfit.estimation.arrow import ArrowSystem, band_inverse_blocks
 from gaitfit.motion.fourier import basis, basis_derivative
 
 __all__ = ["CameraJackknife", "SequenceLayout", "SequenceResult", "camera_jackknife", "sequence_adjust"]
@@ -734,7 +734,7 @@ def sequence_adjust(
 
     Notes
     -----
-    The normal matrix is solved in its arrowhead structure (:mod:`gaitfit.motion.arrow`): time
+    The normal matrix is solved in its arrowhead structure (:mod:`gaitfit.estimation.arrow`): time
     and memory grow linearly with the number of frames.
     """
     v = np.array(v0, dtype=float)

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from gaitfit.motion.arrow import ArrowSystem, band_inverse_blocks
+from gaitfit.estimation.arrow import ArrowSystem, band_inverse_blocks
 
 # --- helpers -------------------------------------------------------------------------------------
 
