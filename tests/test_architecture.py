@@ -36,7 +36,6 @@ LONG_FUNCTIONS = {
     "gaitfit/pipeline/motion_stage.py:run_motion_model": 157,
     "gaitfit/report/animation.py:animation_figure": 204,
     "gaitfit/report/figures.py:cycles_figure": 159,
-    "gaitfit/shape/body_mesh.py:_parts": 125,
     "gaitfit/synth/calibration.py:synthesize_calibration": 139,
     "gaitfit/synth/trial.py:synthesize": 205,
 }

@@ -154,18 +154,32 @@ def rest_state(model: BodyModel, lengths: ArrayLike) -> NDArray:
     return x
 
 
+def _rings(n: int, detail: float) -> int:
+    """Rings along a part that has ``n`` at detail 1 (at least 6)."""
+    return max(6, int(round(n * detail)))
+
+
+def _around(n: int, detail: float) -> int:
+    """Points around a ring of a part that has ``n`` at detail 1 (even, at least 8)."""
+    return max(8, 2 * int(round(n * detail / 2)))
+
+
 def _parts(L: dict[str, float], H: float, side_names: tuple[str, str], detail: float) -> list[_Part]:
-    """The body parts' key sections (see the module docstring for the sources of the values)."""
-    th, sh, A, F = L["thigh"], L["shank"], L["ankle_height"], L["foot"]
-    tr, hn, ua, fa, hd = L["trunk"], L["head_neck"], L["upper_arm"], L["forearm"], L["hand"]
+    """The body parts' key sections: the trunk, then leg, shoe and arm of each side.
 
-    def rings(n: int) -> int:
-        return max(6, int(round(n * detail)))
+    See the module docstring for the sources of the values; the right side mirrors the left (its
+    section axis e_b is −y).
+    """
+    parts = [_trunk_part(L, H, detail)]
+    for s in side_names:
+        ys = 1.0 if s == side_names[0] else -1.0
+        parts += [part(s, ys, L, H, detail) for part in (_leg_part, _shoe_part, _arm_part)]
+    return parts
 
-    def around(n: int) -> int:
-        return max(8, 2 * int(round(n * detail / 2)))
 
-    parts: list[_Part] = []
+def _trunk_part(L: dict[str, float], H: float, detail: float) -> _Part:
+    """Pelvis, trunk, neck and head as one tube."""
+    tr, hn = L["trunk"], L["head_neck"]
     # trunk: pelvis → trunk → head, sections in the horizontal x-y plane; z as fraction of the trunk
     # length (hip level 0, shoulders 1) and of the head/neck length; (front, back, half-width) × H
     trunk_rows = [
@@ -197,88 +211,84 @@ def _parts(L: dict[str, float], H: float, side_names: tuple[str, str], detail: f
     keys += [
         _Key(b, (0.0, 0.0, z * hn), (f * H, bk * H, w * H, w * H), (p, p)) for b, z, f, bk, w, p in head_rows
     ]
-    parts.append(
-        _Part(
-            "trunk", tuple(keys), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0),
-            joints=((4, 0.05 * H, "pelvis", "trunk"), (len(trunk_rows) + 1, 0.025 * H, "trunk", "head")),
-            rings=rings(34), around=around(24), cap=(0.012 * H, 0.035 * hn),
-        )
+    return _Part(
+        "trunk", tuple(keys), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0),
+        joints=((4, 0.05 * H, "pelvis", "trunk"), (len(trunk_rows) + 1, 0.025 * H, "trunk", "head")),
+        rings=_rings(34, detail), around=_around(24, detail), cap=(0.012 * H, 0.035 * hn),
     )  # fmt: skip
 
-    for s in side_names:
-        ys = 1.0 if s == side_names[0] else -1.0  # mirrored section axes: the right side mirrors the left
-        # leg from inside the pelvis to inside the shoe; (front, back, lateral) × H; the calf bulges
-        # backwards (−x) and the shank narrows above the ankle
-        thigh_rows = [
-            (0.14, 0.046, 0.050, 0.048),
-            (0.0, 0.052, 0.058, 0.055),
-            (-0.25, 0.050, 0.054, 0.050),
-            (-0.5, 0.045, 0.047, 0.044),
-            (-0.75, 0.038, 0.037, 0.037),
-            (-0.92, 0.033, 0.031, 0.034),
-        ]
-        shank_rows = [(0.00, 0.033, 0.030, 0.035), (-0.08, 0.030, 0.032, 0.032), (-0.25, 0.027, 0.042, 0.033),
-                      (-0.36, 0.026, 0.043, 0.033), (-0.55, 0.024, 0.033, 0.028), (-.75, 0.021, 0.024, 0.022),
-                      (-0.9, 0.019, 0.020, 0.020), (-1.0, 0.020, 0.022, 0.023)]  # fmt: skip
-        keys = [
-            _Key(f"thigh_{s}", (0.0, 0.0, z * th), (f * H, b * H, w * H, w * H)) for z, f, b, w in thigh_rows
-        ]
-        keys += [
-            _Key(f"shank_{s}", (0.0, 0.0, z * sh), (f * H, b * H, w * H, w * H)) for z, f, b, w in shank_rows
-        ]
-        keys.append(
-            _Key(f"shank_{s}", (0.0, 0.0, -sh - 0.45 * A), (0.020 * H, 0.021 * H, 0.021 * H, 0.021 * H))
-        )
-        parts.append(
-            _Part(
-                f"leg_{s}", tuple(keys), (1.0, 0.0, 0.0), (0.0, ys, 0.0),
-                joints=((1, 0.05 * H, "pelvis", f"thigh_{s}"),
-                        (len(thigh_rows), 0.035 * H, f"thigh_{s}", f"shank_{s}"),
-                        (len(keys) - 2, 0.02 * H, f"shank_{s}", f"foot_{s}")),
-                rings=rings(28), around=around(20), cap=(0.01 * H, 0.008 * H),
-            )
-        )  # fmt: skip
 
-        # shoe along the foot's x axis (heel → toe): (x / foot, half-width × H, height × H above
-        # the sole); a flat sole at z = −ankle_height, rounded upper
-        shoe_rows = [(-0.26, 0.020, 0.042), (-0.20, 0.026, 0.056), (-0.10, 0.028, 0.060), (.05, 0.029, 0.054),
-                     (0.25, 0.031, 0.042), (0.45, 0.033, 0.033), (0.60, 0.031, 0.027), (0.70, 0.026, 0.022),
-                     (0.76, 0.015, 0.015)]  # fmt: skip
-        keys = []
-        hb = 0.007 * H  # the flat lower half: the same for every section, so the sole stays at −A
-        for xf, w, h in shoe_rows:
-            keys.append(_Key(f"foot_{s}", (xf * F, 0.0, -A + hb), (h * H - hb, hb, w * H, w * H), (2.4, 8.0)))
-        parts.append(
-            _Part(
-                f"shoe_{s}", tuple(keys), (0.0, 0.0, 1.0), (0.0, ys, 0.0), joints=(),
-                rings=rings(16), around=around(16), cap=(0.015 * F, 0.012 * F),
-            )
-        )  # fmt: skip
+def _leg_part(s: str, ys: float, L: dict[str, float], H: float, detail: float) -> _Part:
+    """The leg of side ``s`` (section axis e_b = ``ys``·y) from inside the pelvis to inside the shoe."""
+    th, sh, A = L["thigh"], L["shank"], L["ankle_height"]
+    # (front, back, lateral) × H; the calf bulges backwards (−x) and the shank narrows above the ankle
+    thigh_rows = [
+        (0.14, 0.046, 0.050, 0.048),
+        (0.0, 0.052, 0.058, 0.055),
+        (-0.25, 0.050, 0.054, 0.050),
+        (-0.5, 0.045, 0.047, 0.044),
+        (-0.75, 0.038, 0.037, 0.037),
+        (-0.92, 0.033, 0.031, 0.034),
+    ]
+    shank_rows = [(0.00, 0.033, 0.030, 0.035), (-0.08, 0.030, 0.032, 0.032), (-0.25, 0.027, 0.042, 0.033),
+                  (-0.36, 0.026, 0.043, 0.033), (-0.55, 0.024, 0.033, 0.028), (-.75, 0.021, 0.024, 0.022),
+                  (-0.9, 0.019, 0.020, 0.020), (-1.0, 0.020, 0.022, 0.023)]  # fmt: skip
+    keys = [_Key(f"thigh_{s}", (0.0, 0.0, z * th), (f * H, b * H, w * H, w * H)) for z, f, b, w in thigh_rows]
+    keys += [
+        _Key(f"shank_{s}", (0.0, 0.0, z * sh), (f * H, b * H, w * H, w * H)) for z, f, b, w in shank_rows
+    ]
+    keys.append(_Key(f"shank_{s}", (0.0, 0.0, -sh - 0.45 * A), (0.020 * H, 0.021 * H, 0.021 * H, 0.021 * H)))
+    return _Part(
+        f"leg_{s}", tuple(keys), (1.0, 0.0, 0.0), (0.0, ys, 0.0),
+        joints=((1, 0.05 * H, "pelvis", f"thigh_{s}"),
+                (len(thigh_rows), 0.035 * H, f"thigh_{s}", f"shank_{s}"),
+                (len(keys) - 2, 0.02 * H, f"shank_{s}", f"foot_{s}")),
+        rings=_rings(28, detail), around=_around(20, detail), cap=(0.01 * H, 0.008 * H),
+    )  # fmt: skip
 
-        # arm: upper arm → forearm → hand, sections in the bones' x-y planes; the wrist and hand are
-        # wide front-to-back (palms towards the thighs)
-        arm = [
-            (f"upper_arm_{s}", 0.10 * ua, 0.028, 0.028, 0.029), (f"upper_arm_{s}", 0.0, 0.031, 0.031, 0.033),
-            (f"upper_arm_{s}", -0.15 * ua, 0.030, 0.030, 0.031),
-            (f"upper_arm_{s}", -0.45 * ua, 0.027, 0.028, 0.026),
-            (f"upper_arm_{s}", -0.8 * ua, 0.023, 0.024, 0.022), (f"forearm_{s}", 0.0, 0.021, 0.022, 0.022),
-            (f"forearm_{s}", -0.15 * fa, 0.024, 0.023, 0.025),
-            (f"forearm_{s}", -0.4 * fa, 0.021, 0.020, 0.022),
-            (f"forearm_{s}", -0.75 * fa, 0.017, 0.016, 0.017), (f"hand_{s}", 0.0, 0.016, 0.016, 0.011),
-            (f"hand_{s}", -0.15 * hd, 0.022, 0.022, 0.010), (f"hand_{s}", -0.45 * hd, 0.026, 0.024, 0.010),
-            (f"hand_{s}", -0.7 * hd, 0.024, 0.020, 0.008), (f"hand_{s}", -0.9 * hd, 0.017, 0.014, 0.006),
-        ]  # fmt: skip
-        keys = [_Key(b, (0.0, 0.0, z), (f * H, bk * H, w * H, w * H)) for b, z, f, bk, w in arm]
-        parts.append(
-            _Part(
-                f"arm_{s}", tuple(keys), (1.0, 0.0, 0.0), (0.0, ys, 0.0),
-                joints=((1, 0.03 * H, "trunk", f"upper_arm_{s}"),
-                        (5, 0.025 * H, f"upper_arm_{s}", f"forearm_{s}"),
-                        (9, 0.015 * H, f"forearm_{s}", f"hand_{s}")),
-                rings=rings(24), around=around(14), cap=(0.008 * H, 0.012 * hd),
-            )
-        )  # fmt: skip
-    return parts
+
+def _shoe_part(s: str, ys: float, L: dict[str, float], H: float, detail: float) -> _Part:
+    """The shoe of side ``s`` (section axis e_b = ``ys``·y), flat-soled."""
+    A, F = L["ankle_height"], L["foot"]
+    # shoe along the foot's x axis (heel → toe): (x / foot, half-width × H, height × H above
+    # the sole); a flat sole at z = −ankle_height, rounded upper
+    shoe_rows = [(-0.26, 0.020, 0.042), (-0.20, 0.026, 0.056), (-0.10, 0.028, 0.060), (.05, 0.029, 0.054),
+                 (0.25, 0.031, 0.042), (0.45, 0.033, 0.033), (0.60, 0.031, 0.027), (0.70, 0.026, 0.022),
+                 (0.76, 0.015, 0.015)]  # fmt: skip
+    keys = []
+    hb = 0.007 * H  # the flat lower half: the same for every section, so the sole stays at −A
+    for xf, w, h in shoe_rows:
+        keys.append(_Key(f"foot_{s}", (xf * F, 0.0, -A + hb), (h * H - hb, hb, w * H, w * H), (2.4, 8.0)))
+    return _Part(
+        f"shoe_{s}", tuple(keys), (0.0, 0.0, 1.0), (0.0, ys, 0.0), joints=(),
+        rings=_rings(16, detail), around=_around(16, detail), cap=(0.015 * F, 0.012 * F),
+    )  # fmt: skip
+
+
+def _arm_part(s: str, ys: float, L: dict[str, float], H: float, detail: float) -> _Part:
+    """The arm of side ``s`` (section axis e_b = ``ys``·y) with its hand."""
+    ua, fa, hd = L["upper_arm"], L["forearm"], L["hand"]
+    # arm: upper arm → forearm → hand, sections in the bones' x-y planes; the wrist and hand are
+    # wide front-to-back (palms towards the thighs)
+    arm = [
+        (f"upper_arm_{s}", 0.10 * ua, 0.028, 0.028, 0.029), (f"upper_arm_{s}", 0.0, 0.031, 0.031, 0.033),
+        (f"upper_arm_{s}", -0.15 * ua, 0.030, 0.030, 0.031),
+        (f"upper_arm_{s}", -0.45 * ua, 0.027, 0.028, 0.026),
+        (f"upper_arm_{s}", -0.8 * ua, 0.023, 0.024, 0.022), (f"forearm_{s}", 0.0, 0.021, 0.022, 0.022),
+        (f"forearm_{s}", -0.15 * fa, 0.024, 0.023, 0.025),
+        (f"forearm_{s}", -0.4 * fa, 0.021, 0.020, 0.022),
+        (f"forearm_{s}", -0.75 * fa, 0.017, 0.016, 0.017), (f"hand_{s}", 0.0, 0.016, 0.016, 0.011),
+        (f"hand_{s}", -0.15 * hd, 0.022, 0.022, 0.010), (f"hand_{s}", -0.45 * hd, 0.026, 0.024, 0.010),
+        (f"hand_{s}", -0.7 * hd, 0.024, 0.020, 0.008), (f"hand_{s}", -0.9 * hd, 0.017, 0.014, 0.006),
+    ]  # fmt: skip
+    keys = [_Key(b, (0.0, 0.0, z), (f * H, bk * H, w * H, w * H)) for b, z, f, bk, w in arm]
+    return _Part(
+        f"arm_{s}", tuple(keys), (1.0, 0.0, 0.0), (0.0, ys, 0.0),
+        joints=((1, 0.03 * H, "trunk", f"upper_arm_{s}"),
+                (5, 0.025 * H, f"upper_arm_{s}", f"forearm_{s}"),
+                (9, 0.015 * H, f"forearm_{s}", f"hand_{s}")),
+        rings=_rings(24, detail), around=_around(14, detail), cap=(0.008 * H, 0.012 * hd),
+    )  # fmt: skip
 
 
 def _section_offsets(around: int, radii: NDArray, exps: NDArray) -> tuple[NDArray, NDArray]:
