@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from gaitfit.body import load_model
 from gaitfit.errors import InputError
 from gaitfit.io.jsonfile import read_json
 
@@ -50,13 +51,10 @@ SPEED_CLASSES = ("VerySlow", "Slow", "Free", "Fast", "VeryFast")
 _CLASS_LIMITS = (0.227, 0.363, 0.500, 0.636)
 G = 9.81
 
-# our DOF (without side) → (PiG channel base, axis index X=0 Y=1 Z=2)
-_CHANNELS = {
-    "hip_flex": ("HipAngles", 0),
-    "hip_add": ("HipAngles", 1),
-    "knee_flex": ("KneeAngles", 0),
-    "ankle_flex": ("AnkleAngles", 0),
-}
+_LEGS = load_model("legs")
+# our DOF (without side) → (PiG channel without side, axis index X=0 Y=1 Z=2): the Plug-in-Gait
+# channels of the leg model's per-side DOFs (its model file's `pig` entries)
+_CHANNELS = {d.base: (d.pig[0].generic, d.pig[0].component) for d in _LEGS.dofs if d.side and d.pig}
 GPS_DOFS = tuple(f"{d}_{s}" for s in "lr" for d in _CHANNELS)
 """The kinematic variables of our GPS: the four angles of the leg model on each side."""
 

@@ -36,6 +36,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gaitfit import __version__
+from gaitfit.body import BodyModel
 from gaitfit.errors import InputError
 from gaitfit.io.c3d_read import load_c3d
 
@@ -60,24 +61,6 @@ _DESCRIPTIONS = {
     "heel_strike": "The instant the heel strikes the ground",
     "toe_off": "The instant the toe leaves the ground",
 }
-
-# (channel, component, DOF, sign): PiG X sagittal, Y frontal, Z transverse, each side in its own
-# clinical sense (hip/knee flexion +, adduction +, internal rotation +, ankle dorsiflexion +;
-# pelvis: obliquity + = that side up, rotation + = that side forwards).
-_PIG_MAP = (
-    ("LHipAngles", 0, "hip_flex_l", 1.0),
-    ("LHipAngles", 1, "hip_add_l", 1.0),
-    ("LHipAngles", 2, "hip_rot_l", 1.0),
-    ("LKneeAngles", 0, "knee_flex_l", 1.0),
-    ("LAnkleAngles", 0, "ankle_flex_l", 1.0),
-    ("RHipAngles", 0, "hip_flex_r", 1.0),
-    ("RHipAngles", 1, "hip_add_r", 1.0),
-    ("RHipAngles", 2, "hip_rot_r", 1.0),
-    ("RKneeAngles", 0, "knee_flex_r", 1.0),
-    ("RAnkleAngles", 0, "ankle_flex_r", 1.0),
-    ("LPelvisAngles", 1, "pelvis_obliquity", 1.0),
-    ("RPelvisAngles", 1, "pelvis_obliquity", -1.0),
-)
 
 #: Net pelvis travel (m) above which the walking direction, not the heading, fixes the progression.
 _MIN_TRAVEL_M = 0.3
@@ -105,12 +88,13 @@ def _progression_deg(values: Mapping[str, NDArray]) -> float:
 
 
 def pig_angles(
-    dof_values_deg: Mapping[str, ArrayLike], *, progression_deg: float | None = None
+    model: BodyModel, dof_values_deg: Mapping[str, ArrayLike], *, progression_deg: float | None = None
 ) -> dict[str, NDArray[np.float64]]:
     """Plug-in-Gait-like angle channels from our DOF values.
 
     PiG channels are (X, Y, Z) = (sagittal, frontal, transverse), each side in its own clinical
-    sense. Our DOFs (DESIGN §3) already follow those signs:
+    sense. Each DOF of ``model`` names the channel components it goes to, with their signs
+    (:attr:`gaitfit.body.Dof.pig`, from the model file); for the built-in models:
 
     ======================  ==============================================================
     channel                 X, Y, Z
@@ -122,15 +106,17 @@ def pig_angles(
     ``RPelvisAngles``       0, −``pelvis_obliquity``, +ψ
     ======================  ==============================================================
 
-    ψ = ``pelvis_rz`` − progression, wrapped to [−180°, 180°): the pelvic rotation relative to the
-    direction of progression, as PiG reports it (not the absolute heading). Positive ``pelvis_rz``
-    (counter-clockwise from above) turns the right side forwards, hence the signs. Components the
-    model does not have (knee varus, pelvic tilt …) are 0: the model holds them at 0. A channel
-    is produced when at least one of its DOFs is given; a frame where one of them is nan gives
-    nan in all three components (a c3d gap).
+    The heading ``pelvis_rz`` enters as ψ = ``pelvis_rz`` − progression, wrapped to
+    [−180°, 180°): the pelvic rotation relative to the direction of progression, as PiG reports
+    it (not the absolute heading). Positive ``pelvis_rz`` (counter-clockwise from above) turns the
+    right side forwards, hence the signs. Components the model does not have (knee varus, pelvic
+    tilt …) are 0: the model holds them at 0. A channel is produced when at least one of its DOFs
+    is given; a frame where one of them is nan gives nan in all three components (a c3d gap).
 
     Parameters
     ----------
+    model : BodyModel
+        The model the DOFs belong to (their ``pig`` channels); values of other names are ignored.
     dof_values_deg : mapping of str to array_like, shape (F,)
         DOF values by name: rotations in degrees, ``pelvis_tx``/``pelvis_ty`` in metres (only
         used to find the direction of progression).
@@ -142,7 +128,8 @@ def pig_angles(
     Returns
     -------
     dict of str to ndarray, shape (F, 3)
-        Angle channels in degrees, keys in the order of :data:`PIG_ANGLE_CHANNELS`.
+        Angle channels in degrees, keys in the order of :data:`PIG_ANGLE_CHANNELS` (then any
+        other channel a model names, in model order).
 
     Raises
     ------
@@ -151,7 +138,8 @@ def pig_angles(
 
     Examples
     --------
-    >>> a = pig_angles({"knee_flex_l": [10.0, 20.0]})
+    >>> from gaitfit.body import load_model
+    >>> a = pig_angles(load_model("legs"), {"knee_flex_l": [10.0, 20.0]})
     >>> a["LKneeAngles"].tolist()
     [[10.0, 0.0, 0.0], [20.0, 0.0, 0.0]]
     """
@@ -164,23 +152,19 @@ def pig_angles(
     n = next(iter(lengths))[0]
     out: dict[str, NDArray[np.float64]] = {}
     used: dict[str, list[NDArray]] = {}
-
-    def put(channel: str, k: int, v: NDArray) -> None:
-        out.setdefault(channel, np.zeros((n, 3)))[:, k] = v
-        used.setdefault(channel, []).append(v)
-
-    for channel, k, dof, sign in _PIG_MAP:
-        if dof in values:
-            put(channel, k, sign * values[dof])
     if "pelvis_rz" in values:
         prog = _progression_deg(values) if progression_deg is None else float(progression_deg)
-        psi = (values["pelvis_rz"] - prog + 180.0) % 360.0 - 180.0
-        put("LPelvisAngles", 2, -psi)
-        put("RPelvisAngles", 2, psi)
+        values["pelvis_rz"] = (values["pelvis_rz"] - prog + 180.0) % 360.0 - 180.0  # ψ
+    for dof in model.dofs:
+        for p in dof.pig if dof.name in values else ():
+            v = p.sign * values[dof.name]
+            out.setdefault(p.channel, np.zeros((n, 3)))[:, p.component] = v
+            used.setdefault(p.channel, []).append(v)
     for channel, parts in used.items():
         bad = ~np.all(np.isfinite(np.stack(parts)), axis=0)
         out[channel][bad] = np.nan
-    return {c: out[c] for c in PIG_ANGLE_CHANNELS if c in out}
+    order = [*PIG_ANGLE_CHANNELS, *(c for c in out if c not in PIG_ANGLE_CHANNELS)]
+    return {c: out[c] for c in order if c in out}
 
 
 def _check_series(name: str, a: ArrayLike, n: int | None) -> NDArray[np.float64]:

@@ -153,10 +153,9 @@ def write_exports(
     j_all[rows] = J
     time_s = (first + np.arange(n)) / fps
 
-    scale = np.array([math.degrees(1.0) if d.kind == "rotation" else 1.0 for d in model.dofs])
-    x_file = x_all * scale  # degrees and metres (DESIGN §3: files for people)
+    x_file = x_all * model.to_file  # degrees and metres (DESIGN §3: files for people)
     columns = {name: x_file[:, i] for i, name in enumerate(model.dof_names)}
-    angles = pig_angles(columns)
+    angles = pig_angles(model, columns)
     complete = np.all(np.isfinite(x_file), axis=1)
     x_bvh = fill_gaps(x_all)
 

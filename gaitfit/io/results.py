@@ -84,7 +84,7 @@ def write_angles_csv(
     x = np.asarray(x, dtype=float)
     sd = np.full_like(x, np.nan) if sd is None else np.asarray(sd, dtype=float)
     phase = np.full(len(frames), np.nan) if phase is None else np.asarray(phase, dtype=float)
-    scale = np.array([math.degrees(1.0) if d.kind == "rotation" else 1.0 for d in model.dofs])
+    scale = model.to_file
     names = model.dof_names
     header = ["frame", "time_s", "phase", *names, *(f"{n}_sd" for n in names)]
     rows = [
@@ -135,7 +135,7 @@ def read_angles_csv(path: str | Path, model: BodyModel) -> dict[str, np.ndarray]
     missing = [n for n in ("frame", "time_s", "phase", *model.dof_names) if n not in col]
     if missing:
         raise InputError(f"{path}: missing column {missing[0]!r}")
-    scale = np.array([math.radians(1.0) if d.kind == "rotation" else 1.0 for d in model.dofs])
+    scale = model.from_file
     x = data[:, [col[n] for n in model.dof_names]] * scale
     sd_cols = [col.get(f"{n}_sd") for n in model.dof_names]
     sd = (

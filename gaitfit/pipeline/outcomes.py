@@ -85,7 +85,7 @@ def compute_outcomes(
     st = spatiotemporal([(s, e, f - f0, t) for s, e, f, t in events], joints, joint_names, fps)
     info["phase_consistency"] = phase_consistency(events, frames, phase)
     st["events_method"] = info["method"]
-    scale = np.array([np.degrees(1.0) if d.kind == "rotation" else 1.0 for d in model.dofs])
+    scale = model.to_file
     cycles = {
         s: normalise(x * scale, sd * scale, [e[2] for e in events if e[0] == s and e[1] == "heel_strike"], s,
                      frames)

@@ -31,19 +31,20 @@ from gaitfit.io.results import read_events_csv
 __all__ = [
     "ANGLE_DOFS",
     "DOFS",
-    "TRANSLATION_DOFS",
+    "LEG_MODEL",
     "Cycles",
     "Events",
     "TrialResults",
     "load_results",
 ]
 
-#: The degrees of freedom of the standard leg model (DESIGN §3), in contract order.
-DOFS = tuple(load_model("legs").dof_names)
-#: DOFs in metres; all others are in degrees.
-TRANSLATION_DOFS = ("pelvis_tx", "pelvis_ty", "pelvis_tz")
+#: The standard leg model (DESIGN §3): its DOFs' names, clinical names and units are what the
+#: report shows (:class:`gaitfit.body.Dof`).
+LEG_MODEL = load_model("legs")
+#: The degrees of freedom of the standard leg model, in contract order.
+DOFS = LEG_MODEL.dof_names
 #: Joint angles shown per side (base names without ``_l``/``_r``).
-ANGLE_DOFS = ("hip_flex", "hip_add", "knee_flex", "ankle_flex")
+ANGLE_DOFS = tuple(dict.fromkeys(d.base for d in LEG_MODEL.dofs if d.side))
 
 _OVERLAY = re.compile(r"^(?P<cam>.+)_(?P<frame>\d{6})\.png$")
 

@@ -16,7 +16,7 @@ import numpy as np
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
-from gaitfit.report.data import ANGLE_DOFS, TrialResults
+from gaitfit.report.data import ANGLE_DOFS, LEG_MODEL, TrialResults
 from gaitfit.report.style import (
     NORMAL,
     PELVIS,
@@ -30,27 +30,10 @@ from gaitfit.report.style import (
 
 __all__ = ["ANGLE_LABELS", "angles_figure", "cycles_figure", "timeline_figure"]
 
-#: Axis titles of the DOFs (base names for the per-side angles).
-ANGLE_LABELS = {
-    "hip_flex": "hip flexion (deg)",
-    "hip_add": "hip adduction (deg)",
-    "knee_flex": "knee flexion (deg)",
-    "ankle_flex": "ankle dorsiflexion (deg)",
-    "pelvis_tx": "pelvis x, progression (m)",
-    "pelvis_ty": "pelvis y, lateral (m)",
-    "pelvis_tz": "pelvis z, height (m)",
-    "pelvis_rz": "heading (deg)",
-}
-_TIME_PANELS = (
-    "hip_flex",
-    "hip_add",
-    "knee_flex",
-    "ankle_flex",
-    "pelvis_tx",
-    "pelvis_ty",
-    "pelvis_tz",
-    "pelvis_rz",
-)
+#: Axis titles of the DOFs (base names for the per-side angles): clinical name and file unit.
+ANGLE_LABELS = {d.base: d.label for d in LEG_MODEL.dofs}
+#: Panels over time: the per-side angles, then the pelvis DOFs.
+_TIME_PANELS = (*ANGLE_DOFS, *(d.name for d in LEG_MODEL.dofs if not d.side))
 _STRIDE_ALPHA = 0.35
 _LAYOUT = {"template": "plotly_white", "margin": {"l": 60, "r": 20, "t": 40, "b": 40}}
 

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from gaitfit.report.data import TrialResults, finite
+from gaitfit.report.data import ANGLE_DOFS, LEG_MODEL, TrialResults, finite
 
 __all__ = ["NOT_AVAILABLE", "not_available", "scores_table", "spatiotemporal_table", "summary_tables"]
 
@@ -355,12 +355,7 @@ def spatiotemporal_table(trials: Sequence[TrialResults]) -> str:
     return _table(header, rows, "spatiotemporal") + note
 
 
-_GVS_LABELS = {
-    "hip_flex": "hip flexion",
-    "hip_add": "hip adduction",
-    "knee_flex": "knee flexion",
-    "ankle_flex": "ankle dorsiflexion",
-}
+_GVS_LABELS = {d.base: d.clinical for d in LEG_MODEL.dofs if d.base in ANGLE_DOFS}
 
 
 def scores_table(trials: Sequence[TrialResults]) -> str:

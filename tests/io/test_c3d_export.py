@@ -18,6 +18,8 @@ from gaitfit.io.opensim import read_mot
 from gaitfit.io.results import JOINT_NAMES
 from gaitfit.io.trc import read_trc, trc_to_z_up
 
+LEGS = load_model("legs")
+
 FPS = 100.0
 
 
@@ -148,7 +150,7 @@ def test_pig_angles_mapping():
         # clockwise from the progression, i.e. its left side forwards
         "pelvis_tx": np.linspace(0.0, -1.2, n), "pelvis_ty": np.zeros(n), "pelvis_rz": np.full(n, 175.0),
     }  # fmt: skip
-    a = pig_angles(v)
+    a = pig_angles(LEGS, v)
     assert list(a) == ["LPelvisAngles", "LHipAngles", "LKneeAngles", "LAnkleAngles",
                        "RPelvisAngles", "RHipAngles", "RKneeAngles", "RAnkleAngles"]  # fmt: skip
     np.testing.assert_allclose(a["LHipAngles"][0], [30, 5, 0])
@@ -160,10 +162,14 @@ def test_pig_angles_mapping():
     np.testing.assert_allclose(a["RPelvisAngles"][0], [0, 0, -5.0])
     # standing still: the heading fixes the progression; an explicit one overrides it
     still = {"pelvis_rz": np.array([-93.0, -95.0])}
-    np.testing.assert_allclose(pig_angles(still)["RPelvisAngles"][:, 2], [-3.0, -5.0])
-    np.testing.assert_allclose(pig_angles(still, progression_deg=0.0)["RPelvisAngles"][:, 2], [-93, -95])
+    np.testing.assert_allclose(pig_angles(LEGS, still)["RPelvisAngles"][:, 2], [-3.0, -5.0])
+    turned = pig_angles(LEGS, still, progression_deg=0.0)
+    np.testing.assert_allclose(turned["RPelvisAngles"][:, 2], [-93, -95])
     # the wide model: obliquity + = left up, hip rotation + = internal, for each side
-    wide = pig_angles({"pelvis_obliquity": [4.0], "hip_rot_l": [7.0], "hip_rot_r": [-2.0], "pelvis_rz": [0]})
+    wide = pig_angles(
+        load_model("legs_obliquity"),
+        {"pelvis_obliquity": [4.0], "hip_rot_l": [7.0], "hip_rot_r": [-2.0], "pelvis_rz": [0]},
+    )
     np.testing.assert_allclose(wide["LPelvisAngles"][0], [0, 4, 0])
     np.testing.assert_allclose(wide["RPelvisAngles"][0], [0, -4, 0])
     np.testing.assert_allclose(wide["LHipAngles"][0], [0, 0, 7])
@@ -171,12 +177,12 @@ def test_pig_angles_mapping():
 
 
 def test_pig_angles_nan_and_errors():
-    a = pig_angles({"hip_flex_l": [1.0, np.nan], "hip_add_l": [2.0, 3.0], "knee_flex_l": [4.0, np.nan]})
+    a = pig_angles(LEGS, {"hip_flex_l": [1.0, np.nan], "hip_add_l": [2.0, 3.0], "knee_flex_l": [4.0, np.nan]})
     assert np.isnan(a["LHipAngles"][1]).all() and np.isnan(a["LKneeAngles"][1]).all()
     np.testing.assert_allclose(a["LHipAngles"][0], [1, 2, 0])
-    assert pig_angles({}) == {}
+    assert pig_angles(LEGS, {}) == {}
     with pytest.raises(InputError, match="dof_values_deg"):
-        pig_angles({"hip_flex_l": [1.0, 2.0], "knee_flex_l": [1.0]})
+        pig_angles(LEGS, {"hip_flex_l": [1.0, 2.0], "knee_flex_l": [1.0]})
 
 
 # ---------------------------------------------------------------------------------------------
