@@ -20,23 +20,15 @@ MAX_MODULE_LINES = 700
 #: Over the limits when the check came (lines then); to be cut by issue 19.
 LONG_MODULES = {
     "gaitfit/estimation/adjustment.py": 766,
-    "gaitfit/fit/contours.py": 1490,
     "gaitfit/io/mocap.py": 705,
-    "gaitfit/motion/sequence.py": 966,
-    "gaitfit/synth/calibration.py": 763,
 }
 LONG_FUNCTIONS = {
     "gaitfit/calibration/run.py:run_calibrate": 132,
     "gaitfit/estimation/adjustment.py:adjust": 203,
-    "gaitfit/fit/contours.py:contour_fit_frame": 127,
-    "gaitfit/fit/contours.py:contour_fit_shape": 226,
     "gaitfit/init/auto.py:automatic_start": 208,
     "gaitfit/io/c3d.py:write_results_c3d": 142,
-    "gaitfit/pipeline/analyze.py:run_analyze": 381,
-    "gaitfit/pipeline/motion_stage.py:run_motion_model": 157,
     "gaitfit/report/animation.py:animation_figure": 204,
     "gaitfit/report/figures.py:cycles_figure": 159,
-    "gaitfit/synth/calibration.py:synthesize_calibration": 139,
     "gaitfit/synth/trial.py:synthesize": 205,
 }
 

@@ -1,8 +1,9 @@
 """The (quasi-)periodic motion model of the gait cycle (Calow 2005, ch. 8).
 
 :mod:`~gaitfit.motion.fourier` holds the Fourier series, the fit of a given sequence, the period
-search and the choice of the number of harmonics; :mod:`~gaitfit.motion.sequence` the adjustment
-of a whole sequence with cyclic and sequence-variable DOFs, a gait phase per frame or a period.
+search and the choice of the number of harmonics; :mod:`~gaitfit.motion.layout` the unknowns
+of a whole sequence — cyclic and sequence-variable DOFs, a gait phase per frame or a period — and
+:mod:`~gaitfit.motion.sequence` their adjustment.
 This package knows nothing about bodies, cameras or images: observations come in as each frame's
 normal equations (:func:`gaitfit.estimation.normal_block`).
 """
@@ -15,7 +16,8 @@ from gaitfit.motion.fourier import (
     fit_series,
     period_search,
 )
-from gaitfit.motion.sequence import SequenceLayout, SequenceResult, sequence_adjust
+from gaitfit.motion.layout import SequenceLayout
+from gaitfit.motion.sequence import SequenceResult, sequence_adjust
 
 __all__ = [
     "FourierFit",

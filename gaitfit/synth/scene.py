@@ -27,6 +27,7 @@ __all__ = [
     "belt_texture",
     "default_rig",
     "paint_belt",
+    "sees",
     "shadow_vertices",
 ]
 
@@ -75,18 +76,24 @@ def default_rig(
     ]
 
 
+def sees(camera: Camera, points_world: NDArray, edge_px: float = 0.0) -> NDArray:
+    """Whether points (..., 3), metres, lie in front of ``camera`` and ``edge_px`` inside its image.
+
+    Pixel centres run from 0 to width − 1 (height − 1); a negative ``edge_px`` reaches outside.
+    Returns a bool array of shape (...).
+    """
+    p = camera.project(points_world)
+    inside = (p[..., 0] >= edge_px) & (p[..., 0] <= camera.width - 1 - edge_px)
+    inside &= (p[..., 1] >= edge_px) & (p[..., 1] <= camera.height - 1 - edge_px)
+    return camera.in_front(points_world) & inside
+
+
 def check_rig_sees_walkway(cameras: Sequence[Camera], path_xyz: NDArray, source: str) -> None:
     """Raise InputError when fewer than two cameras (one for a single camera) see the walkway.
 
     A camera sees the walkway when at least a fifth of the pelvis path projects inside its image.
     """
-    seeing = []
-    for cam in cameras:
-        inside = cam.in_front(path_xyz)
-        p = cam.project(path_xyz)
-        inside &= (p[:, 0] >= 0) & (p[:, 0] <= cam.width - 1) & (p[:, 1] >= 0) & (p[:, 1] <= cam.height - 1)
-        if inside.mean() >= 0.2:
-            seeing.append(cam.name)
+    seeing = [cam.name for cam in cameras if sees(cam, path_xyz).mean() >= 0.2]
     need = min(2, len(cameras))
     if len(seeing) < need:
         raise InputError(

@@ -18,11 +18,11 @@ from gaitfit.errors import InputError
 from gaitfit.io.video import read_frames
 from gaitfit.synth.calibration import (
     POINT_COLUMNS,
-    BoardSpec,
     CalibrationSynthOptions,
     _Sensor,
     synthesize_calibration,
 )
+from gaitfit.synth.calibration_board import BoardSpec
 from gaitfit.synth.scene import SensorSettings, apply_sensor
 
 SMALL = CalibrationSynthOptions(
