@@ -19,12 +19,10 @@ MAX_MODULE_LINES = 700
 
 #: Over the limits when the check came (lines then); to be cut by issue 19.
 LONG_MODULES = {
-    "gaitfit/estimation/adjustment.py": 766,
     "gaitfit/io/mocap.py": 705,
 }
 LONG_FUNCTIONS = {
     "gaitfit/calibration/run.py:run_calibrate": 132,
-    "gaitfit/estimation/adjustment.py:adjust": 203,
     "gaitfit/init/auto.py:automatic_start": 208,
     "gaitfit/io/c3d.py:write_results_c3d": 142,
     "gaitfit/report/animation.py:animation_figure": 204,

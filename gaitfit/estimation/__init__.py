@@ -2,10 +2,12 @@
 
 This package knows nothing about bodies or cameras: callers linearise their models into
 :class:`RowBlock` objects and :func:`adjust` estimates the state with σ̂0, covariance and rank
-information.
+information. :func:`adjust` runs on the damped Gauss–Newton engine of :mod:`~gaitfit.estimation.engine` and
+returns an :class:`EstimationResult`.
 """
 
-from gaitfit.estimation.adjustment import AdjustmentResult, Status, adjust
+from gaitfit.estimation.adjustment import AdjustmentResult, adjust
+from gaitfit.estimation.engine import EstimationResult, Status
 from gaitfit.estimation.normal import NormalBlock, normal_block, robust_scale
 from gaitfit.estimation.numdiff import central_difference, check_jacobian
 from gaitfit.estimation.observations import (
@@ -20,6 +22,7 @@ from gaitfit.estimation.observations import (
 
 __all__ = [
     "AdjustmentResult",
+    "EstimationResult",
     "NormalBlock",
     "RowBlock",
     "Status",
