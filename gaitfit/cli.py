@@ -406,8 +406,9 @@ def detect(
 
 def _outcome_lines(results: Path) -> list[str]:
     """One-line summaries of the gait outcomes in a results folder (what a lab reads first)."""
-    import json
     import math
+
+    from gaitfit.io.results import read_results_json, read_scores_json
 
     lines = []
     st_path, sc_path = results / "spatiotemporal.json", results / "scores.json"
@@ -416,7 +417,7 @@ def _outcome_lines(results: Path) -> list[str]:
         return format(v, fmt) if isinstance(v, (int, float)) and math.isfinite(v) else "–"
 
     if st_path.exists():
-        st = json.loads(st_path.read_text())
+        st = read_results_json(st_path)
 
         lines.append(
             f"gait: cadence {f(st, 'cadence_steps_per_min', '.1f')} steps/min, "
@@ -425,7 +426,7 @@ def _outcome_lines(results: Path) -> list[str]:
             f"step width {f(st, 'step_width_m', '.3f')} m (events: {st.get('events_method', '?')})"
         )
     if sc_path.exists():
-        sc = json.loads(sc_path.read_text())
+        sc = read_scores_json(sc_path)
         g = sc["gps_deg"]
         lines.append(
             f"Gait Profile Score (8 variables, {sc['normative']} {sc['speed_class']}): "

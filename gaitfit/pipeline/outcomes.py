@@ -8,8 +8,6 @@ docs/gait-outcomes.md.
 
 from __future__ import annotations
 
-import csv
-import io
 import logging
 import os
 from collections.abc import Sequence
@@ -24,9 +22,15 @@ from gaitfit.errors import InputError
 from gaitfit.gait.cycles import Cycles, normalise
 from gaitfit.gait.events import Event, detect_events, phase_consistency, spatiotemporal
 from gaitfit.gait.normative import gait_profile_score, load_normative, speed_class
-from gaitfit.io.atomic import atomic_write_text
-from gaitfit.io.jsonfile import read_json
-from gaitfit.io.results import JOINT_NAMES, read_angles_csv, read_joints_csv, write_events_csv, write_json
+from gaitfit.io.results import (
+    JOINT_NAMES,
+    read_angles_csv,
+    read_joints_csv,
+    read_results_json,
+    write_cycles_csv,
+    write_events_csv,
+    write_json,
+)
 
 log = logging.getLogger(__name__)
 
@@ -110,23 +114,6 @@ def compute_outcomes(
     return Outcomes(events, info, st, cycles, scores, list(model.dof_names), list(scale))
 
 
-def _cycles_csv(cycles: dict[str, Cycles], names: Sequence[str]) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["side", "percent", "n_strides",
-                *(f"{n}_{k}" for n in names for k in ("mean", "sd", "meas_sd"))])
-
-    def fmt(v: float) -> str:
-        return repr(float(v)) if np.isfinite(v) else ""
-
-    for s in "lr":
-        c = cycles[s]
-        for i, p in enumerate(c.percent):
-            vals = [fmt(a[i, j]) for j in range(len(names)) for a in (c.mean, c.sd, c.meas_sd)]
-            w.writerow([s, fmt(p), c.n_strides, *vals])
-    return buf.getvalue()
-
-
 def write_outcomes(folder: str | os.PathLike[str], outcomes: Outcomes) -> list[Path]:
     """Write events.csv, spatiotemporal.json, cycles.csv (and scores.json when there are scores).
 
@@ -140,7 +127,8 @@ def write_outcomes(folder: str | os.PathLike[str], outcomes: Outcomes) -> list[P
     st["events"] = outcomes.event_info
     write_json(folder / "spatiotemporal.json", st)
     out.append(folder / "spatiotemporal.json")
-    out.append(atomic_write_text(folder / "cycles.csv", _cycles_csv(outcomes.cycles, outcomes.dof_names)))
+    write_cycles_csv(folder / "cycles.csv", outcomes.cycles, outcomes.dof_names)
+    out.append(folder / "cycles.csv")
     if outcomes.scores is not None:
         write_json(folder / "scores.json", outcomes.scores)
         out.append(folder / "scores.json")
@@ -155,9 +143,7 @@ def outcomes_from_results(folder: str | os.PathLike[str], normative_path: str | 
     for name in ("angles.csv", "joints.csv", "fit.json"):
         if not (folder / name).is_file():
             raise InputError(f"{folder / name}: missing (not a gaitfit results folder)")
-    fit = read_json(folder / "fit.json")
-    if not isinstance(fit, dict):
-        raise InputError(f"{folder / 'fit.json'}: expected a JSON object")
+    fit = read_results_json(folder / "fit.json")
     model = load_model("legs")
     try:
         fps = float(fit["fps"])

@@ -5,7 +5,7 @@ sections. The figure builders return plotly figures, so a notebook can show them
 """
 
 from gaitfit.report.animation import animation_figure, camera_outline
-from gaitfit.report.data import ANGLE_DOFS, DOFS, Cycles, Events, TrialResults, load_results
+from gaitfit.report.data import ANGLE_DOFS, DOFS, Events, TrialResults, load_results
 from gaitfit.report.figures import angles_figure, cycles_figure, timeline_figure
 from gaitfit.report.html import (
     SECTION_IDS,
@@ -24,7 +24,6 @@ __all__ = [
     "LEFT",
     "RIGHT",
     "SECTION_IDS",
-    "Cycles",
     "Events",
     "Section",
     "TrialResults",

@@ -11,8 +11,6 @@ Values are kept in the units of the files (degrees, metres), since the report sh
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 import re
 from collections.abc import Mapping
@@ -25,14 +23,20 @@ from numpy.typing import NDArray
 
 from gaitfit.body import load_model
 from gaitfit.errors import InputError
-from gaitfit.io.jsonfile import read_json
-from gaitfit.io.results import read_events_csv
+from gaitfit.io.results import (
+    CycleCurves,
+    read_angles_columns,
+    read_cycles_csv,
+    read_events_csv,
+    read_joints_csv,
+    read_results_json,
+    read_scores_json,
+)
 
 __all__ = [
     "ANGLE_DOFS",
     "DOFS",
     "LEG_MODEL",
-    "Cycles",
     "Events",
     "TrialResults",
     "load_results",
@@ -64,21 +68,6 @@ class Events:
 
 
 @dataclass(frozen=True)
-class Cycles:
-    """Cycle-normalised curves of ``cycles.csv`` for one side.
-
-    ``percent`` (N,) 0–100; ``mean``, ``sd`` (stride-to-stride), ``meas_sd`` (measurement σ̂) map a
-    DOF name to (N,) arrays in degrees / metres; ``n_strides`` the strides averaged.
-    """
-
-    percent: NDArray
-    n_strides: int
-    mean: Mapping[str, NDArray]
-    sd: Mapping[str, NDArray]
-    meas_sd: Mapping[str, NDArray]
-
-
-@dataclass(frozen=True)
 class TrialResults:
     """The contents of one results folder, in file units.
 
@@ -96,8 +85,10 @@ class TrialResults:
     fit : dict
         ``fit.json``.
     events, spatiotemporal, cycles, scores, cameras :
-        The optional files, None when absent; ``cycles`` maps side ``l``/``r`` → :class:`Cycles`,
-        ``cameras`` camera id → :class:`~gaitfit.camera.Camera`.
+        The optional files, None when absent; ``cycles`` maps side ``l``/``r`` →
+        :class:`~gaitfit.io.results.CycleCurves`,
+        ``cameras`` camera id → :class:`~gaitfit.camera.Camera`. Every file is read by its reader
+        in :mod:`gaitfit.io.results`.
     overlays : dict of str to list of (int, pathlib.Path)
         Overlay images per camera, sorted by frame (empty when there are none).
     """
@@ -115,7 +106,7 @@ class TrialResults:
     fit: Mapping[str, Any]
     events: Events | None = None
     spatiotemporal: Mapping[str, Any] | None = None
-    cycles: Mapping[str, Cycles] | None = None
+    cycles: Mapping[str, CycleCurves] | None = None
     scores: Mapping[str, Any] | None = None
     cameras: Mapping[str, Any] | None = None
     overlays: Mapping[str, list[tuple[int, Path]]] = field(default_factory=dict)
@@ -131,135 +122,11 @@ class TrialResults:
 
 
 # ----------------------------------------------------------------------------- readers
-def _read_csv(path: Path) -> tuple[list[str], list[list[str]]]:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot read ({getattr(exc, 'strerror', None) or exc})") from None
-    rows = [r for r in csv.reader(io.StringIO(text)) if r]
-    if not rows:
-        raise InputError(f"{path}: empty file")
-    header, body = [h.strip() for h in rows[0]], rows[1:]
-    for i, row in enumerate(body, start=2):
-        if len(row) != len(header):
-            raise InputError(f"{path}: line {i} has {len(row)} fields, the header {len(header)}")
-    return header, body
-
-
-def _numeric(path: Path, header: list[str], body: list[list[str]], skip: tuple[str, ...] = ()) -> dict:
-    cols: dict[str, NDArray] = {}
-    for j, name in enumerate(header):
-        if name in skip:
-            continue
-        try:
-            cols[name] = np.array([float(r[j]) if r[j].strip() != "" else np.nan for r in body], dtype=float)
-        except ValueError:
-            raise InputError(f"{path}: column {name!r} is not numeric") from None
-    return cols
-
-
-def _require(path: Path, cols: Mapping[str, Any], names: tuple[str, ...] | list[str]) -> None:
-    missing = [n for n in names if n not in cols]
-    if missing:
-        raise InputError(f"{path}: missing column {missing[0]!r}")
-
-
-def _read_json(path: Path) -> Any:
-    return read_json(path)
-
-
-def _read_json_object(path: Path) -> dict[str, Any]:
-    doc = _read_json(path)
-    if not isinstance(doc, dict):
-        raise InputError(f"{path}: expected a JSON object")
-    return doc
-
-
-def _read_scores(path: Path) -> dict[str, Any]:
-    """``scores.json``, its tables checked: the report formats what it finds without asking again."""
-    doc = _read_json_object(path)
-    for key in ("gps_deg", "gvs_deg"):
-        table = doc.get(key)
-        if table is None:
-            continue
-        if not isinstance(table, dict):
-            raise InputError(f"{path}: {key} must be an object of numbers, got {type(table).__name__}")
-        for name, value in table.items():
-            if value is not None and not (isinstance(value, int | float) and not isinstance(value, bool)):
-                raise InputError(f"{path}: {key}.{name} must be a number or null, got {value!r:.40}")
-    for key in ("normative", "speed_class"):
-        if doc.get(key) is not None and not isinstance(doc[key], str):
-            raise InputError(f"{path}: {key} must be a string, got {doc[key]!r:.40}")
-    return doc
-
-
-def _read_angles(path: Path) -> dict[str, NDArray]:
-    header, body = _read_csv(path)
-    cols = _numeric(path, header, body)
-    _require(path, cols, ["frame", "time_s", *DOFS])
-    if not body:
-        raise InputError(f"{path}: no frames (only the header)")
-    frame = cols["frame"]
-    bad = ~(np.isfinite(frame) & (frame >= 0) & (frame < 1e9) & (frame == np.round(frame)))
-    if bad.any():
-        i = int(np.argmax(bad))
-        raise InputError(f"{path}: row {i + 2}: frame {frame[i]:g} is not a frame number")
-    if not np.all(np.isfinite(cols["time_s"])):
-        i = int(np.argmax(~np.isfinite(cols["time_s"])))
-        raise InputError(f"{path}: row {i + 2}: time_s {cols['time_s'][i]:g} is not a time")
-    return cols
-
-
-def _read_joints(path: Path) -> tuple[tuple[str, ...], NDArray, NDArray]:
-    header, body = _read_csv(path)
-    cols = _numeric(path, header, body)
-    _require(path, cols, ["frame", "time_s"])
-    names = tuple(dict.fromkeys(h[:-2] for h in header if h[-2:] in ("_x", "_y", "_z")))
-    for n in names:
-        _require(path, cols, [f"{n}_{a}" for a in "xyz"])
-    joints = (
-        np.stack([np.stack([cols[f"{n}_{a}"] for a in "xyz"], axis=-1) for n in names], axis=1)
-        if names
-        else np.zeros((len(body), 0, 3))
-    )
-    return names, joints, cols["time_s"]
-
-
 def _read_events(path: Path) -> Events:
     rows = sorted(read_events_csv(path), key=lambda e: e[3])  # the contract's reader, with its checks
     side, event, frame, time_s = list(zip(*rows, strict=True)) or [(), (), (), ()]
     return Events(np.array(side, dtype=object), np.array(event, dtype=object), np.array(frame, dtype=float),
                   np.array(time_s, dtype=float))  # fmt: skip
-
-
-def _read_cycles(path: Path) -> dict[str, Cycles]:
-    header, body = _read_csv(path)
-    _require(path, dict.fromkeys(header), ["side", "percent"])
-    j = {h: i for i, h in enumerate(header)}
-    num = _numeric(path, header, body, skip=("side",))
-    side = np.array([r[j["side"]].strip() for r in body], dtype=object)
-    dofs = [h[: -len("_mean")] for h in header if h.endswith("_mean")]
-    out: dict[str, Cycles] = {}
-    for s in ("l", "r"):
-        rows = side == s
-        if not rows.any():
-            continue
-        idx = np.flatnonzero(rows)[np.argsort(num["percent"][rows], kind="stable")]
-        sub = {name: values[idx] for name, values in num.items()}
-        pick = sub.__getitem__
-        nan = np.full(int(rows.sum()), np.nan)
-        n = pick("n_strides") if "n_strides" in num else nan
-        if np.any(np.isfinite(n) & ~((n >= 0) & (n < 1e6) & (n == np.round(n)))) or np.any(np.isinf(n)):
-            raise InputError(f"{path}: side {s}: n_strides {n[~((n >= 0) & (n < 1e6))][:1].tolist()} "
-                             "is not a number of strides")  # fmt: skip
-        out[s] = Cycles(
-            percent=pick("percent"),
-            n_strides=int(np.nanmax(n)) if np.isfinite(n).any() else 0,
-            mean={d: pick(f"{d}_mean") for d in dofs},
-            sd={d: pick(f"{d}_sd") if f"{d}_sd" in num else nan for d in dofs},
-            meas_sd={d: pick(f"{d}_meas_sd") if f"{d}_meas_sd" in num else nan for d in dofs},
-        )
-    return out
 
 
 def _overlays(folder: Path) -> dict[str, list[tuple[int, Path]]]:
@@ -314,9 +181,11 @@ def load_results(folder: str | Path) -> TrialResults:
     for name in ("angles.csv", "joints.csv", "fit.json"):
         if not (folder / name).is_file():
             raise InputError(f"{folder / name}: missing (not a results folder?)")
-    cols = _read_angles(folder / "angles.csv")
-    fit = _read_json_object(folder / "fit.json")
-    joint_names, joints, joint_time = _read_joints(folder / "joints.csv")
+    cols = read_angles_columns(folder / "angles.csv", DOFS)
+    if not len(cols["frame"]):
+        raise InputError(f"{folder / 'angles.csv'}: no frames (only the header)")
+    fit = read_results_json(folder / "fit.json")
+    joints = read_joints_csv(folder / "joints.csv", names=None)
     nan = np.full(len(cols["frame"]), np.nan)
 
     def optional(name: str, reader: Any) -> Any:
@@ -336,14 +205,14 @@ def load_results(folder: str | Path) -> TrialResults:
         phase=cols.get("phase", nan),
         angles={d: cols[d] for d in DOFS},
         angles_sd={d: cols.get(f"{d}_sd", nan) for d in DOFS},
-        joint_names=joint_names,
-        joints=joints,
-        joint_time_s=joint_time,
+        joint_names=joints["names"],
+        joints=joints["joints"],
+        joint_time_s=joints["time_s"],
         fit=fit,
         events=optional("events.csv", _read_events),
-        spatiotemporal=optional("spatiotemporal.json", _read_json_object),
-        cycles=optional("cycles.csv", _read_cycles),
-        scores=optional("scores.json", _read_scores),
+        spatiotemporal=optional("spatiotemporal.json", read_results_json),
+        cycles=optional("cycles.csv", read_cycles_csv),
+        scores=optional("scores.json", read_scores_json),
         cameras=cameras,
         overlays=_overlays(folder / "overlays"),
     )

@@ -1,7 +1,8 @@
 """Read a finished results folder (DESIGN §5) for the archive.
 
 The archive holds finished analyses, so ``angles.csv``, ``joints.csv``, ``fit.json`` and
-``spatiotemporal.json`` must be there; ``scores.json`` is optional. The content hash is SHA-256
+``spatiotemporal.json`` must be there; ``scores.json`` is optional. Each is read by its reader in
+:mod:`gaitfit.io.results`. The content hash is SHA-256
 over the bytes of ``angles.csv`` and ``joints.csv`` (each preceded by its name and length), so the
 same measurement is recognised again even from a copied or renamed folder, or with another
 ``fit.json`` (other timings), while a new analysis with other angles is a new entry.
@@ -16,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from gaitfit.errors import InputError
-from gaitfit.io.jsonfile import read_json
+from gaitfit.io.results import read_results_json, read_scores_json
 from gaitfit.store.params import extract_parameters
 
 __all__ = ["HASHED_FILES", "REQUIRED_FILES", "ResultsFolder", "content_hash", "read_results_folder"]
@@ -88,14 +89,6 @@ def content_hash(folder: str | Path) -> str:
     return digest.hexdigest()
 
 
-def _read_json_object(path: Path) -> dict[str, Any]:
-    # NaN / Infinity (not JSON, but Python writes them) become null: no database JSON type takes them
-    doc = read_json(path, nonfinite_as_none=True)
-    if not isinstance(doc, dict):
-        raise InputError(f"{path}: expected a JSON object, got {type(doc).__name__}")
-    return doc
-
-
 def read_results_folder(folder: str | Path) -> ResultsFolder:
     """Read a results folder for archiving.
 
@@ -126,9 +119,12 @@ def read_results_folder(folder: str | Path) -> ResultsFolder:
                 else " — not a gaitfit results folder"
             )
             raise InputError(f"{path}: no {name}{hint}")
-    fit = _read_json_object(path / "fit.json")
-    spatiotemporal = _read_json_object(path / "spatiotemporal.json")
-    scores = _read_json_object(path / "scores.json") if (path / "scores.json").is_file() else None
+    # NaN / Infinity (not JSON, but Python writes them) become null: no database JSON type takes them
+    fit = read_results_json(path / "fit.json", nonfinite_as_none=True)
+    spatiotemporal = read_results_json(path / "spatiotemporal.json", nonfinite_as_none=True)
+    scores = None
+    if (path / "scores.json").is_file():
+        scores = read_scores_json(path / "scores.json", nonfinite_as_none=True)
     parameters = extract_parameters(
         {"fit.json": fit, "spatiotemporal.json": spatiotemporal, "scores.json": scores}
     )
