@@ -29,9 +29,10 @@ from numpy.typing import ArrayLike, NDArray
 from gaitfit.body import BodyModel, landmark_positions
 from gaitfit.body.mean_gait import SOLE, mean_gait_angles
 from gaitfit.camera import Camera
-from gaitfit.fit.contours import shape_label_crop, shape_label_image, shape_meshes
 from gaitfit.init.phase import leg_spread
+from gaitfit.render.labels import shape_label_crop, shape_label_image
 from gaitfit.shape import Cone, TemplateAttachment
+from gaitfit.shape.fitting_mesh import shape_meshes
 
 __all__ = [
     "LEG_BAND_M",

@@ -29,13 +29,11 @@ from gaitfit.body import BodyModel, landmark_positions, lengths_from_height, loa
 from gaitfit.camera import Camera, read_cameras
 from gaitfit.camera.checks import check_cameras_clear_of_path, check_upright
 from gaitfit.errors import InputError, MeasurementError
-from gaitfit.fit.contours import (
-    ContourFitSettings,
-    contour_fit_shape,
-    contour_observations,
-    model_contours,
-    serial_variance_factor,
-)
+from gaitfit.fit.contour_model import model_contours
+from gaitfit.fit.contour_rows import serial_variance_factor
+from gaitfit.fit.contour_settings import ContourFitSettings
+from gaitfit.fit.correspondences import contour_observations
+from gaitfit.fit.shape_fit import contour_fit_shape
 from gaitfit.fit.keypoints import frame_subject
 from gaitfit.gait.events import not_a_walk
 from gaitfit.gait.normative import load_normative

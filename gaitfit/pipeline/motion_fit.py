@@ -287,7 +287,7 @@ def fit_motion_model(
         Rounds end when no state changes by more than these …
     sd_scale : float
         … or ``options.converge_sd`` σ̂, the adjustment's σ̂ times this (the serial-correlation
-        inflation of the residuals, :func:`gaitfit.fit.contours.serial_variance_factor`); the
+        inflation of the residuals, :func:`gaitfit.fit.contour_rows.serial_variance_factor`); the
         shared parameters (lengths, metres) by no more than ``tol_m`` or that many σ̂ either.
     shared_prior : (ndarray, ndarray), optional
         Values and σ of the priors of the layout's shared parameters (:func:`sequence_adjust`).

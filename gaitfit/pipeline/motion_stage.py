@@ -53,7 +53,7 @@ class MotionResult:
     frame_blocks : list of NormalBlock or None
         Each frame's last normal equations (from the window that weighs it most).
     serial : list of (float, float, int)
-        Each frame's :func:`gaitfit.fit.contours.contour_serial_sums` at the solution.
+        Each frame's :func:`gaitfit.fit.contour_rows.contour_serial_sums` at the solution.
     sigma0 : float
     redundancy : int
     undetermined : list of str
@@ -306,7 +306,7 @@ def run_motion_model(
     ``lengths_sd`` are the σ̂ the ``lengths`` come with (the shape fit's; 0 where none), the
     priors' σ of the lengths ``options.estimate_lengths`` estimated here (unless
     ``options.length_prior_sd_rel``). ``length_shifts`` are the shape fit's length changes without
-    each camera (:attr:`gaitfit.fit.contours.ShapeFit.lengths_jackknife`): the camera jackknife
+    each camera (:attr:`gaitfit.fit.shape_fit.ShapeFit.lengths_jackknife`): the camera jackknife
     adds their effect on the states (when the lengths are held; estimated here, the sequence's own
     jackknife moves them).
 

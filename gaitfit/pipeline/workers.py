@@ -29,13 +29,11 @@ from gaitfit.estimation.normal import (
     normal_block,
     robust_scale,
 )
-from gaitfit.fit.contours import (
-    ContourFitSettings,
-    contour_fit_frame,
-    contour_observations,
-    contour_serial_sums,
-    frame_rows,
-)
+from gaitfit.fit.contour_frame import contour_fit_frame
+from gaitfit.fit.contour_model import FittingModel
+from gaitfit.fit.contour_rows import contour_serial_sums, frame_rows
+from gaitfit.fit.contour_settings import ContourFitSettings
+from gaitfit.fit.correspondences import correspondences
 from gaitfit.shape import Cone, TemplateAttachment
 
 __all__ = [
@@ -45,7 +43,6 @@ __all__ = [
     "FitContext",
     "FrameResult",
     "fit_frames",
-    "frame_failure",
     "normal_chunk",
     "poor_fits",
     "refit_poor_frames",
@@ -83,7 +80,7 @@ class FrameResult:
     """One per-frame contour fit, or why it is not a measurement (``failure``).
 
     State, σ̂, σ̂0, redundancy, iterations, per-camera residual RMS and matched edges, and the
-    serial sums of :func:`gaitfit.fit.contours.contour_serial_sums`.
+    serial sums of :func:`gaitfit.fit.contour_rows.contour_serial_sums`.
     """
 
     x: np.ndarray | None = None
@@ -105,17 +102,14 @@ def unpack_masks(packed: Sequence[np.ndarray], shapes: Sequence[tuple[int, int]]
     ]
 
 
-def frame_failure(res: Any, violations: list, info: Any) -> str | None:
-    """Why a per-frame contour fit is not a measurement (R3.7, app. B), or None when it is."""
-    if res.rank_defect:
-        return res.message
-    if res.status == "diverged":
-        return res.message
-    if not info.converged:
-        return f"not converged after {info.rounds} rounds of edge search"
-    if violations:
-        return "joint limit at convergence: " + "; ".join(str(v) for v in violations)
-    return None
+def _fitting(
+    ctx: FitContext, cones: Sequence[Cone], templates: Sequence[TemplateAttachment], lengths: np.ndarray
+) -> FittingModel:
+    """The fitting model of a task: the context's body model with the task's shapes and lengths.
+
+    The foot templates only with ``settings.use_feet``.
+    """
+    return FittingModel(ctx.model, cones, templates, lengths).with_feet(ctx.settings.use_feet)
 
 
 def _init_worker(context: FitContext) -> None:
@@ -134,6 +128,7 @@ def fit_chunk(task: tuple) -> list[tuple[int, FrameResult]]:
     ctx = _CONTEXT
     assert ctx is not None
     cones, templates, lengths, frames, starts = task
+    fitting = _fitting(ctx, cones, templates, lengths)
     out = []
     previous = None
     for f, start in zip(frames, starts, strict=True):
@@ -146,18 +141,15 @@ def fit_chunk(task: tuple) -> list[tuple[int, FrameResult]]:
                 continue
             start = previous
         masks = unpack_masks(ctx.packed[f], ctx.shapes)
-        res, violations, info = contour_fit_frame(
-            ctx.model, cones, ctx.cameras, masks, start, lengths, ctx.settings,
-            templates=templates, keypoints=kp, return_info=True,
-        )  # fmt: skip
-        failure = frame_failure(res, violations, info)
-        if failure is not None:
-            out.append((f, FrameResult(failure=failure)))
+        fit = contour_fit_frame(fitting, ctx.cameras, masks, start, ctx.settings, keypoints=kp)
+        if fit.failure is not None:
+            out.append((f, FrameResult(failure=fit.failure)))
         else:
+            res = fit.adjustment
             previous = np.asarray(res.x)
             fr = FrameResult(
                 np.asarray(res.x), np.asarray(res.sd), float(res.sigma0), int(res.redundancy),
-                int(info.iterations), info.residual_rms_px, info.n_found, serial=info.serial_sums,
+                int(fit.iterations), fit.residual_rms_px, fit.n_found, serial=fit.serial_sums,
             )  # fmt: skip
             out.append((f, fr))
     return out
@@ -179,15 +171,14 @@ def search_chunk(task: tuple) -> list[tuple[int, tuple]]:
     ctx = _CONTEXT
     assert ctx is not None
     cones, templates, lengths, frames, states, length_names = task
-    templates = templates if ctx.settings.use_feet else ()
+    fitting = _fitting(ctx, cones, templates, lengths)
     out = []
     for f, x in zip(frames, states, strict=True):
         masks = unpack_masks(ctx.packed[f], ctx.shapes)
-        obs = contour_observations(ctx.model, cones, ctx.cameras, masks, x, lengths, ctx.settings, templates)
+        obs = correspondences(fitting, ctx.cameras, masks, x, ctx.settings)
         rows = frame_rows(
-            ctx.model, cones, ctx.cameras, x, lengths, obs, ctx.settings, templates, ctx.keypoints[f],
-            length_names=length_names,
-        )  # fmt: skip
+            fitting, ctx.cameras, x, obs, ctx.settings, ctx.keypoints[f], length_names=length_names
+        )
         scale = robust_scale(rows, ROBUST_KINDS) if ctx.settings.robust else None
         out.append((f, ((obs, scale), _normal(rows, scale, len(ctx.model.dofs) + len(length_names)))))
     return out
@@ -202,13 +193,12 @@ def normal_chunk(task: tuple) -> list[tuple[int, NormalBlock | None]]:
     ctx = _CONTEXT
     assert ctx is not None
     cones, templates, lengths, frames, states, corr, length_names = task
-    templates = templates if ctx.settings.use_feet else ()
+    fitting = _fitting(ctx, cones, templates, lengths)
     out: list[tuple[int, NormalBlock | None]] = []
     for f, x, (obs, scale) in zip(frames, states, corr, strict=True):
         rows = frame_rows(
-            ctx.model, cones, ctx.cameras, x, lengths, obs, ctx.settings, templates, ctx.keypoints[f],
-            length_names=length_names,
-        )  # fmt: skip
+            fitting, ctx.cameras, x, obs, ctx.settings, ctx.keypoints[f], length_names=length_names
+        )
         out.append((f, _normal(rows, scale, len(ctx.model.dofs) + len(length_names))))
     return out
 
@@ -218,9 +208,9 @@ def serial_chunk(task: tuple) -> list[tuple[int, tuple[float, float, int]]]:
     ctx = _CONTEXT
     assert ctx is not None
     cones, templates, lengths, frames, states, corr = task
-    templates = templates if ctx.settings.use_feet else ()
+    fitting = _fitting(ctx, cones, templates, lengths)
     return [
-        (f, contour_serial_sums(ctx.model, cones, ctx.cameras, x, lengths, obs, ctx.settings, templates))
+        (f, contour_serial_sums(fitting, ctx.cameras, x, obs, ctx.settings))
         for f, x, (obs, _) in zip(frames, states, corr, strict=True)
     ]
 

@@ -12,17 +12,14 @@ import pytest
 from gaitfit.body import load_model
 from gaitfit.camera import Camera
 from gaitfit.estimation.numdiff import check_jacobian
-from gaitfit.fit.contours import (
-    ContourFitSettings,
-    contour_fit_frame,
-    contour_observations,
-    model_contours,
-    shape_label_image,
-    shape_meshes,
-    visible_contour_points,
-)
+from gaitfit.fit.contour_frame import ContourFrameFit, contour_fit_frame
+from gaitfit.fit.contour_model import FittingModel, model_contours, project_contours, world_shapes
+from gaitfit.fit.contour_settings import ContourFitSettings
+from gaitfit.fit.correspondences import contour_observations, correspondences, visible_contour_points
 from gaitfit.render import render
+from gaitfit.render.labels import shape_label_image
 from gaitfit.shape import cones_from_model, templates_from_model
+from gaitfit.shape.fitting_mesh import shape_meshes
 from gaitfit.synth.trial import SynthOptions, synthesize
 
 HEIGHT = 1.75  # SynthOptions default subject height
@@ -38,6 +35,10 @@ class Trial:
     x: np.ndarray
     lengths: np.ndarray
     folder: Path
+
+    @property
+    def fitting(self) -> FittingModel:
+        return FittingModel(self.model, self.cones, self.templates, self.lengths)
 
     def masks(self, frame: int) -> list[np.ndarray]:
         return [
@@ -161,10 +162,7 @@ def test_visibility_drops_far_leg_behind_near_leg(trial: Trial) -> None:
 
 def test_observations_match_mask_edges_at_truth(trial: Trial) -> None:
     settings = ContourFitSettings()
-    obs = contour_observations(
-        trial.model, trial.cones, trial.cameras, trial.masks(0), trial.x[0], trial.lengths, settings,
-        trial.templates,
-    )  # fmt: skip
+    obs = correspondences(trial.fitting, trial.cameras, trial.masks(0), trial.x[0], settings)
     for cam, o in zip(trial.cameras, obs, strict=True):
         cp = model_contours(
             trial.model,
@@ -182,16 +180,52 @@ def test_observations_match_mask_edges_at_truth(trial: Trial) -> None:
         assert np.mean(np.abs(a) < 3) > 0.8
 
 
+def test_observations_of_the_separate_parts_are_the_fitting_models(trial: Trial) -> None:
+    """``contour_observations`` (model, cones, …, templates as arguments) is ``correspondences``."""
+    settings = ContourFitSettings()
+    parts = contour_observations(
+        trial.model, trial.cones, trial.cameras, trial.masks(2), trial.x[2], trial.lengths, settings,
+        trial.templates,
+    )  # fmt: skip
+    whole = correspondences(trial.fitting, trial.cameras, trial.masks(2), trial.x[2], settings)
+    for a, b in zip(parts, whole, strict=True):
+        np.testing.assert_array_equal(a.index, b.index)
+        np.testing.assert_array_equal(a.targets, b.targets)
+        assert (a.n_points, a.n_visible) == (b.n_points, b.n_visible)
+
+
+def test_fitting_model_is_frozen(trial: Trial) -> None:
+    fitting = trial.fitting
+    assert isinstance(fitting.cones, tuple) and isinstance(fitting.templates, tuple)
+    with pytest.raises(ValueError, match="read-only"):
+        fitting.lengths[0] = 1.0
+    assert fitting.with_feet(False).templates == () and fitting.with_feet(True) is fitting
+    assert fitting.shapes == tuple(c.name for c in trial.cones) + tuple(t.name for t in trial.templates)
+
+
+def test_frame_fit_failure_names_the_reason() -> None:
+    from types import SimpleNamespace
+
+    def fit(converged: bool = True, violations: tuple = (), **adjustment: object) -> ContourFrameFit:
+        adj = SimpleNamespace(**({"rank_defect": 0, "status": "converged", "message": "ok"} | adjustment))
+        counts = np.zeros(2, int)
+        return ContourFrameFit(adj, violations, 8, 24, converged, counts, counts, counts, np.zeros(2), 0.1)
+
+    assert fit().failure is None
+    assert fit(rank_defect=1, message="rank defect: knee_flex_l").failure == "rank defect: knee_flex_l"
+    assert fit(status="diverged", message="diverged").failure == "diverged"
+    assert fit(converged=False).failure == "not converged after 8 rounds of edge search"
+    assert fit(violations=("knee_flex_l > 150°",)).failure == "joint limit at convergence: knee_flex_l > 150°"
+
+
 # --------------------------------------------------------------------------- the fit
 @pytest.mark.parametrize("frame", [0, 2])
 def test_contour_fit_moves_towards_truth(trial: Trial, frame: int) -> None:
     model = trial.model
     xt = trial.x[frame]
     x0 = _perturbed(model, xt, seed=frame)
-    res, violations, info = contour_fit_frame(
-        model, trial.cones, trial.cameras, trial.masks(frame), x0, trial.lengths, ContourFitSettings(),
-        templates=trial.templates, return_info=True,
-    )  # fmt: skip
+    info = contour_fit_frame(trial.fitting, trial.cameras, trial.masks(frame), x0, ContourFitSettings())
+    res, violations = info.adjustment, info.violations
     joints = slice(4, 12)
     before = np.degrees(np.abs(x0 - xt))[joints]
     after = np.degrees(np.abs(res.x - xt))[joints]
@@ -214,10 +248,10 @@ def test_contour_fit_moves_towards_truth(trial: Trial, frame: int) -> None:
 def _fit_sd(trial: Trial, use_feet: bool) -> tuple[float, float, tuple[str, ...], float]:
     model = trial.model
     xt = trial.x[0]
-    res, _ = contour_fit_frame(
-        model, trial.cones, trial.cameras, trial.masks(0), _perturbed(model, xt, seed=7), trial.lengths,
-        ContourFitSettings(use_feet=use_feet), templates=trial.templates,
-    )  # fmt: skip
+    res = contour_fit_frame(
+        trial.fitting, trial.cameras, trial.masks(0), _perturbed(model, xt, seed=7),
+        ContourFitSettings(use_feet=use_feet),
+    ).adjustment  # fmt: skip
     i = model.dof_index("pelvis_tz")
     return float(res.sd[i]), float(abs(res.x[i] - xt[i])), res.undetermined, res.condition
 
@@ -251,25 +285,22 @@ def test_contour_fit_with_keypoints_and_bad_input(trial: Trial) -> None:
     xy = np.stack([c.project(w) for c in trial.cameras])
     conf = np.ones(xy.shape[:2])
     x0 = _perturbed(model, xt, seed=11)
-    res, violations, info = contour_fit_frame(
-        model, trial.cones, trial.cameras, trial.masks(1), x0, trial.lengths,
-        ContourFitSettings(keypoint_weight=4.0), templates=trial.templates, keypoints=(xy, conf),
-        return_info=True,
-    )  # fmt: skip
-    assert info.converged and not res.rank_defect and not violations
+    settings = ContourFitSettings(keypoint_weight=4.0)
+    info = contour_fit_frame(trial.fitting, trial.cameras, trial.masks(1), x0, settings, keypoints=(xy, conf))
+    res = info.adjustment
+    assert info.converged and not res.rank_defect and not info.violations and info.failure is None
     assert set(np.unique(res.kinds)) == {"contour", "point2d"}
     assert np.degrees(np.abs(res.x - xt))[4:].max() < PERTURB_DEG
     with pytest.raises(ValueError, match="masks"):
-        contour_fit_frame(model, trial.cones, trial.cameras, trial.masks(1)[:2], x0, trial.lengths)
+        contour_fit_frame(trial.fitting, trial.cameras, trial.masks(1)[:2], x0)
 
 
 # --------------------------------------------------------------------------- shared world shapes
 def test_world_shapes_match_per_shape_evaluation(trial: Trial) -> None:
     from gaitfit.body import landmark_jacobian
-    from gaitfit.fit.contours import _world_shapes
 
     x = trial.x[2]
-    world = _world_shapes(trial.model, trial.cones, trial.templates, x, trial.lengths, 9)
+    world = world_shapes(trial.fitting, x, 9)
     for i, cone in enumerate(trial.cones):
         lj = landmark_jacobian(trial.model, x, trial.lengths, (cone.top, cone.bottom))
         np.testing.assert_allclose(world.w_o[i], lj.w[0], atol=1e-12)
@@ -284,16 +315,15 @@ def test_world_shapes_match_per_shape_evaluation(trial: Trial) -> None:
 
 
 def test_all_cameras_at_once_match_one_by_one(trial: Trial) -> None:
-    from gaitfit.fit.contours import _project_all, _world_shapes
     from gaitfit.shape import silhouette_points
 
     model, x = trial.model, trial.x[1]
-    world = _world_shapes(model, trial.cones, trial.templates, x, trial.lengths, 7)
+    world = world_shapes(trial.fitting, x, 7)
     # a camera inside the first cone: that cone has no outline, the others do
     w_mid = 0.5 * (world.w_o[0] + world.w_u[0])
     inside = trial.cameras[0].replace(position=w_mid + [0.001, 0.0, 0.0])
     cams = [*trial.cameras, inside]
-    together = _project_all(world, trial.cones, trial.templates, cams, len(model.dofs), 7)
+    together = project_contours(world, trial.fitting, cams, len(model.dofs), 7)
     for cam, cp in zip(cams, together, strict=True):
         one = model_contours(model, trial.cones, cam, x, trial.lengths, 7, templates=trial.templates)
         np.testing.assert_array_equal(cp.valid, one.valid)
@@ -344,12 +374,9 @@ def test_soles_are_observed_one_sidedly(trial: Trial) -> None:
     err = {}
     for one_sided in (None, 0.0):
         settings = ContourFitSettings(floor_sd_m=0.003, sole_one_sided_px=one_sided)
-        res, _ = contour_fit_frame(
-            model, trial.cones, trial.cameras, masks, xt, trial.lengths, settings, templates=trial.templates
-        )
+        res = contour_fit_frame(trial.fitting, trial.cameras, masks, xt, settings).adjustment
         err[one_sided] = np.degrees(res.x[ankles] - xt[ankles])
-        obs = contour_observations(model, trial.cones, trial.cameras, masks, xt, trial.lengths, settings,
-                                   trial.templates)  # fmt: skip
+        obs = correspondences(trial.fitting, trial.cameras, masks, xt, settings)
         for cam, o in zip(trial.cameras, obs, strict=True):
             cp = model_contours(model, trial.cones, cam, xt, trial.lengths, settings.n_per_line,
                                 templates=trial.templates)  # fmt: skip

@@ -7,15 +7,14 @@ import pytest
 
 from gaitfit.body import landmark_positions, lengths_from_height, load_model
 from gaitfit.estimation.numdiff import check_jacobian
-from gaitfit.fit.contours import (
-    ContourFitSettings,
-    contour_observations,
-    frame_rows,
-    shape_label_image,
-    shape_meshes,
-)
+from gaitfit.fit.contour_model import FittingModel
+from gaitfit.fit.contour_rows import frame_rows
+from gaitfit.fit.contour_settings import ContourFitSettings
+from gaitfit.fit.correspondences import correspondences
 from gaitfit.fit.keypoints import FIT_JOINTS
+from gaitfit.render.labels import shape_label_image
 from gaitfit.shape import cones_from_model, templates_from_model
+from gaitfit.shape.fitting_mesh import shape_meshes
 from gaitfit.synth import default_rig, mean_gait
 
 HEIGHT = 1.75
@@ -38,7 +37,7 @@ def scene():  # noqa: ANN201
     meshes = shape_meshes(model, cones, x, true_lengths, templates=templates)
     masks = [shape_label_image(cam, meshes) >= 0 for cam in cams]
     settings = ContourFitSettings(floor_sd_m=0.003)
-    obs = contour_observations(model, cones, cams, masks, x, lengths, settings, templates)
+    obs = correspondences(FittingModel(model, cones, templates, lengths), cams, masks, x, settings)
     # keypoints: the landmarks of the true subject, projected
     w = landmark_positions(model, x, true_lengths, FIT_JOINTS)
     xy = np.stack([cam.project(w) for cam in cams])
@@ -66,7 +65,8 @@ def test_length_columns_against_central_differences(scene, names) -> None:  # no
     def rows(z: np.ndarray) -> list:
         L = lengths.copy()
         L[li] = z[n:]
-        return frame_rows(model, cones, cams, z[:n], L, obs, settings, templates, kp, length_names=names)
+        fitting = FittingModel(model, cones, templates, L)
+        return frame_rows(fitting, cams, z[:n], obs, settings, kp, length_names=names)
 
     z = np.concatenate([x, lengths[li]])
     blocks = rows(z)
@@ -79,7 +79,7 @@ def test_length_columns_against_central_differences(scene, names) -> None:  # no
     assert err < 1e-6
     assert np.abs(J[:, n:]).max(axis=0).min() > 0.1  # every length moves the rows
     # the DOF columns are the rows without lengths
-    plain = frame_rows(model, cones, cams, x, lengths, obs, settings, templates, kp)
+    plain = frame_rows(FittingModel(model, cones, templates, lengths), cams, x, obs, settings, kp)
     r0, J0 = _dense(plain, n)
     np.testing.assert_allclose(r0, r)
     np.testing.assert_allclose(J0, J[:, :n], atol=1e-12)
@@ -88,4 +88,5 @@ def test_length_columns_against_central_differences(scene, names) -> None:  # no
 def test_unknown_length_name(scene) -> None:  # noqa: ANN001
     model, lengths, cams, x, cones, templates, obs, settings, kp = scene
     with pytest.raises(ValueError, match="unknown length 'arm'"):
-        frame_rows(model, cones, cams, x, lengths, obs, settings, templates, length_names=("arm",))
+        fitting = FittingModel(model, cones, templates, lengths)
+        frame_rows(fitting, cams, x, obs, settings, length_names=("arm",))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from gaitfit.estimation import RowBlock
-from gaitfit.fit.contours import _leave_one_camera_out
+from gaitfit.fit.shape_fit import _leave_one_camera_out
 
 
 def test_one_step_without_a_camera_is_the_least_squares_solution_without_it():

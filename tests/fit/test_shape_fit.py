@@ -9,17 +9,13 @@ import pytest
 
 from gaitfit.body import landmark_positions, lengths_from_height, load_model
 from gaitfit.estimation.numdiff import check_jacobian
-from gaitfit.fit.contours import (
-    ContourFitSettings,
-    _project_all,
-    _world_shapes,
-    contour_fit_shape,
-    floor_contact_rows,
-    shape_label_crop,
-    shape_label_image,
-    shape_meshes,
-)
+from gaitfit.fit.contour_model import FittingModel, project_contours, world_shapes
+from gaitfit.fit.contour_rows import floor_contact_rows
+from gaitfit.fit.contour_settings import ContourFitSettings
+from gaitfit.fit.shape_fit import contour_fit_shape
+from gaitfit.render.labels import shape_label_crop, shape_label_image
 from gaitfit.shape import cones_from_model, templates_from_model
+from gaitfit.shape.fitting_mesh import shape_meshes
 from gaitfit.synth import default_rig, mean_gait
 
 HEIGHT = 1.75
@@ -61,8 +57,9 @@ def test_length_and_radius_columns_against_central_differences(scene) -> None:  
 
     def project(z: np.ndarray):  # noqa: ANN202
         xz, L, cz = split(z)
-        world = _world_shapes(model, cz, templates, xz, L, 7, True)
-        return _project_all(world, cz, templates, cams[:2], n_dof + n_len + 4, 7, radius_cols=radius_cols)
+        fitting = FittingModel(model, cz, templates, L)
+        world = world_shapes(fitting, xz, 7, True)
+        return project_contours(world, fitting, cams[:2], n_dof + n_len + 4, 7, radius_cols=radius_cols)
 
     z = np.concatenate([x[1], lengths, r0])
     p = lambda v: np.stack([c.p for c in project(v)])  # noqa: E731
@@ -77,14 +74,15 @@ def test_floor_row_is_the_lowest_sole_point(scene) -> None:  # noqa: ANN001
     model, lengths, _, x, cones, templates = scene
     state = x[0].copy()
     state[model.dof_index("pelvis_tz")] += 0.02  # lifted: the row pulls it down by 2 cm
-    world = _world_shapes(model, cones, templates, state, lengths, 12)
+    fitting = FittingModel(model, cones, templates, lengths)
+    world = world_shapes(fitting, state, 12)
     row = floor_contact_rows(world, 0.003, np.arange(len(model.dofs)))
     soles = landmark_positions(model, state, lengths, ("heel_l", "toe_l", "heel_r", "toe_r"))
     assert row.r[0] == pytest.approx(-soles[:, 2].min(), abs=1e-9)
     assert row.sigma[0] == 0.003 and row.kind == "floor"
 
     def lowest(z: np.ndarray) -> np.ndarray:
-        w = _world_shapes(model, cones, templates, z, lengths, 12)
+        w = world_shapes(fitting, z, 12)
         return np.array([w.template_points[:, 1].reshape(-1, 3)[:, 2].min()])
 
     assert check_jacobian(lowest, row.J, state) < 1e-6
@@ -158,7 +156,8 @@ def test_control_point_columns_against_central_differences(scene) -> None:  # no
     def world(z: np.ndarray):  # noqa: ANN202
         tz = [replace(t, template=t.template.replace_control_points(z[n_dof + n_len :], t.template.right))
               for t in templates]  # fmt: skip
-        return _world_shapes(model, cones, tz, z[:n_dof], z[n_dof : n_dof + n_len], 7, True, [cc, cc])
+        fitting = FittingModel(model, cones, tz, z[n_dof : n_dof + n_len])
+        return world_shapes(fitting, z[:n_dof], 7, True, [cc, cc])
 
     z = np.concatenate([x[2], lengths, c0])
     J = world(z).template_dp_dx[..., : n_dof + n_len + N]

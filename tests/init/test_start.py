@@ -7,7 +7,6 @@ import pytest
 
 from gaitfit.body import landmark_positions, lengths_from_height, load_model
 from gaitfit.body.mean_gait import calibrate, fourier_curve, mean_gait_angles, mean_gait_coefficients
-from gaitfit.fit.contours import shape_label_image, shape_meshes
 from gaitfit.init.phase import gabor_phase, leg_spread
 from gaitfit.init.start import (
     LEG_BAND_M,
@@ -18,7 +17,9 @@ from gaitfit.init.start import (
     silhouette_disagreement,
     spread_phase_offset,
 )
+from gaitfit.render.labels import shape_label_image
 from gaitfit.shape import cones_from_model, templates_from_model
+from gaitfit.shape.fitting_mesh import shape_meshes
 from gaitfit.synth import default_rig
 
 HEIGHT = 1.75

@@ -7,7 +7,7 @@ import numpy as np
 
 from gaitfit.body import lengths_from_height, load_model
 from gaitfit.camera import read_cameras
-from gaitfit.fit.contours import ContourFitSettings
+from gaitfit.fit.contour_settings import ContourFitSettings
 from gaitfit.io.results import read_angles_csv
 from gaitfit.pipeline.workers import (
     FitContext,
