@@ -24,7 +24,6 @@ LONG_MODULES = {
 LONG_FUNCTIONS = {
     "gaitfit/calibration/run.py:run_calibrate": 132,
     "gaitfit/init/auto.py:automatic_start": 208,
-    "gaitfit/io/c3d.py:write_results_c3d": 142,
     "gaitfit/report/animation.py:animation_figure": 204,
     "gaitfit/report/figures.py:cycles_figure": 159,
     "gaitfit/synth/trial.py:synthesize": 205,

@@ -275,21 +275,7 @@ def write_results_c3d(
         raise InputError(f"joints, angles: labels must be unique, got {labels}")
     if n == 0:
         raise InputError("joints, angles: no frames")
-    ev = []
-    for i, e in enumerate(events):
-        try:
-            side, kind, frame, time_s = e
-            frame, time_s = float(frame), float(time_s)
-        except (TypeError, ValueError):
-            raise InputError(f"events[{i}]: expected (side, event, frame, time_s), got {e!r}") from None
-        if side not in _SIDES or kind not in _KINDS:
-            raise InputError(f"events[{i}]: side must be 'l'/'r', event 'heel_strike'/'toe_off'; got {e!r}")
-        if not (math.isfinite(frame) and math.isfinite(time_s)):
-            raise InputError(f"events[{i}]: frame and time_s must be finite, got {e!r}")
-        if abs(time_s - frame / fps) > 1e-6 * max(1.0, abs(time_s)):
-            raise InputError(f"events[{i}]: time_s {time_s} is not frame / fps = {frame / fps}")
-        ev.append((frame / fps, side, kind))
-    ev.sort()
+    ev = _checked_events(events, fps)
 
     import ezc3d
 
@@ -329,18 +315,52 @@ def write_results_c3d(
     _set(c, "MANUFACTURER", "SOFTWARE", ["gaitfit"], "str")
     _set(c, "MANUFACTURER", "VERSION_LABEL", [__version__], "str")
     if ev:
-        t = np.array([e[0] for e in ev])
-        minutes = np.floor(t / 60.0)
-        _set(c, "EVENT", "USED", [len(ev)], "int")
-        _set(c, "EVENT", "CONTEXTS", [_SIDES[e[1]] for e in ev], "str")
-        _set(c, "EVENT", "LABELS", [_KINDS[e[2]] for e in ev], "str")
-        _set(c, "EVENT", "DESCRIPTIONS", [_DESCRIPTIONS[e[2]] for e in ev], "str")
-        _set(c, "EVENT", "SUBJECTS", [""] * len(ev), "str")
-        _set(c, "EVENT", "TIMES", np.stack([minutes, t - 60.0 * minutes]), "float")
-        _set(c, "EVENT", "ICON_IDS", [_ICONS[e[2]] for e in ev], "int")
-        _set(c, "EVENT", "GENERIC_FLAGS", [0] * len(ev), "int")
-    # ezc3d writes to a file name (appending ".c3d" to any other suffix): write a temporary .c3d
-    # next to the destination, flush it to disk, then rename it over the destination.
+        _set_events(c, ev)
+    _write_atomically(c, dest)
+    return dest
+
+
+def _checked_events(
+    events: Sequence[tuple[str, str, float, float]], fps: float
+) -> list[tuple[float, str, str]]:
+    """``events`` checked (side, kind, finite, ``time_s = frame / fps``) as (time_s, side, kind), by time."""
+    ev = []
+    for i, e in enumerate(events):
+        try:
+            side, kind, frame, time_s = e
+            frame, time_s = float(frame), float(time_s)
+        except (TypeError, ValueError):
+            raise InputError(f"events[{i}]: expected (side, event, frame, time_s), got {e!r}") from None
+        if side not in _SIDES or kind not in _KINDS:
+            raise InputError(f"events[{i}]: side must be 'l'/'r', event 'heel_strike'/'toe_off'; got {e!r}")
+        if not (math.isfinite(frame) and math.isfinite(time_s)):
+            raise InputError(f"events[{i}]: frame and time_s must be finite, got {e!r}")
+        if abs(time_s - frame / fps) > 1e-6 * max(1.0, abs(time_s)):
+            raise InputError(f"events[{i}]: time_s {time_s} is not frame / fps = {frame / fps}")
+        ev.append((frame / fps, side, kind))
+    return sorted(ev)
+
+
+def _set_events(c: Any, ev: Sequence[tuple[float, str, str]]) -> None:
+    """The ``EVENT`` group as Nexus writes it, from (time_s, side, kind) sorted by time."""
+    t = np.array([e[0] for e in ev])
+    minutes = np.floor(t / 60.0)
+    _set(c, "EVENT", "USED", [len(ev)], "int")
+    _set(c, "EVENT", "CONTEXTS", [_SIDES[e[1]] for e in ev], "str")
+    _set(c, "EVENT", "LABELS", [_KINDS[e[2]] for e in ev], "str")
+    _set(c, "EVENT", "DESCRIPTIONS", [_DESCRIPTIONS[e[2]] for e in ev], "str")
+    _set(c, "EVENT", "SUBJECTS", [""] * len(ev), "str")
+    _set(c, "EVENT", "TIMES", np.stack([minutes, t - 60.0 * minutes]), "float")
+    _set(c, "EVENT", "ICON_IDS", [_ICONS[e[2]] for e in ev], "int")
+    _set(c, "EVENT", "GENERIC_FLAGS", [0] * len(ev), "int")
+
+
+def _write_atomically(c: Any, dest: Path) -> None:
+    """Write the ezc3d object ``c`` to ``dest``; on failure ``dest`` is unchanged.
+
+    ezc3d writes to a file name (appending ".c3d" to any other suffix): a temporary .c3d next to
+    the destination is written, flushed to disk, then renamed over the destination.
+    """
     tmp = dest.parent / f".{dest.name}.{secrets.token_hex(6)}.tmp.c3d"
     try:
         try:
@@ -354,7 +374,6 @@ def write_results_c3d(
         with contextlib.suppress(OSError):
             tmp.unlink()
         raise
-    return dest
 
 
 def read_results_c3d(path: str | os.PathLike[str]) -> dict[str, Any]:
