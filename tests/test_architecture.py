@@ -26,7 +26,6 @@ LONG_FUNCTIONS = {
     "gaitfit/init/auto.py:automatic_start": 208,
     "gaitfit/report/animation.py:animation_figure": 204,
     "gaitfit/report/figures.py:cycles_figure": 159,
-    "gaitfit/synth/trial.py:synthesize": 205,
 }
 
 

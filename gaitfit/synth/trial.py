@@ -16,6 +16,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -46,6 +47,12 @@ from gaitfit.synth.scene import (
     shadow_vertices,
 )
 
+if TYPE_CHECKING:
+    from gaitfit.render import Rendering
+    from gaitfit.shape import SkinnedMesh
+    from gaitfit.synth.backgrounds import RealBackgrounds
+    from gaitfit.synth.motion import MotionTrack
+
 __all__ = ["HEAD_CENTRE", "SynthOptions", "SynthResult", "full_body_states", "synthesize"]
 
 HEAD_CENTRE = 0.72
@@ -56,7 +63,6 @@ log = logging.getLogger(__name__)
 
 #: The mean gait's subject height (m) when none is given.
 DEFAULT_HEIGHT_M = 1.75
-#: What synthesize writes into a trial folder (all replaced as one unit under ``force``).
 
 
 @dataclass(frozen=True)
@@ -136,7 +142,7 @@ def full_body_states(full: BodyModel, x_legs: NDArray, n_leg_dofs: int) -> NDArr
     return np.clip(x, full.lower, full.upper)
 
 
-def _motion(opts: SynthOptions):  # noqa: ANN202 - MotionTrack
+def _motion(opts: SynthOptions) -> MotionTrack:
     if opts.motion is None:
         from gaitfit.synth.mean_gait import mean_gait
 
@@ -202,16 +208,21 @@ def synthesize(
 ) -> SynthResult:
     """Render a synthetic trial into the folder ``out`` (see the module docstring).
 
+    The stages: the motion and its full-body states (:func:`_walker`) → the rig (:func:`_rig`) →
+    the room and its empty-scene images (:func:`_scene`) → the frames of every camera
+    (:func:`_render_frames`) → detector-like keypoints → the ground truth
+    (:func:`_write_ground_truth`) → ``cameras.toml``, ``trial.toml`` and the preview
+    (:func:`_write_trial_files`). Everything is written into a staging folder inside ``out`` and
+    swapped in at the end: an error or Ctrl-C half way leaves an earlier trial as it was
+    (:mod:`gaitfit.io.publish`). One random generator seeded with ``opts.seed`` gives the sensor
+    noise of every frame and then the detector errors, in that order.
+
     Raises
     ------
     InputError
         Bad options, an unreadable or unsuitable motion file, a rig that sees nothing of the
         walkway, or an existing trial in ``out`` without ``force``.
     """
-    from gaitfit.gait.events import contact_events, spatiotemporal
-    from gaitfit.render import render
-    from gaitfit.shape import body_mesh
-
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     final = check_output_folder(out)
@@ -219,18 +230,71 @@ def synthesize(
         what = "a trial exists" if (final / "trial.toml").exists() else "the folder is not empty"
         raise InputError(f"{final}: {what}; use --force to overwrite")
     rng = np.random.default_rng(opts.seed)
+    walker = _walker(opts)
+    timings["motion_s"] = time.perf_counter() - t0
+    scene = _scene(opts, _rig(opts, walker.pelvis), walker, timings)
+    cameras = scene.cameras
+    with staging(final) as root:
+        for sub in ("video", "background", "ground_truth"):
+            (root / sub).mkdir(parents=True, exist_ok=True)
+        for c in cameras:
+            atomic_write_bytes(root / "background" / f"{c.name}.png", png_bytes(scene.backgrounds[c.name]))
+            (root / "ground_truth" / "masks" / c.name).mkdir(parents=True, exist_ok=True)
+            (root / "keypoints" / c.name).mkdir(parents=True, exist_ok=True)
+        frames = _render_frames(root, opts, walker, scene, rng, progress)
+        timings["render_s"] = frames.render_s
+        for c in cameras:  # detector-like keypoints (BODY_25 JSON, one file per frame and camera)
+            det = detect(c, frames.body25, opts.detector, rng, visible=frames.visible[c.name])
+            write_openpose_folder(root / "keypoints" / c.name, c.name, range(walker.n_frames), det)
+        events_check = _write_ground_truth(root / "ground_truth", walker)
+        _write_trial_files(root, final.name, opts, walker, scene, events_check, frames)
+        publish(root, final, TRIAL_FOLDER_ENTRIES)
+    timings["total_s"] = time.perf_counter() - t0
+    log.info(
+        "synthesised %d frames × %d cameras in %.1f s (render %.1f s)",
+        walker.n_frames,
+        len(cameras),
+        timings["total_s"],
+        frames.render_s,
+    )
+    track = walker.track
+    return SynthResult(final, tuple(cameras), track.fps, track.x, track.lengths, timings)
+
+
+@dataclass(frozen=True)
+class _Walker:
+    """The motion as it is rendered: the track, both models, the full-body states and lengths."""
+
+    track: MotionTrack
+    legs: BodyModel
+    full: BodyModel
+    x_full: NDArray  # (F, n_full) full-body states
+    lengths_full: NDArray  # full-body segment lengths (m)
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.track.x)
+
+    @property
+    def pelvis(self) -> NDArray:
+        """The pelvis path (F, 3), m."""
+        return self.x_full[:, :3]
+
+
+def _walker(opts: SynthOptions) -> _Walker:
+    """The motion of ``opts`` on the leg model, with the arms and lengths of the full body added."""
     track = _motion(opts)
     legs = load_model("legs")
     full = load_model("full_body")
-    fps = track.fps
-    F = len(track.x)
     x_full = full_body_states(full, track.x, len(legs.dofs))
     lengths_full = lengths_from_height(full, track.height_m)
     for i, name in enumerate(legs.length_names):
         lengths_full[full.length_index(name)] = track.lengths[i]
-    pelvis = x_full[:, :3]
-    timings["motion_s"] = time.perf_counter() - t0
+    return _Walker(track, legs, full, x_full, lengths_full)
 
+
+def _rig(opts: SynthOptions, pelvis: NDArray) -> list[Camera]:
+    """The cameras of ``--rig`` (checked: upright, clear of the path) or the default rig around it."""
     if opts.rig is not None:
         cameras = list(read_cameras(opts.rig).values())
         check_upright(cameras, str(opts.rig))  # else the walker is rendered upside down
@@ -238,12 +302,38 @@ def synthesize(
     else:
         cameras = default_rig(pelvis[:, :2], opts.n_cameras, width=opts.width, height=opts.height)
     check_rig_sees_walkway(cameras, pelvis, str(opts.rig or "default rig"))
-    room = Room.around(cameras, pelvis[:, :2], treadmill=bool(track.treadmill))
+    return cameras
+
+
+@dataclass(frozen=True)
+class _Scene:
+    """What the walker is rendered over: the cameras, their empty scenes, the belt, the footage."""
+
+    cameras: list[Camera]
+    backgrounds: dict[str, NDArray]  # camera → empty-scene image (H, W, 3) uint8
+    belt_u: dict[str, NDArray]  # camera → belt coordinate (H, W) of each pixel, m (nan: no belt)
+    belt_m_s: float  # the treadmill belt's speed (0 over ground)
+    real: RealBackgrounds | None  # the rig's real empty-scene footage (``--backgrounds``)
+
+    def empty(self, camera: str, f: int, fps: float) -> NDArray:
+        """The empty scene of ``camera`` at frame ``f``: the footage's frame, or the room, belt moved."""
+        if self.real is not None:
+            return self.real.frame(camera, f)
+        return paint_belt(self.backgrounds[camera], self.belt_u[camera], self.belt_m_s * f / fps)
+
+
+def _scene(opts: SynthOptions, cameras: list[Camera], walker: _Walker, timings: dict[str, float]) -> _Scene:
+    """The room around the rig and the path, ray cast into every camera (or the real footage).
+
+    Adds ``background_s`` to ``timings``.
+    """
+    track = walker.track
+    room = Room.around(cameras, walker.pelvis[:, :2], treadmill=bool(track.treadmill))
     belt_m_s = 0.0
     if track.treadmill:  # the belt runs backwards at the speed the stance feet move
         from gaitfit.synth.motion import belt_speed
 
-        belt_m_s = belt_speed(legs, track.x, track.lengths, fps)
+        belt_m_s = belt_speed(walker.legs, track.x, track.lengths, track.fps)
     t1 = time.perf_counter()
     real = None
     if opts.backgrounds is not None:
@@ -259,146 +349,180 @@ def synthesize(
         backgrounds = {name: img for name, (img, _) in cast.items()}
         belt_u = {name: u for name, (_, u) in cast.items()}
     timings["background_s"] = time.perf_counter() - t1
+    return _Scene(cameras, backgrounds, belt_u, belt_m_s, real)
 
-    # everything is written into a staging folder inside OUT and swapped in at the end: an error
-    # or Ctrl-C half way leaves an earlier trial as it was (gaitfit.io.publish)
-    with staging(final) as root:
-        for sub in ("video", "background", "ground_truth"):
-            (root / sub).mkdir(parents=True, exist_ok=True)
-        for c in cameras:
-            atomic_write_bytes(root / "background" / f"{c.name}.png", png_bytes(backgrounds[c.name]))
-            (root / "ground_truth" / "masks" / c.name).mkdir(parents=True, exist_ok=True)
-            (root / "keypoints" / c.name).mkdir(parents=True, exist_ok=True)
 
-        mesh = body_mesh(full, lengths_full, track.height_m, seed=opts.seed)
-        sensor = SensorSettings(noise_dn=2.0 * opts.noise)
-        writers = {
-            c.name: ImageFolderWriter(root / "video" / c.name, c.width, c.height)
-            if opts.lossless
-            else VideoWriter(root / "video" / f"{c.name}.mp4", fps, c.width, c.height, crf=opts.crf)
-            for c in cameras
-        }
-        preview_frames = sorted({0, F // 3, (2 * F) // 3, F - 1})
-        preview: dict[str, list[NDArray]] = {c.name: [] for c in cameras}
-        render_s = 0.0
-        pts = body25_points(full, x_full, lengths_full, hip_offset_m=opts.detector.hip_offset_m)
-        visible = {c.name: np.zeros((F, pts.shape[1]), bool) for c in cameras}
-        k_blur = int(2 * round(sensor.shadow_blur_px) + 1)
-        # motion blur: the exposure (half a frame interval) sampled at three instants
-        offsets = (-0.25, 0.0, 0.25) if opts.motion_blur and F > 1 else (0.0,)
-        try:
-            for f in range(F):
-                poses = [mesh.pose(full, _state_at(x_full, f + dt), lengths_full) for dt in offsets]
-                verts = poses[len(poses) // 2]
-                for c in cameras:
-                    tr = time.perf_counter()
-                    shade = render(c, shadow_vertices(verts), mesh.faces, None).silhouette.astype(np.float32)
-                    shade = cv2.GaussianBlur(shade, (k_blur, k_blur), sensor.shadow_blur_px)
-                    if real is not None:
-                        empty = real.frame(c.name, f)
-                    else:
-                        empty = paint_belt(backgrounds[c.name], belt_u[c.name], belt_m_s * f / fps)
-                    bg = (empty * (1.0 - sensor.shadow_strength * shade)[..., None]).astype(np.uint8)
-                    body = render(c, verts, mesh.faces, mesh.colours, background=bg, light_dir=LIGHT_DIR)
-                    color = body.color
-                    if len(poses) > 1:  # the middle instant is ``body``; add the others
-                        acc = color.astype(np.float32)
-                        for v in poses[: len(poses) // 2] + poses[len(poses) // 2 + 1 :]:
-                            acc += render(
-                                c, v, mesh.faces, mesh.colours, background=bg, light_dir=LIGHT_DIR
-                            ).color
-                        color = (acc / len(poses)).astype(np.uint8)
-                    render_s += time.perf_counter() - tr
-                    visible[c.name][f] = visible_points(c, pts[f], body.depth)
-                    frame = apply_sensor(color, sensor, rng)
-                    if real is not None:  # the footage has its own noise and vignetting: the walker only
-                        frame = np.where(body.silhouette[..., None], frame, color)
-                    writers[c.name].write(frame)
-                    atomic_write_bytes(
-                        root / "ground_truth" / "masks" / c.name / f"{f:06d}.png",
-                        png_bytes(body.silhouette.astype(np.uint8) * 255),
-                    )
-                    if f in preview_frames:
-                        preview[c.name].append(frame)
-                if progress is not None:
-                    progress(f + 1, F)
-        except BaseException:
-            for w in writers.values():
-                w.abort()
-            raise
+@dataclass(frozen=True)
+class _Frames:
+    """What rendering leaves for the later stages."""
+
+    body25: NDArray  # (F, 25, 3) BODY_25 points of the walker, m
+    visible: dict[str, NDArray]  # camera → (F, 25) bool, the point unoccluded in the image
+    preview_frames: list[int]
+    preview: dict[str, list[NDArray]]  # camera → the final images of the preview frames
+    render_s: float
+
+
+def _render_frames(
+    root: Path,
+    opts: SynthOptions,
+    walker: _Walker,
+    scene: _Scene,
+    rng: np.random.Generator,
+    progress: Callable[[int, int], None] | None,
+) -> _Frames:
+    """Every frame of every camera: ``video/``, ``ground_truth/masks/`` and what the keypoints need.
+
+    Per frame the mesh is posed (4.30–4.32) at one instant, or at three across half a frame
+    interval with motion blur; per camera :func:`_render_view`, then the sensor (``rng``).
+    """
+    from gaitfit.shape import body_mesh
+
+    full, x_full, lengths_full, F = walker.full, walker.x_full, walker.lengths_full, walker.n_frames
+    fps, cameras = walker.track.fps, scene.cameras
+    mesh = body_mesh(full, lengths_full, walker.track.height_m, seed=opts.seed)
+    sensor = SensorSettings(noise_dn=2.0 * opts.noise)
+    writers = {
+        c.name: ImageFolderWriter(root / "video" / c.name, c.width, c.height)
+        if opts.lossless
+        else VideoWriter(root / "video" / f"{c.name}.mp4", fps, c.width, c.height, crf=opts.crf)
+        for c in cameras
+    }
+    preview_frames = sorted({0, F // 3, (2 * F) // 3, F - 1})
+    preview: dict[str, list[NDArray]] = {c.name: [] for c in cameras}
+    render_s = 0.0
+    pts = body25_points(full, x_full, lengths_full, hip_offset_m=opts.detector.hip_offset_m)
+    visible = {c.name: np.zeros((F, pts.shape[1]), bool) for c in cameras}
+    # motion blur: the exposure (half a frame interval) sampled at three instants
+    offsets = (-0.25, 0.0, 0.25) if opts.motion_blur and F > 1 else (0.0,)
+    try:
+        for f in range(F):
+            poses = [mesh.pose(full, _state_at(x_full, f + dt), lengths_full) for dt in offsets]
+            for c in cameras:
+                tr = time.perf_counter()
+                body, color = _render_view(c, mesh, poses, scene.empty(c.name, f, fps), sensor)
+                render_s += time.perf_counter() - tr
+                visible[c.name][f] = visible_points(c, pts[f], body.depth)
+                frame = apply_sensor(color, sensor, rng)
+                if scene.real is not None:  # the footage has its own noise and vignetting: the walker only
+                    frame = np.where(body.silhouette[..., None], frame, color)
+                writers[c.name].write(frame)
+                atomic_write_bytes(
+                    root / "ground_truth" / "masks" / c.name / f"{f:06d}.png",
+                    png_bytes(body.silhouette.astype(np.uint8) * 255),
+                )
+                if f in preview_frames:
+                    preview[c.name].append(frame)
+            if progress is not None:
+                progress(f + 1, F)
+    except BaseException:
         for w in writers.values():
-            w.close()
-        timings["render_s"] = render_s
+            w.abort()
+        raise
+    for w in writers.values():
+        w.close()
+    return _Frames(pts, visible, preview_frames, preview, render_s)
 
-        # detector-like keypoints (BODY_25 JSON, one file per frame and camera)
-        for c in cameras:
-            det = detect(c, pts, opts.detector, rng, visible=visible[c.name])
-            write_openpose_folder(root / "keypoints" / c.name, c.name, range(F), det)
 
-        # ground truth in the results-folder format
-        frames = np.arange(F)
-        joints = landmark_positions(legs, track.x, track.lengths, JOINT_NAMES)
-        write_angles_csv(root / "ground_truth" / "angles.csv", legs, frames, fps, track.x)
-        write_joints_csv(root / "ground_truth" / "joints.csv", frames, fps, joints)
-        neck, top = np.moveaxis(landmark_positions(full, x_full, lengths_full, ("neck", "head_top")), -2, 0)
-        head = neck + HEAD_CENTRE * (top - neck)  # the skull's widest section (body_mesh head rows)
-        write_joints_csv(root / "ground_truth" / "head.csv", frames, fps, np.stack([head, top], axis=1),
-                         ("head", "head_top"))  # fmt: skip
-        events = contact_events(legs, track.x, track.lengths, fps)
-        events_check = None
-        if track.recorded_events:
-            from gaitfit.gait.events import compare_events
+def _render_view(
+    camera: Camera, mesh: SkinnedMesh, poses: Sequence[NDArray], empty: NDArray, sensor: SensorSettings
+) -> tuple[Rendering, NDArray]:
+    """One camera's image of the posed mesh, before the sensor.
 
-            cmp = compare_events(events, track.recorded_events, 10.0)
-            events_check = {
-                "recorded": len(track.recorded_events),
-                "matched": len(cmp["pairs"]),
-                "max_abs_diff_frames": cmp["max_abs_diff"],
-                "mean_diff_frames": cmp["mean_diff"],
-            }
-            (log.info if cmp["all_matched"] else log.warning)(
-                "truth events vs the recording's: %d of %d matched within 10 frames, max |Δ| %.1f frames",
-                len(cmp["pairs"]),
-                len(track.recorded_events),
-                cmp["max_abs_diff"],
-            )
-        write_events_csv(root / "ground_truth" / "events.csv", events)
-        write_json(
-            root / "ground_truth" / "spatiotemporal.json", spatiotemporal(events, joints, JOINT_NAMES, fps)
-        )
+    The planar shadow of the middle instant, rendered and blurred, darkens the ``empty`` scene
+    (H, W, 3) uint8; the body is rendered over it at every instant of ``poses`` (vertices (V, 3),
+    m) and the colours averaged. Returns the middle instant's render and the colour image.
+    """
+    from gaitfit.render import render
 
-        write_cameras_toml(root / "cameras.toml", {c.name: c for c in cameras})
-        synth = {
-            "software_version": gaitfit.__version__,
-            "seed": opts.seed,
-            "motion": track.source,
-            "treadmill": bool(track.treadmill),
-            "belt_speed_m_s": belt_m_s,
-            "direction": "+x" if opts.direction > 0 else "-x",
-            "noise": opts.noise,
-            "video": "png" if opts.lossless else "h264",
-            "start": opts.start,
-            "motion_blur": opts.motion_blur,
-        }
-        if not opts.lossless:
-            synth["crf"] = opts.crf
-        if real is not None:
-            synth["backgrounds"] = real.sources
-        if events_check is not None:
-            synth["events_vs_recorded"] = {k: v for k, v in events_check.items() if v == v}  # drop nan
-        names = tuple(c.name for c in cameras)
-        tables = {"synth": synth, "detector": opts.detector.to_dict()}
-        write_trial(Trial(root, final.name, fps, names, F, track.height_m, tables))
-        atomic_write_bytes(
-            root / "preview.png", png_bytes(_preview(preview, [c.name for c in cameras], preview_frames))
-        )
-        publish(root, final, TRIAL_FOLDER_ENTRIES)
-    timings["total_s"] = time.perf_counter() - t0
-    log.info(
-        "synthesised %d frames × %d cameras in %.1f s (render %.1f s)",
-        F,
-        len(cameras),
-        timings["total_s"],
-        render_s,
+    verts = poses[len(poses) // 2]
+    k_blur = int(2 * round(sensor.shadow_blur_px) + 1)
+    shade = render(camera, shadow_vertices(verts), mesh.faces, None).silhouette.astype(np.float32)
+    shade = cv2.GaussianBlur(shade, (k_blur, k_blur), sensor.shadow_blur_px)
+    bg = (empty * (1.0 - sensor.shadow_strength * shade)[..., None]).astype(np.uint8)
+    body = render(camera, verts, mesh.faces, mesh.colours, background=bg, light_dir=LIGHT_DIR)
+    color = body.color
+    if len(poses) > 1:  # the middle instant is ``body``; add the others
+        acc = color.astype(np.float32)
+        for v in poses[: len(poses) // 2] + poses[len(poses) // 2 + 1 :]:
+            acc += render(camera, v, mesh.faces, mesh.colours, background=bg, light_dir=LIGHT_DIR).color
+        color = (acc / len(poses)).astype(np.uint8)
+    return body, color
+
+
+def _write_ground_truth(gt: Path, walker: _Walker) -> dict[str, float] | None:
+    """``angles.csv``, ``joints.csv``, ``head.csv``, ``events.csv`` and ``spatiotemporal.json`` in ``gt``.
+
+    The events come from foot–floor contact (:func:`gaitfit.gait.events.contact_events`); when the
+    recording has its own, they are compared (within 10 frames) and the comparison returned.
+    """
+    from gaitfit.gait.events import contact_events, spatiotemporal
+
+    track, legs, full = walker.track, walker.legs, walker.full
+    fps, frames = track.fps, np.arange(walker.n_frames)
+    joints = landmark_positions(legs, track.x, track.lengths, JOINT_NAMES)
+    write_angles_csv(gt / "angles.csv", legs, frames, fps, track.x)
+    write_joints_csv(gt / "joints.csv", frames, fps, joints)
+    neck, top = np.moveaxis(
+        landmark_positions(full, walker.x_full, walker.lengths_full, ("neck", "head_top")), -2, 0
     )
-    return SynthResult(final, tuple(cameras), fps, track.x, track.lengths, timings)
+    head = neck + HEAD_CENTRE * (top - neck)  # the skull's widest section (body_mesh head rows)
+    write_joints_csv(gt / "head.csv", frames, fps, np.stack([head, top], axis=1), ("head", "head_top"))
+    events = contact_events(legs, track.x, track.lengths, fps)
+    events_check = None
+    if track.recorded_events:
+        from gaitfit.gait.events import compare_events
+
+        cmp = compare_events(events, track.recorded_events, 10.0)
+        events_check = {
+            "recorded": len(track.recorded_events),
+            "matched": len(cmp["pairs"]),
+            "max_abs_diff_frames": cmp["max_abs_diff"],
+            "mean_diff_frames": cmp["mean_diff"],
+        }
+        (log.info if cmp["all_matched"] else log.warning)(
+            "truth events vs the recording's: %d of %d matched within 10 frames, max |Δ| %.1f frames",
+            len(cmp["pairs"]),
+            len(track.recorded_events),
+            cmp["max_abs_diff"],
+        )
+    write_events_csv(gt / "events.csv", events)
+    write_json(gt / "spatiotemporal.json", spatiotemporal(events, joints, JOINT_NAMES, fps))
+    return events_check
+
+
+def _write_trial_files(
+    root: Path,
+    name: str,
+    opts: SynthOptions,
+    walker: _Walker,
+    scene: _Scene,
+    events_check: dict[str, float] | None,
+    frames: _Frames,
+) -> None:
+    """``cameras.toml``, ``trial.toml`` (with its ``[synth]`` and ``[detector]`` tables), ``preview.png``."""
+    track, cameras = walker.track, scene.cameras
+    write_cameras_toml(root / "cameras.toml", {c.name: c for c in cameras})
+    synth = {
+        "software_version": gaitfit.__version__,
+        "seed": opts.seed,
+        "motion": track.source,
+        "treadmill": bool(track.treadmill),
+        "belt_speed_m_s": scene.belt_m_s,
+        "direction": "+x" if opts.direction > 0 else "-x",
+        "noise": opts.noise,
+        "video": "png" if opts.lossless else "h264",
+        "start": opts.start,
+        "motion_blur": opts.motion_blur,
+    }
+    if not opts.lossless:
+        synth["crf"] = opts.crf
+    if scene.real is not None:
+        synth["backgrounds"] = scene.real.sources
+    if events_check is not None:
+        synth["events_vs_recorded"] = {k: v for k, v in events_check.items() if v == v}  # drop nan
+    names = tuple(c.name for c in cameras)
+    tables = {"synth": synth, "detector": opts.detector.to_dict()}
+    write_trial(Trial(root, name, track.fps, names, walker.n_frames, track.height_m, tables))
+    sheet = _preview(frames.preview, [c.name for c in cameras], frames.preview_frames)
+    atomic_write_bytes(root / "preview.png", png_bytes(sheet))
