@@ -19,7 +19,6 @@ MAX_MODULE_LINES = 700
 
 #: Over the limits when the check came (lines then); to be cut by issue 19.
 LONG_MODULES = {
-    "gaitfit/io/mocap.py": 705,
 }
 LONG_FUNCTIONS = {
     "gaitfit/calibration/run.py:run_calibrate": 132,

@@ -18,6 +18,9 @@ walking direction), converted to metres. The joints are those of DESIGN §5 ``jo
   LAnkle/LAJC, LHeel/LHEE, LBigToe/LTOE, also with ``R``/``Right``/``Left`` prefixes); or, when the
   file has the pelvis markers (L.ASIS/LASI, R.ASIS, S2/SACR or both PSIS), anatomical markers,
   turned into joint centres by the c3d marker rules above (docs/formats.md).
+
+The syntax and forward kinematics of the two skeleton formats (bvh, asf/amc) are in
+:mod:`gaitfit.io.skeleton_motion`; the marker rules in :mod:`gaitfit.io.markers`.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ from numpy.typing import NDArray
 from gaitfit.errors import InputError
 from gaitfit.io.c3d import int_from_words
 from gaitfit.io.markers import joints_from_markers, side_match, trc_joints
+from gaitfit.io.skeleton_motion import acclaim_bone_positions, bvh_joint_positions
 from gaitfit.io.trc import read_trc
 
 __all__ = [
@@ -231,179 +235,7 @@ def _c3d_events(p: dict, fps: float) -> list[RecordedEvent] | None:
 
 
 # ---------------------------------------------------------------------------------------------
-# CMU / Acclaim asf + amc
-
-
-@dataclass
-class _AsfBone:
-    name: str
-    direction: NDArray
-    length: float
-    C: NDArray
-    dofs: list[str]
-    parent: str | None = None
-
-
-def _rot(axis: str, a: float | NDArray) -> NDArray:
-    a = np.asarray(a, dtype=float)
-    c, s = np.cos(a), np.sin(a)
-    o, i = np.zeros_like(a), np.ones_like(a)
-    if axis == "x":
-        m = [[i, o, o], [o, c, -s], [o, s, c]]
-    elif axis == "y":
-        m = [[c, o, s], [o, i, o], [-s, o, c]]
-    else:
-        m = [[c, -s, o], [s, c, o], [o, o, i]]
-    return np.moveaxis(np.array(m), (0, 1), (-2, -1))
-
-
-def _euler(angles_deg: NDArray, order: str) -> NDArray:
-    """Rotation of Euler angles applied in ``order`` (Acclaim: 'XYZ' means R = Rz·Ry·Rx)."""
-    ang = np.deg2rad(np.asarray(angles_deg, dtype=float))
-    R = np.broadcast_to(np.eye(3), ang.shape[:-1] + (3, 3))
-    for k, ax in enumerate(order.lower()):
-        R = _rot(ax, ang[..., k]) @ R
-    return R
-
-
-def _axis_order(token: str) -> str:
-    """An Euler axis order (``XYZ``, ``ZYX`` …): the three axes, each once."""
-    if sorted(token.upper()) != ["X", "Y", "Z"]:
-        raise ValueError(f"{token} is not an axis order")
-    return token.upper()
-
-
-def _plain_number(token: str) -> float:
-    """A number a motion file's skeleton holds (an offset, a direction, an angle): |v| < 1e6.
-
-    Raises
-    ------
-    ValueError
-        Not a number, nan, inf or beyond (forward kinematics would overflow or turn to nan).
-    """
-    v = float(token)
-    if not abs(v) < 1e6:
-        raise ValueError(f"{token} is not a number a skeleton holds")
-    return v
-
-
-def _read_asf(path: Path) -> tuple[dict[str, _AsfBone], list[str], str, float]:
-    try:
-        text = path.read_text(errors="replace")
-    except OSError as e:
-        raise _fail(path, f"cannot read ({e.strerror})") from None
-    bones: dict[str, _AsfBone] = {}
-    root_order = ["TX", "TY", "TZ", "RX", "RY", "RZ"]
-    root_axis = "XYZ"
-    length_unit = 1.0
-    section = ""
-    cur: dict | None = None
-    seen_hierarchy = False
-    try:
-        for raw in text.splitlines():
-            line = raw.split("#", 1)[0].strip()
-            if not line:
-                continue
-            if line.startswith(":"):
-                parts = line.split()
-                section = parts[0]
-                continue
-            tok = line.split()
-            if section == ":units" and tok[0] == "length":
-                length_unit = float(tok[1])
-                if not 1e-6 < length_unit < 1e6:  # nan, inf, 0 and 1e-320 (0.0254 / it overflows)
-                    raise _fail(path, f":units length {tok[1]} is not a length unit (1e-6 … 1e6)")
-            elif section == ":root" and tok[0] == "order":
-                root_order = [t.upper() for t in tok[1:]]
-                if not set(root_order) <= {"TX", "TY", "TZ", "RX", "RY", "RZ"}:
-                    raise ValueError("root order: channels are TX TY TZ RX RY RZ")
-            elif section == ":root" and tok[0] == "axis":
-                root_axis = _axis_order(tok[1])
-            elif section == ":bonedata":
-                if tok[0] == "begin":
-                    cur = {"dofs": []}
-                elif tok[0] == "end" and cur is not None:
-                    try:
-                        C = _euler(np.array(cur["axis"][:3], float), cur["axis"][3])
-                        bones[cur["name"]] = _AsfBone(cur["name"], np.array(cur["direction"], float),
-                                                      float(cur["length"]), C, cur["dofs"])  # fmt: skip
-                    except (KeyError, ValueError, IndexError):
-                        raise _fail(path, f"incomplete bone {cur.get('name', '?')!r}") from None
-                    cur = None
-                elif cur is not None:
-                    if tok[0] in ("name",):
-                        cur["name"] = tok[1]
-                    elif tok[0] == "direction":
-                        cur["direction"] = [_plain_number(t) for t in tok[1:]]
-                        if len(cur["direction"]) != 3:
-                            raise ValueError("a direction is three numbers")
-                    elif tok[0] == "length":
-                        cur["length"] = float(tok[1])
-                        if not (math.isfinite(cur["length"]) and 0 <= cur["length"] < 1e4):
-                            name = cur.get("name", "?")
-                            raise _fail(path, f"bone {name!r}: length {tok[1]} is not a bone length")
-                    elif tok[0] == "axis":
-                        order = _axis_order(tok[4] if len(tok) > 4 else "XYZ")
-                        cur["axis"] = [_plain_number(t) for t in tok[1:4]] + [order]
-                    elif tok[0] == "dof":
-                        cur["dofs"] = [t.lower() for t in tok[1:]]
-            elif section == ":hierarchy":
-                seen_hierarchy = True
-                if tok[0] in ("begin", "end"):
-                    continue
-                for child in tok[1:]:
-                    if child in bones:
-                        bones[child].parent = tok[0]
-    except InputError:  # ours, already naming the problem
-        raise
-    except (ValueError, IndexError):  # a number that is not one, a keyword without its value
-        raise _fail(path, f"cannot read the line {raw.strip()[:60]!r}") from None
-    if not bones:
-        raise _fail(path, "no :bonedata found (not an ASF skeleton file)")
-    if not seen_hierarchy:  # the hierarchy comes last: a file cut short loses it
-        raise _fail(path, "no :hierarchy section (the file is cut short?)")
-    orphans = [b.name for b in bones.values() if b.parent is None]
-    if orphans:
-        raise _fail(path, f"bone {orphans[0]!r} is not in the :hierarchy (the file is cut short?)")
-    return bones, root_order, root_axis, length_unit
-
-
-def _read_amc(path: Path) -> dict[str, NDArray]:
-    try:
-        lines = path.read_text(errors="replace").splitlines()
-    except OSError as e:
-        raise _fail(path, f"cannot read ({e.strerror})") from None
-    frames: list[dict[str, list[float]]] = []
-    try:
-        for raw in lines:
-            line = raw.strip()
-            if not line or line.startswith(("#", ":")):
-                continue
-            tok = line.split()
-            if len(tok) == 1 and tok[0].isdigit():
-                frames.append({})
-            elif frames:
-                frames[-1][tok[0]] = [float(t) for t in tok[1:]]
-    except ValueError:
-        raise _fail(path, "malformed AMC values") from None
-    if not frames:
-        raise _fail(path, "no frames found (not an AMC motion file)")
-    names = frames[0].keys()
-    try:
-        out = {n: np.array([f[n] for f in frames], float) for n in names}
-    except KeyError as e:
-        raise _fail(path, f"bone {e.args[0]!r} missing in some frames") from None
-    except ValueError:  # rows of different lengths
-        counts = {n: sorted({len(f[n]) for f in frames if n in f}) for n in names}
-        bone = next(n for n, c in counts.items() if len(c) > 1)
-        sizes = " or ".join(map(str, counts[bone]))
-        raise _fail(path, f"bone {bone!r} has {sizes} values in different frames") from None
-    for n, values in out.items():
-        if not np.all(np.abs(values) < 1e6):  # nan, inf, or no joint angle or position (deg, length units)
-            k = int(np.argmax(~np.all(np.abs(values.reshape(len(values), -1)) < 1e6, axis=1)))
-            value = values[k].tolist()
-            raise _fail(path, f"bone {n!r}: value {value} in frame {k + 1} is not a number a recording holds")
-    return out
+# CMU / Acclaim asf + amc, BVH (the files' kinematics in :mod:`gaitfit.io.skeleton_motion`)
 
 
 def read_asf_amc(
@@ -427,50 +259,8 @@ def read_asf_amc(
         Y up (``up_hint=1``); heels are nan; ``angles['knee_l'][:, 0]`` is the AMC ``ltibia`` rx.
     """
     asf, amc = Path(asf), Path(amc)
-    bones, root_order, root_axis, length_unit = _read_asf(asf)
-    motion = _read_amc(amc)
-    if "root" not in motion:
-        raise _fail(amc, "no root motion")
-    to_m = 0.0254 / length_unit
-    root = motion["root"]
-    F = root.shape[0]
-    tr = np.zeros((F, 3))
-    rot = np.zeros((F, 3))
-    rot_order = ""
-    for k, ch in enumerate(root_order[: root.shape[1]]):
-        if ch.startswith("T"):
-            tr[:, "XYZ".index(ch[1])] = root[:, k]
-        else:
-            rot[:, len(rot_order)] = root[:, k]
-            rot_order += ch[1]
-    C_root = _euler(np.zeros(3), root_axis)
-    R_root = C_root @ _euler(rot, rot_order or "XYZ") @ C_root.T
-    pos: dict[str, NDArray] = {"root": tr * to_m}
-    start: dict[str, NDArray] = {}
-    Rw: dict[str, NDArray] = {"root": R_root}
-    pending = list(bones)
-    while pending:
-        progressed = False
-        for name in list(pending):
-            b = bones[name]
-            par = b.parent or "root"
-            if par not in Rw:
-                continue
-            ang = np.zeros((F, 3))
-            order = ""
-            vals = motion.get(name)
-            for k, d in enumerate(b.dofs):
-                if d.startswith("r") and vals is not None and k < vals.shape[1]:
-                    ang[:, len(order)] = vals[:, k]
-                    order += d[1]
-            M = _euler(ang, order) if order else np.broadcast_to(np.eye(3), (F, 3, 3))
-            Rw[name] = Rw[par] @ b.C @ M @ b.C.T
-            start[name] = pos[par]
-            pos[name] = pos[par] + b.length * to_m * np.einsum("fij,j->fi", Rw[name], b.direction)
-            pending.remove(name)
-            progressed = True
-        if not progressed:
-            raise _fail(asf, f"bones without a connected parent: {pending}")
+    start, pos, motion = acclaim_bone_positions(asf, amc)
+    F = motion["root"].shape[0]
     need = [f"{s}{b}" for s in "lr" for b in ("femur", "tibia", "foot")]
     missing = [n for n in need if n not in pos]
     if missing:
@@ -488,9 +278,6 @@ def read_asf_amc(
         angles[f"knee_{s}"] = a
     return JointTrajectories(float(fps), JOINT_NAMES, np.stack(cols, axis=1), str(amc), 1, None, angles)
 
-
-# ---------------------------------------------------------------------------------------------
-# BVH
 
 _BVH_NAMES = {
     "hip": ("upleg", "hip", "thigh", "femur"),
@@ -521,79 +308,8 @@ def read_bvh(path: str | os.PathLike[str]) -> JointTrajectories:
         Unreadable file, malformed hierarchy or motion, or missing leg joints.
     """
     path = Path(path)
-    try:
-        tokens = path.read_text(errors="replace").split()
-    except OSError as e:
-        raise _fail(path, f"cannot read ({e.strerror})") from None
-    names: list[str] = []
-    parents: list[int] = []
-    offsets: list[NDArray] = []
-    channels: list[list[str]] = []
-    stack: list[int] = []
-    i = 0
-    try:
-        if tokens[0].upper() != "HIERARCHY":
-            raise _fail(path, "not a BVH file (no HIERARCHY)")
-        i = 1
-        while tokens[i].upper() != "MOTION":
-            t = tokens[i].upper()
-            if t in ("ROOT", "JOINT", "END"):
-                name = tokens[i + 1] if t != "END" else f"{names[stack[-1]]}_end"
-                names.append(name)
-                parents.append(stack[-1] if stack else -1)
-                offsets.append(np.zeros(3))
-                channels.append([])
-                i += 2
-            elif t == "{":
-                stack.append(len(names) - 1)
-                i += 1
-            elif t == "}":
-                stack.pop()
-                i += 1
-            elif t == "OFFSET":
-                offsets[-1] = np.array([_plain_number(v) for v in tokens[i + 1 : i + 4]])
-                i += 4
-            elif t == "CHANNELS":
-                n = int(tokens[i + 1])
-                channels[-1] = [c.lower() for c in tokens[i + 2 : i + 2 + n]]
-                i += 2 + n
-            else:
-                raise _fail(path, f"unexpected token {tokens[i]!r} in HIERARCHY")
-        n_frames = int(tokens[i + 2])
-        dt = float(tokens[i + 5])
-        vals = np.array([float(v) for v in tokens[i + 6 :]])
-    except (IndexError, ValueError):
-        raise _fail(path, "malformed BVH") from None
-    n_ch = sum(len(c) for c in channels)
-    if not (math.isfinite(dt) and 1e-4 <= dt <= 10.0):  # 10 kHz … 0.1 Hz
-        raise _fail(path, f"Frame Time: {tokens[i + 5]} s is not a frame interval (1e-4 … 10 s)")
-    if n_frames < 1 or vals.size != n_frames * n_ch:
-        raise _fail(path, f"MOTION holds {vals.size} values, expected {n_frames} x {n_ch}")
-    vals = vals.reshape(n_frames, n_ch)
-    huge = np.abs(vals) >= 1e6  # nan (a missing value) passes; inf and 1e300 are no angle or offset
-    if huge.any():
-        f, k = np.argwhere(huge)[0]
-        what = f"MOTION frame {f + 1}, channel {k + 1}: {vals[f, k]:g}"
-        raise _fail(path, f"{what} is not an angle or a position")
-    pos = np.zeros((n_frames, len(names), 3))
-    Rw = np.zeros((n_frames, len(names), 3, 3))
-    col = 0
-    for j in range(len(names)):
-        t = np.broadcast_to(offsets[j], (n_frames, 3)).copy()
-        R = np.broadcast_to(np.eye(3), (n_frames, 3, 3)).copy()
-        for ch in channels[j]:
-            v = vals[:, col]
-            col += 1
-            if ch.endswith("position"):
-                t[:, "xyz".index(ch[0])] = v
-            elif ch.endswith("rotation"):
-                R = R @ _rot(ch[0], np.deg2rad(v))
-        p = parents[j]
-        if p < 0:
-            pos[:, j], Rw[:, j] = t, R
-        else:
-            pos[:, j] = pos[:, p] + np.einsum("fij,fj->fi", Rw[:, p], t)
-            Rw[:, j] = Rw[:, p] @ R
+    names, parents, pos, dt = bvh_joint_positions(path)
+    n_frames = len(pos)
     cols = []
     for s in "lr":
         hip, knee, ankle = (_find_joint(names, s, k, path) for k in ("hip", "knee", "ankle"))
