@@ -24,7 +24,6 @@ LONG_FUNCTIONS = {
     "gaitfit/calibration/run.py:run_calibrate": 132,
     "gaitfit/init/auto.py:automatic_start": 208,
     "gaitfit/report/animation.py:animation_figure": 204,
-    "gaitfit/report/figures.py:cycles_figure": 159,
 }
 
 

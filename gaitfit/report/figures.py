@@ -10,6 +10,7 @@ Every builder takes one or more :class:`~gaitfit.report.data.TrialResults` and r
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -251,128 +252,156 @@ def cycles_figure(
     single = len(trials) == 1
     fig = _grid([ANGLE_LABELS[p] for p in ANGLE_DOFS], "gait cycle (%, from the side's own heel strike)", 300)
     if normative is not None and speed_class:
-        for k, panel in enumerate(ANGLE_DOFS):
-            band = normative.band(speed_class, panel)
-            if band is None:
-                continue
-            xs, ys = band_polygon(band.percent, band.mean - band.sd, band.mean + band.sd)
-            fig.add_trace(
-                go.Scatter(
-                    x=xs,
-                    y=ys,
-                    fill="toself",
-                    fillcolor=rgba(NORMAL, 0.35),
-                    line={"width": 0},
-                    mode="lines",
-                    hoverinfo="skip",
-                    showlegend=False,
-                    legendgroup="normal",
-                    name=f"normal {panel}",
-                    meta={"dof": panel, "kind": "normal", "speed_class": speed_class},
-                ),
-                **_pos(k),
-            )
-        _legend_entry(
-            fig, f"normal ±1 SD ({normative.name}, {speed_class})", "normal", fill=rgba(NORMAL, 0.35)
-        )
-    meas = f"±{n_sigma:g}σ̂"
+        _normal_bands(fig, normative, speed_class)
     for ti, trial in with_cycles:
         for side in ("l", "r"):
             cyc = trial.cycles.get(side)
             if cyc is None:
                 continue
-            drawn = False
-            colour = SIDE_COLOURS[side] if single else trial_colour(ti)
-            dash = "solid" if single else SIDE_DASH[side]
-            base = side if single else f"trial{ti}"
-            for k, panel in enumerate(ANGLE_DOFS):
-                dof = f"{panel}_{side}"
-                if dof not in cyc.mean:
-                    continue
-                m, sd, msd = cyc.mean[dof], cyc.sd[dof], cyc.meas_sd[dof]
-                if not np.isfinite(m).any():
-                    continue
-                drawn = True
-                meta = {"trial": trial.name, "dof": dof, "side": side, "n_strides": cyc.n_strides}
-                xs, ys = band_polygon(cyc.percent, m - sd, m + sd)
-                fig.add_trace(
-                    go.Scatter(
-                        x=xs,
-                        y=ys,
-                        fill="toself",
-                        fillcolor=rgba(colour, _STRIDE_ALPHA if single else 0.12),
-                        line={"width": 0},
-                        mode="lines",
-                        hoverinfo="skip",
-                        showlegend=False,
-                        legendgroup=f"{base}-stride",
-                        name=f"{trial.name} {dof} stride SD",
-                        meta={**meta, "kind": "stride_sd"},
-                    ),
-                    **_pos(k),
-                )
-                xs, ys = band_polygon(cyc.percent, m - n_sigma * msd, m + n_sigma * msd)
-                fig.add_trace(
-                    go.Scatter(
-                        x=xs,
-                        y=ys,
-                        fill="toself",
-                        fillcolor="rgba(0,0,0,0)",
-                        fillpattern=_pattern(side, colour),
-                        line={"width": 0.6, "color": rgba(colour, 0.8), "dash": "dot"},
-                        mode="lines",
-                        hoverinfo="skip",
-                        showlegend=False,
-                        legendgroup=f"{base}-meas",
-                        name=f"{trial.name} {dof} measurement {meas}",
-                        visible=True if single else "legendonly",
-                        meta={**meta, "kind": "meas_band", "n_sigma": n_sigma},
-                    ),
-                    **_pos(k),
-                )
-                fig.add_trace(
-                    go.Scatter(
-                        x=cyc.percent,
-                        y=m,
-                        mode="lines",
-                        line={"color": colour, "width": 2, "dash": dash},
-                        legendgroup=f"{base}-stride",
-                        showlegend=False,
-                        name=f"{trial.name} {dof} mean",
-                        customdata=np.stack([sd, n_sigma * msd], axis=-1),
-                        hovertemplate=f"{dof}: %{{y:.1f}}° (stride SD %{{customdata[0]:.1f}}°, "
-                        f"measurement {meas} %{{customdata[1]:.1f}}°)"
-                        "<br>%{x:.0f} % of the cycle<extra>" + trial.name + "</extra>",
-                        meta={**meta, "kind": "mean"},
-                    ),
-                    **_pos(k),
-                )
-            if not drawn:
-                continue
-            label = SIDE_NAMES[side] if single else f"{trial.name} {SIDE_NAMES[side]}"
-            n = f"{cyc.n_strides} stride{'s' if cyc.n_strides != 1 else ''}"
-            _legend_entry(
-                fig,
-                f"{label}: mean ± 1 SD stride to stride ({n})",
-                f"{base}-stride",
-                line={"color": colour, "width": 2, "dash": dash},
-                fill=rgba(colour, _STRIDE_ALPHA),
-                side=side,
+            style = _CycleStyle(
+                colour=SIDE_COLOURS[side] if single else trial_colour(ti),
+                dash="solid" if single else SIDE_DASH[side],
+                group=side if single else f"trial{ti}",
+                single=single,
             )
-            _legend_entry(
-                fig,
-                f"{label}: measurement {meas}",
-                f"{base}-meas",
-                pattern=_pattern(side, colour),
-                visible=True if single else "legendonly",
-                side=side,
-            )
+            if _side_cycles(fig, trial, side, style, n_sigma):
+                _side_legend(fig, trial, side, style, n_sigma)
     if len(with_cycles) > 1:
         _across_trials(fig, [t for _, t in with_cycles])
     fig.update_xaxes(range=[0, 100])
     if single:
         _side_buttons(fig)
     return fig
+
+
+@dataclass(frozen=True)
+class _CycleStyle:
+    """How one side of one trial is drawn: colour, line dash, legend group, single-trial figure."""
+
+    colour: str
+    dash: str
+    group: str
+    single: bool
+
+
+def _normal_bands(fig: go.Figure, normative: Any, speed_class: str) -> None:
+    """The normal bands (grey, mean ± 1 SD) of every panel at a speed class, with their legend entry."""
+    for k, panel in enumerate(ANGLE_DOFS):
+        band = normative.band(speed_class, panel)
+        if band is None:
+            continue
+        xs, ys = band_polygon(band.percent, band.mean - band.sd, band.mean + band.sd)
+        fig.add_trace(
+            go.Scatter(
+                x=xs,
+                y=ys,
+                fill="toself",
+                fillcolor=rgba(NORMAL, 0.35),
+                line={"width": 0},
+                mode="lines",
+                hoverinfo="skip",
+                showlegend=False,
+                legendgroup="normal",
+                name=f"normal {panel}",
+                meta={"dof": panel, "kind": "normal", "speed_class": speed_class},
+            ),
+            **_pos(k),
+        )
+    _legend_entry(fig, f"normal ±1 SD ({normative.name}, {speed_class})", "normal", fill=rgba(NORMAL, 0.35))
+
+
+def _side_cycles(fig: go.Figure, trial: TrialResults, side: str, style: _CycleStyle, n_sigma: float) -> bool:
+    """One side's mean curves with the stride-SD and measurement bands in every panel; False if none."""
+    cyc = trial.cycles[side]
+    meas = f"±{n_sigma:g}σ̂"
+    colour, base = style.colour, style.group
+    drawn = False
+    for k, panel in enumerate(ANGLE_DOFS):
+        dof = f"{panel}_{side}"
+        if dof not in cyc.mean:
+            continue
+        m, sd, msd = cyc.mean[dof], cyc.sd[dof], cyc.meas_sd[dof]
+        if not np.isfinite(m).any():
+            continue
+        drawn = True
+        meta = {"trial": trial.name, "dof": dof, "side": side, "n_strides": cyc.n_strides}
+        xs, ys = band_polygon(cyc.percent, m - sd, m + sd)
+        fig.add_trace(
+            go.Scatter(
+                x=xs,
+                y=ys,
+                fill="toself",
+                fillcolor=rgba(colour, _STRIDE_ALPHA if style.single else 0.12),
+                line={"width": 0},
+                mode="lines",
+                hoverinfo="skip",
+                showlegend=False,
+                legendgroup=f"{base}-stride",
+                name=f"{trial.name} {dof} stride SD",
+                meta={**meta, "kind": "stride_sd"},
+            ),
+            **_pos(k),
+        )
+        xs, ys = band_polygon(cyc.percent, m - n_sigma * msd, m + n_sigma * msd)
+        fig.add_trace(
+            go.Scatter(
+                x=xs,
+                y=ys,
+                fill="toself",
+                fillcolor="rgba(0,0,0,0)",
+                fillpattern=_pattern(side, colour),
+                line={"width": 0.6, "color": rgba(colour, 0.8), "dash": "dot"},
+                mode="lines",
+                hoverinfo="skip",
+                showlegend=False,
+                legendgroup=f"{base}-meas",
+                name=f"{trial.name} {dof} measurement {meas}",
+                visible=True if style.single else "legendonly",
+                meta={**meta, "kind": "meas_band", "n_sigma": n_sigma},
+            ),
+            **_pos(k),
+        )
+        fig.add_trace(
+            go.Scatter(
+                x=cyc.percent,
+                y=m,
+                mode="lines",
+                line={"color": colour, "width": 2, "dash": style.dash},
+                legendgroup=f"{base}-stride",
+                showlegend=False,
+                name=f"{trial.name} {dof} mean",
+                customdata=np.stack([sd, n_sigma * msd], axis=-1),
+                hovertemplate=f"{dof}: %{{y:.1f}}° (stride SD %{{customdata[0]:.1f}}°, "
+                f"measurement {meas} %{{customdata[1]:.1f}}°)"
+                "<br>%{x:.0f} % of the cycle<extra>" + trial.name + "</extra>",
+                meta={**meta, "kind": "mean"},
+            ),
+            **_pos(k),
+        )
+    return drawn
+
+
+def _side_legend(fig: go.Figure, trial: TrialResults, side: str, style: _CycleStyle, n_sigma: float) -> None:
+    """The legend entries of one side's stride-SD and measurement bands (they toggle its traces)."""
+    cyc = trial.cycles[side]
+    label = SIDE_NAMES[side] if style.single else f"{trial.name} {SIDE_NAMES[side]}"
+    n = f"{cyc.n_strides} stride{'s' if cyc.n_strides != 1 else ''}"
+    _legend_entry(
+        fig,
+        f"{label}: mean ± 1 SD stride to stride ({n})",
+        f"{style.group}-stride",
+        line={"color": style.colour, "width": 2, "dash": style.dash},
+        fill=rgba(style.colour, _STRIDE_ALPHA),
+        side=side,
+    )
+    _legend_entry(
+        fig,
+        f"{label}: measurement ±{n_sigma:g}σ̂",
+        f"{style.group}-meas",
+        pattern=_pattern(side, style.colour),
+        visible=True if style.single else "legendonly",
+        side=side,
+    )
 
 
 def _across_trials(fig: go.Figure, trials: Sequence[TrialResults]) -> None:
