@@ -6,7 +6,6 @@ measurement itself lives in :mod:`gaitfit.fit.keypoints`.
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import math
 import time
@@ -24,12 +23,20 @@ from gaitfit.camera.checks import check_upright
 from gaitfit.errors import InputError, MeasurementError
 from gaitfit.fit.keypoints import FIT_JOINTS, KeypointCandidates, KeypointFitSettings, TrialFit, fit_trial
 from gaitfit.io.atomic import RESULTS_FOLDER_ENTRIES, refuse_existing_outputs
+from gaitfit.io.checksums import files_sha256, folder_sha256
 from gaitfit.io.keypoints import KeypointSequence, layout_indices, match_cameras, read_keypoints_dir
 from gaitfit.io.publish import publish, staging
 from gaitfit.io.results import JOINT_NAMES, write_angles_csv, write_joints_csv, write_json
 from gaitfit.io.trial import TRIAL_FILE, read_trial
 
-__all__ = ["FitKeypointsOptions", "candidates_from_sequences", "refuse_existing_results", "run_fit_keypoints"]
+__all__ = [
+    "FitKeypointsOptions",
+    "KeypointFitRun",
+    "candidates_from_sequences",
+    "fit_keypoints",
+    "refuse_existing_results",
+    "run_fit_keypoints",
+]
 
 log = logging.getLogger(__name__)
 
@@ -137,14 +144,6 @@ def estimate_height(
     return float(np.median(legs) / fractions)
 
 
-def _digest(paths: Sequence[Path]) -> str:
-    h = hashlib.sha256()
-    for p in sorted(paths):
-        h.update(p.name.encode())
-        h.update(p.read_bytes())
-    return h.hexdigest()
-
-
 #: Files ``fit-keypoints`` writes into the results folder.
 RESULT_NAMES = ("angles.csv", "joints.csv", "fit.json")
 
@@ -189,29 +188,47 @@ def _read_keypoints(
     return [cameras_by_name[c] for c in mapping.values()], cand, mapping, how
 
 
-def run_fit_keypoints(
+@dataclass(frozen=True)
+class KeypointFitRun:
+    """The keypoint fit of a trial in memory: what ``fit-keypoints`` writes, before it is written.
+
+    ``summary`` is the ``fit.json`` content; ``joints`` (F, J, 3) m the joint centres of
+    :data:`gaitfit.io.results.JOINT_NAMES` at ``result.x``.
+    """
+
+    model: BodyModel
+    result: TrialFit
+    fps: float
+    joints: np.ndarray
+    summary: dict[str, Any]
+
+    def lengths_start(self) -> tuple[np.ndarray, np.ndarray, dict[str, str]]:
+        """Segment lengths (m), their σ̂ (0 where not estimated) and where each came from."""
+        names = self.model.length_names
+        values = self.summary["segment_lengths_m"]
+        lengths = np.array([values[n]["value"] for n in names])
+        sd = np.array([values[n].get("sd") or 0.0 for n in names])
+        return lengths, sd, {n: values[n].get("estimated_in", "keypoint fit") for n in names}
+
+
+def fit_keypoints(
     keypoints_dir: str | Path,
     cameras_path: str | Path,
-    out_dir: str | Path,
     options: FitKeypointsOptions = FitKeypointsOptions(),
     progress: Callable[[int, int], None] | None = None,
-) -> dict[str, Any]:
-    """Fit the leg model to a folder of per-camera OpenPose JSON folders and write the results.
-
-    Writes ``angles.csv``, ``joints.csv`` and ``fit.json`` (DESIGN §5) into ``out_dir`` and
-    returns the ``fit.json`` content. Existing results are kept unless ``options.force``.
+) -> KeypointFitRun:
+    """Fit the leg model to a folder of per-camera OpenPose JSON folders; nothing is written.
 
     Raises
     ------
     InputError
-        Bad calibration, keypoint or trial files; results exist without ``force``; no frame rate.
+        Bad calibration, keypoint or trial files; no frame rate.
     MeasurementError
         No frame could be fitted, or the trial adjustment failed.
     """
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    kp_dir, cam_path, out = Path(keypoints_dir), Path(cameras_path), Path(out_dir)
-    refuse_existing_results(out, options.force)
+    kp_dir, cam_path = Path(keypoints_dir), Path(cameras_path)
     model = _leg_model(options.model)
     cameras_by_name = read_cameras(cam_path)
     check_upright(list(cameras_by_name.values()), str(cam_path))
@@ -244,25 +261,9 @@ def run_fit_keypoints(
     static_summary = None
     if static is not None and settings.estimate_lengths:
         t_static = time.perf_counter()
-        st = fit_trial(model, static[0], static[1], lengths0, settings)
-        if st.trial_result is None:
-            raise MeasurementError(
-                f"{options.static_keypoints_dir}: no frame of the static trial could be fitted"
-            )
-        lengths0, static_sd = st.lengths, st.lengths_sd
-        static_summary = {
-            "keypoints_dir": str(options.static_keypoints_dir),
-            "frames_fitted": int(np.all(np.isfinite(st.x), axis=1).sum()),
-            "reprojection_median_px": float(np.nanmedian(st.reprojection_px)),
-            "left_right_swaps": _swaps_summary(st),
-            "segment_lengths_m": {
-                n: {"value": float(lengths0[i]), "sd": float(static_sd[i])}
-                for i, n in enumerate(model.length_names)
-            },
-        }
+        lengths0, static_summary = _static_fit(model, static, lengths0, settings, options)
         settings = replace(settings, estimate_lengths=())
         timings["static_fit_s"] = time.perf_counter() - t_static
-        log.info("segment lengths from the static trial %s", options.static_keypoints_dir)
     t1 = time.perf_counter()
     result = fit_trial(
         model,
@@ -278,7 +279,6 @@ def run_fit_keypoints(
         reasons = sorted(set(result.failed.values()))
         raise MeasurementError(f"{kp_dir}: no frame could be fitted ({'; '.join(reasons[:3])})")
 
-    t2 = time.perf_counter()
     joints = landmark_positions(model, result.x, result.lengths, JOINT_NAMES)
     summary = _summary(
         model,
@@ -299,15 +299,68 @@ def run_fit_keypoints(
         summary["static_trial"] = static_summary
         for n, v in static_summary["segment_lengths_m"].items():
             summary["segment_lengths_m"][n].update(sd=v["sd"], estimated_in="static trial")
+    return KeypointFitRun(model, result, float(fps), joints, summary)
+
+
+def _static_fit(
+    model: BodyModel,
+    static: tuple[list[Camera], KeypointCandidates, dict[str, str], dict[str, str]],
+    lengths0: np.ndarray,
+    settings: KeypointFitSettings,
+    options: FitKeypointsOptions,
+) -> tuple[np.ndarray, dict[str, Any]]:
+    """Segment lengths from a static trial (all its frames together) and its ``fit.json`` entry."""
+    st = fit_trial(model, static[0], static[1], lengths0, settings)
+    if st.trial_result is None:
+        where = options.static_keypoints_dir
+        raise MeasurementError(f"{where}: no frame of the static trial could be fitted")
+    log.info("segment lengths from the static trial %s", options.static_keypoints_dir)
+    return st.lengths, {
+        "keypoints_dir": str(options.static_keypoints_dir),
+        "frames_fitted": int(np.all(np.isfinite(st.x), axis=1).sum()),
+        "reprojection_median_px": float(np.nanmedian(st.reprojection_px)),
+        "left_right_swaps": _swaps_summary(st),
+        "segment_lengths_m": {
+            n: {"value": float(st.lengths[i]), "sd": float(st.lengths_sd[i])}
+            for i, n in enumerate(model.length_names)
+        },
+    }
+
+
+def run_fit_keypoints(
+    keypoints_dir: str | Path,
+    cameras_path: str | Path,
+    out_dir: str | Path,
+    options: FitKeypointsOptions = FitKeypointsOptions(),
+    progress: Callable[[int, int], None] | None = None,
+) -> dict[str, Any]:
+    """Fit the leg model to a folder of per-camera OpenPose JSON folders and write the results.
+
+    Writes ``angles.csv``, ``joints.csv`` and ``fit.json`` (DESIGN §5) into ``out_dir``, published
+    as one unit (:mod:`gaitfit.io.publish`), and returns the ``fit.json`` content. Existing
+    results are kept unless ``options.force``.
+
+    Raises
+    ------
+    InputError
+        Bad calibration, keypoint or trial files; results exist without ``force``; no frame rate.
+    MeasurementError
+        No frame could be fitted, or the trial adjustment failed.
+    """
+    out = Path(out_dir)
+    refuse_existing_results(out, options.force)
+    run = fit_keypoints(keypoints_dir, cameras_path, options, progress)
+    r, timings = run.result, run.summary["timings_s"]
+    t2 = time.perf_counter()
     refuse_existing_results(out, options.force)  # again: another run may have written there since
     with staging(out) as staged:
         # all three files are written first, then swapped in for the earlier set (publish)
-        write_angles_csv(staged / "angles.csv", model, result.frames, fps, result.x, result.sd)
-        write_joints_csv(staged / "joints.csv", result.frames, fps, joints)
+        write_angles_csv(staged / "angles.csv", run.model, r.frames, run.fps, r.x, r.sd)
+        write_joints_csv(staged / "joints.csv", r.frames, run.fps, run.joints)
         timings["write_s"] = time.perf_counter() - t2
-        write_json(staged / "fit.json", summary)
+        write_json(staged / "fit.json", run.summary)
         publish(staged, out, RESULTS_FOLDER_ENTRIES)
-    return summary
+    return run.summary
 
 
 def _swaps_summary(r: TrialFit) -> dict[str, Any]:
@@ -400,9 +453,11 @@ def _summary(
         "settings": asdict(settings),
         "inputs": {
             "keypoints_dir": str(kp_dir),
-            "keypoints_sha256": _digest(list(kp_dir.rglob("*.json"))),
+            "keypoints_sha256": folder_sha256(kp_dir, "*.json"),
             "cameras": str(cam_path),
-            "cameras_sha256": _digest(list(cam_path.rglob("*.xml")) if cam_path.is_dir() else [cam_path]),
+            "cameras_sha256": (
+                folder_sha256(cam_path, "*.xml") if cam_path.is_dir() else files_sha256([cam_path])
+            ),
             "model": model.source,
         },
     }

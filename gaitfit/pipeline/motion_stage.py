@@ -288,44 +288,31 @@ def _window(
     return seq, summary, (seq.theta - origin) * options.period_multiple, serial, fitted, jackknife
 
 
-def run_motion_model(
-    pool: ProcessPoolExecutor | None,
-    model: BodyModel,
-    cones: list[Cone],
-    templates: list[TemplateAttachment],
-    lengths: NDArray,
-    x_frames: NDArray,
-    fps: float,
-    options: MotionModelOptions,
-    sd_scale: float,
-    lengths_sd: NDArray | None = None,
-    length_shifts: dict[int, NDArray] | None = None,
-) -> MotionResult:
-    """The motion model (ch. 8) over the trial, started from the per-frame fits ``x_frames`` (F, n).
-
-    ``lengths_sd`` are the σ̂ the ``lengths`` come with (the shape fit's; 0 where none), the
-    priors' σ of the lengths ``options.estimate_lengths`` estimated here (unless
-    ``options.length_prior_sd_rel``). ``length_shifts`` are the shape fit's length changes without
-    each camera (:attr:`gaitfit.fit.shape_fit.ShapeFit.lengths_jackknife`): the camera jackknife
-    adds their effect on the states (when the lengths are held; estimated here, the sequence's own
-    jackknife moves them).
-
-    Raises
-    ------
-    InputError
-        A name of ``options.estimate_lengths`` is not one of the model's lengths.
-    """
-    F, n = x_frames.shape
+def _check_length_names(model: BodyModel, options: MotionModelOptions) -> None:
+    """Raise InputError when a name of ``options.estimate_lengths`` is not one of the model's lengths."""
     unknown = [nm for nm in options.estimate_lengths if nm not in model.length_names]
     if unknown:
         raise InputError(
             f"--estimate-lengths: no length {unknown[0]!r}; the model has {', '.join(model.length_names)}"
         )
-    stride_s = stride_period(x_frames, fps, model.dof_names, options)[0]
-    ranges = windows(F, fps, stride_s, options)
+
+
+def _length_priors(
+    model: BodyModel,
+    lengths: NDArray,
+    lengths_sd: NDArray | None,
+    options: MotionModelOptions,
+    n_windows: int,
+) -> tuple[tuple[str, ...], NDArray, NDArray]:
+    """The lengths the sequence estimates (names, indices) and their priors' σ (m).
+
+    Over several windows the lengths are held at the shape fit's (each window would give its own).
+    The prior σ is ``options.length_prior_sd_rel`` times the length, else the σ̂ the length came
+    with, else 10 % of it.
+    """
     names = tuple(options.estimate_lengths)
-    if names and len(ranges) > 1:
-        log.info("motion model: %d windows, the segment lengths are held at the shape fit's", len(ranges))
+    if names and n_windows > 1:
+        log.info("motion model: %d windows, the segment lengths are held at the shape fit's", n_windows)
         names = ()
     li = np.array([model.length_index(nm) for nm in names], dtype=int)
     given_sd = np.zeros(len(lengths)) if lengths_sd is None else np.asarray(lengths_sd, dtype=float)
@@ -333,58 +320,78 @@ def run_motion_model(
         prior_sd = options.length_prior_sd_rel * np.asarray(lengths, dtype=float)[li]
     else:
         prior_sd = np.where(given_sd[li] > 0, given_sd[li], 0.1 * np.asarray(lengths, dtype=float)[li])
-    fitted_lengths = np.array(lengths, dtype=float)
-    fitted_sd = np.zeros(len(lengths))
-    weights = _weights(ranges, F)
-    x = np.zeros((F, n))
-    var = np.zeros((F, n))
-    var_jk: NDArray | None = np.zeros((F, n))
-    phase = np.zeros(F)
-    best = np.argmax(weights, axis=0)
-    blocks: list = [None] * F
-    serial: list = [(0.0, 0.0, 0)] * F
-    summaries, undetermined = [], []
-    s0_num = 0.0
-    redundancy = 0
-    previous: NDArray | None = None
-    for k, (a, b) in enumerate(ranges):
-        seq, summ, ph, ser, fitted, jk = _window(
-            pool, model, tuple(cones), tuple(templates), lengths, range(a, b), x_frames, fps, options,
-            sd_scale, names, prior_sd, {} if names else (length_shifts or {}),
-        )  # fmt: skip
-        if names:  # one window
-            fitted_lengths, fitted_sd[li] = fitted, seq.shared_sd
-        if previous is not None:  # the same stride count as the window before, in their overlap
+    return names, li, prior_sd
+
+
+class _Blend:
+    """The windows' solutions blended into the trial's.
+
+    States, variances and phase weighted by :func:`_weights`; each frame's normal equations and
+    serial sums from the window that weighs it most; σ̂0² pooled over the windows by redundancy.
+    """
+
+    def __init__(self, weights: NDArray, n: int, several: bool) -> None:
+        F = weights.shape[1]
+        self.weights, self.several = weights, several
+        self.x, self.var = np.zeros((F, n)), np.zeros((F, n))
+        self.var_jk: NDArray | None = np.zeros((F, n))
+        self.phase = np.zeros(F)
+        self.best = np.argmax(weights, axis=0)
+        self.blocks: list = [None] * F
+        self.serial: list = [(0.0, 0.0, 0)] * F
+        self.undetermined: list[str] = []
+        self.s0_num, self.redundancy = 0.0, 0
+        self.previous: NDArray | None = None
+
+    def add(self, k: int, a: int, b: int, seq: Any, ph: NDArray, ser: list, jk: Any) -> None:
+        """Window ``k`` over frames [a, b): its solution, phase, serial sums and jackknife."""
+        weights = self.weights
+        if self.previous is not None:  # the same stride count as the window before, in their overlap
             both = np.flatnonzero(weights[k - 1, a:b] > 0)
             if both.size:
-                ph = ph + np.round(np.median(previous[a + both] - ph[both]))
-        full = np.full(F, np.nan)
+                ph = ph + np.round(np.median(self.previous[a + both] - ph[both]))
+        full = np.full(weights.shape[1], np.nan)
         full[a:b] = ph
-        previous = full
+        self.previous = full
         w = weights[k, a:b, None]
-        x[a:b] += w * seq.x
-        var[a:b] += w * seq.sd**2
-        if jk is None or var_jk is None:
-            var_jk = None  # one window without a jackknife: none for the trial
+        self.x[a:b] += w * seq.x
+        self.var[a:b] += w * seq.sd**2
+        if jk is None or self.var_jk is None:
+            self.var_jk = None  # one window without a jackknife: none for the trial
         else:
-            var_jk[a:b] += w * jk.sd**2
-        phase[a:b] += weights[k, a:b] * ph
+            self.var_jk[a:b] += w * jk.sd**2
+        self.phase[a:b] += weights[k, a:b] * ph
         for f in range(a, b):
-            if best[f] == k:
-                blocks[f], serial[f] = seq.frame_blocks[f - a], ser[f - a]
+            if self.best[f] == k:
+                self.blocks[f], self.serial[f] = seq.frame_blocks[f - a], ser[f - a]
         if math.isfinite(seq.sigma0):
-            s0_num += seq.sigma0**2 * seq.redundancy
-            redundancy += seq.redundancy
-        undetermined += [f"{u} (window from frame {a})" if len(ranges) > 1 else u for u in seq.undetermined]
-        summaries.append(summ)
-    total = weights.sum(axis=0)[:, None]
-    x, sd, phase = x / total, np.sqrt(var / total), phase / total[:, 0]
-    sd_jk = None if var_jk is None else np.sqrt(var_jk / total)
-    t = np.arange(F) / fps
-    slope = float(np.polyfit(t, phase, 1)[0])
-    stride = 1.0 / slope if slope > 0 else math.nan
+            self.s0_num += seq.sigma0**2 * seq.redundancy
+            self.redundancy += seq.redundancy
+        self.undetermined += [f"{u} (window from frame {a})" if self.several else u for u in seq.undetermined]
+
+    def result(self) -> tuple[NDArray, NDArray, NDArray, NDArray | None, float]:
+        """States, σ̂, phase, the jackknife's σ (or None) and the pooled σ̂0."""
+        total = self.weights.sum(axis=0)[:, None]
+        x, sd, phase = self.x / total, np.sqrt(self.var / total), self.phase / total[:, 0]
+        sd_jk = None if self.var_jk is None else np.sqrt(self.var_jk / total)
+        sigma0 = math.sqrt(self.s0_num / self.redundancy) if self.redundancy > 0 else math.nan
+        return x, sd, phase, sd_jk, sigma0
+
+
+def _summary(
+    summaries: list[dict[str, Any]],
+    n_windows: int,
+    stride: float,
+    options: MotionModelOptions,
+    undetermined: list[str],
+    priors: tuple[tuple[str, ...], NDArray, NDArray],
+    lengths: NDArray,
+) -> dict[str, Any]:
+    """The ``fit.json`` ``motion`` entry of the windows' summaries (one window: its own figures)."""
+    names, li, prior_sd = priors
     first = summaries[0]
-    summary: dict[str, Any] = {
+    one = n_windows == 1
+    return {
         "harmonics": first["harmonics"],
         "harmonics_bic": first["harmonics_bic"],
         "stride_period_search_s": first["stride_period_search_s"],
@@ -409,10 +416,10 @@ def run_motion_model(
         "variable_smoothness_sd": None if options.variable_sd is None else {
             "translation_m_s2": options.variable_sd[0], "rotation_rad_s2": options.variable_sd[1]
         },
-        "period_s": first["period_s"] if len(ranges) == 1 else stride * options.period_multiple,
-        "period_sd_s": first["period_sd_s"] if len(ranges) == 1 else None,
-        "stride_period_s": first["stride_period_s"] if len(ranges) == 1 else stride,
-        "cadence_steps_per_min": 120.0 / (first["stride_period_s"] if len(ranges) == 1 else stride),
+        "period_s": first["period_s"] if one else stride * options.period_multiple,
+        "period_sd_s": first["period_sd_s"] if one else None,
+        "stride_period_s": first["stride_period_s"] if one else stride,
+        "cadence_steps_per_min": 120.0 / (first["stride_period_s"] if one else stride),
         "unknowns": sum(s["unknowns"] for s in summaries),
         "phase": {
             "origin": "right heel strike: heel furthest ahead of the pelvis, periodic model (Zeni 2008)",
@@ -429,19 +436,59 @@ def run_motion_model(
             for nm, i, sd in zip(names, li, prior_sd, strict=True)
         },
     }  # fmt: skip
-    sigma0 = math.sqrt(s0_num / redundancy) if redundancy > 0 else math.nan
+
+
+def run_motion_model(
+    pool: ProcessPoolExecutor | None,
+    model: BodyModel,
+    cones: list[Cone],
+    templates: list[TemplateAttachment],
+    lengths: NDArray,
+    x_frames: NDArray,
+    fps: float,
+    options: MotionModelOptions,
+    sd_scale: float,
+    lengths_sd: NDArray | None = None,
+    length_shifts: dict[int, NDArray] | None = None,
+) -> MotionResult:
+    """The motion model (ch. 8) over the trial, started from the per-frame fits ``x_frames`` (F, n).
+
+    ``lengths_sd`` are the σ̂ the ``lengths`` come with (the shape fit's; 0 where none), the
+    priors' σ of the lengths ``options.estimate_lengths`` estimated here (unless
+    ``options.length_prior_sd_rel``). ``length_shifts`` are the shape fit's length changes without
+    each camera (:attr:`gaitfit.fit.shape_fit.ShapeFit.lengths_jackknife`): the camera jackknife
+    adds their effect on the states (when the lengths are held; estimated here, the sequence's own
+    jackknife moves them). Long trials are adjusted in overlapping windows of strides
+    (:func:`windows`), blended.
+
+    Raises
+    ------
+    InputError
+        A name of ``options.estimate_lengths`` is not one of the model's lengths.
+    """
+    F, n = x_frames.shape
+    _check_length_names(model, options)
+    stride_s = stride_period(x_frames, fps, model.dof_names, options)[0]
+    ranges = windows(F, fps, stride_s, options)
+    names, li, prior_sd = priors = _length_priors(model, lengths, lengths_sd, options, len(ranges))
+    fitted_lengths = np.array(lengths, dtype=float)
+    fitted_sd = np.zeros(len(lengths))
+    blend = _Blend(_weights(ranges, F), n, len(ranges) > 1)
+    summaries = []
+    for k, (a, b) in enumerate(ranges):
+        seq, summ, ph, ser, fitted, jk = _window(
+            pool, model, tuple(cones), tuple(templates), lengths, range(a, b), x_frames, fps, options,
+            sd_scale, names, prior_sd, {} if names else (length_shifts or {}),
+        )  # fmt: skip
+        if names:  # one window
+            fitted_lengths, fitted_sd[li] = fitted, seq.shared_sd
+        blend.add(k, a, b, seq, ph, ser, jk)
+        summaries.append(summ)
+    x, sd, phase, sd_jk, sigma0 = blend.result()
+    slope = float(np.polyfit(np.arange(F) / fps, phase, 1)[0])
+    stride = 1.0 / slope if slope > 0 else math.nan
+    summary = _summary(summaries, len(ranges), stride, options, blend.undetermined, priors, lengths)
     return MotionResult(
-        x,
-        sd,
-        phase,
-        blocks,
-        serial,
-        sigma0,
-        redundancy,
-        undetermined,
-        summary,
-        fitted_lengths,
-        fitted_sd,
-        names,
-        sd_jk,
-    )
+        x, sd, phase, blend.blocks, blend.serial, sigma0, blend.redundancy, blend.undetermined, summary,
+        fitted_lengths, fitted_sd, names, sd_jk,
+    )  # fmt: skip

@@ -115,7 +115,7 @@ def test_subject_boxes_hold_the_whole_silhouette(trial):
 
     from gaitfit.body import lengths_from_height
     from gaitfit.camera import read_cameras
-    from gaitfit.pipeline.analyze import subject_boxes
+    from gaitfit.pipeline.frame_observations import subject_boxes
 
     legs = load_model("legs")
     cams = list(read_cameras(trial / "cameras.toml").values())
@@ -138,7 +138,7 @@ def test_contours_and_keypoints_take_the_subject_not_a_bystander(trial, tmp_path
 
     from gaitfit.body import lengths_from_height
     from gaitfit.camera import read_cameras
-    from gaitfit.pipeline.analyze import subject_keypoints
+    from gaitfit.pipeline.frame_observations import subject_keypoints
 
     crowd = tmp_path / "crowd"
     shutil.copytree(trial, crowd)

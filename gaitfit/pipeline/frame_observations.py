@@ -1,0 +1,176 @@
+"""Stage 3 of ``gaitfit analyze``: what every frame is fitted to — silhouettes and keypoints.
+
+The silhouettes of every camera image, bit-packed (a 640×480 mask is 38 kB): segmented inside the
+box that holds the subject at its starting state (or taken from the whole-image segmentation of the
+automatic start, or given with ``--masks``); with ``--observations contours+keypoints`` also the
+subject's 2D keypoints, the person nearest the starting state in every camera.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from gaitfit.body import BodyModel, landmark_positions, load_model
+from gaitfit.camera import Camera
+from gaitfit.errors import InputError
+from gaitfit.fit.keypoints import frame_subject
+from gaitfit.image import ColourSegmenter, IlluminationTracker
+from gaitfit.pipeline.analyze_inputs import AnalyzeInputs
+from gaitfit.pipeline.start_values import StartValues
+
+__all__ = ["FrameObservations", "frame_observations", "subject_boxes", "subject_keypoints"]
+
+log = logging.getLogger(__name__)
+
+#: One frame's keypoints of the subject: xy (K, J, 2) px and confidence (K, J), or None.
+FrameKeypoints = tuple[np.ndarray, np.ndarray] | None
+
+
+@dataclass(frozen=True)
+class FrameObservations:
+    """What the frames are fitted to.
+
+    ``packed`` per frame and camera the bit-packed silhouette (``np.packbits`` of the mask);
+    ``overlay_images`` the camera images of the overlay frames (frame → camera → RGB);
+    ``keypoints`` per frame the subject's keypoints (all None without keypoint observations);
+    ``seconds`` of the segmentation pass (None where the automatic start segmented).
+    """
+
+    packed: list[list[np.ndarray]]
+    overlay_images: dict[int, dict[str, np.ndarray]]
+    keypoints: list[FrameKeypoints]
+    seconds: float | None
+
+
+def subject_boxes(
+    model: BodyModel, cameras: Sequence[Camera], x: np.ndarray, lengths: np.ndarray, height_m: float
+) -> list[tuple[int, int, int, int] | None]:
+    """Image boxes (x0, y0, x1, y1) px that hold the whole subject at state x, one per camera.
+
+    The projection of a body-sized box around the pelvis: ±0.8 m horizontally (arms swinging,
+    a foot a step ahead), from 0.1 m below the floor to 1.2 body heights, plus 8 px. None
+    for a camera the box reaches behind (segment the whole image there).
+    """
+    p = landmark_positions(model, x, lengths, ("pelvis",))[0]
+    dx = np.array([-0.8, 0.8])
+    corners = np.array(
+        [[p[0] + a, p[1] + b, z] for a in dx for b in dx for z in (-0.1, 1.2 * height_m)], dtype=float
+    )
+    out: list[tuple[int, int, int, int] | None] = []
+    for cam in cameras:
+        if np.any(cam.world_to_camera(corners)[:, 2] <= 0.05):
+            out.append(None)
+            continue
+        q = cam.project(corners)
+        x0, y0 = np.floor(q.min(axis=0)).astype(int) - 8
+        x1, y1 = np.ceil(q.max(axis=0)).astype(int) + 8
+        x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, cam.width), min(y1, cam.height)
+        out.append((int(x0), int(y0), int(x1), int(y1)) if x1 > x0 and y1 > y0 else None)
+    return out
+
+
+def subject_keypoints(
+    kp_dir: Path,
+    cameras: Sequence[Camera],
+    n_frames: int,
+    model: BodyModel,
+    x0: np.ndarray,
+    lengths: np.ndarray,
+    min_confidence: float,
+) -> list[FrameKeypoints]:
+    """The subject's 2D keypoints (xy (K, J, 2), confidence (K, J)) per frame, for contours+keypoints.
+
+    In every camera the person nearest the projection of the frame's starting state (the keypoint
+    fit) is taken, and a camera whose left/right labels are swapped against it is corrected, as the
+    keypoint fit does (:func:`gaitfit.fit.keypoints.frame_subject`).
+    """
+    from gaitfit.io.keypoints import read_keypoints_dir
+    from gaitfit.pipeline.fit_keypoints import candidates_from_sequences
+
+    seqs = read_keypoints_dir(kp_dir)
+    missing = [c.name for c in cameras if c.name not in seqs]
+    if missing:
+        raise InputError(f"{kp_dir}: no keypoint folder for camera {missing[0]!r}")
+    cand = candidates_from_sequences([seqs[c.name] for c in cameras])
+    out: list[FrameKeypoints] = [None] * n_frames
+    for i, f in enumerate(cand.frames):
+        if not 0 <= f < n_frames:
+            continue
+        predicted = None
+        if np.all(np.isfinite(x0[f])):
+            w = landmark_positions(model, x0[f], lengths, cand.joints)
+            predicted = np.stack([cam.project(w) for cam in cameras])
+        people = cand.people[i]
+        xy, conf, flip = frame_subject(people, predicted, predicted, cameras, cand.joints, min_confidence)
+        if flip.any():
+            names = [cameras[k].name for k in np.flatnonzero(flip)]
+            log.debug("frame %d: left/right labels exchanged in %s", f, names)
+        out[f] = xy, conf
+    return out
+
+
+def _segment_in_boxes(
+    inputs: AnalyzeInputs,
+    start: StartValues,
+    overlay_at: set[int],
+    progress: Callable[[int, int], None] | None,
+) -> tuple[list[list[np.ndarray]], dict[int, dict[str, np.ndarray]]]:
+    """Every camera image segmented inside the subject's box (or its given mask), bit-packed."""
+    legs = load_model("legs")
+    F, K, names = inputs.n_frames, len(inputs.cameras), inputs.streams.cameras
+    overlay_images = {}
+    packed = []
+    segmenter = ColourSegmenter()
+    light = {c: IlluminationTracker(inputs.backgrounds[c]) for c in names}
+    for f, images in inputs.streams.frames():
+        x = start.x[f]
+        finite = np.all(np.isfinite(x))
+        boxes = (
+            subject_boxes(legs, inputs.cameras, x, start.lengths, start.height_m) if finite else [None] * K
+        )
+        row = []
+        for k, c in enumerate(names):
+            if inputs.given is not None:
+                mask = inputs.given.mask(f, k)
+            else:
+                mask = segmenter.segment(images[c], light[c].model, roi=boxes[k]).mask_
+                light[c].update(images[c], mask, boxes[k])
+            row.append(np.packbits(mask))
+        packed.append(row)
+        if f in overlay_at:
+            overlay_images[f] = {c: images[c] for c in names}
+        if progress is not None:
+            progress(f + 1, 2 * F)
+    return packed, overlay_images
+
+
+def frame_observations(
+    inputs: AnalyzeInputs,
+    start: StartValues,
+    overlay_at: set[int],
+    keypoints_min_confidence: float | None,
+    progress: Callable[[int, int], None] | None = None,
+) -> FrameObservations:
+    """The silhouettes (and with ``keypoints_min_confidence``, the keypoints) of every frame.
+
+    The segmentation pass is the first half of ``progress`` (skipped where the automatic start
+    segmented every image already).
+    """
+    F = inputs.n_frames
+    keypoints: list[FrameKeypoints] = [None] * F
+    if keypoints_min_confidence is not None:
+        legs = load_model("legs")
+        keypoints = subject_keypoints(
+            inputs.keypoints_dir, inputs.cameras, F, legs, start.x, start.lengths, keypoints_min_confidence
+        )
+    if start.segmented is not None:
+        return FrameObservations(start.segmented.packed, start.segmented.overlay_images, keypoints, None)
+    t = time.perf_counter()
+    packed, overlay_images = _segment_in_boxes(inputs, start, overlay_at, progress)
+    return FrameObservations(packed, overlay_images, keypoints, time.perf_counter() - t)

@@ -1,0 +1,92 @@
+"""The stages of ``analyze`` on their own: keypoint start in memory, measurement, fit.json's inputs."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+
+import numpy as np
+from conftest import copy_trial
+
+from gaitfit.body import load_model
+from gaitfit.io.results import read_angles_csv
+from gaitfit.pipeline.analyze_inputs import read_inputs
+from gaitfit.pipeline.fit_keypoints import FitKeypointsOptions, fit_keypoints, run_fit_keypoints
+from gaitfit.pipeline.fit_record import AnalysisRecord, input_checksums
+from gaitfit.pipeline.measurement import measurement
+from gaitfit.pipeline.options import AnalyzeOptions
+from gaitfit.pipeline.workers import FrameResult
+
+
+def test_the_keypoint_fit_in_memory_is_what_fit_keypoints_writes(walk36, tmp_path):
+    options = FitKeypointsOptions(fps=25.0, height_m=1.75)
+    run = fit_keypoints(walk36 / "keypoints", walk36 / "cameras.toml", options)
+    written = run_fit_keypoints(walk36 / "keypoints", walk36 / "cameras.toml", tmp_path / "r", options)
+    legs = load_model("legs")
+    on_disk = read_angles_csv(tmp_path / "r" / "angles.csv", legs)
+    ok = np.all(np.isfinite(run.result.x), axis=1)
+    assert ok.sum() >= 30
+    # the file rounds (angles to 1e-4 deg, positions to 1e-6 m): memory is the unrounded same
+    scale = np.where([d.kind == "rotation" for d in legs.dofs], math.degrees(1.0), 1.0)
+    assert np.max(np.abs((on_disk["x"][ok] - run.result.x[ok]) * scale)) < 1e-3
+    assert np.array_equal(np.isfinite(on_disk["x"]), np.isfinite(run.result.x))
+    strip = lambda s: {k: v for k, v in s.items() if k != "timings_s"}  # noqa: E731
+    assert json.dumps(strip(written), default=str) == json.dumps(strip(run.summary), default=str)
+    lengths, sd, source = run.lengths_start()
+    assert lengths.tolist() == [run.summary["segment_lengths_m"][n]["value"] for n in legs.length_names]
+    assert np.all(sd[[legs.length_index(n) for n in ("thigh", "shank")]] > 0)
+    assert set(source.values()) == {"keypoint fit"}
+
+
+def _frame(x: float, s0: float, rms: float) -> FrameResult:
+    x, sd, rms_px, found = np.full(12, x), np.full(12, 0.01), np.array([rms, 2 * rms]), np.array([40, 50])
+    return FrameResult(x, sd, s0, 100, 3, rms_px, found, serial=(0.0, 1.0, 10))
+
+
+def test_the_per_frame_measurement_keeps_what_was_fitted_and_says_why_not():
+    model = load_model("legs_cones")
+    results = {
+        0: _frame(0.1, 0.9, 1.0),
+        1: FrameResult(failure="rank defect (knee_flex_l)"),
+        2: _frame(0.2, 1.1, 2.0),
+    }
+    lengths = (np.ones(len(model.length_names)), np.zeros(len(model.length_names)), {})
+    m = measurement(model, results, (3, 2), lengths)
+    assert np.all(m.x[0] == 0.1) and np.all(np.isnan(m.x[1])) and np.all(m.x[2] == 0.2)
+    assert m.failed == m.per_frame_failed == {1: "rank defect (knee_flex_l)"}
+    assert m.rank_defect == 1 and m.redundancy == 200 and m.iterations == 3
+    assert m.sigma0 == [0.9, 1.1] and m.phase is None
+    assert m.rms[2].tolist() == [2.0, 4.0] and m.n_obs.sum() == 180 and np.all(np.isnan(m.rms[1]))
+    # the σ̂ grow with the contour model's error (not below the rows' σ̂), and are recorded
+    assert np.all(m.sd[[0, 2]] >= 0.01) and "model_error_sd" in m.uncertainty
+
+
+def test_fit_json_inputs_change_with_the_inputs_not_with_how_it_ran(walk36, tmp_path):
+    trial = copy_trial(walk36, tmp_path / "t")
+    options = AnalyzeOptions()
+    model = load_model("legs_cones")
+    first = input_checksums(read_inputs(trial, options), options, model.source)
+    assert first["start"] == "keypoints" and len(first["keypoints_sha256"]) == 64
+    faster = replace(options, jobs=1, force=True, start_method="spawn")
+    assert input_checksums(read_inputs(trial, faster), faster, model.source) == first
+    other = replace(options, floor_sd_m=0.01)
+    assert (
+        input_checksums(read_inputs(trial, other), other, model.source)["options_sha256"]
+        != first["options_sha256"]
+    )
+    # the same files elsewhere: the same checksums
+    moved = input_checksums(read_inputs(copy_trial(trial, tmp_path / "u"), options), options, model.source)
+    sums = [k for k in first if k.endswith("_sha256")]
+    assert len(sums) == 6 and all(moved[k] == first[k] for k in sums)
+    with open(trial / "trial.toml", "a") as f:
+        f.write("# checked by hand\n")
+    changed = input_checksums(read_inputs(trial, options), options, model.source)
+    assert {k for k in first if first[k] != changed[k]} == {"trial_sha256"}
+
+
+def test_the_fit_record_is_fit_json_in_its_order():
+    names = [f for f in AnalysisRecord.__dataclass_fields__]
+    record = AnalysisRecord(**{n: n for n in names}).as_json()
+    assert list(record)[:2] == ["software", "software_version"] and list(record)[2:] == names
+    assert names[0] == "method" and names[-2:] == ["trial", "inputs"]
