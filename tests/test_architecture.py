@@ -21,7 +21,6 @@ MAX_MODULE_LINES = 700
 LONG_MODULES = {
 }
 LONG_FUNCTIONS = {
-    "gaitfit/calibration/run.py:run_calibrate": 132,
     "gaitfit/init/auto.py:automatic_start": 208,
     "gaitfit/report/animation.py:animation_figure": 204,
 }

@@ -80,55 +80,7 @@ class CalibrateOptions:
 
 
 # ---------------------------------------------------------------------------------------------
-# the folder
-
-
-
-
-
-
-
-
-
-
-# ---------------------------------------------------------------------------------------------
-# LED
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-# ---------------------------------------------------------------------------------------------
-# boards
-
-
-
-
-
-
-
-
-# ---------------------------------------------------------------------------------------------
 # report
-
-
 
 
 def _report(kind: str, folder: Path, names: list[str], result: BundleResult, warnings: list[str],
@@ -186,6 +138,11 @@ def run_calibrate(
 ) -> dict:
     """Calibrate all cameras of a calibration folder together and write ``cameras.toml``.
 
+    The inputs are checked first (:func:`_inputs`), then the LED flow (:func:`_calibrate_led`,
+    with the board views joining it when there is a board) or the board flow
+    (:func:`_calibrate_boards`) runs, and the cameras and both reports are published as one unit
+    (:func:`_publish`).
+
     Parameters
     ----------
     folder : path-like
@@ -213,13 +170,39 @@ def run_calibrate(
     if not root.is_dir():
         raise InputError(f"{root}: calibration folder not found")
     target = Path(out) if out is not None else root / "cameras.toml"
-    outputs = [target, target.with_name(REPORT_JSON), target.with_name(REPORT_HTML)]
     if not options.force:
-        for p in outputs:
+        for p in (target, target.with_name(REPORT_JSON), target.with_name(REPORT_HTML)):
             if p.exists():
                 raise InputError(f"{p}: exists; use --force to replace it")
     if not target.parent.is_dir():
         raise InputError(f"{target.parent}: the folder for --out does not exist")
+    inputs = _inputs(root, options)
+    timings: dict[str, float] = {}
+    if inputs.points is not None:
+        doc, result, points_xyz = _calibrate_led(inputs, timings, progress)
+    else:
+        doc, result = _calibrate_boards(inputs, timings, progress)
+        points_xyz = None
+    _publish(target, doc, result, points_xyz, timings, t_start)
+    return doc
+
+
+@dataclass(frozen=True)
+class _Inputs:
+    """A calibration folder's inputs, checked: what to calibrate from and with which settings."""
+
+    root: Path
+    settings: dict  # calibration.toml's [calibration] table
+    points: Path | None  # the LED point list, None for a board calibration
+    boards: tuple[Path, dict[str, Path]] | None  # the board file and each camera's board video
+    interior: tuple[str, ...]
+    sigma_px: float
+    origin_frame: int | None
+    initial: Path | None  # rough starting cameras
+
+
+def _inputs(root: Path, options: CalibrateOptions) -> _Inputs:
+    """The options and the folder's files resolved and checked (the options first, then the folder's)."""
     settings = read_settings(root)
     if options.sigma_px is not None and not options.sigma_px > 0:
         raise InputError(f"--sigma-px must be > 0, got {options.sigma_px}")
@@ -237,60 +220,92 @@ def run_calibrate(
         raise InputError("--origin-frame applies to board calibrations only (the LED's control points "
                          "give the world frame)")  # fmt: skip
     origin_frame = options.origin_frame if options.origin_frame is not None else settings.get("origin_frame")
-    timings: dict[str, float] = {}
     initial_path = options.initial
     if initial_path is None and (root / "initial_cameras.toml").is_file():
         initial_path = root / "initial_cameras.toml"
-    if has_led:
-        kind = "led+board" if boards is not None else "led"
-        board = None
-        if boards is not None:  # the board views join the LED adjustment and give the lens distortion
-            b, dets, timings["board_detection_s"] = board_detections(boards[0], boards[1], None)
-            board = (b, dets)
-        t0 = time.perf_counter()
-        data = read_led_data(root, points_path, settings.get("cameras"), progress)
-        timings["detection_s"] = time.perf_counter() - t0
-        names = list(data.xy)
-        sizes = data.sizes
-        initial = read_cameras(initial_path, size=sizes or None) if initial_path is not None else None
-        if initial is not None:  # rough poses in the floor frame: z up, every camera above the floor
-            check_upright(list(initial.values()), str(initial_path))
-        if not sizes and initial is not None:
-            data = LedData(data.points, data.xy, {c: (initial[c].width, initial[c].height)
-                                                   for c in names if c in initial}, None, None)  # fmt: skip
-        cams0 = starting_cameras(names, data, initial)
-        if board is not None:
-            board = check_board_for_led(board, boards[0], cams0)
-        t0 = time.perf_counter()
-        sol = solve_led(names, data, cams0, interior, sigma_px, board)
-        result = sol.result
-        timings["adjustment_s"] = time.perf_counter() - t0
-        doc = _report(kind, root, names, result, sol.warnings, data.sync, sol.sigma_px)
-        doc["adjustment"]["sigma_px_start"] = sigma_px
-        led_tables(doc, sol, data, names)
-        xy_ext = result.points[:, :2]
-        doc["volume"] = volume_error(result, (float(xy_ext[:, 0].min()), float(xy_ext[:, 0].max())),
-                                     (float(xy_ext[:, 1].min()), float(xy_ext[:, 1].max())))  # fmt: skip
-        points_xyz = result.points
-    else:
-        assert boards is not None
-        t0 = time.perf_counter()
-        lens = read_cameras(initial_path) if initial_path is not None else None
-        result, extra, warnings = solve_board(boards[0], boards[1], interior, sigma_px,
-                                                   origin_frame, lens, progress)  # fmt: skip
-        timings["detection_s"] = extra.pop("detection_s")
-        timings["adjustment_s"] = time.perf_counter() - t0 - timings["detection_s"]
-        names = extra.pop("names")
-        doc = _report("board", root, names, result, warnings, None, sigma_px)
-        frames = extra.pop("frames")
-        obs = extra.pop("observations")
-        doc.update(extra)
-        board_tables(doc, result, obs, names, frames)
-        centres = result.board_poses[:, :3, 3]
-        lo, hi = centres.min(axis=0), centres.max(axis=0)
-        doc["volume"] = volume_error(result, (lo[0], hi[0]), (lo[1], hi[1]),
-                                     tuple(np.linspace(lo[2], hi[2], 3)))  # fmt: skip
-        points_xyz = None
+    return _Inputs(root, settings, points_path if has_led else None, boards, interior, sigma_px, origin_frame,
+                   initial_path)  # fmt: skip
+
+
+def _calibrate_led(
+    inputs: _Inputs, timings: dict[str, float], progress: Callable[[int, int], None] | None
+) -> tuple[dict, BundleResult, np.ndarray]:
+    """The LED flow (:mod:`~gaitfit.calibration.led_solve`), the board views joining it when there is a board.
+
+    Returns the report, the adjustment and the adjusted points (P, 3), m; adds the stage times to
+    ``timings``.
+    """
+    root, boards, initial_path = inputs.root, inputs.boards, inputs.initial
+    kind = "led+board" if boards is not None else "led"
+    board = None
+    if boards is not None:  # the board views join the LED adjustment and give the lens distortion
+        b, dets, timings["board_detection_s"] = board_detections(boards[0], boards[1], None)
+        board = (b, dets)
+    t0 = time.perf_counter()
+    data = read_led_data(root, inputs.points, inputs.settings.get("cameras"), progress)
+    timings["detection_s"] = time.perf_counter() - t0
+    names = list(data.xy)
+    sizes = data.sizes
+    initial = read_cameras(initial_path, size=sizes or None) if initial_path is not None else None
+    if initial is not None:  # rough poses in the floor frame: z up, every camera above the floor
+        check_upright(list(initial.values()), str(initial_path))
+    if not sizes and initial is not None:
+        data = LedData(data.points, data.xy, {c: (initial[c].width, initial[c].height)
+                                               for c in names if c in initial}, None, None)  # fmt: skip
+    cams0 = starting_cameras(names, data, initial)
+    if board is not None:
+        board = check_board_for_led(board, boards[0], cams0)
+    t0 = time.perf_counter()
+    sol = solve_led(names, data, cams0, inputs.interior, inputs.sigma_px, board)
+    result = sol.result
+    timings["adjustment_s"] = time.perf_counter() - t0
+    doc = _report(kind, root, names, result, sol.warnings, data.sync, sol.sigma_px)
+    doc["adjustment"]["sigma_px_start"] = inputs.sigma_px
+    led_tables(doc, sol, data, names)
+    xy_ext = result.points[:, :2]
+    doc["volume"] = volume_error(result, (float(xy_ext[:, 0].min()), float(xy_ext[:, 0].max())),
+                                 (float(xy_ext[:, 1].min()), float(xy_ext[:, 1].max())))  # fmt: skip
+    return doc, result, result.points
+
+
+def _calibrate_boards(
+    inputs: _Inputs, timings: dict[str, float], progress: Callable[[int, int], None] | None
+) -> tuple[dict, BundleResult]:
+    """The board flow (:mod:`~gaitfit.calibration.board_solve`): the report and the adjustment."""
+    boards = inputs.boards
+    assert boards is not None
+    t0 = time.perf_counter()
+    lens = read_cameras(inputs.initial) if inputs.initial is not None else None
+    result, extra, warnings = solve_board(boards[0], boards[1], inputs.interior, inputs.sigma_px,
+                                          inputs.origin_frame, lens, progress)  # fmt: skip
+    timings["detection_s"] = extra.pop("detection_s")
+    timings["adjustment_s"] = time.perf_counter() - t0 - timings["detection_s"]
+    names = extra.pop("names")
+    doc = _report("board", inputs.root, names, result, warnings, None, inputs.sigma_px)
+    frames = extra.pop("frames")
+    obs = extra.pop("observations")
+    doc.update(extra)
+    board_tables(doc, result, obs, names, frames)
+    centres = result.board_poses[:, :3, 3]
+    lo, hi = centres.min(axis=0), centres.max(axis=0)
+    doc["volume"] = volume_error(result, (lo[0], hi[0]), (lo[1], hi[1]),
+                                 tuple(np.linspace(lo[2], hi[2], 3)))  # fmt: skip
+    return doc, result
+
+
+def _publish(
+    target: Path,
+    doc: dict,
+    result: BundleResult,
+    points_xyz: np.ndarray | None,
+    timings: dict[str, float],
+    t_start: float,
+) -> None:
+    """The HTML report rendered, then ``target`` and both reports written and swapped in as one unit.
+
+    Everything is computed before anything is written: a failure or Ctrl-C never leaves a new
+    cameras.toml beside an old report. ``doc`` gets the warnings (logged), timings and output path.
+    """
     t0 = time.perf_counter()
     for w in doc["warnings"]:
         log.warning("%s", w)
@@ -302,15 +317,8 @@ def run_calibrate(
     page = render_calibration_html(doc, cameras, points_xyz)
     timings["report_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - t_start
-    # everything is computed before anything is written, and the three files are swapped in as one
-    # unit: a failure or Ctrl-C never leaves a new cameras.toml beside an old report
     with staging(target.parent) as staged:
         write_json(staged / REPORT_JSON, doc)
         atomic_write_text(staged / REPORT_HTML, page)
         write_cameras_toml(staged / target.name, cameras)
         publish(staged, target.parent, (target.name, REPORT_JSON, REPORT_HTML))
-    return doc
-
-
-
-
