@@ -22,7 +22,6 @@ LONG_MODULES = {
 }
 LONG_FUNCTIONS = {
     "gaitfit/init/auto.py:automatic_start": 208,
-    "gaitfit/report/animation.py:animation_figure": 204,
 }
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 import plotly.graph_objects as go
@@ -178,73 +179,114 @@ def animation_figure(trial: TrialResults, max_frames: int = MAX_FRAMES) -> go.Fi
     rig_range = _scene_range(everything, 0.5)
     fig = go.Figure()
     animated = []
-    for scene, rng in (("scene", rig_range), ("scene2", subject_range)):
-        (x0, x1), (y0, y1) = rng[0], rng[1]
-        legend = scene == "scene"
-        fig.add_trace(
-            go.Mesh3d(
-                x=[x0, x1, x1, x0],
-                y=[y0, y0, y1, y1],
-                z=[0, 0, 0, 0],
-                i=[0, 0],
-                j=[1, 2],
-                k=[2, 3],
-                color="#cfcfcf",
-                opacity=0.5,
-                flatshading=True,
-                hoverinfo="skip",
-                name="floor (z = 0)",
-                showlegend=legend,
-                legendgroup="floor",
-                scene=scene,
-                meta={"kind": "floor"},
-            )
-        )
-        px, py, pz = _polyline(mid_hip)
-        fig.add_trace(
-            go.Scatter3d(
-                x=px,
-                y=py,
-                z=pz,
-                mode="lines",
-                line={"color": "#999999", "width": 2},
-                name="hip-centre path",
-                hoverinfo="skip",
-                showlegend=legend,
-                legendgroup="path",
-                scene=scene,
-                meta={"kind": "path"},
-            )
-        )
-        if scene == "scene":
-            for tr in cam_traces:
-                tr.scene = scene
-                fig.add_trace(tr)
-        styles = [("left leg", LEFT, "l"), ("right leg", RIGHT, "r"), ("pelvis", PELVIS, "pelvis")]
-        for (name, colour, part), (x, y, z) in zip(styles, _skeleton(joints, index, first), strict=True):
-            fig.add_trace(
-                go.Scatter3d(
-                    x=x,
-                    y=y,
-                    z=z,
-                    mode="lines+markers",
-                    name=name,
-                    scene=scene,
-                    line={"color": colour, "width": 6 if legend else 8},
-                    marker={"size": 2 if legend else 3, "color": colour},
-                    hoverinfo="skip",
-                    showlegend=legend,
-                    legendgroup=part,
-                    meta={"kind": "skeleton", "part": part, "scene": scene},
-                )
-            )
-            animated.append(len(fig.data) - 1)
+    for scene, rng, cams in (("scene", rig_range, cam_traces), ("scene2", subject_range, ())):
+        animated += _scene_traces(fig, scene, rng, mid_hip, cams, _skeleton(joints, index, first))
     frames = []
     for f in shown:
         data = [go.Scatter3d(x=x, y=y, z=z) for x, y, z in _skeleton(joints, index, f)] * 2
         frames.append(go.Frame(data=data, traces=animated, name=str(int(trial.frame[f]))))
     fig.frames = frames
     duration = 1000.0 * step / trial.fps if math.isfinite(trial.fps) else 40.0
+    _animation_layout(fig, rig_range, subject_range, frames, duration)
+    return fig
+
+
+def _scene_traces(
+    fig: go.Figure,
+    scene: str,
+    rng: list[list[float]],
+    mid_hip: NDArray,
+    cam_traces: Sequence[Any],
+    skeleton: Sequence[tuple[NDArray, NDArray, NDArray]],
+) -> list[int]:
+    """One 3D view's traces: floor, hip path, cameras, the stick figure; the indices of the animated ones.
+
+    The rig view (``scene``) carries the legend entries; the close-up (``scene2``) draws thicker lines.
+    """
+    (x0, x1), (y0, y1) = rng[0], rng[1]
+    legend = scene == "scene"
+    fig.add_trace(
+        go.Mesh3d(
+            x=[x0, x1, x1, x0],
+            y=[y0, y0, y1, y1],
+            z=[0, 0, 0, 0],
+            i=[0, 0],
+            j=[1, 2],
+            k=[2, 3],
+            color="#cfcfcf",
+            opacity=0.5,
+            flatshading=True,
+            hoverinfo="skip",
+            name="floor (z = 0)",
+            showlegend=legend,
+            legendgroup="floor",
+            scene=scene,
+            meta={"kind": "floor"},
+        )
+    )
+    px, py, pz = _polyline(mid_hip)
+    fig.add_trace(
+        go.Scatter3d(
+            x=px,
+            y=py,
+            z=pz,
+            mode="lines",
+            line={"color": "#999999", "width": 2},
+            name="hip-centre path",
+            hoverinfo="skip",
+            showlegend=legend,
+            legendgroup="path",
+            scene=scene,
+            meta={"kind": "path"},
+        )
+    )
+    for tr in cam_traces:
+        tr.scene = scene
+        fig.add_trace(tr)
+    animated = []
+    styles = [("left leg", LEFT, "l"), ("right leg", RIGHT, "r"), ("pelvis", PELVIS, "pelvis")]
+    for (name, colour, part), (x, y, z) in zip(styles, skeleton, strict=True):
+        fig.add_trace(
+            go.Scatter3d(
+                x=x,
+                y=y,
+                z=z,
+                mode="lines+markers",
+                name=name,
+                scene=scene,
+                line={"color": colour, "width": 6 if legend else 8},
+                marker={"size": 2 if legend else 3, "color": colour},
+                hoverinfo="skip",
+                showlegend=legend,
+                legendgroup=part,
+                meta={"kind": "skeleton", "part": part, "scene": scene},
+            )
+        )
+        animated.append(len(fig.data) - 1)
+    return animated
+
+
+def _scene_layout(rng: list[list[float]], domain: list[float], eye: dict) -> dict:
+    """A 3D view at equal scale on all axes, z up, in the horizontal ``domain`` of the figure."""
+    return {
+        "xaxis": {"title": {"text": "x (m)"}, "range": rng[0]},
+        "yaxis": {"title": {"text": "y (m)"}, "range": rng[1]},
+        "zaxis": {"title": {"text": "z (m)"}, "range": rng[2]},
+        "aspectmode": "manual",
+        "aspectratio": _aspect(rng),
+        "domain": {"x": domain, "y": [0.08, 0.95]},
+        "camera": {"eye": eye, "up": {"x": 0, "y": 0, "z": 1}},
+    }
+
+
+def _animation_layout(
+    fig: go.Figure,
+    rig_range: list[list[float]],
+    subject_range: list[list[float]],
+    frames: Sequence[go.Frame],
+    duration: float,
+) -> None:
+    """The two views side by side with their titles, the play/pause buttons and the frame slider."""
     anim = {
         "frame": {"duration": duration, "redraw": True},
         "transition": {"duration": 0},
@@ -258,26 +300,13 @@ def animation_figure(trial: TrialResults, max_frames: int = MAX_FRAMES) -> go.Fi
         }
         for fr in frames
     ]
-    up = {"x": 0, "y": 0, "z": 1}
-
-    def scene_layout(rng: list[list[float]], domain: list[float], eye: dict) -> dict:
-        return {
-            "xaxis": {"title": {"text": "x (m)"}, "range": rng[0]},
-            "yaxis": {"title": {"text": "y (m)"}, "range": rng[1]},
-            "zaxis": {"title": {"text": "z (m)"}, "range": rng[2]},
-            "aspectmode": "manual",
-            "aspectratio": _aspect(rng),
-            "domain": {"x": domain, "y": [0.08, 0.95]},
-            "camera": {"eye": eye, "up": up},
-        }
-
     fig.update_layout(
         template="plotly_white",
         height=620,
         margin={"l": 0, "r": 0, "t": 60, "b": 10},
         legend={"orientation": "h", "x": 0.0, "y": 1.0, "yanchor": "bottom"},
-        scene=scene_layout(rig_range, [0.0, 0.42], {"x": 0.9, "y": -0.9, "z": 0.9}),
-        scene2=scene_layout(subject_range, [0.42, 1.0], {"x": 0.25, "y": -1.1, "z": 0.35}),
+        scene=_scene_layout(rig_range, [0.0, 0.42], {"x": 0.9, "y": -0.9, "z": 0.9}),
+        scene2=_scene_layout(subject_range, [0.42, 1.0], {"x": 0.25, "y": -1.1, "z": 0.35}),
         annotations=[
             {
                 "text": "whole rig",
@@ -333,4 +362,3 @@ def animation_figure(trial: TrialResults, max_frames: int = MAX_FRAMES) -> go.Fi
             }
         ],
     )
-    return fig
