@@ -45,7 +45,7 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class FittingModel:
     """The fitting model of the contour fit: body model, its shapes and its segment lengths.
 
@@ -61,7 +61,12 @@ class FittingModel:
     templates : tuple of TemplateAttachment
         Foot templates (:func:`gaitfit.shape.templates_from_model`); empty: cones only.
     lengths : ndarray, shape (n_lengths,)
-        Segment lengths (m), read-only.
+        Segment lengths (m), read-only, in the order of ``model.length_names``.
+
+    Raises
+    ------
+    ValueError
+        ``lengths`` not one per segment length of ``model``.
     """
 
     model: BodyModel
@@ -71,6 +76,9 @@ class FittingModel:
 
     def __post_init__(self) -> None:
         lengths = np.array(self.lengths, dtype=float)
+        n = len(self.model.length_names)
+        if lengths.shape != (n,):
+            raise ValueError(f"FittingModel.lengths must have shape ({n},), got {lengths.shape}")
         lengths.setflags(write=False)
         object.__setattr__(self, "cones", tuple(self.cones))
         object.__setattr__(self, "templates", tuple(self.templates))

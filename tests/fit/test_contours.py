@@ -201,6 +201,8 @@ def test_fitting_model_is_frozen(trial: Trial) -> None:
         fitting.lengths[0] = 1.0
     assert fitting.with_feet(False).templates == () and fitting.with_feet(True) is fitting
     assert fitting.shapes == tuple(c.name for c in trial.cones) + tuple(t.name for t in trial.templates)
+    with pytest.raises(ValueError, match=r"FittingModel.lengths must have shape \(5,\), got \(4,\)"):
+        fitting.replace(lengths=trial.lengths[:4])
 
 
 def test_frame_fit_failure_names_the_reason() -> None:
