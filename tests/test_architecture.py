@@ -21,7 +21,6 @@ MAX_MODULE_LINES = 700
 LONG_MODULES = {
 }
 LONG_FUNCTIONS = {
-    "gaitfit/init/auto.py:automatic_start": 208,
 }
 
 

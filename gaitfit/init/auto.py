@@ -101,6 +101,11 @@ def automatic_start(
 ) -> AutoStart:
     """Starting states of every frame from the masks (fitting model ``model``, e.g. ``legs_cones``).
 
+    The chain of fig. 9.2 as its steps: the head track (:func:`~gaitfit.init.trajectory.track_head`)
+    → the body height, lengths and shapes (:func:`_body`) → the legs' spread and the gait phase
+    (:func:`_gait_phase`) → θ_t with the mean gait's phase offset and the stride (:func:`_theta_start`)
+    → which leg leads, on a treadmill also the stride and heading (:func:`_leading_leg`).
+
     Parameters
     ----------
     cameras : sequence of Camera, length K
@@ -127,24 +132,86 @@ def automatic_start(
     """
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    F, K = len(heads), len(cameras)
     track = track_head(cameras, heads, fps)
     timings["track_s"] = time.perf_counter() - t0
-    height_source = "trial.toml"
+    body = _body(model, track, height_m)
+    t1 = time.perf_counter()
+    phase = _gait_phase(cameras, mask_of, track, fps, theta)
+    timings["phase_s"] = time.perf_counter() - t1
+    t2 = time.perf_counter()
+    start = _theta_start(model, body, cameras, track, phase)
+    timings["offset_s"] = time.perf_counter() - t2
+    t3 = time.perf_counter()
+    lead = _leading_leg(model, body, cameras, mask_of, track, phase, start, fps)
+    timings["leading_leg_s"] = time.perf_counter() - t3
+    best, other = lead.best, lead.other
+    margin = (other.score - best.score) / best.score if best.score > 0 else float("nan")
+    if phase.given and margin < 0:
+        log.warning("the given gait phase fits the silhouettes worse than the other leg leading "
+                    "(disagreement %.4f vs %.4f): check the marked heel strikes",
+                    best.score, other.score)  # fmt: skip
+    elif not phase.given and not margin > 0.02:
+        log.warning("automatic initialisation: which leg leads is uncertain (silhouette disagreement "
+                    "%.4f vs %.4f)", best.score, other.score)  # fmt: skip
+    summary = _summary(cameras, track, body, phase, start, lead, margin, timings)
+    return AutoStart(lead.x, lead.theta, lead.heading, body.lengths, float(body.height_m), track,
+                     int(phase.camera), phase.cadence, [best, other], summary)  # fmt: skip
+
+
+@dataclass(frozen=True)
+class _Body:
+    """The body height (as given or from the head track), its lengths and the fitting model's shapes."""
+
+    height_m: float
+    source: str  # "trial.toml" or "head track"
+    lengths: NDArray
+    cones: Any
+    templates: Any
+
+
+def _body(model: BodyModel, track: HeadTrack, height_m: float | None) -> _Body:
+    """Segment lengths, cones and templates from the given body height, else the head track's."""
+    source = "trial.toml"
     if height_m is None:
-        height_m, height_source = track.height_m, "head track"
+        height_m, source = track.height_m, "head track"
     try:
         lengths = lengths_from_height(model, float(height_m))
     except ValueError:
         raise MeasurementError(
-            f"body height from the {height_source} {height_m!r} m is not a person's (0.5–2.8 m); "
+            f"body height from the {source} {height_m!r} m is not a person's (0.5–2.8 m); "
             "give subject_height_m in trial.toml"
         ) from None
     cones = cones_from_model(model, lengths, float(height_m))
     templates = templates_from_model(model, float(height_m))
+    return _Body(height_m, source, lengths, cones, templates)
 
-    # the legs' spread in every camera; the master camera's (the widest legs' on a treadmill)
-    t1 = time.perf_counter()
+
+@dataclass(frozen=True)
+class _Phase:
+    """The legs' spread in the phase camera and the gait phase: Gabor (rad) or θ given (strides)."""
+
+    camera: int  # index of the phase camera
+    spread: NDArray  # (F,) the legs' spread in it, nan where not seen
+    given: bool  # θ given by the user
+    theta: NDArray | None  # (F,) the given θ
+    phase: NDArray | None  # (F,) the unwrapped Gabor phase of the spread, rad
+    f0: float | None  # the Gabor filter's centre frequency, Hz
+    cadence: float  # steps/min
+
+
+def _gait_phase(
+    cameras: Sequence[Camera],
+    mask_of: Callable[[int, int], NDArray],
+    track: HeadTrack,
+    fps: float,
+    theta: ArrayLike | None,
+) -> _Phase:
+    """The legs' spread in the master camera (on a treadmill the widest legs') and its Gabor phase.
+
+    With a given ``theta`` the cadence is its slope and no Gabor phase is taken.
+    """
+    F, K = len(track.path), len(cameras)
+
     def spread_of(k: int) -> NDArray:
         return leg_spread((mask_of(f, k) for f in range(F)), cameras[k], track.path)
 
@@ -159,51 +226,95 @@ def automatic_start(
             f"the legs are seen by {cameras[phase_cam].name} in {int(np.isfinite(spread).sum())} of "
             f"{F} frames: too few for the gait phase"
         )
-    given = theta is not None
-    if given:
+    if theta is not None:
         theta = np.asarray(theta, dtype=float)
         if theta.shape != (F,):
             raise ValueError(f"theta: expected {F} values, one per frame, got shape {theta.shape}")
-        f0 = None
         cadence = float(120.0 * np.polyfit(np.arange(F) / fps, theta, 1)[0])
-    else:
-        try:
-            phase, f0 = gabor_phase(spread, fps)
-        except ValueError as exc:
-            raise MeasurementError(f"gait phase: {exc}") from None
-        cadence = _cadence(phase, fps)
-    timings["phase_s"] = time.perf_counter() - t1
+        return _Phase(phase_cam, spread, True, theta, None, None, cadence)
+    try:
+        phase, f0 = gabor_phase(spread, fps)
+    except ValueError as exc:
+        raise MeasurementError(f"gait phase: {exc}") from None
+    return _Phase(phase_cam, spread, False, None, phase, f0, _cadence(phase, fps))
 
-    # θ_t from the phase with the mean gait's own offset; the stride length from the speed (on a
-    # treadmill from the silhouettes, below)
-    t2 = time.perf_counter()
-    f_stride = cadence / 120.0
+
+@dataclass(frozen=True)
+class _ThetaStart:
+    """θ_t before the leading-leg test, the walking speed and the mean gait's stride."""
+
+    theta: NDArray  # (F,) strides since a right heel strike
+    speed_m_s: float
+    stride_m: float
+    gait: tuple[float, float]  # :func:`gaitfit.body.mean_gait.calibrate` of the stride
+    psi: float | None  # the spread's phase offset, rad (None: θ given)
+
+
+def _theta_start(
+    model: BodyModel, body: _Body, cameras: Sequence[Camera], track: HeadTrack, phase: _Phase
+) -> _ThetaStart:
+    """θ_t from the phase with the mean gait's own offset ψ; the stride length from the speed.
+
+    On a treadmill the stride starts at the typical one of the body height (the silhouettes
+    refine it, :func:`_leading_leg`).
+    """
+    height_m, lengths = body.height_m, body.lengths
+    f_stride = phase.cadence / 120.0
     speed = float(np.median(np.linalg.norm(track.velocity, axis=1)))
     stride = speed / f_stride if not track.treadmill else 1.3 * np.sqrt(height_m / 1.75) / f_stride
     if not 0.4 < stride < 2.5:  # not a walk: the typical speed at this body height, within reason
         stride = float(np.clip(1.3 * np.sqrt(height_m / 1.75) / f_stride, 0.5, 2.0))
     gait = calibrate(model, lengths, stride, STEP_WIDTH_M)
+    if phase.given:
+        return _ThetaStart(phase.theta, speed, stride, gait, None)
     # the middle of the frames in which the phase camera sees the legs
-    seen_legs = np.flatnonzero(np.isfinite(spread))
+    seen_legs = np.flatnonzero(np.isfinite(phase.spread))
     mid = int(seen_legs[seen_legs.size // 2])
     heading0 = 0.0 if track.treadmill else float(track.heading[mid])
-    psi = None
-    if not given:
-        psi = spread_phase_offset(model, cones, templates, lengths, cameras[phase_cam], track.path[mid],
-                                  heading0, *gait)  # fmt: skip
-        if not np.isfinite(psi):
-            raise MeasurementError(
-                f"the mean gait's legs are not seen in {cameras[phase_cam].name} at frame {mid}: "
-                "no phase offset"
-            )
-        theta = (phase - psi) / (4 * np.pi)
-        theta -= np.floor(theta[0])
-    timings["offset_s"] = time.perf_counter() - t2
+    camera = cameras[phase.camera]
+    psi = spread_phase_offset(model, body.cones, body.templates, lengths, camera, track.path[mid],
+                              heading0, *gait)  # fmt: skip
+    if not np.isfinite(psi):
+        raise MeasurementError(
+            f"the mean gait's legs are not seen in {camera.name} at frame {mid}: no phase offset"
+        )
+    theta = (phase.phase - psi) / (4 * np.pi)
+    theta -= np.floor(theta[0])
+    return _ThetaStart(theta, speed, stride, gait, psi)
 
-    # which leg leads (and on a treadmill the heading and stride): silhouettes with the legs open
-    t3 = time.perf_counter()
+
+@dataclass(frozen=True)
+class _Lead:
+    """The leading-leg test's outcome and the starting states it gives."""
+
+    best: Hypothesis
+    other: Hypothesis  # the other leg leading at the best heading
+    test_frames: NDArray
+    stride_m: float
+    x: NDArray  # (F, n_dof) starting states
+    theta: NDArray  # (F,) θ with the best hypothesis' shift
+    heading: NDArray  # (F,) walking direction, rad
+
+
+def _leading_leg(
+    model: BodyModel,
+    body: _Body,
+    cameras: Sequence[Camera],
+    mask_of: Callable[[int, int], NDArray],
+    track: HeadTrack,
+    phase: _Phase,
+    start: _ThetaStart,
+    fps: float,
+) -> _Lead:
+    """Which leg leads (and on a treadmill the heading and stride): silhouettes with the legs open.
+
+    The mean gait's silhouettes under both hypotheses are compared with the masks on up to
+    :data:`TEST_FRAMES` key frames of the band-passed spread.
+    """
+    F, K, lengths = len(track.path), len(cameras), body.lengths
+    theta, stride, gait = start.theta, start.stride_m, start.gait
     seen = track.seen.sum(axis=1)
-    keys = np.rint(key_frames(band_pass(spread, fps))).astype(int)
+    keys = np.rint(key_frames(band_pass(phase.spread, fps))).astype(int)
     keys = keys[(keys >= 0) & (keys < F)]
     keys = keys[seen[keys] >= 2] if (seen[keys] >= 2).any() else keys
     if keys.size == 0:
@@ -217,31 +328,14 @@ def automatic_start(
         return mean_gait_start(model, lengths, th, track.path[frames], h, *gait)
 
     def score(shift: float, dh: float, gait: tuple[float, float] = gait) -> float:
-        d = silhouette_disagreement(model, cones, templates, lengths, cameras, test_masks,
+        d = silhouette_disagreement(model, body.cones, body.templates, lengths, cameras, test_masks,
                                     states(shift, dh, gait, test), track.path[test])  # fmt: skip
         return float(np.nanmean(d)) if np.isfinite(d).any() else float("nan")
 
     grid = 2 * np.pi * np.arange(TREADMILL_HEADINGS) / TREADMILL_HEADINGS if track.treadmill else [0.0]
-    best = choose_leading_leg(score, grid, (0.0,) if given else (0.0, 0.5))[0]
+    best = choose_leading_leg(score, grid, (0.0,) if phase.given else (0.0, 0.5))[0]
     if track.treadmill:
-        # the stride length that fits the silhouettes best, then the heading about the best by halving
-        # steps (with the typical stride the model's legs open too wide for a slow treadmill walk
-        # and the heading leans to make up: 7° off on the treadmill_events trial, 1° after)
-        shift = best.theta_shift
-        from scipy.optimize import minimize_scalar  # slow to import: only on a treadmill
-
-        res = minimize_scalar(
-            lambda st: score(shift, best.heading_offset, calibrate(model, lengths, st, STEP_WIDTH_M)),
-            bounds=(0.5 * stride, 1.3 * stride), method="bounded", options={"xatol": 0.01},
-        )  # fmt: skip
-        stride, gait = float(res.x), calibrate(model, lengths, float(res.x), STEP_WIDTH_M)
-        best = Hypothesis(shift, best.heading_offset, float(res.fun))
-        step = np.pi / TREADMILL_HEADINGS
-        for _ in range(4):
-            tried = best.heading_offset + np.r_[-step, step]
-            near = [Hypothesis(shift, h, score(shift, h, gait)) for h in tried]
-            best = min([best, *near], key=lambda h: np.nan_to_num(h.score, nan=np.inf))
-            step /= 2
+        best, stride, gait = _treadmill_refine(model, lengths, score, best, stride)
     if not np.isfinite(best.score):
         raise MeasurementError(
             f"the legs are not seen in any camera at frames {frame_ranges(test)}: which leg leads is unknown"
@@ -249,17 +343,53 @@ def automatic_start(
     other = Hypothesis(0.5 - best.theta_shift, best.heading_offset,
                        score(0.5 - best.theta_shift, best.heading_offset, gait))  # fmt: skip
     x = states(best.theta_shift, best.heading_offset, gait)
-    theta = theta + best.theta_shift
-    timings["leading_leg_s"] = time.perf_counter() - t3
-    margin = (other.score - best.score) / best.score if best.score > 0 else float("nan")
-    if given and margin < 0:
-        log.warning("the given gait phase fits the silhouettes worse than the other leg leading "
-                    "(disagreement %.4f vs %.4f): check the marked heel strikes",
-                    best.score, other.score)  # fmt: skip
-    elif not given and not margin > 0.02:
-        log.warning("automatic initialisation: which leg leads is uncertain (silhouette disagreement "
-                    "%.4f vs %.4f)", best.score, other.score)  # fmt: skip
-    summary: dict[str, Any] = {
+    return _Lead(best, other, test, stride, x, theta + best.theta_shift, heading + best.heading_offset)
+
+
+def _treadmill_refine(
+    model: BodyModel,
+    lengths: NDArray,
+    score: Callable[[float, float, tuple[float, float]], float],
+    best: Hypothesis,
+    stride: float,
+) -> tuple[Hypothesis, float, tuple[float, float]]:
+    """On a treadmill: the stride length that fits the silhouettes best, then the heading refined.
+
+    The heading is refined about the best by halving steps. With the typical stride the model's
+    legs open too wide for a slow treadmill walk and the heading leans to make up: 7° off on the
+    treadmill_events trial, 1° after. Returns the hypothesis, the stride (m) and its mean gait.
+    """
+    shift = best.theta_shift
+    from scipy.optimize import minimize_scalar  # slow to import: only on a treadmill
+
+    res = minimize_scalar(
+        lambda st: score(shift, best.heading_offset, calibrate(model, lengths, st, STEP_WIDTH_M)),
+        bounds=(0.5 * stride, 1.3 * stride), method="bounded", options={"xatol": 0.01},
+    )  # fmt: skip
+    stride, gait = float(res.x), calibrate(model, lengths, float(res.x), STEP_WIDTH_M)
+    best = Hypothesis(shift, best.heading_offset, float(res.fun))
+    step = np.pi / TREADMILL_HEADINGS
+    for _ in range(4):
+        tried = best.heading_offset + np.r_[-step, step]
+        near = [Hypothesis(shift, h, score(shift, h, gait)) for h in tried]
+        best = min([best, *near], key=lambda h: np.nan_to_num(h.score, nan=np.inf))
+        step /= 2
+    return best, stride, gait
+
+
+def _summary(
+    cameras: Sequence[Camera],
+    track: HeadTrack,
+    body: _Body,
+    phase: _Phase,
+    start: _ThetaStart,
+    lead: _Lead,
+    margin: float,
+    timings: dict[str, float],
+) -> dict[str, Any]:
+    """The diagnostics ``fit.json`` records of the automatic start."""
+    given, best, other = phase.given, lead.best, lead.other
+    return {
         "method": (
             "head track and the gait phase given (Calow 2005 ch. 9.4.1), mean gait"
             if given
@@ -272,20 +402,20 @@ def automatic_start(
         "head_track": {
             "reprojection_px_median": float(np.nanmedian(track.reprojection_px)),
             "reprojection_px_max": float(np.nanmax(track.reprojection_px)),
-            "speed_m_s": speed,
+            "speed_m_s": start.speed_m_s,
             "treadmill": bool(track.treadmill),
         },
-        "body_height_m": {"value": float(height_m), "source": height_source, "head_track": track.height_m},
+        "body_height_m": {"value": float(body.height_m), "source": body.source, "head_track": track.height_m},
         "master_camera": cameras[track.master].name if track.master >= 0 else None,
-        "phase_camera": cameras[phase_cam].name,
+        "phase_camera": cameras[phase.camera].name,
         "phase_from": "heel strikes given" if given else "Gabor filter of the legs' spread",
-        "gabor_centre_hz": f0,
-        "cadence_start_steps_per_min": cadence,
-        "spread_phase_offset_rad": psi,
-        "stride_length_start_m": float(stride),
-        "heading_start_deg": float(np.degrees(np.nanmedian(heading + best.heading_offset))),
+        "gabor_centre_hz": phase.f0,
+        "cadence_start_steps_per_min": phase.cadence,
+        "spread_phase_offset_rad": start.psi,
+        "stride_length_start_m": float(lead.stride_m),
+        "heading_start_deg": float(np.degrees(np.nanmedian(lead.heading))),
         "leading_leg": {
-            "test_frames": [int(f) for f in test],
+            "test_frames": [int(f) for f in lead.test_frames],
             "disagreement_best": best.score,
             "disagreement_other": other.score,
             "relative_margin": margin,
@@ -294,6 +424,3 @@ def automatic_start(
         },
         "timings_s": timings,
     }
-    heading = heading + best.heading_offset
-    return AutoStart(x, theta, heading, lengths, float(height_m), track, int(phase_cam), cadence,
-                     [best, other], summary)  # fmt: skip
