@@ -2,8 +2,9 @@
 
 This package knows nothing about bodies or cameras: callers linearise their models into
 :class:`RowBlock` objects and :func:`adjust` estimates the state with σ̂0, covariance and rank
-information. :func:`adjust` runs on the damped Gauss–Newton engine of :mod:`~gaitfit.estimation.engine` and
-returns an :class:`EstimationResult`.
+information. Every adjustment — :func:`adjust` on dense or sparse rows, and the motion model's sequence
+adjustment on the arrowhead solver of :mod:`~gaitfit.estimation.arrow` — runs on the one damped
+Gauss–Newton engine of :mod:`~gaitfit.estimation.engine` and returns an :class:`EstimationResult`.
 """
 
 from gaitfit.estimation.adjustment import AdjustmentResult, adjust

@@ -11,8 +11,9 @@ two away, so D has a lower bandwidth of 2L. Steps are solved by the Schur comple
 banded Cholesky factor of D (LAPACK ``pbtrf``): time and memory grow linearly with the frames.
 The covariance blocks a frame's σ needs — Q_gg, Q_gl,t, the diagonal block Q_ll,tt — come from
 S⁻¹ and the band of D⁻¹ by the Takahashi recursion on the Cholesky factor, never from the full
-inverse. A frame that has no θ column (the fixed frame) keeps a dummy slot: unit diagonal, no
-coupling, zero step.
+inverse (:meth:`ArrowSystem.covariance`, which also finds the rank: a scaled Cholesky pivot² of D
+at most ``rank_tol``, an eigenvalue of S at most ``rank_tol`` times the largest). A frame that has
+no θ column (the fixed frame) keeps a dummy slot: unit diagonal, no coupling, zero step.
 """
 
 from __future__ import annotations
@@ -23,7 +24,9 @@ import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
 
-__all__ = ["ArrowSystem", "band_inverse_blocks"]
+from gaitfit.estimation.engine import column_scales
+
+__all__ = ["ArrowCovariance", "ArrowSystem", "band_inverse_blocks"]
 
 
 @dataclass
@@ -106,10 +109,7 @@ class ArrowSystem:
 
     def scales(self) -> tuple[NDArray, NDArray]:
         """Column scales sqrt(diag N) (1 where the diagonal is 0)."""
-        dg, dl = np.diag(self.A), self.Db[0]
-        sg = np.where(dg > 0, np.sqrt(np.where(dg > 0, dg, 1.0)), 1.0)
-        sl = np.where(dl > 0, np.sqrt(np.where(dl > 0, dl, 1.0)), 1.0)
-        return sg, sl
+        return column_scales(np.diag(self.A)), column_scales(self.Db[0])
 
     def scaled(self, mu: float) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray]:
         """The column-scaled system plus μ on the diagonal: A_s, B_s, Db_s, scales."""
@@ -138,6 +138,107 @@ class ArrowSystem:
         yl = z - W @ yg
         yl[self.dummy] = 0.0
         return yg / sg, yl / sl
+
+
+    def covariance(self, rank_tol: float, n_frames: int) -> ArrowCovariance:
+        """Rank, null space and the cofactor blocks of the undamped system at a solution.
+
+        Parameters
+        ----------
+        rank_tol : float
+            A frame's unknown is undetermined when its scaled Cholesky pivot² is ≤ rank_tol (D is
+            then regularised by 0.01·rank_tol to go on); a direction of the global ones when its
+            eigenvalue of the scaled Schur complement S is ≤ rank_tol times the largest.
+        n_frames : int
+            F (the local unknowns are F·L).
+
+        Returns
+        -------
+        ArrowCovariance
+        """
+        F, L = n_frames, self.L
+        As, Bs, Dbs, sg, sl = self.scaled(0.0)
+        try:
+            c = sla.cholesky_banded(Dbs, lower=True) if sl.size else np.zeros((1, 0))
+        except np.linalg.LinAlgError:  # a frame's unknowns are exactly undetermined: regularise to find them
+            reg = Dbs.copy()
+            reg[0] += 0.01 * rank_tol
+            c = sla.cholesky_banded(reg, lower=True)
+        small_local = (c[0] ** 2 <= rank_tol) & ~self.dummy
+        W = sla.cho_solve_banded((c, True), Bs.T) if sl.size else np.zeros((0, sg.size))
+        S = As - Bs @ W
+        S = 0.5 * (S + S.T)
+        w, V = np.linalg.eigh(S)
+        keep = w > rank_tol * max(float(w[-1]) if w.size else 0.0, 1e-300)
+        Qgg = (V[:, keep] / w[keep]) @ V[:, keep].T
+        rank = int(keep.sum()) + int((~self.dummy).sum() - small_local.sum())
+        # covariance blocks (scaled), then unscaled: Q_gg, Q_lg = −W·Q_gg, Q_ll,tt = (D⁻¹)_tt + W_t·Q_gg·W_tᵀ
+        Zb = band_inverse_blocks(c, L) if L else np.zeros((F, 0, 0))
+        Wt = W.reshape(F, L, sg.size)
+        Qlg = -(Wt @ Qgg)  # (F, L, g)
+        Qll = Zb - Qlg @ Wt.transpose(0, 2, 1)
+        slt = sl.reshape(F, L)
+        return ArrowCovariance(
+            c, W, Qgg, V[:, ~keep], small_local, sg, sl, self.dummy, rank,
+            Qgg / np.outer(sg, sg),
+            Qlg / (slt[:, :, None] * sg[None, None, :]),
+            Qll / (slt[:, :, None] * slt[:, None, :]),
+        )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class ArrowCovariance:
+    """Rank and cofactor blocks of an :class:`ArrowSystem` at a solution (:meth:`ArrowSystem.covariance`).
+
+    Attributes
+    ----------
+    c : ndarray, shape (2L + 1, F·L)
+        Lower band Cholesky factor of the scaled D.
+    W : ndarray, shape (F·L, g)
+        D_s⁻¹·B_sᵀ.
+    Qgg : ndarray, shape (g, g)
+        Scaled S⁺ (pseudo-inverse of the Schur complement).
+    null_g : ndarray, shape (g, d_g)
+        Orthonormal scaled null space of S.
+    small_local : ndarray of bool, shape (F·L,)
+        Local unknowns found undetermined.
+    sg, sl : ndarray, shapes (g,), (F·L,)
+        Column scales of the global and local unknowns.
+    dummy : ndarray of bool, shape (F·L,)
+        The system's dummy slots.
+    rank : int
+        Rank of the normal matrix (the dummy slots not counted).
+    Qgg_u, Qlg_u, Qll_u : ndarray, shapes (g, g), (F, L, g), (F, L, L)
+        Cofactor blocks in the unknowns' units: Q_gg, every frame's Q_lg,t and Q_ll,tt.
+    """
+
+    c: NDArray
+    W: NDArray
+    Qgg: NDArray
+    null_g: NDArray
+    small_local: NDArray
+    sg: NDArray
+    sl: NDArray
+    dummy: NDArray
+    rank: int
+    Qgg_u: NDArray
+    Qlg_u: NDArray
+    Qll_u: NDArray
+
+    def null_space(self) -> tuple[NDArray, NDArray]:
+        """The global null directions (g, d_g) and what they do to the local unknowns (F·L, d_g), unscaled.
+
+        An undetermined direction of the global unknowns reaches the frames' own unknowns through
+        −D⁻¹Bᵀ.
+        """
+        return self.null_g / self.sg[:, None], -(self.W @ self.null_g) / self.sl[:, None]
+
+    def local_variance(self, h: NDArray) -> float:
+        """hᵀ·Q_ll·h of a linear function h (F·L,) of the local unknowns (their units; dummies ignored)."""
+        hs = h / self.sl
+        hs[self.dummy] = 0.0
+        Wh = self.W.T @ hs
+        return float(hs @ sla.cho_solve_banded((self.c, True), hs) + Wh @ self.Qgg @ Wh)
 
 
 def band_inverse_blocks(c: NDArray, L: int) -> NDArray:

@@ -10,9 +10,12 @@ parameters the frame's state is (x_t, p) and M_t maps p one to one). The caller'
 ``evaluate`` linearises its observations of every frame at (x_t, p) and returns their normal
 equations (:func:`gaitfit.estimation.normal.normal_block`); :func:`sequence_adjust` adds
 Σ_t M_tᵀN_tM_t, the conditions — the weighted second difference of θ (8.28–8.30) and, optional and
-weak, of every sequence-variable DOF — and takes damped Gauss–Newton steps (B.12). The covariance
-of v gives σ of every DOF at every frame, σ²_x = M_t·K_v·M_tᵀ (the correct form of 8.15, with the
-phase's own uncertainty included).
+weak, of every sequence-variable DOF — and takes damped Gauss–Newton steps (B.12) on the one engine
+of every adjustment (:func:`gaitfit.estimation.engine.gauss_newton`: damping schedule, convergence,
+status and message as for :func:`~gaitfit.estimation.adjust`), solved in the arrowhead structure of
+:mod:`gaitfit.estimation.arrow`. Its step tolerance: no frame's state, θ_t or shared parameter
+moves by more than its own tolerance. The covariance of v gives σ of every DOF at every frame,
+σ²_x = M_t·K_v·M_tᵀ (the correct form of 8.15, with the phase's own uncertainty included).
 """
 
 from __future__ import annotations
@@ -23,11 +26,11 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg as sla
 from numpy.typing import ArrayLike, NDArray
 
 from gaitfit.errors import InputError
-from gaitfit.estimation.arrow import ArrowSystem, band_inverse_blocks
+from gaitfit.estimation.arrow import ArrowCovariance, ArrowSystem
+from gaitfit.estimation.engine import EstimationResult, Run, conclusion, gauss_newton, undetermined_mask
 from gaitfit.estimation.normal import NormalBlock, jackknife_sd
 from gaitfit.motion.layout import SequenceLayout
 
@@ -37,8 +40,13 @@ log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
-class SequenceResult:
+class SequenceResult(EstimationResult):
     """Outcome of :func:`sequence_adjust`.
+
+    The fields of :class:`~gaitfit.estimation.engine.EstimationResult` — status, message, σ̂0 =
+    sqrt(Σw·e² / redundancy) over observations and conditions, redundancy, n_observations,
+    n_unknowns (u), rank, rank_defect, undetermined (unknowns with a component in the null space,
+    named as in :attr:`SequenceLayout.names`), iterations, cost — and:
 
     Attributes
     ----------
@@ -51,14 +59,6 @@ class SequenceResult:
     period_s, period_sd : float
         The period (s) — the unknown T or the mean slope of θ — and its σ̂.
     coefficients : ndarray, shape (blocks, 2K+1)
-    sigma0 : float
-        σ̂0 = sqrt(Σw·e² / redundancy) over observations and conditions.
-    redundancy, n_observations : int
-    iterations : int
-    status : {"converged", "max_iterations", "rank_defect"}
-    undetermined : tuple of str
-        Unknowns with a component in the null space (named as in :attr:`SequenceLayout.names`).
-    cost : float
     frame_blocks : list of NormalBlock or None
         The last linearisation of every frame.
     shared, shared_sd : ndarray, shape (n_shared,)
@@ -73,13 +73,6 @@ class SequenceResult:
     period_s: float
     period_sd: float
     coefficients: NDArray
-    sigma0: float
-    redundancy: int
-    n_observations: int
-    iterations: int
-    status: str
-    undetermined: tuple[str, ...]
-    cost: float
     frame_blocks: list
     shared: NDArray = field(default_factory=lambda: np.zeros(0))
     shared_sd: NDArray = field(default_factory=lambda: np.zeros(0))
@@ -160,6 +153,86 @@ def _to_v(layout: SequenceLayout, dg: NDArray, dl: NDArray) -> NDArray:
     return dv
 
 
+@dataclass(frozen=True)
+class _Point:
+    """The sequence linearised at v: every frame's normal equations and the structured system."""
+
+    frames: list
+    system: ArrowSystem
+    cost: float
+    wss: float
+    rows: int
+
+
+@dataclass(frozen=True)
+class _ArrowNormal:
+    """The arrowhead normal equations as the engine's NormalEquations (steps in the order of v)."""
+
+    layout: SequenceLayout
+    system: ArrowSystem
+    cost: float
+    rank_tol: float
+
+    def step(self, mu: float) -> NDArray:
+        return _to_v(self.layout, *self.system.solve(mu))
+
+    def predicted_decrease(self) -> float:
+        """nᵀΔv of the Gauss–Newton step (regularised far below the rank tolerance if singular)."""
+        for mu in (0.0, 0.01 * self.rank_tol):
+            try:
+                dg, dl = self.system.solve(mu)
+            except (np.linalg.LinAlgError, ValueError):
+                continue
+            return float(dg @ self.system.bg + dl @ self.system.bl)
+        return math.nan
+
+
+class _SequenceProblem:
+    """The frames and conditions of :func:`sequence_adjust` as a problem of the engine."""
+
+    def __init__(
+        self,
+        layout: SequenceLayout,
+        evaluate: Callable[[NDArray], Sequence[NormalBlock | None]],
+        conditions: tuple[float | None, ArrayLike | None, ArrayLike | None],
+        prior: SharedPrior,
+        tolerances: tuple[NDArray, float, NDArray],
+        rank_tol: float,
+    ) -> None:
+        self.layout, self.evaluate, self.conditions, self.prior = layout, evaluate, conditions, prior
+        self.tol_x, self.tol_theta, self.tol_p = tolerances
+        self.rank_tol = rank_tol
+
+    def point(self, v: NDArray, frames: list) -> _Point:
+        if len(frames) != self.layout.n_frames:
+            raise InputError(f"evaluate returned {len(frames)} frames, expected {self.layout.n_frames}")
+        return _Point(frames, *_system(self.layout, v, frames, self.conditions, self.prior))
+
+    def linearise(self, v: NDArray) -> _Point:
+        return self.point(v, list(self.evaluate(self.layout.frame_states(v))))
+
+    def normal_equations(self, point: _Point) -> _ArrowNormal:
+        return _ArrowNormal(self.layout, point.system, point.cost, self.rank_tol)
+
+    def trial_cost(self, point: _Point, normal: _ArrowNormal) -> float:
+        return point.cost  # robust weights at a fixed scale: one cost function
+
+    def apply(self, v: NDArray, dv: NDArray) -> NDArray:
+        return v + dv
+
+    def small_step(self, v: NDArray, dv: NDArray, v_new: NDArray) -> bool:
+        """No frame's state, θ_t or shared parameter moved by more than its tolerance."""
+        lay = self.layout
+        dx = np.abs(lay.states(v_new) - lay.states(v))
+        dth = np.abs(lay.theta(v_new) - lay.theta(v))
+        dp = np.abs(lay.shared_values(v_new) - lay.shared_values(v))
+        log.debug("sequence step: largest change beyond tol_x %.3g", np.max(dx - self.tol_x))
+        return bool(np.all(dx <= self.tol_x) and np.all(dth <= self.tol_theta) and np.all(dp <= self.tol_p))
+
+    def next_phase(self) -> bool:
+        return False
+
+
 def sequence_adjust(
     layout: SequenceLayout,
     v0: ArrayLike,
@@ -226,144 +299,90 @@ def sequence_adjust(
     v = np.array(v0, dtype=float)
     if v.shape != (layout.u,):
         raise InputError(f"v0 must have shape ({layout.u},), got {v.shape}")
-    tol = np.broadcast_to(np.asarray(tol_x, dtype=float), (layout.n_dof,))
+    tolerances = (
+        np.broadcast_to(np.asarray(tol_x, dtype=float), (layout.n_dof,)),
+        tol_theta,
+        np.broadcast_to(np.asarray(tol_shared, dtype=float), (layout.n_shared,)),
+    )
     conditions = (phase_sd, variable_sd, aperiodic_sd)
-    prior = _shared_prior(layout, shared_prior)
-    tol_p = np.broadcast_to(np.asarray(tol_shared, dtype=float), (layout.n_shared,))
-    frames = list(evaluate(layout.frame_states(v)) if frames0 is None else frames0)
-    if len(frames) != layout.n_frames:
-        raise InputError(f"evaluate returned {len(frames)} frames, expected {layout.n_frames}")
-    mu = mu0
-    status = "max_iterations"
-    iterations = 0
-    system, cost, wss, rows = _system(layout, v, frames, conditions, prior)
-    while iterations < max_iterations:
-        iterations += 1
-        accepted = False
-        while mu <= 1e12:
-            try:
-                dv = _to_v(layout, *system.solve(mu))
-            except (np.linalg.LinAlgError, ValueError):  # not positive definite, or not finite
-                mu *= 10.0
-                continue
-            v_try = v + dv
-            frames_try = list(evaluate(layout.frame_states(v_try)))
-            sys_t, cost_t, wss_t, rows_t = _system(layout, v_try, frames_try, conditions, prior)
-            if math.isfinite(cost_t) and cost_t <= cost:
-                accepted = True
-                mu = max(mu / 10.0, 1e-12)
-                break
-            mu *= 10.0
-        if not accepted:
-            status = "converged"  # no damped step lowers the cost: a minimum
-            break
-        dx = np.abs(layout.states(v_try) - layout.states(v))
-        dth = np.abs(layout.theta(v_try) - layout.theta(v))
-        dp = np.abs(layout.shared_values(v_try) - layout.shared_values(v))
-        v, frames = v_try, frames_try
-        system, cost, wss, rows = sys_t, cost_t, wss_t, rows_t
-        log.debug(
-            "sequence step %d: cost %.6g, largest change beyond tol_x %.3g",
-            iterations,
-            cost,
-            np.max(dx - tol),
-        )
-        if np.all(dx <= tol) and np.all(dth <= tol_theta) and np.all(dp <= tol_p):
-            status = "converged"
-            break
-    return _analyse(layout, v, system, cost, wss, rows, frames, iterations, status, rank_tol)
+    problem = _SequenceProblem(
+        layout, evaluate, conditions, _shared_prior(layout, shared_prior), tolerances, rank_tol
+    )
+    point0 = None if frames0 is None else problem.point(v, list(frames0))
+    # converged by the states' own tolerances: no relative cost tolerance (only an unchanged cost)
+    run = gauss_newton(problem, v, max_iterations=max_iterations, mu0=mu0, tol_cost=0.0, point0=point0)
+    return _analyse(layout, run, rank_tol)
 
 
-def _analyse(
-    layout: SequenceLayout, v: NDArray, system: ArrowSystem, cost: float, wss: float, rows: int,
-    frames: list, iterations: int, status: str, rank_tol: float,
-) -> SequenceResult:  # fmt: skip
-    """Rank, σ̂0 and the covariance of every frame's state at the solution (undamped)."""
+def _analyse(layout: SequenceLayout, run: Run, rank_tol: float) -> SequenceResult:
+    """Rank, σ̂0, the covariance of every frame's state at the solution (undamped) and the conclusion."""
+    v, point = run.x, run.point
     F, L = layout.n_frames, layout.frame_size
-    As, Bs, Dbs, sg, sl = system.scaled(0.0)
-    try:
-        c = sla.cholesky_banded(Dbs, lower=True) if sl.size else np.zeros((1, 0))
-    except np.linalg.LinAlgError:  # a frame's unknowns are exactly undetermined: regularise to find them
-        reg = Dbs.copy()
-        reg[0] += 0.01 * rank_tol
-        c = sla.cholesky_banded(reg, lower=True)
+    cov = point.system.covariance(rank_tol, F)
     names = layout.names
-    loc = layout.local_index().reshape(-1)
-    small_local = (c[0] ** 2 <= rank_tol) & ~system.dummy
-    W = sla.cho_solve_banded((c, True), Bs.T) if sl.size else np.zeros((0, sg.size))
-    S = As - Bs @ W
-    S = 0.5 * (S + S.T)
-    w, V = np.linalg.eigh(S)
-    keep = w > rank_tol * max(float(w[-1]) if w.size else 0.0, 1e-300)
-    Qgg = (V[:, keep] / w[keep]) @ V[:, keep].T
-    null_g = V[:, ~keep]
-    gi = layout.global_index()
-    undetermined = [names[gi[j]] for j in np.flatnonzero(np.sqrt(np.sum(null_g**2, axis=1)) > 0.1)]
-    undetermined += [names[loc[j]] for j in np.flatnonzero(small_local)]
-    if undetermined:
-        status = "rank_defect"
+    gi, loc = layout.global_index(), layout.local_index().reshape(-1)
+    undetermined = [names[gi[j]] for j in np.flatnonzero(undetermined_mask(cov.null_g))]
+    undetermined += [names[loc[j]] for j in np.flatnonzero(cov.small_local)]
+    rank_defect = layout.u - cov.rank
+    if rank_defect:
         log.warning("sequence adjustment: rank defect, undetermined %s", ", ".join(undetermined[:10]))
-    rank = int(keep.sum()) + int((~system.dummy).sum() - small_local.sum())
-    redundancy = rows - rank
-    sigma0 = math.sqrt(wss / redundancy) if redundancy > 0 else math.nan
+    redundancy = point.rows - cov.rank
+    sigma0 = math.sqrt(point.wss / redundancy) if redundancy > 0 else math.nan
     s2 = (sigma0 if math.isfinite(sigma0) else 1.0) ** 2
-    # covariance blocks (scaled), then unscaled: Q_gg, Q_lg = −W·Q_gg, Q_ll,tt = (D⁻¹)_tt + W_t·Q_gg·W_tᵀ
-    Zb = band_inverse_blocks(c, L) if L else np.zeros((F, 0, 0))
-    Wt = W.reshape(F, L, sg.size)
-    Qlg = -(Wt @ Qgg)  # (F, L, g)
-    Qll = Zb - Qlg @ Wt.transpose(0, 2, 1)
-    slt = sl.reshape(F, L)
-    Qgg_u = Qgg / np.outer(sg, sg)
-    Qlg_u = Qlg / (slt[:, :, None] * sg[None, None, :])
-    Qll_u = Qll / (slt[:, :, None] * slt[:, None, :])
     Mg, Ml = layout.maps(v)
     var = (
-        ((Mg @ Qgg_u) * Mg).sum(axis=-1)
-        + 2.0 * ((Mg @ Qlg_u.transpose(0, 2, 1)) * Ml).sum(axis=-1)
-        + ((Ml @ Qll_u) * Ml).sum(axis=-1)
+        ((Mg @ cov.Qgg_u) * Mg).sum(axis=-1)
+        + 2.0 * ((Mg @ cov.Qlg_u.transpose(0, 2, 1)) * Ml).sum(axis=-1)
+        + ((Ml @ cov.Qll_u) * Ml).sum(axis=-1)
     )
     sd = np.sqrt(np.maximum(var[:, : layout.n_dof] * s2, 0.0))
-    ns = layout.n_shared
-    shared_sd = np.sqrt(np.maximum(np.diag(Qgg_u)[sg.size - ns :] * s2, 0.0)) if ns else np.zeros(0)
-    bad_frames = sorted({int(j) // L for j in np.flatnonzero(small_local)})
-    sd[bad_frames] = np.nan
-    if null_g.shape[1]:
-        # an undetermined direction of the coefficients (or T) reaches the frames' own unknowns
-        # through −D⁻¹Bᵀ: no σ for a DOF whose state moves along it
-        g_null = null_g / sg[:, None]
-        l_null = (-(W @ null_g) / sl[:, None]).reshape(F, L, -1)
-        moves = np.abs(Mg @ g_null[None] + Ml @ l_null)  # (F, n_state, d)
+    ns, g = layout.n_shared, cov.sg.size
+    shared_sd = np.sqrt(np.maximum(np.diag(cov.Qgg_u)[g - ns :] * s2, 0.0)) if ns else np.zeros(0)
+    sd[sorted({int(j) // L for j in np.flatnonzero(cov.small_local)})] = np.nan
+    if cov.null_g.shape[1]:
+        # an undetermined direction of the coefficients (or T): no σ for a DOF whose state moves along it
+        g_null, l_null = cov.null_space()
+        moves = np.abs(Mg @ g_null[None] + Ml @ l_null.reshape(F, L, -1))  # (F, n_state, d)
         scale = np.max(moves) if moves.size else 0.0
         moving = np.any(moves > 1e-6 * scale, axis=-1)
         sd[moving[:, : layout.n_dof]] = np.nan
         shared_sd[np.any(moving[:, layout.n_dof :], axis=0)] = np.nan
+    theta_sd, period_s, period_sd = _timing_sd(layout, v, cov, s2)
+    status, message = conclusion(run, rank_defect, tuple(undetermined), sigma0, redundancy)
+    return SequenceResult(
+        v=v, x=layout.states(v), sd=sd, theta=layout.theta(v), theta_sd=theta_sd, period_s=period_s,
+        period_sd=period_sd, coefficients=layout.coefficients(v), sigma0=sigma0, redundancy=int(redundancy),
+        n_observations=int(point.rows), n_unknowns=layout.u, rank=cov.rank, rank_defect=int(rank_defect),
+        iterations=run.iterations, status=status, message=message, undetermined=tuple(undetermined),
+        cost=float(point.cost), frame_blocks=point.frames, shared=layout.shared_values(v),
+        shared_sd=shared_sd,
+    )  # fmt: skip
+
+
+def _timing_sd(
+    layout: SequenceLayout, v: NDArray, cov: ArrowCovariance, s2: float
+) -> tuple[NDArray, float, float]:
+    """σ̂ of every frame's θ (cycles), the period (s) and its σ̂ (s), σ̂0² = s2."""
+    F, L = layout.n_frames, layout.frame_size
     theta_sd = np.zeros(F)
     period_sd = math.nan
     if layout.timing == "phase":
-        theta_sd = np.sqrt(np.maximum(Qll_u[:, -1, -1] * s2, 0.0))
+        theta_sd = np.sqrt(np.maximum(cov.Qll_u[:, -1, -1] * s2, 0.0))
         theta_sd[layout.fixed_frame] = 0.0
         # T = 1/slope of the regression line of θ on t: σ by propagation through the slope
         t_s = np.arange(F) / layout.fps
         gvec = np.zeros((F, L))
         gvec[:, -1] = (t_s - t_s.mean()) / np.sum((t_s - t_s.mean()) ** 2)
-        h = gvec.reshape(-1) / sl
-        h[system.dummy] = 0.0
-        Wh = W.T @ h
-        slope_var = float(h @ sla.cho_solve_banded((c, True), h) + Wh @ Qgg @ Wh) * s2  # never L = 0 here
+        slope_var = cov.local_variance(gvec.reshape(-1)) * s2  # never L = 0 here
         period_s = layout.period_s(v)
         period_sd = period_s**2 * math.sqrt(max(slope_var, 0.0))
     elif layout.timing == "period":
         period_s = float(v[layout._period_col])
-        period_sd = math.sqrt(max(float(Qgg_u[layout.n_coef, layout.n_coef]) * s2, 0.0))
+        period_sd = math.sqrt(max(float(cov.Qgg_u[layout.n_coef, layout.n_coef]) * s2, 0.0))
         theta_sd = np.abs((np.arange(F) - layout.fixed_frame) / (layout.fps * period_s**2)) * period_sd
     else:
         period_s = layout.period_s(v)
-    return SequenceResult(
-        v=v, x=layout.states(v), sd=sd, theta=layout.theta(v), theta_sd=theta_sd, period_s=period_s,
-        period_sd=period_sd, coefficients=layout.coefficients(v), sigma0=sigma0, redundancy=int(redundancy),
-        n_observations=int(rows), iterations=iterations, status=status, undetermined=tuple(undetermined),
-        cost=float(cost), frame_blocks=frames, shared=layout.shared_values(v), shared_sd=shared_sd,
-    )  # fmt: skip
+    return theta_sd, period_s, period_sd
 
 
 @dataclass(frozen=True)
