@@ -58,7 +58,26 @@ class RowSystem:
 
 
 def assemble(blocks: object, u: int, sparse: bool) -> RowSystem:
-    """Stack ``evaluate``'s row blocks over u parameters; InputError names what is malformed."""
+    """Stack the row blocks ``evaluate`` returned into one system of n rows over u parameters.
+
+    Parameters
+    ----------
+    blocks : sequence of RowBlock
+        The rows; their columns must lie in [0, u).
+    u : int
+        Number of parameters.
+    sparse : bool
+        A as ``scipy.sparse.csr_matrix`` instead of a dense (n, u) array.
+
+    Returns
+    -------
+    RowSystem
+
+    Raises
+    ------
+    InputError
+        When ``blocks`` is not a sequence of RowBlock, a column is out of range or there are no rows.
+    """
     if isinstance(blocks, RowBlock) or not isinstance(blocks, Sequence):
         raise InputError("evaluate must return a sequence of RowBlock")
     blocks = [b for b in blocks]
@@ -109,7 +128,7 @@ class ScaledNormal:
     bs : ndarray, shape (u,)
         S⁻¹AᵀPW·Δy.
     s : ndarray, shape (u,)
-        Column scales S_jj (parameter units⁻¹ per observation unit).
+        Column scales S_jj = sqrt(N_jj) (1 for a parameter no row touches).
     cost : float
         vᵀPWv at the point.
     w : ndarray, shape (n,)
@@ -141,9 +160,24 @@ class ScaledNormal:
 
 
 def scaled_normal(system: RowSystem, sqrt_p: NDArray, w: NDArray, rank_tol: float) -> ScaledNormal:
-    """Column-scaled normal equations of the rows with weights p·w (√p (n,) = σ0/σ, w robust weights).
+    """Column-scaled normal equations of the rows with the weights p·w (C.4, C.5 (2)).
 
     N_s = S⁻¹AᵀPWAS⁻¹, b_s = S⁻¹AᵀPW·Δy, S = diag(sqrt(diag AᵀPWA)), cost vᵀPWv.
+
+    Parameters
+    ----------
+    system : RowSystem
+        The rows (n).
+    sqrt_p : ndarray, shape (n,)
+        sqrt(p_i) = σ0/σ_i.
+    w : ndarray, shape (n,)
+        Robust weights (ones without re-weighting).
+    rank_tol : float
+        Relative threshold of the rank test, kept for the steps and the analysis.
+
+    Returns
+    -------
+    ScaledNormal
     """
     sqrt_w = sqrt_p * np.sqrt(w)
     lw = sqrt_w * system.dy

@@ -294,7 +294,10 @@ def sequence_adjust(
     Notes
     -----
     The normal matrix is solved in its arrowhead structure (:mod:`gaitfit.estimation.arrow`): time
-    and memory grow linearly with the number of frames.
+    and memory grow linearly with the number of frames. Damping, convergence and status are those
+    of every adjustment (:mod:`gaitfit.estimation.engine`): "converged" also when no damped step
+    lowers the cost and the Gauss–Newton step predicts a relative decrease ≤ 1e-6 ("diverged" when
+    it predicts more); there is no relative cost tolerance (the tolerances above are the states').
     """
     v = np.array(v0, dtype=float)
     if v.shape != (layout.u,):
