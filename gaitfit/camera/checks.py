@@ -130,6 +130,11 @@ def rotate_world(cameras: Sequence[Camera], R: NDArray) -> list[Camera]:
     """The same cameras in a world turned by the rotation ``R`` (new = R · old coordinates).
 
     The images do not change: every world point X of the old frame projects where R·X does now.
+
+    Raises
+    ------
+    ValueError
+        If ``R`` is not a proper (3, 3) rotation.
     """
     from gaitfit.camera.model import euler_from_rotation
 

@@ -210,7 +210,14 @@ def _array(name: str, value: Any, shape: tuple[int, ...]) -> NDArray:
 
 
 def _rotation_matrix(R_or_rvec: ArrayLike) -> NDArray:
-    """Return a (3, 3) rotation, given as such or as a Rodrigues vector (3,)."""
+    """Return a (3, 3) rotation, given as such or as a Rodrigues vector (3,).
+
+    Raises
+    ------
+    ValueError
+        If the argument has another shape, is not finite, or is not a rotation (matrix not
+        orthonormal with det = +1, vector's angle beyond 1000 rad).
+    """
     a = np.asarray(R_or_rvec, dtype=float)
     if a.shape in ((3,), (3, 1), (1, 3)):
         rvec = a.reshape(3)
@@ -253,6 +260,12 @@ class Camera:
         ``[omega, phi, kappa]`` in radians, the angles of (5.1).
     distortion : ndarray, shape (5,), or None
         OpenCV's ``[k1, k2, p1, p2, k3]``; None means no distortion.
+
+    Raises
+    ------
+    ValueError
+        If a field has the wrong type, shape or sign, or is not finite (the calibration readers
+        re-raise it as :class:`gaitfit.errors.CalibrationError` naming the file and camera).
 
     Notes
     -----
@@ -354,6 +367,11 @@ class Camera:
         -------
         ndarray, shape (..., 3)
             Camera coordinates, metres; the camera looks along +l_z.
+
+        Raises
+        ------
+        ValueError
+            If the last axis of ``points_world`` is not of length 3 (also in the projections).
         """
         w = np.asarray(points_world, dtype=float)
         if w.shape[-1:] != (3,):
@@ -410,6 +428,11 @@ class Camera:
         -------
         ndarray, shape (..., 2, 3)
             px per metre.
+
+        Raises
+        ------
+        ValueError
+            If the last axis of ``points_cam`` is not of length 3.
         """
         l_cam = np.asarray(points_cam, dtype=float)
         if l_cam.shape[-1:] != (3,):
@@ -470,6 +493,11 @@ class Camera:
             Pixel coordinates.
         dp_dinterior : ndarray, shape (..., 2, 9)
             Columns in the order of :data:`INTERIOR_NAMES` (c, hx, hy, s_y, k1, k2, p1, p2, k3).
+
+        Raises
+        ------
+        ValueError
+            If the last axis of ``points_cam`` is not of length 3.
         """
         l_cam = np.asarray(points_cam, dtype=float)
         if l_cam.shape[-1:] != (3,):

@@ -97,6 +97,12 @@ def triangulate(
         (5.12)), number of views and reprojection errors. Points seen in fewer than 2 views
         are nan (not an error).
 
+    Raises
+    ------
+    ValueError
+        If ``points_2d`` is not of shape (..., K, 2) for the K cameras, or ``weights`` not of
+        shape (..., K) or negative.
+
     Notes
     -----
     The DLT uses normalised OpenCV coordinates (u, v) of each view, undistorted by Newton's

@@ -37,6 +37,13 @@ _SCALE_DIAG = {"sx": (0,), "sy": (1,), "sz": (2,), "s": (0, 1, 2)}
 
 
 def _check_op(op: str) -> None:
+    """Refuse an operation name that is not one of :data:`OPERATIONS`.
+
+    Raises
+    ------
+    ValueError
+        If ``op`` is not one of :data:`OPERATIONS` (model files are checked when read).
+    """
     if op not in OPERATIONS:
         raise ValueError(f"unknown elementary operation {op!r}; expected one of {OPERATIONS}")
 
@@ -69,6 +76,11 @@ def elementary(op: str, value: ArrayLike) -> NDArray:
     -------
     ndarray, shape (..., 4, 4)
         Implements the tables D.1 and D.3 (and axis scaling).
+
+    Raises
+    ------
+    ValueError
+        If ``op`` is not one of :data:`OPERATIONS` (also in the derivative and inverse functions).
     """
     _check_op(op)
     v = np.asarray(value, dtype=float)
@@ -99,7 +111,13 @@ def elementary_derivative(op: str, value: ArrayLike) -> NDArray:
 
 
 def elementary_inverse(op: str, value: ArrayLike) -> NDArray:
-    """Inverse (E_op(value))⁻¹, shape (..., 4, 4) (D.2, D.4)."""
+    """Inverse (E_op(value))⁻¹, shape (..., 4, 4) (D.2, D.4).
+
+    Raises
+    ------
+    ValueError
+        If ``op`` is not one of :data:`OPERATIONS`, or it scales and ``value`` holds a 0.
+    """
     _check_op(op)
     v = np.asarray(value, dtype=float)
     if op in _ROT_AXES or op in _TRANS_ROW:
@@ -132,7 +150,13 @@ def invert_rigid(T: ArrayLike) -> NDArray:
 
 
 def to_homogeneous(points: ArrayLike) -> NDArray:
-    """Points (..., 3) → homogeneous points (..., 4) with w = 1."""
+    """Points (..., 3) → homogeneous points (..., 4) with w = 1.
+
+    Raises
+    ------
+    ValueError
+        If the last axis of ``points`` is not of length 3.
+    """
     p = np.asarray(points, dtype=float)
     if p.shape[-1] != 3:
         raise ValueError(f"points must have shape (..., 3), got {p.shape}")
