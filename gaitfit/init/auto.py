@@ -209,6 +209,13 @@ def _gait_phase(
     """The legs' spread in the master camera (on a treadmill the widest legs') and its Gabor phase.
 
     With a given ``theta`` the cadence is its slope and no Gabor phase is taken.
+
+    Raises
+    ------
+    MeasurementError
+        The legs seen by the phase camera in too few frames, or no Gabor phase of their spread.
+    ValueError
+        ``theta`` has not one value per frame.
     """
     F, K = len(track.path), len(cameras)
 

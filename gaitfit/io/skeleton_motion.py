@@ -47,7 +47,13 @@ def _euler(angles_deg: NDArray, order: str) -> NDArray:
 
 
 def _axis_order(token: str) -> str:
-    """An Euler axis order (``XYZ``, ``ZYX`` …): the three axes, each once."""
+    """An Euler axis order (``XYZ``, ``ZYX`` …): the three axes, each once.
+
+    Raises
+    ------
+    ValueError
+        Not such an order (the ASF reader turns it into an InputError naming the line).
+    """
     if sorted(token.upper()) != ["X", "Y", "Z"]:
         raise ValueError(f"{token} is not an axis order")
     return token.upper()
