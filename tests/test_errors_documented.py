@@ -36,10 +36,6 @@ UNDOCUMENTED = {
     "gaitfit/gait/normative.py": 5,
     "gaitfit/init/phase.py": 1,
     "gaitfit/io/video.py": 3,
-    "gaitfit/shape/attachments.py": 1,
-    "gaitfit/shape/body_mesh.py": 3,
-    "gaitfit/shape/mesh.py": 1,
-    "gaitfit/shape/templates.py": 5,
 }
 
 #: What a ``except`` clause must name to count as catching a ValueError.

@@ -150,6 +150,8 @@ def cones_from_model(model: BodyModel, lengths: ArrayLike, height_m: float) -> l
     ModelFileError
         Naming the file and key: unknown key, missing ``from``/``to``/``radius``, an unknown
         landmark, radii that are not two non-negative numbers.
+    ValueError
+        If ``lengths`` is not of shape (n_lengths,) (a programming error).
     """
     if np.asarray(lengths).shape != (len(model.length_names),):
         raise ValueError(f"lengths must have shape ({len(model.length_names)},)")

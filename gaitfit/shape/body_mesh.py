@@ -68,6 +68,12 @@ class Clothing:
         Horizontal stripes on the shirt (texture for the matching of ch. 5).
     noise : float
         Amplitude of the seeded per-vertex brightness noise (fraction, e.g. 0.05).
+
+    Raises
+    ------
+    ValueError
+        If a colour is not three values in [0, 1], a length fraction not in [0, 1] or the noise
+        not in [0, 0.3].
     """
 
     skin: tuple[float, float, float] = (0.86, 0.66, 0.54)

@@ -278,6 +278,11 @@ class SkinnedMesh:
         ----------
         vertices : array_like, shape (..., V, 3), optional
             Posed vertices (e.g. from :meth:`pose`); default the rest vertices.
+
+        Raises
+        ------
+        ValueError
+            If ``vertices`` is not of shape (..., V, 3) for the mesh's V vertices.
         """
         v = self.vertices if vertices is None else np.asarray(vertices, dtype=float)
         if v.shape[-2:] != (self.n_vertices, 3):

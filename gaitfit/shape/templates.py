@@ -36,7 +36,13 @@ __all__ = [
 
 
 def clamped_knots(n_control: int, degree: int) -> NDArray:
-    """Clamped, uniform knot vector on [0, 1] for ``n_control`` control points, shape (N + k + 1,)."""
+    """Clamped, uniform knot vector on [0, 1] for ``n_control`` control points, shape (N + k + 1,).
+
+    Raises
+    ------
+    ValueError
+        If ``degree`` is negative or there are fewer than ``degree + 1`` control points.
+    """
     if degree < 0 or n_control < degree + 1:
         raise ValueError(f"need at least degree + 1 = {degree + 1} control points, got {n_control}")
     inner = np.linspace(0.0, 1.0, n_control - degree + 1)[1:-1]
@@ -104,6 +110,11 @@ def search_normals(points: ArrayLike, outward: ArrayLike) -> NDArray:
     -------
     ndarray, shape (..., n, D)
         Unit search directions pointing outwards.
+
+    Raises
+    ------
+    ValueError
+        If ``points`` is not of shape (..., n, D) with n ≥ 2.
     """
     p = np.asarray(points, dtype=float)
     if p.ndim < 2 or p.shape[-2] < 2:
@@ -189,6 +200,13 @@ class ContourTemplate:
         points the template is evaluated at (px in the image, m in the segment plane).
     degree : int, default 3
         B-spline degree k (lowered to N − 1 for fewer than k + 1 control points).
+
+    Raises
+    ------
+    ValueError
+        If the sides have different numbers of control points or fewer than 2, a control point
+        is not finite, or the degree is below 1 (model files are checked when read:
+        :func:`gaitfit.shape.templates_from_model`).
     """
 
     left: NDArray
