@@ -35,7 +35,6 @@ UNDOCUMENTED = {
     "gaitfit/fit/shape_fit.py": 2,
     "gaitfit/gait/normative.py": 5,
     "gaitfit/init/phase.py": 1,
-    "gaitfit/io/video.py": 3,
 }
 
 #: What a ``except`` clause must name to count as catching a ValueError.

@@ -63,6 +63,11 @@ class VideoWriter(_FrameWriter):
     crf : int
         x264 constant rate factor: 0 lossless, 18–23 visually good, higher = more compression.
 
+    Raises
+    ------
+    InputError
+        If the width or height is odd (a rig file's camera can be), naming the video.
+
     Examples
     --------
     >>> with VideoWriter("cam0.mp4", 50, 640, 480) as w:  # doctest: +SKIP
@@ -75,7 +80,9 @@ class VideoWriter(_FrameWriter):
         import av
 
         if width % 2 or height % 2:
-            raise ValueError(f"width and height must be even for H.264 (yuv420p), got {width}×{height}")
+            raise InputError(
+                f"{path}: width and height must be even for H.264 (yuv420p), got {width}×{height}"
+            )
         self.path = Path(path)
         self._part = self.path.with_name(self.path.name + ".part")
         self._container = av.open(str(self._part), mode="w", format="mp4")
@@ -88,7 +95,13 @@ class VideoWriter(_FrameWriter):
         self.frames = 0
 
     def write(self, frame: NDArray) -> None:
-        """Append one RGB frame, shape (height, width, 3), uint8."""
+        """Append one RGB frame, shape (height, width, 3), uint8.
+
+        Raises
+        ------
+        ValueError
+            If the frame is not uint8 of the writer's shape (height, width, 3).
+        """
         import av
 
         if frame.shape != self._shape or frame.dtype != np.uint8:
@@ -142,7 +155,13 @@ class ImageFolderWriter(_FrameWriter):
         self.frames = 0
 
     def write(self, frame: NDArray) -> None:
-        """Append one RGB frame, shape (height, width, 3), uint8."""
+        """Append one RGB frame, shape (height, width, 3), uint8.
+
+        Raises
+        ------
+        ValueError
+            If the frame is not uint8 of the writer's shape (height, width, 3).
+        """
         from gaitfit.io.images import png_bytes
 
         if frame.shape != self._shape or frame.dtype != np.uint8:

@@ -33,7 +33,7 @@ def test_failed_writing_leaves_no_video(tmp_path):
 
 
 def test_bad_frames_and_files(tmp_path):
-    with pytest.raises(ValueError, match="even"):
+    with pytest.raises(InputError, match=r"a\.mp4: width and height must be even"):
         VideoWriter(tmp_path / "a.mp4", 25.0, 33, 32)
     w = VideoWriter(tmp_path / "b.mp4", 25.0, 32, 32)
     with pytest.raises(ValueError, match="uint8 of shape"):
