@@ -128,7 +128,6 @@ class VideoWriter(_FrameWriter):
             self._part.unlink(missing_ok=True)
 
 
-
 class ImageFolderWriter(_FrameWriter):
     """Write RGB frames (H, W, 3) uint8 losslessly as numbered PNG files, ``<path>/000000.png`` on.
 
@@ -179,7 +178,6 @@ class ImageFolderWriter(_FrameWriter):
         import shutil
 
         shutil.rmtree(self._part, ignore_errors=True)
-
 
 
 @dataclass(frozen=True)
