@@ -30,9 +30,6 @@ UNDOCUMENTED = {
     "gaitfit/body/kinematics.py": 2,
     "gaitfit/calibration/led.py": 1,
     "gaitfit/estimation/arrow.py": 1,
-    "gaitfit/fit/contour_model.py": 1,
-    "gaitfit/fit/keypoints.py": 2,
-    "gaitfit/fit/shape_fit.py": 2,
     "gaitfit/gait/normative.py": 5,
     "gaitfit/init/phase.py": 1,
 }

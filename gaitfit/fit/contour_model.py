@@ -352,6 +352,11 @@ def model_contours(
     -------
     ContourPoints
         M = 2·n_per_line·(len(cones) + len(templates)) points.
+
+    Raises
+    ------
+    ValueError
+        If ``n_per_line`` is below 2.
     """
     x = np.asarray(x, dtype=float)
     n = int(n_per_line)

@@ -17,13 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from gaitfit.body import (
-    BodyModel,
-    clamp_to_limits,
-    landmark_jacobian,
-    landmark_positions,
-    limit_violations,
-)
+from gaitfit.body import BodyModel, clamp_to_limits, landmark_jacobian, landmark_positions, limit_violations
 from gaitfit.camera import Camera, triangulate
 from gaitfit.errors import MeasurementError
 from gaitfit.estimation import AdjustmentResult, RowBlock, adjust, point2d_rows, prior_rows
@@ -69,6 +63,11 @@ class KeypointObservations:
         Pixel coordinates (nan where not detected).
     confidence : ndarray, shape (F, K, J)
         Detector confidence in [0, 1] (0 where not detected).
+
+    Raises
+    ------
+    ValueError
+        If ``xy`` or ``confidence`` does not have the shape of the frames, cameras and joints.
     """
 
     cameras: tuple[str, ...]
@@ -477,6 +476,11 @@ def fit_trial(
     its labels exchanged before the fit (:func:`gaitfit.fit.left_right.find_left_right_swaps`;
     the reference is the previous frame's fit when that frame was fitted, else the other
     cameras); ``swapped`` records them and ``observations`` holds the corrected keypoints.
+
+    Raises
+    ------
+    ValueError
+        If ``candidates`` and ``cameras`` differ in their number of cameras (a programming error).
     """
     if isinstance(candidates, KeypointObservations):
         candidates = KeypointCandidates.from_observations(candidates)

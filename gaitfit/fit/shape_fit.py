@@ -99,7 +99,13 @@ class ShapeFit:
 
 
 def _check_groups(kind: str, what: str, groups: dict[str, tuple[str, ...]], names: Sequence[str]) -> None:
-    """Every member of every group is one of ``names``, else a ValueError naming it."""
+    """Every member of every group is one of ``names``.
+
+    Raises
+    ------
+    ValueError
+        Naming the group and the member that is not one of ``names``.
+    """
     for g, members in groups.items():
         for m in members:
             if m not in names:
@@ -187,7 +193,13 @@ def _shape_unknowns(
     radius_prior_sd_rel: float,
     control_prior_sd_m: float,
 ) -> _ShapeUnknowns:
-    """The layout of :func:`contour_fit_shape`'s unknowns, its arguments checked (ValueError)."""
+    """The layout of :func:`contour_fit_shape`'s unknowns, its arguments checked.
+
+    Raises
+    ------
+    ValueError
+        An unknown length in ``free``, or an unknown cone or template in a group.
+    """
     model, L = start.model, start.lengths
     unknown = [nm for nm in free if nm not in model.length_names]
     if unknown:
@@ -405,7 +417,8 @@ def contour_fit_shape(
     Raises
     ------
     ValueError
-        Mismatched frame counts, an unknown length or cone name.
+        Mismatched frame counts, an unknown length or cone or template name (the pipeline's
+        groups are fixed; a programming error).
     """
     X = np.array(x0, dtype=float, ndmin=2)
     F, n_dof = X.shape
