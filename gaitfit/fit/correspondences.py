@@ -20,16 +20,14 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gaitfit.body import BodyModel
 from gaitfit.camera import Camera
 from gaitfit.fit.contour_model import ContourPoints, FittingModel, contours_in_cameras
 from gaitfit.fit.contour_settings import ContourFitSettings
 from gaitfit.image import search_edges
 from gaitfit.render.labels import sample_labels, shape_label_crop
-from gaitfit.shape import Cone, TemplateAttachment
 from gaitfit.shape.fitting_mesh import shape_meshes
 
-__all__ = ["ContourObservations", "contour_observations", "correspondences", "visible_contour_points"]
+__all__ = ["ContourObservations", "correspondences", "visible_contour_points"]
 
 
 @dataclass(frozen=True)
@@ -172,19 +170,3 @@ def correspondences(
         out.append(ContourObservations(sel, targets, cp.normals[sel], len(cp), int(idx.size)))
     return out
 
-
-def contour_observations(
-    model: BodyModel,
-    cones: Sequence[Cone],
-    cameras: Sequence[Camera],
-    masks: Sequence[NDArray],
-    x: ArrayLike,
-    lengths: ArrayLike,
-    settings: ContourFitSettings,
-    templates: Sequence[TemplateAttachment] = (),
-) -> list[ContourObservations]:
-    """:func:`correspondences` of the fitting model ``(model, cones, templates, lengths)``.
-
-    The form ``pipeline/analyze.py`` calls, with the fitting model's parts as separate arguments.
-    """
-    return correspondences(FittingModel(model, cones, templates, lengths), cameras, masks, x, settings)

@@ -22,7 +22,6 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gaitfit.body import BodyModel
 from gaitfit.camera import Camera
 from gaitfit.estimation import AdjustmentResult, RowBlock, adjust, prior_rows
 from gaitfit.estimation.normal import normal_block, robust_scale
@@ -356,15 +355,12 @@ def _shape_fit(
 
 
 def contour_fit_shape(
-    model: BodyModel,
-    cones: Sequence[Cone],
+    fitting: FittingModel,
     cameras: Sequence[Camera],
     masks: Sequence[Sequence[NDArray]],
     x0: ArrayLike,
-    lengths: ArrayLike,
     settings: ContourFitSettings = DEFAULT_SETTINGS,
     *,
-    templates: Sequence[TemplateAttachment] = (),
     free: Sequence[str] = ("hip_half_width", "thigh", "shank"),
     radius_groups: dict[str, Sequence[str]] | None = None,
     template_groups: dict[str, Sequence[str]] | None = None,
@@ -389,10 +385,9 @@ def contour_fit_shape(
 
     Parameters
     ----------
-    model, cones, lengths, templates
-        The starting fitting model (:class:`gaitfit.fit.contour_model.FittingModel`): body model,
-        cones, foot templates (used only with ``settings.use_feet``) and segment lengths (m),
-        shape (n_lengths,).
+    fitting : FittingModel
+        The starting fitting model: body model, cones, foot templates (used only with
+        ``settings.use_feet``) and segment lengths (m).
     cameras : sequence of Camera, length K
     masks : sequence of F sequences of K masks
         Foreground masks of the F frames used, per camera.
@@ -424,12 +419,12 @@ def contour_fit_shape(
     F, n_dof = X.shape
     if len(masks) != F:
         raise ValueError(f"{F} starting states but masks of {len(masks)} frames")
-    start = FittingModel(model, cones, templates, lengths).with_feet(settings.use_feet)
+    start = fitting.with_feet(settings.use_feet)
     u = _shape_unknowns(
         start, F, n_dof, free, radius_groups, template_groups, prior_sd_rel, radius_prior_sd_rel,
         control_prior_sd_m,
     )  # fmt: skip
-    guard = _LimitGuard(model, F)
+    guard = _LimitGuard(fitting.model, F)
     z = np.concatenate([X.ravel(), u.prior])
     result: AdjustmentResult | None = None
     obs: list[list[ContourObservations]] = []

@@ -33,6 +33,7 @@ from threadpoolctl import threadpool_limits
 
 from gaitfit.body import BodyModel, landmark_positions, load_model
 from gaitfit.errors import MeasurementError
+from gaitfit.fit.contour_model import FittingModel
 from gaitfit.fit.contour_settings import ContourFitSettings
 from gaitfit.gait.events import not_a_walk
 from gaitfit.gait.normative import load_normative
@@ -109,31 +110,30 @@ def _fit_trial(
     F, K = inputs.n_frames, len(inputs.cameras)
     jobs = min(options.jobs or (os.cpu_count() or 1), max(1, -(-F // CHUNK)), MAX_JOBS)
     cones = cones_from_model(model, start.lengths, start.height_m)
-    templates = templates_from_model(model, start.height_m)
-    given = ShapeStage(None, start.lengths, start.lengths_sd, start.lengths_source, cones, templates, {})
+    fitting = FittingModel(model, cones, templates_from_model(model, start.height_m), start.lengths)
+    given = ShapeStage(None, fitting, start.lengths_sd, start.lengths_source, {})
     context = FitContext(model, inputs.cameras, settings, inputs.shapes, obs.packed, obs.keypoints)
     pool_of = worker_pool(jobs, context, options.start_method)
     with threadpool_limits(limits=1, user_api="blas"), pool_of as pool:
         t = time.perf_counter()
         shape = given
         if options.estimate_shape:
-            shape = fit_shape(
-                pool, model, inputs.cameras, obs.packed, start.x, given, settings, options.shape_frames
-            )
+            n_shape = options.shape_frames
+            shape = fit_shape(pool, inputs.cameras, obs.packed, start.x, given, settings, n_shape)
         timings["shape_s"] = time.perf_counter() - t
-        cones, templates, lengths = shape.cones, shape.templates, shape.lengths
+        fitting = shape.fitting  # the fits from here on: the shape fit's lengths and radii
 
         t = time.perf_counter()
         second_half = (lambda d: progress(F + d, 2 * F)) if progress is not None else None
-        results = fit_frames(pool, cones, templates, lengths, range(F), start.x, progress=second_half)
-        results, refitted = refit_poor_frames(pool, cones, templates, lengths, results)
+        results = fit_frames(pool, fitting, range(F), start.x, progress=second_half)
+        results, refitted = refit_poor_frames(pool, fitting, results)
         if refitted:
             log.info("per-frame fits: frames %s fitted again from their neighbours' fits", list(refitted))
         timings["fit_s"] = time.perf_counter() - t
         seq, frame_jk = None, None
         if options.motion_model == "none" and K >= 3:  # the per-frame fits' camera jackknife
             t = time.perf_counter()
-            frame_jk = frame_jackknife(pool, model, cones, templates, lengths, results, shape.length_shifts)
+            frame_jk = frame_jackknife(pool, fitting, results, shape.length_shifts)
             timings["jackknife_s"] = time.perf_counter() - t
         if options.motion_model == "fourier":
             t = time.perf_counter()
@@ -143,8 +143,8 @@ def _fit_trial(
                     x_frames[f] = fr.x
             sd_inflation = float(np.sqrt(per_frame_serial_factor(results)[1]))
             seq = run_motion_model(
-                pool, model, cones, templates, lengths, x_frames, inputs.fps, options.motion, sd_inflation,
-                shape.lengths_sd, shape.length_shifts,
+                pool, fitting, x_frames, inputs.fps, options.motion, sd_inflation, shape.lengths_sd,
+                shape.length_shifts,
             )  # fmt: skip
             timings["sequence_s"] = time.perf_counter() - t
     return TrialFits(shape, results, refitted, frame_jk, seq, jobs)
@@ -282,11 +282,11 @@ def run_analyze(
 
     model = load_model("legs_cones")
     fits = _fit_trial(inputs, options, model, start, obs, settings, timings, progress)
-    m = measurement(model, fits.results, (F, len(inputs.cameras)), (fits.shape.lengths, fits.shape.lengths_sd,
-                    fits.shape.lengths_source), fits.frame_jk, fits.seq)  # fmt: skip
     shape = fits.shape
-    overlays = contour_overlays(model, shape.cones, shape.templates, inputs.cameras, obs.overlay_images,
-                                obs.packed, m.x, m.lengths, settings)  # fmt: skip
+    lengths = (shape.fitting.lengths, shape.lengths_sd, shape.lengths_source)
+    m = measurement(model, fits.results, (F, len(inputs.cameras)), lengths, fits.frame_jk, fits.seq)
+    fitted_model = shape.fitting.replace(lengths=m.lengths)  # the sequence may have estimated lengths
+    overlays = contour_overlays(fitted_model, inputs.cameras, obs.overlay_images, obs.packed, m.x, settings)
     if not np.all(np.isfinite(m.x), axis=1).any():
         reasons = "; ".join(sorted(set(m.failed.values()))[:3])
         raise MeasurementError(f"{trial}: no frame could be fitted ({reasons})")

@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from gaitfit.body import BodyModel
 from gaitfit.errors import InputError
 from gaitfit.estimation.normal import NormalBlock
+from gaitfit.fit.contour_model import FittingModel
 from gaitfit.pipeline.motion_fit import (
     MotionModelOptions,
     fit_motion_model,
@@ -33,7 +34,6 @@ from gaitfit.pipeline.motion_fit import (
     stride_period,
 )
 from gaitfit.pipeline.workers import CHUNK, normal_chunk, run_chunks, search_chunk, serial_chunk
-from gaitfit.shape import Cone, TemplateAttachment
 
 __all__ = ["MotionResult", "compare_per_frame", "run_motion_model", "windows"]
 
@@ -184,10 +184,7 @@ def _length_responses(
 
 def _window(
     pool: ProcessPoolExecutor | None,
-    model: BodyModel,
-    cones: tuple[Cone, ...],
-    templates: tuple[TemplateAttachment, ...],
-    lengths: NDArray,
+    fitting: FittingModel,
     frames: range,
     x_frames: NDArray,
     fps: float,
@@ -199,8 +196,10 @@ def _window(
 ) -> tuple[Any, dict[str, Any], NDArray, list, NDArray, Any]:
     """One window's motion model: SequenceResult, summary, phase (strides), serial sums, lengths, jackknife.
 
-    ``length_names`` are estimated with priors at ``lengths`` of σ ``length_prior_sd`` (one each).
+    ``length_names`` are estimated with priors at the fitting model's lengths of σ
+    ``length_prior_sd`` (one each).
     """
+    model, cones, templates, lengths = fitting.model, fitting.cones, fitting.templates, fitting.lengths
     F = len(frames)
     n = len(model.dofs)
     chunks = [list(frames[i : i + CHUNK]) for i in range(0, F, CHUNK)]
@@ -440,10 +439,7 @@ def _summary(
 
 def run_motion_model(
     pool: ProcessPoolExecutor | None,
-    model: BodyModel,
-    cones: list[Cone],
-    templates: list[TemplateAttachment],
-    lengths: NDArray,
+    fitting: FittingModel,
     x_frames: NDArray,
     fps: float,
     options: MotionModelOptions,
@@ -453,7 +449,8 @@ def run_motion_model(
 ) -> MotionResult:
     """The motion model (ch. 8) over the trial, started from the per-frame fits ``x_frames`` (F, n).
 
-    ``lengths_sd`` are the σ̂ the ``lengths`` come with (the shape fit's; 0 where none), the
+    ``fitting`` is the fitting model after the shape fit; ``lengths_sd`` are the σ̂ its lengths
+    come with (the shape fit's; 0 where none), the
     priors' σ of the lengths ``options.estimate_lengths`` estimated here (unless
     ``options.length_prior_sd_rel``). ``length_shifts`` are the shape fit's length changes without
     each camera (:attr:`gaitfit.fit.shape_fit.ShapeFit.lengths_jackknife`): the camera jackknife
@@ -467,6 +464,7 @@ def run_motion_model(
         A name of ``options.estimate_lengths`` is not one of the model's lengths.
     """
     F, n = x_frames.shape
+    model, lengths = fitting.model, fitting.lengths
     _check_length_names(model, options)
     stride_s = stride_period(x_frames, fps, model.dof_names, options)[0]
     ranges = windows(F, fps, stride_s, options)
@@ -477,8 +475,8 @@ def run_motion_model(
     summaries = []
     for k, (a, b) in enumerate(ranges):
         seq, summ, ph, ser, fitted, jk = _window(
-            pool, model, tuple(cones), tuple(templates), lengths, range(a, b), x_frames, fps, options,
-            sd_scale, names, prior_sd, {} if names else (length_shifts or {}),
+            pool, fitting, range(a, b), x_frames, fps, options, sd_scale, names, prior_sd,
+            {} if names else (length_shifts or {}),
         )  # fmt: skip
         if names:  # one window
             fitted_lengths, fitted_sd[li] = fitted, seq.shared_sd

@@ -11,11 +11,10 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from gaitfit.body import BodyModel
 from gaitfit.camera import Camera
-from gaitfit.fit.contour_model import model_contours
+from gaitfit.fit.contour_model import FittingModel, model_contours
 from gaitfit.fit.contour_settings import ContourFitSettings
-from gaitfit.fit.correspondences import contour_observations
+from gaitfit.fit.correspondences import correspondences
 from gaitfit.io.images import png_bytes
 from gaitfit.pipeline.workers import unpack_masks
 
@@ -50,14 +49,11 @@ def overlay_png(image: np.ndarray, points: np.ndarray, targets: np.ndarray, min_
 
 
 def contour_overlays(
-    model: BodyModel,
-    cones: list,
-    templates: list,
+    fitting: FittingModel,
     cameras: Sequence[Camera],
     images: dict[int, dict[str, np.ndarray]],
     packed: list[list[np.ndarray]],
     x: np.ndarray,
-    lengths: np.ndarray,
     settings: ContourFitSettings,
 ) -> dict[str, bytes]:
     """Overlay PNGs (file name → bytes) of the frames in ``images`` that were measured (``x`` finite)."""
@@ -66,11 +62,9 @@ def contour_overlays(
     for f, frame_images in images.items():
         if not np.all(np.isfinite(x[f])):
             continue
-        masks = unpack_masks(packed[f], shapes)
-        obs = contour_observations(model, cones, cameras, masks, x[f], lengths, settings, templates)
-        for k, cam in enumerate(cameras):
-            cp = model_contours(model, cones, cam, x[f], lengths, settings.n_per_line, templates=templates)
-            out[f"{cam.name}_{f:06d}.png"] = overlay_png(
-                frame_images[cam.name], cp.p[cp.valid], obs[k].targets
-            )
+        obs = correspondences(fitting, cameras, unpack_masks(packed[f], shapes), x[f], settings)
+        for cam, o in zip(cameras, obs, strict=True):
+            cp = model_contours(fitting.model, fitting.cones, cam, x[f], fitting.lengths, settings.n_per_line,
+                                templates=fitting.templates)  # fmt: skip
+            out[f"{cam.name}_{f:06d}.png"] = overlay_png(frame_images[cam.name], cp.p[cp.valid], o.targets)
     return out

@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from gaitfit.body import BodyModel
 from gaitfit.camera import Camera
+from gaitfit.fit.contour_model import FittingModel
 from gaitfit.fit.contour_settings import ContourFitSettings
 from gaitfit.fit.shape_fit import contour_fit_shape
 from gaitfit.pipeline.workers import fit_frames, poor_fits, unpack_masks
@@ -35,22 +35,20 @@ SHAPE_LENGTHS = ("hip_half_width", "thigh", "shank")  # the lengths the shape fi
 class ShapeStage:
     """The body's shape after the shape fit, or as given where it was not run or not determined.
 
-    ``summary`` the ``fit.json`` entry (None where not run); ``lengths`` / ``lengths_sd`` (L,) m;
-    ``lengths_source`` where each length came from; ``cones`` and ``templates`` the fitting model's
-    shapes; ``length_shifts`` the lengths' changes without each camera (camera index → (L,) m).
+    ``summary`` the ``fit.json`` entry (None where not run); ``fitting`` the fitting model (its
+    cones, foot templates and lengths); ``lengths_sd`` (L,) m the lengths' σ̂ and
+    ``lengths_source`` where each came from; ``length_shifts`` the lengths' changes without each
+    camera (camera index → (L,) m).
     """
 
     summary: dict[str, Any] | None
-    lengths: np.ndarray
+    fitting: FittingModel
     lengths_sd: np.ndarray
     lengths_source: dict[str, str]
-    cones: list
-    templates: list
     length_shifts: dict[int, np.ndarray]
 
 
 def _shape(
-    model: BodyModel,
     given: ShapeStage,
     cameras: Sequence[Camera],
     masks: list[list[np.ndarray]],
@@ -67,8 +65,8 @@ def _shape(
     dropped: list[str] = []
     while True:
         sf = contour_fit_shape(
-            model, given.cones, cameras, masks, xs, given.lengths, settings, templates=given.templates,
-            free=free, radius_groups=RADIUS_GROUPS, template_groups=TEMPLATE_GROUPS,
+            given.fitting, cameras, masks, xs, settings, free=free, radius_groups=RADIUS_GROUPS,
+            template_groups=TEMPLATE_GROUPS,
         )  # fmt: skip
         drop = [nm for nm in free if nm in sf.result.undetermined]
         if not sf.result.rank_defect or not drop:
@@ -84,8 +82,7 @@ def _shape(
             ", ".join(sf.result.undetermined),
         )
         summary["status"] = f"rank defect ({', '.join(sf.result.undetermined)}); not used"
-        return ShapeStage(summary, given.lengths, given.lengths_sd, given.lengths_source, given.cones,
-                          given.templates, {})  # fmt: skip
+        return ShapeStage(summary, given.fitting, given.lengths_sd, given.lengths_source, {})
     summary.update(
         status="estimated",
         sigma0=float(sf.result.sigma0),
@@ -96,13 +93,11 @@ def _shape(
     )
     source = given.lengths_source | {nm: "shape fit" for nm in sf.free}
     lengths_sd = np.where(sf.lengths_sd > 0, sf.lengths_sd, given.lengths_sd)
-    return ShapeStage(summary, sf.lengths, lengths_sd, source, list(sf.cones), list(sf.templates),
-                      sf.lengths_jackknife)  # fmt: skip
+    return ShapeStage(summary, sf.fitting, lengths_sd, source, sf.lengths_jackknife)
 
 
 def fit_shape(
     pool: Any,
-    model: BodyModel,
     cameras: Sequence[Camera],
     packed: list[list[np.ndarray]],
     x0: np.ndarray,
@@ -121,7 +116,7 @@ def fit_shape(
     pick = np.linspace(0, starts_ok.size - 1, min(n_frames, starts_ok.size)).astype(int)
     sel = starts_ok[np.unique(pick)].tolist()
     # each chosen frame on its own (a failed one does not start from a neighbour)
-    fits = fit_frames(pool, given.cones, given.templates, given.lengths, sel, x0, chunk=1)
+    fits = fit_frames(pool, given.fitting, sel, x0, chunk=1)
     used = [f for f in sel if fits[f].failure is None]
     poor = poor_fits({f: fits[f] for f in used})
     if poor:  # a local minimum would take the lengths with it
@@ -131,4 +126,4 @@ def fit_shape(
         return given
     shapes = [(cam.height, cam.width) for cam in cameras]
     xs = np.array([fits[f].x for f in used])
-    return _shape(model, given, cameras, [unpack_masks(packed[f], shapes) for f in used], used, xs, settings)
+    return _shape(given, cameras, [unpack_masks(packed[f], shapes) for f in used], used, xs, settings)

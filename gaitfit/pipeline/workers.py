@@ -226,9 +226,7 @@ def run_chunks(
 
 def fit_frames(
     pool: ProcessPoolExecutor | None,
-    cones: Sequence[Cone],
-    templates: Sequence[TemplateAttachment],
-    lengths: np.ndarray,
+    fitting: FittingModel,
     frames: Sequence[int],
     starts: np.ndarray,
     *,
@@ -238,10 +236,11 @@ def fit_frames(
     """Per-frame fits of ``frames`` (indices into the per-frame sequences), in ``pool`` or here.
 
     Chunks of ``chunk`` consecutive frames are the tasks; results do not depend on the pool.
+    The tasks carry the fitting model's shapes and lengths; its body model is the context's.
     """
     frames = list(frames)
     chunks = [frames[a : a + chunk] for a in range(0, len(frames), chunk)]
-    cones, templates = tuple(cones), tuple(templates)
+    cones, templates, lengths = fitting.cones, fitting.templates, fitting.lengths
     tasks = [(cones, templates, lengths, c, starts[c]) for c in chunks]
     out: dict[int, FrameResult] = {}
     for outcome in run_chunks(pool, fit_chunk, tasks):
@@ -253,10 +252,7 @@ def fit_frames(
 
 def frame_jackknife(
     pool: ProcessPoolExecutor | None,
-    model: BodyModel,
-    cones: Sequence[Cone],
-    templates: Sequence[TemplateAttachment],
-    lengths: np.ndarray,
+    fitting: FittingModel,
     results: dict[int, FrameResult],
     length_shifts: dict[int, np.ndarray] | None = None,
 ) -> dict[int, np.ndarray]:
@@ -269,12 +265,13 @@ def frame_jackknife(
     sqrt((K−1)/K·Σ_k (x_(−k) − x̄)²) over the K cameras whose leaving out leaves the frame
     determined; a frame with fewer than three gets none (no entry).
     """
+    model = fitting.model
     frames = sorted(f for f, fr in results.items() if fr.failure is None)
     shifts = length_shifts or {}
     moved = sorted({model.length_names[i] for d in shifts.values() for i in np.flatnonzero(d)})
     li = np.array([model.length_index(nm) for nm in moved], dtype=int)
     chunks = [frames[a : a + CHUNK] for a in range(0, len(frames), CHUNK)]
-    cones, templates = tuple(cones), tuple(templates)
+    cones, templates, lengths = fitting.cones, fitting.templates, fitting.lengths
     tasks = [
         (cones, templates, lengths, c, np.array([results[f].x for f in c]), tuple(moved)) for c in chunks
     ]
@@ -318,9 +315,7 @@ def poor_fits(results: dict[int, FrameResult]) -> list[int]:
 
 def refit_poor_frames(
     pool: ProcessPoolExecutor | None,
-    cones: Sequence[Cone],
-    templates: Sequence[TemplateAttachment],
-    lengths: np.ndarray,
+    fitting: FittingModel,
     results: dict[int, FrameResult],
 ) -> tuple[dict[int, FrameResult], dict[str, Any]]:
     """Poor (:func:`poor_fits`) and failed frames fitted again from their neighbours' fits.
@@ -351,7 +346,7 @@ def refit_poor_frames(
                 frames.append((f, g))
         if not frames:
             continue
-        fits = fit_frames(pool, cones, templates, lengths, [f for f, _ in frames], starts, chunk=1)
+        fits = fit_frames(pool, fitting, [f for f, _ in frames], starts, chunk=1)
         for f, g in frames:
             candidates[f].append((g, fits[f]))
     out = dict(results)

@@ -15,7 +15,7 @@ from gaitfit.estimation.numdiff import check_jacobian
 from gaitfit.fit.contour_frame import ContourFrameFit, contour_fit_frame
 from gaitfit.fit.contour_model import FittingModel, model_contours, project_contours, world_shapes
 from gaitfit.fit.contour_settings import ContourFitSettings
-from gaitfit.fit.correspondences import contour_observations, correspondences, visible_contour_points
+from gaitfit.fit.correspondences import correspondences, visible_contour_points
 from gaitfit.render import render
 from gaitfit.render.labels import shape_label_image
 from gaitfit.shape import cones_from_model, templates_from_model
@@ -178,20 +178,6 @@ def test_observations_match_mask_edges_at_truth(trial: Trial) -> None:
         # the cone model is not the clothed synthetic body: edges within a few pixels, most within 2
         assert np.median(np.abs(a)) < 1.5
         assert np.mean(np.abs(a) < 3) > 0.8
-
-
-def test_observations_of_the_separate_parts_are_the_fitting_models(trial: Trial) -> None:
-    """``contour_observations`` (model, cones, …, templates as arguments) is ``correspondences``."""
-    settings = ContourFitSettings()
-    parts = contour_observations(
-        trial.model, trial.cones, trial.cameras, trial.masks(2), trial.x[2], trial.lengths, settings,
-        trial.templates,
-    )  # fmt: skip
-    whole = correspondences(trial.fitting, trial.cameras, trial.masks(2), trial.x[2], settings)
-    for a, b in zip(parts, whole, strict=True):
-        np.testing.assert_array_equal(a.index, b.index)
-        np.testing.assert_array_equal(a.targets, b.targets)
-        assert (a.n_points, a.n_visible) == (b.n_points, b.n_visible)
 
 
 def test_fitting_model_is_frozen(trial: Trial) -> None:

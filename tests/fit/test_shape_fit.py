@@ -96,9 +96,8 @@ def test_shape_fit_recovers_lengths_and_radii(scene) -> None:  # noqa: ANN001
     for name, d in (("hip_half_width", 0.025), ("thigh", 0.026), ("shank", -0.015)):
         start[model.length_index(name)] += d
     settings = ContourFitSettings(floor_sd_m=0.003)
-    fit = contour_fit_shape(
-        model, cones, cams, masks, x, start, settings, templates=templates, radius_groups=GROUPS
-    )
+    fitting = FittingModel(model, cones, templates, start)
+    fit = contour_fit_shape(fitting, cams, masks, x, settings, radius_groups=GROUPS)
     assert not fit.result.rank_defect, fit.result.message
     # the thigh is the weakest: its top (u < 0.3) is not observed, and its length trades off
     # against the top radius (σ̂ 3–7 mm; within 3σ̂ of the truth on these noise-free masks)
@@ -121,12 +120,13 @@ def test_shape_fit_recovers_lengths_and_radii(scene) -> None:  # noqa: ANN001
 def test_shape_fit_bad_input(scene) -> None:  # noqa: ANN001
     model, lengths, cams, x, cones, templates = scene
     masks = [_masks(model, cones, cams, xf, lengths, templates) for xf in x[:2]]
+    fitting = FittingModel(model, cones, (), lengths)
     with pytest.raises(ValueError, match="masks of 2 frames"):
-        contour_fit_shape(model, cones, cams, masks, x, lengths)
+        contour_fit_shape(fitting, cams, masks, x)
     with pytest.raises(ValueError, match="unknown length 'arm'"):
-        contour_fit_shape(model, cones, cams, masks, x[:2], lengths, free=("arm",))
+        contour_fit_shape(fitting, cams, masks, x[:2], free=("arm",))
     with pytest.raises(ValueError, match="no cone 'calf'"):
-        contour_fit_shape(model, cones, cams, masks, x[:2], lengths, radius_groups={"c": ("calf",)})
+        contour_fit_shape(fitting, cams, masks, x[:2], radius_groups={"c": ("calf",)})
 
 
 def test_label_crop_is_the_full_index_buffer(scene) -> None:  # noqa: ANN001
@@ -174,7 +174,7 @@ def test_shape_fit_recovers_the_foot_outline(scene) -> None:  # noqa: ANN001
     # lower edges seen from above hold the foot down (one-sided, the upper contour overshoots more)
     settings = ContourFitSettings(floor_sd_m=0.003, sole_one_sided_px=None)
     fit = contour_fit_shape(
-        model, cones, cams, masks, x, lengths, settings, templates=templates,
+        FittingModel(model, cones, templates, lengths), cams, masks, x, settings,
         free=(), template_groups={"foot": ("foot_l", "foot_r")}, control_prior_sd_m=0.05,
     )  # fmt: skip
     got, sd = np.array(fit.control_points["foot"]), np.array(fit.control_points_sd["foot"])

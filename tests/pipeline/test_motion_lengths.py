@@ -7,6 +7,7 @@ import pytest
 
 from gaitfit.body import lengths_from_height, load_model
 from gaitfit.errors import InputError
+from gaitfit.fit.contour_model import FittingModel
 from gaitfit.pipeline.motion_fit import MotionModelOptions, initial_motion
 from gaitfit.pipeline.motion_stage import run_motion_model
 from gaitfit.synth import mean_gait
@@ -22,9 +23,8 @@ def test_length_options_are_checked():
     lengths = lengths_from_height(model, 1.75)
     x = np.zeros((40, len(model.dofs)))
     with pytest.raises(InputError, match="no length 'arm'"):
-        run_motion_model(
-            None, model, [], [], lengths, x, 25.0, MotionModelOptions(estimate_lengths=("arm",)), 1.0
-        )
+        options = MotionModelOptions(estimate_lengths=("arm",))
+        run_motion_model(None, FittingModel(model, [], [], lengths), x, 25.0, options, 1.0)
 
 
 def test_initial_motion_with_lengths():

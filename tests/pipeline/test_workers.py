@@ -7,6 +7,7 @@ import numpy as np
 
 from gaitfit.body import lengths_from_height, load_model
 from gaitfit.camera import read_cameras
+from gaitfit.fit.contour_model import FittingModel
 from gaitfit.fit.contour_settings import ContourFitSettings
 from gaitfit.io.results import read_angles_csv
 from gaitfit.pipeline.workers import (
@@ -67,11 +68,12 @@ def test_a_collapsed_leg_is_found_and_fitted_again_from_its_neighbour(walk36):
     context = FitContext(model, cameras, ContourFitSettings(floor_sd_m=0.003), shapes, packed, [None] * 36)
     knee = names.index("knee_flex_l")
     with worker_pool(1, context) as pool:
-        results = fit_frames(pool, cones, templates, lengths, frames, starts)
+        fitting = FittingModel(model, cones, templates, lengths)
+        results = fit_frames(pool, fitting, frames, starts)
         assert all(results[f].failure is None for f in frames)
         assert abs(np.degrees(results[35].x[knee] - truth[35, knee])) > 30.0  # converged, wrongly
         assert poor_fits(results) == [35]
-        again, report = refit_poor_frames(pool, cones, templates, lengths, results)
+        again, report = refit_poor_frames(pool, fitting, results)
     assert list(report) == ["35"] and report["35"]["why"] == "poor fit"
     assert report["35"]["started_from_frame"] == 34  # the only neighbour: the trial ends here
     assert report["35"]["sigma0_after"] < 0.8 * report["35"]["sigma0_before"]
