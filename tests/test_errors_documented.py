@@ -12,7 +12,8 @@ line prints it as one line with its exit code); a bare ``ValueError`` would be a
     for a nested function, an enclosing function's docstring counts.
 
 The files that had undocumented sites when this check came are listed with their count: a count
-may shrink (and the entry leave the list: the test says when), never grow, and no new file may join.
+only goes down (the test asks for it to be lowered as sites are fixed, and the entry removed at 0),
+never up, and no new file may join.
 """
 
 from __future__ import annotations
