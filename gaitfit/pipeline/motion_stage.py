@@ -259,6 +259,11 @@ def _window(
             local(seq.x, list(frames)), [last[f - frames.start] for f in frames], frames, length_shifts,
         ))  # fmt: skip
     summary.update(info)
+    # no damped step lowered the cost though Gauss–Newton predicted it would: the rounds did not
+    # move the state, which is not convergence (estimation.engine)
+    diverged = seq.status == "diverged"
+    if diverged:
+        log.warning("motion model (frames %d–%d): %s", frames.start, frames.stop - 1, seq.message)
     summary["camera_jackknife"] = None if jackknife is None else {
         "cameras": len(jackknife.cameras), "left_out_impossible": list(jackknife.skipped)
     }  # fmt: skip
@@ -277,8 +282,10 @@ def _window(
         unknowns=layout.u,
         status=(
             "rank defect" if seq.status == "rank_defect"
+            else f"diverged: {seq.message}" if diverged
             else "converged" if info["converged"] else f"not converged after {info['rounds']} rounds"
         ),
+        converged=info["converged"] and not diverged,
         undetermined=list(seq.undetermined),
         cyclic=list(layout.cyclic),
         sequence_variable=[model.dof_names[i] for i in layout.variable_index],
