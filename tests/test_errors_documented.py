@@ -25,15 +25,8 @@ from conftest import REPO_ROOT
 
 PACKAGE = REPO_ROOT / "gaitfit"
 
-#: Undocumented ``raise ValueError`` sites per file when the check came; to be fixed by issue 19.
-UNDOCUMENTED = {
-    "gaitfit/body/anthropometry.py": 1,
-    "gaitfit/body/kinematics.py": 2,
-    "gaitfit/calibration/led.py": 1,
-    "gaitfit/estimation/arrow.py": 1,
-    "gaitfit/gait/normative.py": 5,
-    "gaitfit/init/phase.py": 1,
-}
+#: Undocumented ``raise ValueError`` sites per file that are tolerated: none since issue 19 (keep it so).
+UNDOCUMENTED: dict[str, int] = {}
 
 #: What a ``except`` clause must name to count as catching a ValueError.
 _CATCHES_VALUE_ERROR = {"ValueError", "Exception", "BaseException"}

@@ -22,6 +22,12 @@ def lengths_from_height(model: BodyModel, height_m: float) -> NDArray:
     """Segment lengths (m), ordered as ``model.length_names``, for a subject of ``height_m``.
 
     Lengths given explicitly (``value``) in the model file are kept as they are.
+
+    Raises
+    ------
+    ValueError
+        ``height_m`` outside 0.5–2.8 m: ``trial.toml`` and the options are checked to that range
+        when read, and a height estimated from the images is checked by its caller.
     """
     if not np.isfinite(height_m) or not 0.5 <= height_m <= 2.8:
         raise ValueError(f"height_m must be a body height in metres (0.5–2.8), got {height_m!r}")

@@ -28,6 +28,14 @@ __all__ = [
 
 
 def _check_state(model: BodyModel, x: ArrayLike, lengths: ArrayLike) -> tuple[NDArray, NDArray]:
+    """Check a state and lengths against the model.
+
+    Raises
+    ------
+    ValueError
+        ``x`` without the model's DOFs in its last axis, or ``lengths`` not one per segment length
+        (a programming error).
+    """
     x = np.asarray(x, dtype=float)
     L = np.asarray(lengths, dtype=float)
     if x.shape[-1:] != (len(model.dofs),):

@@ -97,6 +97,11 @@ def band_pass_sum(frames: Iterable[tuple[int, NDArray]]) -> NDArray:
     Returns
     -------
     ndarray, shape (H, W), float64
+
+    Raises
+    ------
+    ValueError
+        Fewer than two frames (a programming error: the LED flow checks the sequence's length).
     """
     items = list(frames)
     if len(items) % 2:

@@ -86,7 +86,13 @@ class ArrowSystem:
         self.bl += bl.reshape(-1)
 
     def add_band(self, i: NDArray, j: NDArray, value: NDArray) -> None:
-        """D[i, j] += value (and D[j, i]) for local indices with |i − j| within the band."""
+        """D[i, j] += value (and D[j, i]) for local indices with |i − j| within the band.
+
+        Raises
+        ------
+        ValueError
+            An entry outside the band (a programming error of the caller's layout).
+        """
         lo, hi = np.minimum(i, j), np.maximum(i, j)
         k = hi - lo
         if np.any(k > self.bandwidth):

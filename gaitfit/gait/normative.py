@@ -150,6 +150,14 @@ MIN_POINTS = 11
 
 
 def _rows(channels: Mapping, channel: str, axis: int, cls: str) -> NDArray:
+    """The normal band (N, 3) [percent, low, high] of one channel component of a speed class, checked.
+
+    Raises
+    ------
+    ValueError
+        A band that is not a list of [percent, low, high] rising over the cycle; :func:`load_normative`
+        catches it and raises an InputError naming the file.
+    """
     where = f"{cls}.{channel}.{'XYZ'[axis]}"
     rows = np.asarray(channels[channel]["XYZ"[axis]], dtype=float)
     if rows.ndim != 2 or rows.shape[1] != 3:

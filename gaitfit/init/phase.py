@@ -120,6 +120,12 @@ def gabor_phase(
     the signal's maxima (the legs open), so θ mod 0.5 = phase/(4π) mod 0.5 up to the offset of the
     legs' widest opening from the heel strike. Within σ/2 of the signal's ends the phase is
     continued along the straight line fitted to the next σ (the reflected padding bends it).
+
+    Raises
+    ------
+    ValueError
+        No frequency of ``band_hz`` below the Nyquist frequency (a frame rate too low for the
+        band); :func:`gaitfit.init.auto.automatic_start` raises a MeasurementError with it.
     """
     x = _fill(np.asarray(v, dtype=float))
     x = x - x.mean()

@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 
 from gaitfit.body import BodyModel
 from gaitfit.errors import InputError
+from gaitfit.estimation.engine import EstimationResult
 from gaitfit.estimation.normal import NormalBlock
 from gaitfit.fit.contour_model import FittingModel
 from gaitfit.pipeline.motion_fit import (
@@ -182,6 +183,20 @@ def _length_responses(
     return out
 
 
+def window_status(seq: EstimationResult, rounds_converged: bool, rounds: int) -> tuple[str, bool]:
+    """A window's ``fit.json`` status and whether it converged, from its last adjustment and rounds.
+
+    A rank defect first; then a diverged adjustment (no damped step lowered the cost though
+    Gauss–Newton predicted it would, :mod:`gaitfit.estimation.engine`): its rounds do not move the
+    state, which is not convergence; else whether the rounds of correspondence search settled.
+    """
+    if seq.status == "rank_defect":
+        return "rank defect", rounds_converged
+    if seq.status == "diverged":
+        return f"diverged: {seq.message}", False
+    return ("converged" if rounds_converged else f"not converged after {rounds} rounds"), rounds_converged
+
+
 def _window(
     pool: ProcessPoolExecutor | None,
     fitting: FittingModel,
@@ -259,10 +274,8 @@ def _window(
             local(seq.x, list(frames)), [last[f - frames.start] for f in frames], frames, length_shifts,
         ))  # fmt: skip
     summary.update(info)
-    # no damped step lowered the cost though Gauss–Newton predicted it would: the rounds did not
-    # move the state, which is not convergence (estimation.engine)
-    diverged = seq.status == "diverged"
-    if diverged:
+    status, converged = window_status(seq, info["converged"], info["rounds"])
+    if seq.status == "diverged":
         log.warning("motion model (frames %d–%d): %s", frames.start, frames.stop - 1, seq.message)
     summary["camera_jackknife"] = None if jackknife is None else {
         "cameras": len(jackknife.cameras), "left_out_impossible": list(jackknife.skipped)
@@ -280,12 +293,8 @@ def _window(
         period_sd_s=seq.period_sd,
         stride_period_s=seq.period_s / options.period_multiple,
         unknowns=layout.u,
-        status=(
-            "rank defect" if seq.status == "rank_defect"
-            else f"diverged: {seq.message}" if diverged
-            else "converged" if info["converged"] else f"not converged after {info['rounds']} rounds"
-        ),
-        converged=info["converged"] and not diverged,
+        status=status,
+        converged=converged,
         undetermined=list(seq.undetermined),
         cyclic=list(layout.cyclic),
         sequence_variable=[model.dof_names[i] for i in layout.variable_index],
