@@ -1,8 +1,7 @@
 """How the code is cut (issue 19): no import cycle, no function over 120 lines, no module over 700.
 
-The modules and functions over the limits when this check came are listed with their length (kept
-at the current one as they shrink): they may shrink (and leave the list: the test says when one can
-be removed), never grow, and no new one may join. Imports inside functions count as imports.
+Imports inside functions count as imports. Since issue 19 nothing in ``gaitfit/`` is over the
+limits; a function or module that grows over one is to be cut by concept, not listed here.
 """
 
 from __future__ import annotations
@@ -16,12 +15,6 @@ from conftest import REPO_ROOT
 PACKAGE = REPO_ROOT / "gaitfit"
 MAX_FUNCTION_LINES = 120
 MAX_MODULE_LINES = 700
-
-#: Over the limits when the check came (lines then); to be cut by issue 19.
-LONG_MODULES = {
-}
-LONG_FUNCTIONS = {
-}
 
 
 def _sources() -> dict[str, Path]:
@@ -101,16 +94,8 @@ def _lengths() -> tuple[dict[str, int], dict[str, int]]:
     return modules, functions
 
 
-LIMITS = [("module", MAX_MODULE_LINES, LONG_MODULES), ("function", MAX_FUNCTION_LINES, LONG_FUNCTIONS)]
-
-
-@pytest.mark.parametrize(("kind", "limit", "listed"), LIMITS)
-def test_nothing_grows_over_the_limit(kind: str, limit: int, listed: dict[str, int]) -> None:
+@pytest.mark.parametrize(("kind", "limit"), [("module", MAX_MODULE_LINES), ("function", MAX_FUNCTION_LINES)])
+def test_nothing_is_over_the_limit(kind: str, limit: int) -> None:
     lengths = _lengths()[0 if kind == "module" else 1]
     over = {k: n for k, n in lengths.items() if n > limit}
-    new = {k: n for k, n in over.items() if k not in listed}
-    assert not new, f"{kind}s over {limit} lines: {new} — cut them"
-    grown = {k: (listed[k], n) for k, n in over.items() if n > listed[k]}
-    assert not grown, f"listed {kind}s grew (then, now): {grown}"
-    done = sorted(k for k in listed if lengths.get(k, 0) <= limit)
-    assert not done, f"{done}: now within {limit} lines — remove from the list in tests/test_architecture.py"
+    assert not over, f"{kind}s over {limit} lines: {over} — cut them by concept"
