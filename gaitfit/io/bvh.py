@@ -44,7 +44,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gaitfit.body import BodyModel
+from gaitfit.body import BodyModel, Operation
 from gaitfit.body.kinematics import landmark_local
 from gaitfit.errors import InputError
 from gaitfit.io.atomic import atomic_write_text
@@ -91,12 +91,70 @@ class _Joint:
     bone: str
     parent: int  # index into the joint list, −1 for the root
     channels: tuple[_Channel, ...]
-    offset_ops: tuple  # operations giving the OFFSET (constant translations)
+    offset_ops: tuple[Operation, ...]  # operations giving the OFFSET (constant translations)
     leaf: bool
 
 
 def _fail_model(model: BodyModel, bone: str, problem: str) -> InputError:
     return InputError(f"model {model.name!r}: bone {bone!r}: {problem}; it cannot be written as BVH")
+
+
+def _split_ops(model: BodyModel, bone_name: str) -> tuple[tuple[Operation, ...], tuple[Operation, ...]]:
+    """A bone's leading translations and the rotations after them; anything else is refused."""
+    ops = model.bone(bone_name).ops
+    k = 0
+    while k < len(ops) and ops[k].op in ("tx", "ty", "tz"):
+        k += 1
+    trans, rots = ops[:k], ops[k:]
+    for op in rots:
+        if op.op not in ("rx", "ry", "rz"):
+            what = "a translation after a rotation" if op.op.startswith("t") else f"operation {op.op!r}"
+            raise _fail_model(model, bone_name, f"has {what}")
+    return trans, rots
+
+
+def _position_channels(model: BodyModel, bone_name: str, driven: list[Operation]) -> list[_Channel]:
+    """``Xposition Yposition Zposition`` of a bone's DOF translations (none along an axis: 0)."""
+    by_axis: dict[int, list[tuple[str, float]]] = {0: [], 1: [], 2: []}  # (DOF, sign) per BVH axis
+    for op in driven:
+        if op.dof is not None:
+            by_axis[_TO_BVH[op.op[1]]].append((op.dof, op.sign))
+    channels: list[_Channel] = []
+    for axis in range(3):
+        if len(by_axis[axis]) > 1:
+            raise _fail_model(model, bone_name, "has two DOF translations along one axis")
+        name = f"{'XYZ'[axis]}position"
+        if by_axis[axis]:
+            dof, sign = by_axis[axis][0]
+            channels.append(_Channel(name, model.dof_index(dof), sign, 0.0))
+        else:
+            channels.append(_Channel(name, None, 1.0, 0.0))
+    return channels
+
+
+def _rotation_channels(model: BodyModel, bone_name: str, rots: tuple[Operation, ...]) -> list[_Channel]:
+    """A bone's rotations in its order, then a zero channel about each axis it does not rotate about."""
+    channels: list[_Channel] = []
+    used: list[int] = []
+    for op in rots:
+        axis = _TO_BVH[op.op[1]]
+        if axis in used:
+            raise _fail_model(model, bone_name, "rotates twice about one axis")
+        used.append(axis)
+        dof = model.dof_index(op.dof) if op.dof is not None else None
+        channels.append(_Channel(f"{'XYZ'[axis]}rotation", dof, op.sign, op.value if dof is None else 0.0))
+    for axis in range(3):
+        if axis not in used:
+            channels.append(_Channel(f"{'XYZ'[axis]}rotation", None, 1.0, 0.0))
+    return channels
+
+
+def _joint_name(model: BodyModel, bone_name: str, taken: set[str]) -> str:
+    """The BVH joint name of a bone, refused if an earlier joint has it or it has odd characters."""
+    name = BVH_JOINT_NAMES.get(bone_name, bone_name)
+    if not re.fullmatch(r"[A-Za-z0-9_.:\-]+", name) or name in taken:
+        raise _fail_model(model, bone_name, f"BVH joint name {name!r} is not unique or has odd characters")
+    return name
 
 
 def _layout(model: BodyModel) -> list[_Joint]:
@@ -112,49 +170,16 @@ def _layout(model: BodyModel) -> list[_Joint]:
     names: set[str] = set()
 
     def visit(bone_name: str, parent: int) -> None:
-        bone = model.bone(bone_name)
-        ops = bone.ops
-        k = 0
-        while k < len(ops) and ops[k].op in ("tx", "ty", "tz"):
-            k += 1
-        trans, rots = ops[:k], ops[k:]
-        for op in rots:
-            if op.op not in ("rx", "ry", "rz"):
-                what = "a translation after a rotation" if op.op.startswith("t") else f"operation {op.op!r}"
-                raise _fail_model(model, bone_name, f"has {what}")
+        trans, rots = _split_ops(model, bone_name)
         driven = [op for op in trans if op.dof is not None]
         fixed = tuple(op for op in trans if op.dof is None)
         channels: list[_Channel] = []
         if driven:
             if fixed:
                 raise _fail_model(model, bone_name, "mixes DOF and constant translations")
-            by_axis: dict[int, list] = {0: [], 1: [], 2: []}
-            for op in driven:
-                by_axis[_TO_BVH[op.op[1]]].append(op)
-            for axis in range(3):
-                if len(by_axis[axis]) > 1:
-                    raise _fail_model(model, bone_name, "has two DOF translations along one axis")
-                op = by_axis[axis][0] if by_axis[axis] else None
-                dof = model.dof_index(op.dof) if op is not None else None
-                channels.append(_Channel(f"{'XYZ'[axis]}position", dof, op.sign if op else 1.0, 0.0))
-        used: list[int] = []
-        for op in rots:
-            axis = _TO_BVH[op.op[1]]
-            if axis in used:
-                raise _fail_model(model, bone_name, "rotates twice about one axis")
-            used.append(axis)
-            dof = model.dof_index(op.dof) if op.dof is not None else None
-            channels.append(
-                _Channel(f"{'XYZ'[axis]}rotation", dof, op.sign, op.value if dof is None else 0.0)
-            )
-        for axis in range(3):
-            if axis not in used:
-                channels.append(_Channel(f"{'XYZ'[axis]}rotation", None, 1.0, 0.0))
-        name = BVH_JOINT_NAMES.get(bone_name, bone_name)
-        if not re.fullmatch(r"[A-Za-z0-9_.:\-]+", name) or name in names:
-            raise _fail_model(
-                model, bone_name, f"BVH joint name {name!r} is not unique or has odd characters"
-            )
+            channels += _position_channels(model, bone_name, driven)
+        channels += _rotation_channels(model, bone_name, rots)
+        name = _joint_name(model, bone_name, names)
         names.add(name)
         index = len(joints)
         joints.append(_Joint(name, bone_name, parent, tuple(channels), fixed, not children[bone_name]))
@@ -275,59 +300,88 @@ def write_bvh(
     return atomic_write_text(path, "\n".join(out) + "\n")
 
 
+def _parse_hierarchy(path: Path, tokens: list[str]) -> tuple[list[tuple[str, int, list[str]]], int]:
+    """The HIERARCHY's joints (name, parent, channels) without end sites, and where MOTION starts.
+
+    Raises
+    ------
+    InputError
+        A joint, brace or CHANNELS in the wrong place, an unexpected token, unbalanced braces.
+    IndexError, ValueError
+        A keyword without its values, a count or offset that is not a number (:func:`_parse`
+        reports the file as malformed).
+    """
+    joints: list[tuple[str, int, list[str]]] = []
+    stack: list[int] = []  # joint index per open block, −1 for an End Site
+    pending: int | None = None
+    i = 1
+    while tokens[i].upper() != "MOTION":
+        t = tokens[i].upper()
+        if t in ("ROOT", "JOINT"):
+            if (t == "ROOT") != (not stack):
+                raise InputError(f"{path}: {tokens[i]} {tokens[i + 1]} in the wrong place")
+            parent = next((s for s in reversed(stack) if s >= 0), -1)
+            joints.append((tokens[i + 1], parent, []))
+            pending = len(joints) - 1
+            i += 2
+        elif t == "END":
+            pending = -1
+            i += 2
+        elif t == "{":
+            if pending is None:
+                raise InputError(f"{path}: '{{' without a joint")
+            stack.append(pending)
+            pending = None
+            i += 1
+        elif t == "}":
+            stack.pop()
+            i += 1
+        elif t == "OFFSET":
+            if len([float(v) for v in tokens[i + 1 : i + 4]]) != 3:
+                raise IndexError
+            i += 4
+        elif t == "CHANNELS":
+            n = int(tokens[i + 1])
+            if not stack or stack[-1] < 0:
+                raise InputError(f"{path}: CHANNELS outside a joint")
+            joints[stack[-1]][2].extend(tokens[i + 2 : i + 2 + n])
+            i += 2 + n
+        else:
+            raise InputError(f"{path}: unexpected token {tokens[i]!r} in HIERARCHY")
+    if stack:
+        raise InputError(f"{path}: unbalanced braces in HIERARCHY")
+    return joints, i
+
+
+def _parse_motion(path: Path, tokens: list[str], i: int) -> tuple[int, float, NDArray[np.float64]]:
+    """The MOTION section from ``tokens[i]``: frame count, frame time (s) and all values, flat.
+
+    Raises
+    ------
+    InputError
+        No ``Frames:`` and ``Frame Time:`` header.
+    IndexError, ValueError
+        A count, time or value that is not a number (:func:`_parse` reports the file as malformed).
+    """
+    if [t.lower() for t in tokens[i + 1 : i + 6 : 3]] != ["frames:", "time:"]:
+        raise InputError(f"{path}: MOTION must start with 'Frames:' and 'Frame Time:'")
+    n_frames = int(tokens[i + 2])
+    dt = float(tokens[i + 5])
+    vals = np.array([float(v) for v in tokens[i + 6 :]], dtype=np.float64)
+    return n_frames, dt, vals
+
+
 def _parse(path: Path) -> tuple[list[tuple[str, int, list[str]]], NDArray, float]:
     """Joints (name, parent, channels) without end sites, motion values (F, n_channels), frame time."""
     try:
         tokens = path.read_text(encoding="utf-8", errors="replace").split()
     except OSError as exc:
         raise InputError(f"{path}: cannot read ({exc.strerror or exc})") from None
-    joints: list[tuple[str, int, list[str]]] = []
-    stack: list[int] = []  # joint index per open block, −1 for an End Site
-    pending: int | None = None
     try:
         if not tokens or tokens[0].upper() != "HIERARCHY":
             raise InputError(f"{path}: not a BVH file (no HIERARCHY)")
-        i = 1
-        while tokens[i].upper() != "MOTION":
-            t = tokens[i].upper()
-            if t in ("ROOT", "JOINT"):
-                if (t == "ROOT") != (not stack):
-                    raise InputError(f"{path}: {tokens[i]} {tokens[i + 1]} in the wrong place")
-                parent = next((s for s in reversed(stack) if s >= 0), -1)
-                joints.append((tokens[i + 1], parent, []))
-                pending = len(joints) - 1
-                i += 2
-            elif t == "END":
-                pending = -1
-                i += 2
-            elif t == "{":
-                if pending is None:
-                    raise InputError(f"{path}: '{{' without a joint")
-                stack.append(pending)
-                pending = None
-                i += 1
-            elif t == "}":
-                stack.pop()
-                i += 1
-            elif t == "OFFSET":
-                if len([float(v) for v in tokens[i + 1 : i + 4]]) != 3:
-                    raise IndexError
-                i += 4
-            elif t == "CHANNELS":
-                n = int(tokens[i + 1])
-                if not stack or stack[-1] < 0:
-                    raise InputError(f"{path}: CHANNELS outside a joint")
-                joints[stack[-1]][2].extend(tokens[i + 2 : i + 2 + n])
-                i += 2 + n
-            else:
-                raise InputError(f"{path}: unexpected token {tokens[i]!r} in HIERARCHY")
-        if stack:
-            raise InputError(f"{path}: unbalanced braces in HIERARCHY")
-        if [t.lower() for t in tokens[i + 1 : i + 6 : 3]] != ["frames:", "time:"]:
-            raise InputError(f"{path}: MOTION must start with 'Frames:' and 'Frame Time:'")
-        n_frames = int(tokens[i + 2])
-        dt = float(tokens[i + 5])
-        vals = np.array([float(v) for v in tokens[i + 6 :]], dtype=np.float64)
+        joints, i = _parse_hierarchy(path, tokens)
+        n_frames, dt, vals = _parse_motion(path, tokens, i)
     except (IndexError, ValueError):
         raise InputError(f"{path}: malformed BVH") from None
     n_ch = sum(len(c) for _, _, c in joints)

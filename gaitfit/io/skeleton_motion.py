@@ -9,8 +9,10 @@ each frame, in the file's axes and units; :mod:`gaitfit.io.mocap` picks the leg 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -87,85 +89,126 @@ class _AsfBone:
     parent: str | None = None
 
 
+_ROOT_CHANNELS = ["TX", "TY", "TZ", "RX", "RY", "RZ"]
+
+
+@dataclass
+class _AsfFile:
+    """What the lines of an ASF file read so far have said (:func:`_read_asf`'s state)."""
+
+    bones: dict[str, _AsfBone] = field(default_factory=dict)
+    root_order: list[str] = field(default_factory=lambda: list(_ROOT_CHANNELS))
+    root_axis: str = "XYZ"
+    length_unit: float = 1.0
+    bone: dict[str, Any] | None = None  # the keywords of the open ``begin … end`` block
+    seen_hierarchy: bool = False
+
+
+def _asf_units(path: Path, asf: _AsfFile, tok: list[str]) -> None:
+    """A line of ``:units``: ``length`` is the file's length unit (in inches)."""
+    if tok[0] == "length":
+        asf.length_unit = float(tok[1])
+        if not 1e-6 < asf.length_unit < 1e6:  # nan, inf, 0 and 1e-320 (0.0254 / it overflows)
+            raise _fail(path, f":units length {tok[1]} is not a length unit (1e-6 … 1e6)")
+
+
+def _asf_root(path: Path, asf: _AsfFile, tok: list[str]) -> None:
+    """A line of ``:root``: the ``order`` of its channels, the ``axis`` order of its rotation."""
+    if tok[0] == "order":
+        asf.root_order = [t.upper() for t in tok[1:]]
+        if not set(asf.root_order) <= set(_ROOT_CHANNELS):
+            raise ValueError("root order: channels are TX TY TZ RX RY RZ")
+    elif tok[0] == "axis":
+        asf.root_axis = _axis_order(tok[1])
+
+
+def _asf_bonedata(path: Path, asf: _AsfFile, tok: list[str]) -> None:
+    """A line of ``:bonedata``: ``begin`` opens a bone, ``end`` closes it, others fill it."""
+    if tok[0] == "begin":
+        asf.bone = {"dofs": []}
+    elif tok[0] == "end" and asf.bone is not None:
+        cur = asf.bone
+        try:
+            C = _euler(np.array(cur["axis"][:3], float), cur["axis"][3])
+            asf.bones[cur["name"]] = _AsfBone(cur["name"], np.array(cur["direction"], float),
+                                              float(cur["length"]), C, cur["dofs"])  # fmt: skip
+        except (KeyError, ValueError, IndexError):
+            raise _fail(path, f"incomplete bone {cur.get('name', '?')!r}") from None
+        asf.bone = None
+    elif asf.bone is not None:
+        _asf_bone_keyword(path, asf.bone, tok)
+
+
+def _asf_bone_keyword(path: Path, cur: dict[str, Any], tok: list[str]) -> None:
+    """A line inside a bone's ``begin … end``: its name, direction, length, axis or dof."""
+    if tok[0] == "name":
+        cur["name"] = tok[1]
+    elif tok[0] == "direction":
+        cur["direction"] = [_plain_number(t) for t in tok[1:]]
+        if len(cur["direction"]) != 3:
+            raise ValueError("a direction is three numbers")
+    elif tok[0] == "length":
+        cur["length"] = float(tok[1])
+        if not (math.isfinite(cur["length"]) and 0 <= cur["length"] < 1e4):
+            name = cur.get("name", "?")
+            raise _fail(path, f"bone {name!r}: length {tok[1]} is not a bone length")
+    elif tok[0] == "axis":
+        order = _axis_order(tok[4] if len(tok) > 4 else "XYZ")
+        cur["axis"] = [_plain_number(t) for t in tok[1:4]] + [order]
+    elif tok[0] == "dof":
+        cur["dofs"] = [t.lower() for t in tok[1:]]
+
+
+def _asf_hierarchy(path: Path, asf: _AsfFile, tok: list[str]) -> None:
+    """A line of ``:hierarchy``: a parent bone and its children."""
+    asf.seen_hierarchy = True
+    if tok[0] in ("begin", "end"):
+        return
+    for child in tok[1:]:
+        if child in asf.bones:
+            asf.bones[child].parent = tok[0]
+
+
+#: The reader of each ASF section's lines (other sections are skipped).
+_ASF_SECTIONS: dict[str, Callable[[Path, _AsfFile, list[str]], None]] = {
+    ":units": _asf_units,
+    ":root": _asf_root,
+    ":bonedata": _asf_bonedata,
+    ":hierarchy": _asf_hierarchy,
+}
+
+
 def _read_asf(path: Path) -> tuple[dict[str, _AsfBone], list[str], str, float]:
     try:
         text = path.read_text(errors="replace")
     except OSError as e:
         raise _fail(path, f"cannot read ({e.strerror})") from None
-    bones: dict[str, _AsfBone] = {}
-    root_order = ["TX", "TY", "TZ", "RX", "RY", "RZ"]
-    root_axis = "XYZ"
-    length_unit = 1.0
+    asf = _AsfFile()
     section = ""
-    cur: dict | None = None
-    seen_hierarchy = False
     try:
         for raw in text.splitlines():
             line = raw.split("#", 1)[0].strip()
             if not line:
                 continue
             if line.startswith(":"):
-                parts = line.split()
-                section = parts[0]
+                section = line.split()[0]
                 continue
-            tok = line.split()
-            if section == ":units" and tok[0] == "length":
-                length_unit = float(tok[1])
-                if not 1e-6 < length_unit < 1e6:  # nan, inf, 0 and 1e-320 (0.0254 / it overflows)
-                    raise _fail(path, f":units length {tok[1]} is not a length unit (1e-6 … 1e6)")
-            elif section == ":root" and tok[0] == "order":
-                root_order = [t.upper() for t in tok[1:]]
-                if not set(root_order) <= {"TX", "TY", "TZ", "RX", "RY", "RZ"}:
-                    raise ValueError("root order: channels are TX TY TZ RX RY RZ")
-            elif section == ":root" and tok[0] == "axis":
-                root_axis = _axis_order(tok[1])
-            elif section == ":bonedata":
-                if tok[0] == "begin":
-                    cur = {"dofs": []}
-                elif tok[0] == "end" and cur is not None:
-                    try:
-                        C = _euler(np.array(cur["axis"][:3], float), cur["axis"][3])
-                        bones[cur["name"]] = _AsfBone(cur["name"], np.array(cur["direction"], float),
-                                                      float(cur["length"]), C, cur["dofs"])  # fmt: skip
-                    except (KeyError, ValueError, IndexError):
-                        raise _fail(path, f"incomplete bone {cur.get('name', '?')!r}") from None
-                    cur = None
-                elif cur is not None:
-                    if tok[0] in ("name",):
-                        cur["name"] = tok[1]
-                    elif tok[0] == "direction":
-                        cur["direction"] = [_plain_number(t) for t in tok[1:]]
-                        if len(cur["direction"]) != 3:
-                            raise ValueError("a direction is three numbers")
-                    elif tok[0] == "length":
-                        cur["length"] = float(tok[1])
-                        if not (math.isfinite(cur["length"]) and 0 <= cur["length"] < 1e4):
-                            name = cur.get("name", "?")
-                            raise _fail(path, f"bone {name!r}: length {tok[1]} is not a bone length")
-                    elif tok[0] == "axis":
-                        order = _axis_order(tok[4] if len(tok) > 4 else "XYZ")
-                        cur["axis"] = [_plain_number(t) for t in tok[1:4]] + [order]
-                    elif tok[0] == "dof":
-                        cur["dofs"] = [t.lower() for t in tok[1:]]
-            elif section == ":hierarchy":
-                seen_hierarchy = True
-                if tok[0] in ("begin", "end"):
-                    continue
-                for child in tok[1:]:
-                    if child in bones:
-                        bones[child].parent = tok[0]
+            read_line = _ASF_SECTIONS.get(section)
+            if read_line is not None:
+                read_line(path, asf, line.split())
     except InputError:  # ours, already naming the problem
         raise
     except (ValueError, IndexError):  # a number that is not one, a keyword without its value
         raise _fail(path, f"cannot read the line {raw.strip()[:60]!r}") from None
+    bones = asf.bones
     if not bones:
         raise _fail(path, "no :bonedata found (not an ASF skeleton file)")
-    if not seen_hierarchy:  # the hierarchy comes last: a file cut short loses it
+    if not asf.seen_hierarchy:  # the hierarchy comes last: a file cut short loses it
         raise _fail(path, "no :hierarchy section (the file is cut short?)")
     orphans = [b.name for b in bones.values() if b.parent is None]
     if orphans:
         raise _fail(path, f"bone {orphans[0]!r} is not in the :hierarchy (the file is cut short?)")
-    return bones, root_order, root_axis, length_unit
+    return bones, asf.root_order, asf.root_axis, asf.length_unit
 
 
 def _read_amc(path: Path) -> dict[str, NDArray]:
@@ -277,6 +320,81 @@ def acclaim_bone_positions(
 # BVH
 
 
+@dataclass
+class _BvhHierarchy:
+    """The joints of a BVH HIERARCHY (end sites included), in file order."""
+
+    names: list[str] = field(default_factory=list)
+    parents: list[int] = field(default_factory=list)  # −1 for the root
+    offsets: list[NDArray] = field(default_factory=list)  # (3,) each, file units
+    channels: list[list[str]] = field(default_factory=list)  # lower case, e.g. "xrotation"
+
+
+def _bvh_hierarchy(path: Path, tokens: list[str]) -> tuple[_BvhHierarchy, int]:
+    """The HIERARCHY from ``tokens[1]`` and the index of the ``MOTION`` token.
+
+    Raises
+    ------
+    InputError
+        An unexpected token.
+    IndexError, ValueError
+        A keyword without its values, a count or offset that is not a number.
+    """
+    h = _BvhHierarchy()
+    stack: list[int] = []
+    i = 1
+    while tokens[i].upper() != "MOTION":
+        t = tokens[i].upper()
+        if t in ("ROOT", "JOINT", "END"):
+            name = tokens[i + 1] if t != "END" else f"{h.names[stack[-1]]}_end"
+            h.names.append(name)
+            h.parents.append(stack[-1] if stack else -1)
+            h.offsets.append(np.zeros(3))
+            h.channels.append([])
+            i += 2
+        elif t == "{":
+            stack.append(len(h.names) - 1)
+            i += 1
+        elif t == "}":
+            stack.pop()
+            i += 1
+        elif t == "OFFSET":
+            h.offsets[-1] = np.array([_plain_number(v) for v in tokens[i + 1 : i + 4]])
+            i += 4
+        elif t == "CHANNELS":
+            n = int(tokens[i + 1])
+            h.channels[-1] = [c.lower() for c in tokens[i + 2 : i + 2 + n]]
+            i += 2 + n
+        else:
+            raise _fail(path, f"unexpected token {tokens[i]!r} in HIERARCHY")
+    return h, i
+
+
+def _bvh_forward_kinematics(h: _BvhHierarchy, vals: NDArray) -> NDArray:
+    """Positions (F, J, 3) of the joints of ``h`` driven by the MOTION values ``vals`` (F, channels)."""
+    n_frames = vals.shape[0]
+    pos = np.zeros((n_frames, len(h.names), 3))
+    Rw = np.zeros((n_frames, len(h.names), 3, 3))
+    col = 0
+    for j in range(len(h.names)):
+        t = np.broadcast_to(h.offsets[j], (n_frames, 3)).copy()
+        R = np.broadcast_to(np.eye(3), (n_frames, 3, 3)).copy()
+        for ch in h.channels[j]:
+            v = vals[:, col]
+            col += 1
+            if ch.endswith("position"):
+                t[:, "xyz".index(ch[0])] = v
+            elif ch.endswith("rotation"):
+                R = R @ _rot(ch[0], np.deg2rad(v))
+        p = h.parents[j]
+        if p < 0:
+            pos[:, j], Rw[:, j] = t, R
+        else:
+            pos[:, j] = pos[:, p] + np.einsum("fij,fj->fi", Rw[:, p], t)
+            Rw[:, j] = Rw[:, p] @ R
+    return pos
+
+
 def bvh_joint_positions(path: Path) -> tuple[list[str], list[int], NDArray, float]:
     """Every joint (end sites included, named ``<parent>_end``) of a BVH file in each frame.
 
@@ -298,46 +416,17 @@ def bvh_joint_positions(path: Path) -> tuple[list[str], list[int], NDArray, floa
         tokens = path.read_text(errors="replace").split()
     except OSError as e:
         raise _fail(path, f"cannot read ({e.strerror})") from None
-    names: list[str] = []
-    parents: list[int] = []
-    offsets: list[NDArray] = []
-    channels: list[list[str]] = []
-    stack: list[int] = []
     i = 0
     try:
         if tokens[0].upper() != "HIERARCHY":
             raise _fail(path, "not a BVH file (no HIERARCHY)")
-        i = 1
-        while tokens[i].upper() != "MOTION":
-            t = tokens[i].upper()
-            if t in ("ROOT", "JOINT", "END"):
-                name = tokens[i + 1] if t != "END" else f"{names[stack[-1]]}_end"
-                names.append(name)
-                parents.append(stack[-1] if stack else -1)
-                offsets.append(np.zeros(3))
-                channels.append([])
-                i += 2
-            elif t == "{":
-                stack.append(len(names) - 1)
-                i += 1
-            elif t == "}":
-                stack.pop()
-                i += 1
-            elif t == "OFFSET":
-                offsets[-1] = np.array([_plain_number(v) for v in tokens[i + 1 : i + 4]])
-                i += 4
-            elif t == "CHANNELS":
-                n = int(tokens[i + 1])
-                channels[-1] = [c.lower() for c in tokens[i + 2 : i + 2 + n]]
-                i += 2 + n
-            else:
-                raise _fail(path, f"unexpected token {tokens[i]!r} in HIERARCHY")
+        h, i = _bvh_hierarchy(path, tokens)
         n_frames = int(tokens[i + 2])
         dt = float(tokens[i + 5])
         vals = np.array([float(v) for v in tokens[i + 6 :]])
     except (IndexError, ValueError):
         raise _fail(path, "malformed BVH") from None
-    n_ch = sum(len(c) for c in channels)
+    n_ch = sum(len(c) for c in h.channels)
     if not (math.isfinite(dt) and 1e-4 <= dt <= 10.0):  # 10 kHz … 0.1 Hz
         raise _fail(path, f"Frame Time: {tokens[i + 5]} s is not a frame interval (1e-4 … 10 s)")
     if n_frames < 1 or vals.size != n_frames * n_ch:
@@ -348,23 +437,4 @@ def bvh_joint_positions(path: Path) -> tuple[list[str], list[int], NDArray, floa
         f, k = np.argwhere(huge)[0]
         what = f"MOTION frame {f + 1}, channel {k + 1}: {vals[f, k]:g}"
         raise _fail(path, f"{what} is not an angle or a position")
-    pos = np.zeros((n_frames, len(names), 3))
-    Rw = np.zeros((n_frames, len(names), 3, 3))
-    col = 0
-    for j in range(len(names)):
-        t = np.broadcast_to(offsets[j], (n_frames, 3)).copy()
-        R = np.broadcast_to(np.eye(3), (n_frames, 3, 3)).copy()
-        for ch in channels[j]:
-            v = vals[:, col]
-            col += 1
-            if ch.endswith("position"):
-                t[:, "xyz".index(ch[0])] = v
-            elif ch.endswith("rotation"):
-                R = R @ _rot(ch[0], np.deg2rad(v))
-        p = parents[j]
-        if p < 0:
-            pos[:, j], Rw[:, j] = t, R
-        else:
-            pos[:, j] = pos[:, p] + np.einsum("fij,fj->fi", Rw[:, p], t)
-            Rw[:, j] = Rw[:, p] @ R
-    return names, parents, pos, dt
+    return h.names, h.parents, _bvh_forward_kinematics(h, vals), dt
