@@ -117,6 +117,23 @@ def read_trc(path: str | os.PathLike[str]) -> TrcData:
         raise InputError(f"{p}: cannot read ({exc.strerror or exc})") from None
     if len(lines) < 5 or not lines[0].lstrip().lower().startswith("pathfiletype"):
         raise InputError(f"{p}: not a TRC file (expected a PathFileType line and 4 header lines)")
+    header, rate_hz, units = _header(p, lines)
+    markers = _marker_names(p, lines[3], header)
+    frames, times, rows = _data_rows(p, lines, len(markers))
+    declared_f = header.get("NumFrames")
+    if declared_f is not None and declared_f.isdigit() and int(declared_f) != len(rows):
+        log.warning("%s: NumFrames %s but %d data rows; using the rows", p, declared_f, len(rows))
+    n_m = len(markers)
+    points = np.array(rows, dtype=np.float64).reshape(len(rows), n_m, 3) * _UNIT_TO_M[units.lower()]
+    frame_numbers = np.array(frames, dtype=np.int64)
+    time_s = np.array(times, dtype=np.float64)
+    for a in (points, frame_numbers, time_s):
+        a.flags.writeable = False
+    return TrcData(markers, frame_numbers, time_s, points, rate_hz, units)
+
+
+def _header(p: Path, lines: list[str]) -> tuple[dict[str, str], float, str]:
+    """The header values by name (lines 2–3), the data rate (Hz) and the units, checked."""
     # by name, empty cells skipped: some files (OpenSim's examples among them) separate the
     # header values by runs of tabs
     keys, values = [c for c in _cells(lines[1]) if c], [c for c in _cells(lines[2]) if c]
@@ -130,7 +147,12 @@ def read_trc(path: str | os.PathLike[str]) -> TrcData:
     units = header.get("Units", "")
     if units.lower() not in _UNIT_TO_M:
         raise InputError(f"{p}: Units {units!r} not one of {sorted(_UNIT_TO_M)}")
-    name_cells = _cells(lines[3])
+    return header, rate_hz, units
+
+
+def _marker_names(p: Path, line: str, header: dict[str, str]) -> tuple[str, ...]:
+    """The marker names of line 4 (after ``Frame#`` and ``Time``), checked."""
+    name_cells = _cells(line)
     if len(name_cells) < 2 or not name_cells[0].lower().startswith("frame"):
         raise InputError(f"{p}: line 4 should start with 'Frame#' and 'Time'")
     markers = tuple(c for c in name_cells[2:] if c)
@@ -142,7 +164,11 @@ def read_trc(path: str | os.PathLike[str]) -> TrcData:
     declared = header.get("NumMarkers")
     if declared is not None and declared.isdigit() and int(declared) != n_m:
         log.warning("%s: NumMarkers %s but %d marker names; using the names", p, declared, n_m)
+    return markers
 
+
+def _data_rows(p: Path, lines: list[str], n_m: int) -> tuple[list[int], list[float], list[list[float]]]:
+    """Frame numbers, times and marker values of the data rows (from line 6; blank lines skipped)."""
     frames, times, rows = [], [], []
     width = 2 + 3 * n_m
     for lineno, line in enumerate(lines[5:], start=6):
@@ -168,15 +194,7 @@ def read_trc(path: str | os.PathLike[str]) -> TrcData:
             raise InputError(f"{p}: line {lineno}: not a number ({exc})") from None
     if not rows:
         raise InputError(f"{p}: no data rows")
-    declared_f = header.get("NumFrames")
-    if declared_f is not None and declared_f.isdigit() and int(declared_f) != len(rows):
-        log.warning("%s: NumFrames %s but %d data rows; using the rows", p, declared_f, len(rows))
-    points = np.array(rows, dtype=np.float64).reshape(len(rows), n_m, 3) * _UNIT_TO_M[units.lower()]
-    frame_numbers = np.array(frames, dtype=np.int64)
-    time_s = np.array(times, dtype=np.float64)
-    for a in (points, frame_numbers, time_s):
-        a.flags.writeable = False
-    return TrcData(markers, frame_numbers, time_s, points, rate_hz, units)
+    return frames, times, rows
 
 
 def _fmt(x: float) -> str:
