@@ -30,6 +30,9 @@ LEG_CHAINS = {
 _PELVIS = ("hip_l", "hip_r")
 MAX_FRAMES = 400
 
+#: x, y and z of a line through joints, None where a joint is missing (plotly breaks the line there).
+_Polyline = tuple[list[float | None], list[float | None], list[float | None]]
+
 
 def camera_outline(camera, depth_m: float) -> tuple[NDArray, NDArray]:
     """Corners of a camera's view pyramid at ``depth_m`` in front of it, and its optical axis end.
@@ -62,12 +65,13 @@ def camera_outline(camera, depth_m: float) -> tuple[NDArray, NDArray]:
     return corners, axis_end
 
 
-def _polyline(points: NDArray) -> tuple[list, list, list]:
+def _polyline(points: NDArray) -> _Polyline:
     pts = np.where(np.isfinite(points), points, np.nan)
-    return tuple([None if math.isnan(v) else float(v) for v in pts[:, a]] for a in range(3))  # type: ignore[return-value]
+    xs, ys, zs = ([None if math.isnan(v) else float(v) for v in pts[:, a]] for a in range(3))
+    return xs, ys, zs
 
 
-def _skeleton(joints: NDArray, index: Mapping[str, int], f: int) -> list[tuple[list, list, list]]:
+def _skeleton(joints: NDArray, index: Mapping[str, int], f: int) -> list[_Polyline]:
     chains = [LEG_CHAINS["l"], LEG_CHAINS["r"], _PELVIS]
     return [_polyline(joints[f, [index[n] for n in chain]]) for chain in chains]
 
@@ -197,7 +201,7 @@ def _scene_traces(
     rng: list[list[float]],
     mid_hip: NDArray,
     cam_traces: Sequence[Any],
-    skeleton: Sequence[tuple[NDArray, NDArray, NDArray]],
+    skeleton: Sequence[_Polyline],
 ) -> list[int]:
     """One 3D view's traces: floor, hip path, cameras, the stick figure; the indices of the animated ones.
 

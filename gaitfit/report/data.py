@@ -12,11 +12,12 @@ Values are kept in the units of the files (degrees, metres), since the report sh
 from __future__ import annotations
 
 import math
+import os
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 from numpy.typing import NDArray
@@ -152,7 +153,7 @@ def _trial_name(folder: Path, fit: Mapping[str, Any]) -> str:
     return folder.resolve().name
 
 
-def load_results(folder: str | Path) -> TrialResults:
+def load_results(folder: str | os.PathLike[str]) -> TrialResults:
     """Read a results folder for the report.
 
     Parameters
@@ -218,6 +219,6 @@ def load_results(folder: str | Path) -> TrialResults:
     )
 
 
-def finite(value: Any) -> bool:
+def finite(value: Any) -> TypeGuard[float]:
     """Whether ``value`` is a finite real number (not bool, not None)."""
     return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)

@@ -17,6 +17,7 @@ import numpy as np
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
+from gaitfit.io.results import CycleCurves
 from gaitfit.report.data import ANGLE_DOFS, LEG_MODEL, TrialResults
 from gaitfit.report.style import (
     NORMAL,
@@ -246,16 +247,16 @@ def cycles_figure(
         trial has cycles. With several trials each trial has its own colour (left solid, right
         dashed) and the measurement bands are hidden until switched on in the legend.
     """
-    with_cycles = [(i, t) for i, t in enumerate(trials) if t.cycles]
+    with_cycles = [(i, t, t.cycles) for i, t in enumerate(trials) if t.cycles]
     if not with_cycles:
         return None
     single = len(trials) == 1
     fig = _grid([ANGLE_LABELS[p] for p in ANGLE_DOFS], "gait cycle (%, from the side's own heel strike)", 300)
     if normative is not None and speed_class:
         _normal_bands(fig, normative, speed_class)
-    for ti, trial in with_cycles:
+    for ti, trial, cycles in with_cycles:
         for side in ("l", "r"):
-            cyc = trial.cycles.get(side)
+            cyc = cycles.get(side)
             if cyc is None:
                 continue
             style = _CycleStyle(
@@ -264,10 +265,10 @@ def cycles_figure(
                 group=side if single else f"trial{ti}",
                 single=single,
             )
-            if _side_cycles(fig, trial, side, style, n_sigma):
-                _side_legend(fig, trial, side, style, n_sigma)
+            if _side_cycles(fig, trial.name, cyc, side, style, n_sigma):
+                _side_legend(fig, trial.name, cyc, side, style, n_sigma)
     if len(with_cycles) > 1:
-        _across_trials(fig, [t for _, t in with_cycles])
+        _across_trials(fig, [cycles for _, _, cycles in with_cycles])
     fig.update_xaxes(range=[0, 100])
     if single:
         _side_buttons(fig)
@@ -310,9 +311,13 @@ def _normal_bands(fig: go.Figure, normative: Any, speed_class: str) -> None:
     _legend_entry(fig, f"normal ±1 SD ({normative.name}, {speed_class})", "normal", fill=rgba(NORMAL, 0.35))
 
 
-def _side_cycles(fig: go.Figure, trial: TrialResults, side: str, style: _CycleStyle, n_sigma: float) -> bool:
-    """One side's mean curves with the stride-SD and measurement bands in every panel; False if none."""
-    cyc = trial.cycles[side]
+def _side_cycles(
+    fig: go.Figure, name: str, cyc: CycleCurves, side: str, style: _CycleStyle, n_sigma: float
+) -> bool:
+    """One side's mean curves with the stride-SD and measurement bands in every panel; False if none.
+
+    ``name`` is the trial's, ``cyc`` the side's cycles.
+    """
     meas = f"±{n_sigma:g}σ̂"
     colour, base = style.colour, style.group
     drawn = False
@@ -324,7 +329,7 @@ def _side_cycles(fig: go.Figure, trial: TrialResults, side: str, style: _CycleSt
         if not np.isfinite(m).any():
             continue
         drawn = True
-        meta = {"trial": trial.name, "dof": dof, "side": side, "n_strides": cyc.n_strides}
+        meta = {"trial": name, "dof": dof, "side": side, "n_strides": cyc.n_strides}
         xs, ys = band_polygon(cyc.percent, m - sd, m + sd)
         fig.add_trace(
             go.Scatter(
@@ -337,7 +342,7 @@ def _side_cycles(fig: go.Figure, trial: TrialResults, side: str, style: _CycleSt
                 hoverinfo="skip",
                 showlegend=False,
                 legendgroup=f"{base}-stride",
-                name=f"{trial.name} {dof} stride SD",
+                name=f"{name} {dof} stride SD",
                 meta={**meta, "kind": "stride_sd"},
             ),
             **_pos(k),
@@ -355,7 +360,7 @@ def _side_cycles(fig: go.Figure, trial: TrialResults, side: str, style: _CycleSt
                 hoverinfo="skip",
                 showlegend=False,
                 legendgroup=f"{base}-meas",
-                name=f"{trial.name} {dof} measurement {meas}",
+                name=f"{name} {dof} measurement {meas}",
                 visible=True if style.single else "legendonly",
                 meta={**meta, "kind": "meas_band", "n_sigma": n_sigma},
             ),
@@ -369,11 +374,11 @@ def _side_cycles(fig: go.Figure, trial: TrialResults, side: str, style: _CycleSt
                 line={"color": colour, "width": 2, "dash": style.dash},
                 legendgroup=f"{base}-stride",
                 showlegend=False,
-                name=f"{trial.name} {dof} mean",
+                name=f"{name} {dof} mean",
                 customdata=np.stack([sd, n_sigma * msd], axis=-1),
                 hovertemplate=f"{dof}: %{{y:.1f}}° (stride SD %{{customdata[0]:.1f}}°, "
                 f"measurement {meas} %{{customdata[1]:.1f}}°)"
-                "<br>%{x:.0f} % of the cycle<extra>" + trial.name + "</extra>",
+                "<br>%{x:.0f} % of the cycle<extra>" + name + "</extra>",
                 meta={**meta, "kind": "mean"},
             ),
             **_pos(k),
@@ -381,10 +386,14 @@ def _side_cycles(fig: go.Figure, trial: TrialResults, side: str, style: _CycleSt
     return drawn
 
 
-def _side_legend(fig: go.Figure, trial: TrialResults, side: str, style: _CycleStyle, n_sigma: float) -> None:
-    """The legend entries of one side's stride-SD and measurement bands (they toggle its traces)."""
-    cyc = trial.cycles[side]
-    label = SIDE_NAMES[side] if style.single else f"{trial.name} {SIDE_NAMES[side]}"
+def _side_legend(
+    fig: go.Figure, name: str, cyc: CycleCurves, side: str, style: _CycleStyle, n_sigma: float
+) -> None:
+    """The legend entries of one side's stride-SD and measurement bands (they toggle its traces).
+
+    ``name`` is the trial's, ``cyc`` the side's cycles.
+    """
+    label = SIDE_NAMES[side] if style.single else f"{name} {SIDE_NAMES[side]}"
     n = f"{cyc.n_strides} stride{'s' if cyc.n_strides != 1 else ''}"
     _legend_entry(
         fig,
@@ -404,17 +413,18 @@ def _side_legend(fig: go.Figure, trial: TrialResults, side: str, style: _CycleSt
     )
 
 
-def _across_trials(fig: go.Figure, trials: Sequence[TrialResults]) -> None:
-    """Mean ± SD over the trials' mean curves (R11.2), black, hidden until switched on in the legend."""
+def _across_trials(fig: go.Figure, cycles: Sequence[Mapping[str, CycleCurves]]) -> None:
+    """Mean ± SD over the trials' mean curves (R11.2), black, hidden until switched on in the legend.
+
+    ``cycles`` holds each trial's cycles (side → curves).
+    """
     for side in ("l", "r"):
         group = f"trials-{side}"
         added = False
         for k, panel in enumerate(ANGLE_DOFS):
             dof = f"{panel}_{side}"
             curves = [
-                (t.cycles[side].percent, t.cycles[side].mean[dof])
-                for t in trials
-                if side in t.cycles and dof in t.cycles[side].mean
+                (c[side].percent, c[side].mean[dof]) for c in cycles if side in c and dof in c[side].mean
             ]
             if len(curves) < 2:
                 continue
@@ -523,14 +533,13 @@ def timeline_figure(trials: Sequence[TrialResults]) -> go.Figure | None:
         the trial's start or end; triangles at heel strikes, crosses at toe offs); None when no
         trial has events. Where a left and a right bar overlap the subject is in double support.
     """
-    with_events = [t for t in trials if t.events is not None]
+    with_events = [(t, t.events) for t in trials if t.events is not None]
     if not with_events:
         return None
     single = len(trials) == 1
     fig = go.Figure()
     rows = []
-    for trial in with_events:
-        ev = trial.events
+    for trial, ev in with_events:
         t = trial.time_s[np.isfinite(trial.time_s)]
         t0, t1 = (float(t[0]), float(t[-1])) if t.size else (0.0, float(np.nanmax(ev.time_s, initial=0.0)))
         for side in ("l", "r"):

@@ -90,7 +90,7 @@ def normal_speed_class(trials: Sequence[TrialResults]) -> tuple[str | None, str]
     for t in trials:
         speed = (t.spatiotemporal or {}).get("speed_m_s")
         seg = t.fit.get("segment_lengths_m") or {}
-        parts = [
+        parts: list[Any] = [
             seg.get(k, {}).get("value") if isinstance(seg.get(k), Mapping) else seg.get(k)
             for k in ("thigh", "shank", "ankle_height")
         ]
@@ -107,7 +107,9 @@ def _cycle_gaps(trials: Sequence[TrialResults]) -> list[str]:
     """Notes for sides without a complete stride, or with too few strides for a stride-to-stride SD."""
     notes = []
     for t in trials:
-        for side in ("l", "r") if t.cycles else ():
+        if not t.cycles:
+            continue
+        for side in ("l", "r"):
             of = f" of {t.name}" if len(trials) > 1 else ""
             name = SIDE_NAMES[side]
             cyc = t.cycles.get(side)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -89,7 +90,8 @@ def split_polygon(xs: Sequence, ys: Sequence) -> list[tuple[np.ndarray, np.ndarr
     out = []
     seg_x: list[float] = []
     seg_y: list[float] = []
-    for a, b in [*zip(xs, ys, strict=True), (None, None)]:
+    pairs: list[tuple[Any, Any]] = [*zip(xs, ys, strict=True), (None, None)]  # (None, None) ends the last run
+    for a, b in pairs:
         if a is None or (isinstance(a, float) and math.isnan(a)):
             if seg_x:
                 n = len(seg_x) // 2

@@ -78,7 +78,9 @@ def _motion_status(fit: Mapping[str, Any]) -> str:
 
 
 def _frames_cell(trial: TrialResults) -> str:
-    frames = trial.fit.get("frames") if isinstance(trial.fit.get("frames"), Mapping) else {}
+    frames = trial.fit.get("frames")
+    if not isinstance(frames, Mapping):
+        frames = {}
     total = frames.get("total", len(trial.frame))
     fitted = frames.get("fitted")
     if fitted is None:
@@ -244,15 +246,15 @@ def summary_tables(trials: Sequence[TrialResults]) -> str:
         parts += ["<h3>Timings (s)</h3>", _table(["stage", *names], rows, "timings")]
     problems = [(t, _failed_frames(t.fit)) for t in trials]
     parts.append("<h3>Frames with problems</h3>")
-    for t, rows in problems:
+    for t, failed in problems:
         prefix = f"{html.escape(t.name)}: " if len(trials) > 1 else ""
-        if not rows:
+        if not failed:
             parts.append(f"<p>{prefix}every frame fitted without problems.</p>")
         else:
             parts.append(
                 (f"<p>{prefix}</p>" if prefix else "")
                 + _table(
-                    ["frame", "stage", "reason"], [[html.escape(c) for c in r] for r in rows], "problems"
+                    ["frame", "stage", "reason"], [[html.escape(c) for c in r] for r in failed], "problems"
                 )
             )
     return "\n".join(parts)
@@ -279,12 +281,16 @@ _ST_ROWS = (
 )
 
 
-def _st_values(st: Mapping[str, Any]) -> list[tuple[str, list[Any], tuple[str, ...]]]:
-    """(label, [overall, left, right, symmetry], …) for one spatiotemporal.json."""
-    per_side = st.get("per_side") if isinstance(st.get("per_side"), Mapping) else {}
-    sym = st.get("symmetry_index_pct") if isinstance(st.get("symmetry_index_pct"), Mapping) else {}
+def _st_values(st: Mapping[str, Any]) -> list[tuple[str, list[Any], tuple[int]]]:
+    """(label, [overall, left, right, symmetry], (digits,)) for one spatiotemporal.json."""
+    per_side = st.get("per_side")
+    if not isinstance(per_side, Mapping):
+        per_side = {}
+    sym = st.get("symmetry_index_pct")
+    if not isinstance(sym, Mapping):
+        sym = {}
     used: set[str] = set()
-    rows = []
+    rows: list[tuple[str, list[Any], tuple[int]]] = []
     for label, key, side_key, digits, sym_keys in _ST_ROWS:
         top = st.get(key) if key else None
         overall = top if not isinstance(top, Mapping) else None
@@ -297,7 +303,7 @@ def _st_values(st: Mapping[str, Any]) -> list[tuple[str, list[Any], tuple[str, .
         s_key = next((k for k in sym_keys if k in sym), None)
         if s_key:
             used.add(s_key)
-        vals = [overall, *sides, sym.get(s_key) if s_key else None]
+        vals: list[Any] = [overall, *sides, sym.get(s_key) if s_key else None]
         if any(v is not None for v in vals):
             rows.append((label, vals, (digits,)))
     for k, v in sym.items():
@@ -313,7 +319,7 @@ def spatiotemporal_table(trials: Sequence[TrialResults]) -> str:
     trial (rows per side where the parameter has sides) and the mean ± SD over the trials — the
     reproducibility of the source's ch. 11.3.
     """
-    have = [t for t in trials if t.spatiotemporal is not None]
+    have = [(t, t.spatiotemporal) for t in trials if t.spatiotemporal is not None]
     if not have:
         return not_available(
             "Spatio-temporal parameters",
@@ -321,7 +327,8 @@ def spatiotemporal_table(trials: Sequence[TrialResults]) -> str:
         )
     note = ""
     if len(trials) == 1:
-        rows = [[label, *(_fmt(v, 4) for v in vals)] for label, vals, _ in _st_values(have[0].spatiotemporal)]
+        st = have[0][1]
+        rows = [[label, *(_fmt(v, 4) for v in vals)] for label, vals, _ in _st_values(st)]
         table = _table(
             ["parameter", "overall", "left", "right", "symmetry index (%)"], rows, "spatiotemporal"
         )
@@ -329,26 +336,25 @@ def spatiotemporal_table(trials: Sequence[TrialResults]) -> str:
             '<p class="caption">Overall values over both sides; left and right from each side\'s own '
             "strides; symmetry indices (%) as computed by the analysis (0 = symmetric)."
         )
-        st = have[0].spatiotemporal
         method = st.get("events_method") or (st.get("events") or {}).get("method")
         if method:
             note += f" Gait events by the {html.escape(str(method))} method."
         if finite(st.get("treadmill_belt_speed_m_s")) and st["treadmill_belt_speed_m_s"] != 0:
             note += f" Treadmill belt speed {st['treadmill_belt_speed_m_s']:.3g} m/s."
         return table + note + "</p>"
-    per_trial = {t.name: {lab: vals for lab, vals, _ in _st_values(t.spatiotemporal)} for t in have}
-    labels = list(dict.fromkeys(lab for t in have for lab, _, _ in _st_values(t.spatiotemporal)))
+    per_trial = {t.name: {lab: vals for lab, vals, _ in _st_values(st)} for t, st in have}
+    labels = list(dict.fromkeys(lab for _, st in have for lab, _, _ in _st_values(st)))
     rows = []
     for lab in labels:
         for i, col in enumerate(("", "left", "right", "symmetry index (%)")):
-            vals = [per_trial[t.name].get(lab, [None] * 4)[i] for t in have]
+            vals = [per_trial[t.name].get(lab, [None] * 4)[i] for t, _ in have]
             if all(v is None for v in vals):
                 continue
             nums = np.array([v for v in vals if finite(v)], dtype=float)
             stat = f"{nums.mean():.4g} ± {nums.std(ddof=1):.2g}" if nums.size > 1 else "—"
             name = lab if not col else f"{lab}, {col}"
             rows.append([name, *(_fmt(v, 4) for v in vals), stat])
-    header = ["parameter", *(html.escape(t.name) for t in have), "mean ± SD over trials"]
+    header = ["parameter", *(html.escape(t.name) for t, _ in have), "mean ± SD over trials"]
     missing = [t.name for t in trials if t.spatiotemporal is None]
     if missing:
         note = not_available("Spatio-temporal parameters of " + ", ".join(missing), "no spatiotemporal.json.")
@@ -360,7 +366,7 @@ _GVS_LABELS = {d.base: d.clinical for d in LEG_MODEL.dofs if d.base in ANGLE_DOF
 
 def scores_table(trials: Sequence[TrialResults]) -> str:
     """Section 4b: Gait Variable Scores and Gait Profile Score (deg) against the normal data."""
-    have = [t for t in trials if t.scores is not None]
+    have = [(t.name, t.scores) for t in trials if t.scores is not None]
     if not have:
         return not_available(
             "Gait Variable / Profile Scores", "no scores.json (it needs cycles and normative data)."
@@ -372,24 +378,21 @@ def scores_table(trials: Sequence[TrialResults]) -> str:
             rows.append(
                 [
                     f"GVS {label}, {side}",
-                    *(_fmt((t.scores.get("gvs_deg") or {}).get(f"{base}_{s}"), 3) for t in have),
+                    *(_fmt((sc.get("gvs_deg") or {}).get(f"{base}_{s}"), 3) for _, sc in have),
                 ]
             )
     for key, label in (("l", "GPS left"), ("r", "GPS right"), ("overall", "GPS overall")):
         rows.append(
-            [f"<strong>{label}</strong>", *(_fmt((t.scores.get("gps_deg") or {}).get(key), 3) for t in have)]
+            [f"<strong>{label}</strong>", *(_fmt((sc.get("gps_deg") or {}).get(key), 3) for _, sc in have)]
         )
-    rows.append(["normative data", *(_fmt(t.scores.get("normative")) for t in have)])
+    rows.append(["normative data", *(_fmt(sc.get("normative")) for _, sc in have)])
     rows.append(
         [
             "speed class (dimensionless speed)",
-            *(
-                f"{_fmt(t.scores.get('speed_class'))} ({_fmt(t.scores.get('dimensionless_speed'), 3)})"
-                for t in have
-            ),
+            *(f"{_fmt(sc.get('speed_class'))} ({_fmt(sc.get('dimensionless_speed'), 3)})" for _, sc in have),
         ]
     )
-    header = ["score (deg)", *(html.escape(t.name) for t in have)] if multi else ["score (deg)", "value"]
+    header = ["score (deg)", *(html.escape(name) for name, _ in have)] if multi else ["score (deg)", "value"]
     caption = (
         '<p class="caption">GVS: RMS over the gait cycle of the difference between the mean cycle and '
         "the normal mean (Baker et al. 2009); GPS: RMS of the GVS of one side or both. Our leg model has "
