@@ -22,7 +22,7 @@ import os
 import signal
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -135,7 +135,8 @@ def _declared_frames(path: Path) -> int | None:
             return None
         fh.seek((head[0] - 1) * 512 + 3)
         processor = fh.read(1)
-    order = "big" if processor == b"\x56" else "little"  # 86: MIPS; 84 Intel and 85 DEC: little
+    # 86: MIPS; 84 Intel and 85 DEC: little
+    order: Literal["big", "little"] = "big" if processor == b"\x56" else "little"
     first = int.from_bytes(head[6:8], order)
     last = int.from_bytes(head[8:10], order)
     if first < 1 or last < first or last >= 65535:  # 16-bit fields: long trials use TRIAL:*_FIELD

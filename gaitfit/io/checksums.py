@@ -6,6 +6,7 @@ results from stale ones, and a reader of ``fit.json`` can tell which files the n
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 from collections.abc import Iterable
@@ -21,7 +22,7 @@ def files_sha256(paths: Iterable[Path]) -> str:
     for p in sorted(paths):
         h.update(p.name.encode())
         with open(p, "rb") as f:  # in blocks: a video need not fit in memory
-            for block in iter(lambda f=f: f.read(1 << 20), b""):
+            for block in iter(functools.partial(f.read, 1 << 20), b""):
                 h.update(block)
     return h.hexdigest()
 

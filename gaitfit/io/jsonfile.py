@@ -40,7 +40,7 @@ def read_json(
         data = p.read_bytes()
     except OSError as exc:
         raise error(f"{p}: cannot read ({exc.strerror or exc})") from None
-    kwargs = {"parse_constant": lambda _: None} if nonfinite_as_none else {}
+    kwargs: dict[str, Any] = {"parse_constant": lambda _: None} if nonfinite_as_none else {}
     try:
         return json.loads(data.decode("utf-8"), **kwargs)
     except UnicodeDecodeError as exc:

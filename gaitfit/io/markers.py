@@ -137,7 +137,7 @@ def trc_joints(names: Sequence[str], points: NDArray) -> tuple[dict[str, NDArray
     if None not in asis.values() and (sacrum is not None or None not in psis.values()):
         sacr = P[:, sacrum] if sacrum is not None else 0.5 * (P[:, psis["l"]] + P[:, psis["r"]])
         markers = {"lasi": P[:, asis["l"]], "rasi": P[:, asis["r"]], "sacr": sacr}
-        feet = {}
+        feet: dict[str, NDArray] = {}
         for s, S in (("l", "L"), ("r", "R")):
             for kind in ("knee", "ankle", "heel", "toe"):
                 idx = _find(names, s, TRC_MARKERS[kind])

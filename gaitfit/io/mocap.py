@@ -30,6 +30,7 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -129,7 +130,8 @@ def _fail(path: str | os.PathLike[str], problem: str) -> InputError:
 # c3d
 
 
-def _c3d_param(params: dict, group: str, name: str) -> object | None:
+def _c3d_param(params: dict[str, Any], group: str, name: str) -> Any:
+    """Parameter ``group:name``'s value in an ezc3d file (a list or array, as ezc3d has it), or None."""
     try:
         return params[group][name]["value"]
     except (KeyError, TypeError):

@@ -287,7 +287,7 @@ def write_cycles_csv(path: str | Path, cycles: Mapping[str, Cycles], names: Sequ
         The DOF names of the columns of those arrays.
     """
     header = ["side", "percent", "n_strides", *(f"{n}_{k}" for n in names for k in ("mean", "sd", "meas_sd"))]
-    rows = [
+    rows: list[list[float | int | str]] = [
         [s, float(p), c.n_strides, *(a[i, j] for j in range(len(names)) for a in (c.mean, c.sd, c.meas_sd))]
         for s in "lr"
         for c in (cycles[s],)

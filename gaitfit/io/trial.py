@@ -152,7 +152,7 @@ def _from_doc(root: Path, doc: dict[str, Any]) -> Trial:
     name = table.get("name", root.name)
     if not isinstance(name, str):
         raise InputError(f"{path}: [trial] name must be a string, got {name!r}")
-    values = {key: check(path, key, table[key]) for key, check in _CHECKS.items() if key in table}
+    values: dict[str, Any] = {k: check(path, k, table[k]) for k, check in _CHECKS.items() if k in table}
     return Trial(root, name, tables=MappingProxyType(doc), **values)
 
 
