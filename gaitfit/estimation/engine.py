@@ -36,7 +36,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
-from typing import Any, Literal, Protocol
+from typing import Any, Literal, Protocol, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -127,18 +127,25 @@ class NormalEquations(Protocol):
         ...
 
 
-class Problem(Protocol):
-    """What an adjustment gives the engine: its model linearised, its normal equations, its tolerance."""
+PointT = TypeVar("PointT")
+NormalT = TypeVar("NormalT", bound=NormalEquations)
 
-    def linearise(self, x: NDArray) -> Any:
+
+class Problem(Protocol[PointT, NormalT]):
+    """What an adjustment gives the engine: its model linearised, its normal equations, its tolerance.
+
+    Generic in the problem's own types of a linearisation (*point*) and of its normal equations.
+    """
+
+    def linearise(self, x: NDArray) -> PointT:
         """The model at x (rows, frames' normal equations, …), the engine's *point*."""
         ...
 
-    def normal_equations(self, point: Any) -> NormalEquations:
+    def normal_equations(self, point: PointT) -> NormalT:
         """The normal equations an iteration starts from at ``point`` (weights decided here)."""
         ...
 
-    def trial_cost(self, point: Any, normal: NormalEquations) -> float:
+    def trial_cost(self, point: PointT, normal: NormalT) -> float:
         """The cost at a trial ``point``, comparable with ``normal.cost`` (the same weights)."""
         ...
 
@@ -210,14 +217,14 @@ def undetermined_mask(null: NDArray) -> NDArray:
 
 
 def gauss_newton(
-    problem: Problem,
+    problem: Problem[PointT, NormalT],
     x0: NDArray,
     *,
     max_iterations: int,
     mu0: float = 1e-3,
     damped: bool = True,
     tol_cost: float = TOL_COST,
-    point0: Any = None,
+    point0: PointT | None = None,
 ) -> Run:
     """Damped Gauss–Newton iterations (B.12, C.6) until converged, diverged or ``max_iterations``.
 
@@ -274,7 +281,7 @@ def gauss_newton(
     return Run(x, point, iterations, status, note, step_norm)
 
 
-def _trial(problem: Problem, normal: NormalEquations, x: NDArray, mu: float) -> _Trial | None:
+def _trial(problem: Problem[PointT, NormalT], normal: NormalT, x: NDArray, mu: float) -> _Trial | None:
     """The step solved with μ and the cost after it; None when the system cannot be solved."""
     try:
         dx = normal.step(mu)
@@ -288,7 +295,7 @@ def _trial(problem: Problem, normal: NormalEquations, x: NDArray, mu: float) -> 
     return _Trial(x_try, point, dx, cost, mu, finite)
 
 
-def _damped_step(problem: Problem, normal: NormalEquations, x: NDArray, mu: float) -> _Trial | _Stop:
+def _damped_step(problem: Problem[PointT, NormalT], normal: NormalT, x: NDArray, mu: float) -> _Trial | _Stop:
     """The first step with μ, 10μ, 100μ, … that does not increase the cost; or why there is none."""
     while True:
         found = _trial(problem, normal, x, mu)
@@ -306,7 +313,9 @@ def _damped_step(problem: Problem, normal: NormalEquations, x: NDArray, mu: floa
             )
 
 
-def _plain_step(problem: Problem, normal: NormalEquations, x: NDArray, cost0: float) -> _Trial | _Stop:
+def _plain_step(
+    problem: Problem[PointT, NormalT], normal: NormalT, x: NDArray, cost0: float
+) -> _Trial | _Stop:
     """The undamped step; diverged when it is not finite or the cost grew without bound."""
     found = _trial(problem, normal, x, 0.0)
     if found is None or not found.finite or found.cost > DIVERGED_GROWTH * max(cost0, 1e-300):

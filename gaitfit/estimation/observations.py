@@ -13,7 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike, DTypeLike, NDArray
 
 from gaitfit.errors import InputError
 
@@ -127,9 +127,7 @@ def _as_cols(cols: ArrayLike, k: int | None, name: str = "cols") -> NDArray:
     return c.astype(np.intp)
 
 
-def _per_point(value: ArrayLike | None, M: int, name: str, dtype: type) -> NDArray | None:
-    if value is None:
-        return None
+def _per_point(value: ArrayLike, M: int, name: str, dtype: DTypeLike) -> NDArray:
     v = np.asarray(value, dtype=dtype)
     if v.ndim == 0:
         return np.full(M, v, dtype=dtype)
@@ -166,7 +164,7 @@ def _point_rows(
     M, dim, k = dp_dx.shape
     c = _as_cols(cols, k)
     s = _per_point(sigma, M, "sigma", float)
-    g = _per_point(group, M, "group", np.int64)
+    g = None if group is None else _per_point(group, M, "group", np.int64)
     if np.any(np.isnan(s) | (s <= 0)):
         raise InputError("sigma must be > 0 (use inf to skip a point)")
     keep = np.all(np.isfinite(targets), axis=1) & np.isfinite(s)
@@ -300,7 +298,7 @@ def contour_rows(
     M, _, k = d_a.shape
     c = _as_cols(cols, k)
     s = _per_point(sigma, M, "sigma", float)
-    g = _per_point(group, M, "group", np.int64)
+    g = None if group is None else _per_point(group, M, "group", np.int64)
     if np.any(np.isnan(s) | (s <= 0)):
         raise InputError("sigma must be > 0 (use inf to skip a point)")
     keep = np.all(np.isfinite(t_a), axis=1) & np.isfinite(s)
