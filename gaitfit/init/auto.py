@@ -192,11 +192,15 @@ class _Phase:
 
     camera: int  # index of the phase camera
     spread: NDArray  # (F,) the legs' spread in it, nan where not seen
-    given: bool  # θ given by the user
-    theta: NDArray | None  # (F,) the given θ
-    phase: NDArray | None  # (F,) the unwrapped Gabor phase of the spread, rad
+    theta: NDArray | None  # (F,) the given θ, None when not given
+    phase: NDArray | None  # (F,) the unwrapped Gabor phase of the spread, rad (None: θ given)
     f0: float | None  # the Gabor filter's centre frequency, Hz
     cadence: float  # steps/min
+
+    @property
+    def given(self) -> bool:
+        """θ given by the user."""
+        return self.theta is not None
 
 
 def _gait_phase(
@@ -238,12 +242,12 @@ def _gait_phase(
         if theta.shape != (F,):
             raise ValueError(f"theta: expected {F} values, one per frame, got shape {theta.shape}")
         cadence = float(120.0 * np.polyfit(np.arange(F) / fps, theta, 1)[0])
-        return _Phase(phase_cam, spread, True, theta, None, None, cadence)
+        return _Phase(phase_cam, spread, theta, None, None, cadence)
     try:
         phase, f0 = gabor_phase(spread, fps)
     except ValueError as exc:
         raise MeasurementError(f"gait phase: {exc}") from None
-    return _Phase(phase_cam, spread, False, None, phase, f0, _cadence(phase, fps))
+    return _Phase(phase_cam, spread, None, phase, f0, _cadence(phase, fps))
 
 
 @dataclass(frozen=True)
@@ -272,8 +276,9 @@ def _theta_start(
     if not 0.4 < stride < 2.5:  # not a walk: the typical speed at this body height, within reason
         stride = float(np.clip(1.3 * np.sqrt(height_m / 1.75) / f_stride, 0.5, 2.0))
     gait = calibrate(model, lengths, stride, STEP_WIDTH_M)
-    if phase.given:
+    if phase.theta is not None:
         return _ThetaStart(phase.theta, speed, stride, gait, None)
+    assert phase.phase is not None  # _gait_phase takes the Gabor phase whenever θ is not given
     # the middle of the frames in which the phase camera sees the legs
     seen_legs = np.flatnonzero(np.isfinite(phase.spread))
     mid = int(seen_legs[seen_legs.size // 2])

@@ -182,8 +182,8 @@ def people_in_mask(mask: ArrayLike, *, min_height: float = 0.6, min_area: float 
     shadow is not.
     """
     V = np.asarray(mask, dtype=bool).view(np.uint8)
-    V = cv2.morphologyEx(V, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
-    n, _, stats, _ = cv2.connectedComponentsWithStats(V, connectivity=8)
+    opened = cv2.morphologyEx(V, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+    n, _, stats, _ = cv2.connectedComponentsWithStats(opened, connectivity=8)
     if n <= 1:
         return 0
     h, a = stats[1:, cv2.CC_STAT_HEIGHT], stats[1:, cv2.CC_STAT_AREA]

@@ -20,7 +20,7 @@ give the heading either; the same comparison over a grid of headings does.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -206,7 +206,7 @@ class Hypothesis:
 
 def choose_leading_leg(
     score: Callable[[float, float], float],
-    headings: Sequence[float] = (0.0,),
+    headings: Iterable[float] = (0.0,),
     shifts: Sequence[float] = (0.0, 0.5),
 ) -> list[Hypothesis]:
     """All hypotheses ``shifts`` (θ shift: 0 or ½) × ``headings``, best (least disagreement) first.

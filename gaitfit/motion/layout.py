@@ -125,6 +125,12 @@ class SequenceLayout:
     # --- sizes and names -----------------------------------------------------------------------
 
     @property
+    def _fixed(self) -> int:
+        """``fixed_frame`` as the int it is after ``__post_init__`` (which puts None to the middle frame)."""
+        assert self.fixed_frame is not None
+        return self.fixed_frame
+
+    @property
     def n_frames(self) -> int:
         """Frames F."""
         return int(self.theta0.size)
@@ -218,7 +224,7 @@ class SequenceLayout:
         var += [f"d[{d}]" for d in self.cyclic] if self.aperiodic else []
         out += [f"{d}@{t}" for t in range(self.n_frames) for d in var]
         if self.timing == "phase":
-            out += [f"theta@{t}" for t in range(self.n_frames) if t != self.fixed_frame]
+            out += [f"theta@{t}" for t in range(self.n_frames) if t != self._fixed]
         elif self.timing == "period":
             out.append("period_s")
         out += list(self.shared)
@@ -234,7 +240,7 @@ class SequenceLayout:
             return j // nv
         j -= self.n_variable
         if self.timing == "phase" and j < self.n_timing:
-            return j if j < self.fixed_frame else j + 1
+            return j if j < self._fixed else j + 1
         return None
 
     # --- packing -------------------------------------------------------------------------------
@@ -242,7 +248,7 @@ class SequenceLayout:
     def _theta_cols(self) -> NDArray:
         """Column of θ_t per frame (−1 for the fixed frame), phase timing only."""
         cols = np.full(self.n_frames, -1, np.intp)
-        free = np.flatnonzero(np.arange(self.n_frames) != self.fixed_frame)
+        free = np.flatnonzero(np.arange(self.n_frames) != self._fixed)
         cols[free] = self.n_coef + self.n_variable + np.arange(free.size)
         return cols
 
@@ -286,7 +292,7 @@ class SequenceLayout:
             th = np.asarray(timing, dtype=float).reshape(-1)
             if th.size != self.n_frames:
                 raise InputError(f"timing must hold θ of {self.n_frames} frames, got {th.size}")
-            parts.append(np.delete(th, self.fixed_frame))
+            parts.append(np.delete(th, self._fixed))
         elif self.timing == "period":
             try:
                 period = float(timing)  # type: ignore[arg-type]
@@ -328,8 +334,8 @@ class SequenceLayout:
             th[free] = v[cols[free]]
             return th
         if self.timing == "period":
-            t = np.arange(self.n_frames) - self.fixed_frame
-            return self.theta0[self.fixed_frame] + t / (self.fps * v[self._period_col])
+            t = np.arange(self.n_frames) - self._fixed
+            return self.theta0[self._fixed] + t / (self.fps * v[self._period_col])
         return self.theta0.copy()
 
     def states(self, v: ArrayLike) -> NDArray:
@@ -424,10 +430,10 @@ class SequenceLayout:
                 Ml[:, i, -1] = dx_dth
             elif self.timing == "period":
                 Mg[:, i, self.n_coef] = (
-                    dx_dth * -(np.arange(F) - self.fixed_frame) / (self.fps * v[self._period_col] ** 2)
+                    dx_dth * -(np.arange(F) - self._fixed) / (self.fps * v[self._period_col] ** 2)
                 )
         if self.timing == "phase":
-            Ml[self.fixed_frame, :, -1] = 0.0
+            Ml[self._fixed, :, -1] = 0.0
         Ml[:, pf, np.arange(pf.size)] = 1.0
         if self.n_shared:
             j = np.arange(self.n_shared)

@@ -371,7 +371,7 @@ def _timing_sd(
     period_sd = math.nan
     if layout.timing == "phase":
         theta_sd = np.sqrt(np.maximum(cov.Qll_u[:, -1, -1] * s2, 0.0))
-        theta_sd[layout.fixed_frame] = 0.0
+        theta_sd[layout._fixed] = 0.0
         # T = 1/slope of the regression line of θ on t: σ by propagation through the slope
         t_s = np.arange(F) / layout.fps
         gvec = np.zeros((F, L))
@@ -382,7 +382,7 @@ def _timing_sd(
     elif layout.timing == "period":
         period_s = float(v[layout._period_col])
         period_sd = math.sqrt(max(float(cov.Qgg_u[layout.n_coef, layout.n_coef]) * s2, 0.0))
-        theta_sd = np.abs((np.arange(F) - layout.fixed_frame) / (layout.fps * period_s**2)) * period_sd
+        theta_sd = np.abs((np.arange(F) - layout._fixed) / (layout.fps * period_s**2)) * period_sd
     else:
         period_s = layout.period_s(v)
     return theta_sd, period_s, period_sd
