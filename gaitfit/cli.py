@@ -10,7 +10,7 @@ import logging
 import math
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -197,14 +197,16 @@ def analyze(
     """
     from gaitfit.pipeline.options import AnalyzeOptions, MotionModelOptions  # light: checked first
 
+    given: dict[str, Any] = {}  # the lists given; the others keep MotionModelOptions' defaults
+    if cyclic:
+        given["cyclic"] = tuple(c.strip() for c in cyclic.split(",") if c.strip())
+    if sequence_lengths is not None:
+        given["estimate_lengths"] = tuple(
+            c.strip() for c in sequence_lengths.split(",") if c.strip() not in ("", "none")
+        )
     motion = MotionModelOptions(harmonics=harmonics, timing=timing, phase_sd=phase_smoothness,
                                 symmetric=symmetric, period_multiple=period_multiple,
-                                window_strides=window_strides or None,
-                                **({"cyclic": tuple(c.strip() for c in cyclic.split(",") if c.strip())}
-                                   if cyclic else {}),
-                                **({"estimate_lengths": tuple(c.strip() for c in sequence_lengths.split(",")
-                                                              if c.strip() not in ("", "none"))}
-                                   if sequence_lengths is not None else {}))  # fmt: skip
+                                window_strides=window_strides or None, **given)  # fmt: skip
     options = AnalyzeOptions(motion_model=motion_model, observations=observations, keypoints_dir=keypoints,
                              init=init, estimate_shape=estimate_shape, floor_sd_m=floor_sd or None,
                              masks_dir=masks, jobs=jobs, motion=motion, force=force)  # fmt: skip

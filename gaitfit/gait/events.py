@@ -444,7 +444,10 @@ def spatiotemporal(events: Sequence[Event], joints: ArrayLike, names: Sequence[s
     d = disp / np.linalg.norm(disp) if np.linalg.norm(disp) > 1e-9 else np.array([1.0, 0.0])
     perp = np.array([-d[1], d[0]])
     per_side = {}
-    stride_t, stride_l, steps, widths = [], [], {"l": [], "r": []}, []
+    stride_t: list[float] = []
+    stride_l: list[float] = []
+    steps: dict[str, list[float]] = {"l": [], "r": []}
+    widths: list[float] = []
     for s, o in (("l", "r"), ("r", "l")):
         st, sl, stance, ds = [], [], [], []
         for a, b in zip(hs[s][:-1], hs[s][1:], strict=False):

@@ -27,7 +27,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import Engine, case, create_engine, inspect, select, update
+from sqlalchemy import Engine, case, create_engine, insert, inspect, select, update
 from sqlalchemy import exc as sa_exc
 from sqlalchemy.engine import URL, make_url
 from sqlalchemy.orm import Session, sessionmaker
@@ -162,8 +162,10 @@ class Comparison:
 
 
 def _compare_values(name: str, unit: str, a: float | None, b: float | None) -> ComparisonRow:
-    diff = None if a is None or b is None else b - a
-    pct = None if diff is None or a == 0 else 100.0 * diff / abs(a)
+    if a is None or b is None:
+        return ComparisonRow(name, unit, a, b, None, None)
+    diff = b - a
+    pct = None if a == 0 else 100.0 * diff / abs(a)
     return ComparisonRow(name, unit, a, b, diff, pct)
 
 
@@ -272,7 +274,7 @@ class Archive:
                         f"{self.location}: no gaitfit archive there yet; `gaitfit db add RESULTS` creates it"
                     )
                 Base.metadata.create_all(conn)
-                conn.execute(SchemaVersion.__table__.insert().values(version=SCHEMA_VERSION))
+                conn.execute(insert(SchemaVersion).values(version=SCHEMA_VERSION))
                 if self._was_empty_file:
                     log.info("%s was an empty file; it is now a gaitfit results archive", self.location)
                 log.info("created the results archive %s (schema version %d)", self.location, SCHEMA_VERSION)

@@ -11,6 +11,7 @@ same measurement is recognised again even from a copied or renamed folder, or wi
 from __future__ import annotations
 
 import hashlib
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -89,12 +90,12 @@ def content_hash(folder: str | Path) -> str:
     return digest.hexdigest()
 
 
-def read_results_folder(folder: str | Path) -> ResultsFolder:
+def read_results_folder(folder: str | os.PathLike[str]) -> ResultsFolder:
     """Read a results folder for archiving.
 
     Parameters
     ----------
-    folder : str or pathlib.Path
+    folder : path-like
         A results folder written by ``gaitfit analyze`` (DESIGN §5).
 
     Returns
