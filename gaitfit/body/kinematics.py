@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Literal, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -186,6 +187,30 @@ def bone_jacobians(
     return out
 
 
+@overload
+def point_jacobian(
+    model: BodyModel,
+    x: ArrayLike,
+    lengths: ArrayLike,
+    bone: str,
+    local_points: ArrayLike,
+    *,
+    with_lengths: Literal[False] = False,
+) -> tuple[NDArray, NDArray]: ...
+
+
+@overload
+def point_jacobian(
+    model: BodyModel,
+    x: ArrayLike,
+    lengths: ArrayLike,
+    bone: str,
+    local_points: ArrayLike,
+    *,
+    with_lengths: Literal[True],
+) -> tuple[NDArray, NDArray, NDArray]: ...
+
+
 def point_jacobian(
     model: BodyModel,
     x: ArrayLike,
@@ -220,19 +245,19 @@ def point_jacobian(
     batch = np.broadcast_shapes(x.shape[:-1], lp.shape[:-2])
     x = np.broadcast_to(x, batch + x.shape[-1:])
     T, dT = bone_jacobians(model, x, L, with_lengths=with_lengths, bones=(bone,))[bone]
-    return _points_on(T, dT, np.broadcast_to(lp, batch + lp.shape[-2:]), len(model.dofs), with_lengths)
+    w, d = _points_on(T, dT, np.broadcast_to(lp, batch + lp.shape[-2:]))
+    if with_lengths:
+        n_dof = len(model.dofs)
+        return w, d[..., :n_dof], d[..., n_dof:]
+    return w, d
 
 
-def _points_on(
-    T: NDArray, dT: NDArray, lp: NDArray, n_dof: int, with_lengths: bool
-) -> tuple[NDArray, NDArray] | tuple[NDArray, NDArray, NDArray]:
-    """Points lp (..., M, 3) on a bone: w = T·l and ∂w = ∂T·l, split into DOFs and lengths."""
+def _points_on(T: NDArray, dT: NDArray, lp: NDArray) -> tuple[NDArray, NDArray]:
+    """Points lp (..., M, 3) on a bone: w = T·l and ∂w = ∂T·l (..., M, 3, P) for the P parameters of dT."""
     w = np.einsum("...ij,...mj->...mi", T[..., :3, :3], lp) + T[..., None, :3, 3]
     d = np.einsum("...kij,...mj->...mik", dT[..., :3, :3], lp) + np.swapaxes(dT[..., :3, 3], -1, -2)[
         ..., None, :, :
     ]
-    if with_lengths:
-        return w, d[..., :n_dof], d[..., n_dof:]
     return w, d
 
 
@@ -274,7 +299,8 @@ def landmark_jacobian(
         local = np.stack([parts[j][1] for j in idx])
         dlocal = np.stack([parts[j][2] for j in idx])  # (m, 3, n_len)
         T, dT = tree[bone]
-        wb, dxb, dLb = _points_on(T, dT, np.broadcast_to(local, batch + local.shape), n_dof, True)
+        wb, db = _points_on(T, dT, np.broadcast_to(local, batch + local.shape))
+        dxb, dLb = db[..., :n_dof], db[..., n_dof:]
         R = T[..., :3, :3]
         w[..., idx, :] = wb
         dw_dx[..., idx, :, :] = dxb
