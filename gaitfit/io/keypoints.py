@@ -389,7 +389,11 @@ def read_openpose_folder(folder: str | Path, layout: str = "auto") -> KeypointSe
 
 
 def write_openpose_folder(
-    folder: str | Path, camera: str, frames: Sequence[int], keypoints: ArrayLike, decimals: int = 3
+    folder: str | Path,
+    camera: str,
+    frames: Sequence[int] | NDArray[np.integer],
+    keypoints: ArrayLike,
+    decimals: int = 3,
 ) -> list[Path]:
     """Write one camera's keypoints as OpenPose JSON, one file per frame (the format read here).
 
@@ -403,7 +407,7 @@ def write_openpose_folder(
         The camera's folder (created with its parents).
     camera : str
         Camera id, the prefix of the file names.
-    frames : sequence of int
+    frames : sequence of int or ndarray of int
         Frame numbers, shape (F,).
     keypoints : array_like, shape (F, 25, 3)
         x (px), y (px), confidence per frame; a frame whose keypoints are all missing is written

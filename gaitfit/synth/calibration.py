@@ -247,6 +247,9 @@ def _layout_points(cameras: Sequence[Camera], fpp: int, rng: np.random.Generator
     def fixed(xyz: Sequence[float]) -> Callable[[], NDArray]:
         return lambda: np.array(xyz, dtype=float)
 
+    def at_height(z: float) -> Callable[[], NDArray]:
+        return lambda: np.array([rng.uniform(x0, x1), rng.uniform(-1.2, 1.2), z])
+
     # the points spread across the whole floor the cameras see (y ±1.5 m) and up to head height:
     # depth differences within each view are what separate the camera constant from the distance
     for i, x in enumerate(np.arange(x0, x1 + 1e-9, 0.5)):
@@ -256,17 +259,18 @@ def _layout_points(cameras: Sequence[Camera], fpp: int, rng: np.random.Generator
         for z in (0.5, 1.0, 1.5):
             specs.append((f"plumb_{k}_{round(100 * z):03d}", "control", fixed((x, y, z))))
     for k, z in enumerate((0.3, 0.8, 1.2, 1.7)):
-        specs.append(
-            (f"height_{k}", "height", lambda z=z: np.array([rng.uniform(x0, x1), rng.uniform(-1.2, 1.2), z]))
-        )
+        specs.append((f"height_{k}", "height", at_height(z)))
     for k in range(2):
         specs.append((f"plan_{k}", "planimetric", lambda: rng.uniform([x0, -1.2, 0.6], [x1, 1.2, 1.6])))
     n_tie = 16  # a Latin hypercube: one tie point per sixteenth of each axis
     lo, hi = np.array([x0, -1.5, 0.1]), np.array([x1, 1.5, 1.9])
     strata = np.stack([rng.permutation(n_tie) for _ in range(3)], axis=-1)
+
+    def in_cell(cell: NDArray) -> Callable[[], NDArray]:
+        return lambda: cell + (hi - lo) / n_tie * rng.random(3)
+
     for k in range(n_tie):
-        cell = lo + (hi - lo) * strata[k] / n_tie
-        specs.append((f"tie_{k:02d}", "tie", lambda cell=cell: cell + (hi - lo) / n_tie * rng.random(3)))
+        specs.append((f"tie_{k:02d}", "tie", in_cell(lo + (hi - lo) * strata[k] / n_tie)))
 
     points: list[CalibrationPoint] = []
     for name, kind, draw in specs:
@@ -430,7 +434,8 @@ def _layout(
         if n_seen < 12:
             log.warning("%s sees only %d of the %d LED positions", c.name, n_seen, len(points))
     board = None if opts.board == "none" else BoardSpec.default(opts.board)
-    poses, in_view = (np.zeros((0, 4, 4)), ())
+    poses: NDArray = np.zeros((0, 4, 4))
+    in_view: tuple[tuple[str, ...], ...] = ()
     if board is not None:
         poses, in_view = board_poses(cameras, board, opts.board_frames, rng_board, BOARD_VOLUME_M)
     return CalibrationSynthResult(

@@ -199,7 +199,8 @@ class BoardTexture:
         else:
             j, i = np.mgrid[0 : (board.rows + 1) * square_px, 0 : (board.columns + 1) * square_px]
             img = np.where((i // square_px + j // square_px) % 2 == 0, 0, 255).astype(np.uint8)
-        img = cv2.copyMakeBorder(img, *(4 * [margin_px]), cv2.BORDER_CONSTANT, value=255)
+        m = margin_px
+        img = cv2.copyMakeBorder(img, m, m, m, m, cv2.BORDER_CONSTANT, value=255)
         pad = [(-s) % 32 for s in img.shape]
         img = cv2.copyMakeBorder(img, 0, pad[0], 0, pad[1], cv2.BORDER_CONSTANT, value=255)
         # board coordinates of the image's outer corner (a checkerboard's origin is its first inner corner)

@@ -297,11 +297,12 @@ def fit_legs_to_joints(
             blocks.append(point3d_rows(lj.w[f, :6], lj.dw_dx[f, :6], targets[f], _SIGMA_JOINT, cols))
             w, dw, tg = [], [], []
             for k, s in enumerate("lr"):
-                if toe[s] is None:
+                toe_s = toe[s]
+                if toe_s is None:
                     continue
                 a, t = 6 + 2 * k, 7 + 2 * k
                 v = lj.w[f, t] - lj.w[f, a]
-                r = toe[s][f] - joints[f"ankle_{s}"][f]
+                r = toe_s[f] - joints[f"ankle_{s}"][f]
                 nr = np.linalg.norm(r)
                 w.append(v)
                 dw.append(lj.dw_dx[f, t] - lj.dw_dx[f, a])
@@ -520,8 +521,8 @@ def load_motion(
     H = height_m if height_m is not None else (jt.height_m or (thigh + shank) / 0.491)
     try:
         lengths = lengths_from_height(model, float(H)).copy()
-    except ValueError as e:
-        raise InputError(f"height_m: {e}") from None
+    except ValueError as exc:
+        raise InputError(f"height_m: {exc}") from None
     lengths[model.length_index("thigh")] = thigh
     lengths[model.length_index("shank")] = shank
     lengths[model.length_index("hip_half_width")] = 0.5 * med("hip_l", "hip_r")

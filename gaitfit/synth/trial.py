@@ -154,7 +154,7 @@ def _motion(opts: SynthOptions) -> MotionTrack:
             cadence_steps_per_min=opts.cadence_steps_per_min,
             step_width_m=opts.step_width_m,
             height_m=opts.subject_height_m or DEFAULT_HEIGHT_M,
-            direction=opts.direction,
+            direction=1 if opts.direction > 0 else -1,
             seed=opts.seed,
         )
     from gaitfit.synth.motion import load_motion
@@ -164,7 +164,7 @@ def _motion(opts: SynthOptions) -> MotionTrack:
         start=opts.start,
         n_frames=opts.frames,
         fps=opts.fps,
-        direction=opts.direction,
+        direction=1 if opts.direction > 0 else -1,
         overground=opts.overground,
         height_m=opts.subject_height_m,
     )
@@ -425,7 +425,7 @@ def _render_frames(
 
 
 def _render_view(
-    camera: Camera, mesh: SkinnedMesh, poses: Sequence[NDArray], empty: NDArray, sensor: SensorSettings
+    camera: Camera, mesh: SkinnedMesh, poses: list[NDArray], empty: NDArray, sensor: SensorSettings
 ) -> tuple[Rendering, NDArray]:
     """One camera's image of the posed mesh, before the sensor.
 
@@ -437,8 +437,8 @@ def _render_view(
 
     verts = poses[len(poses) // 2]
     k_blur = int(2 * round(sensor.shadow_blur_px) + 1)
-    shade = render(camera, shadow_vertices(verts), mesh.faces, None).silhouette.astype(np.float32)
-    shade = cv2.GaussianBlur(shade, (k_blur, k_blur), sensor.shadow_blur_px)
+    shadow = render(camera, shadow_vertices(verts), mesh.faces, None).silhouette.astype(np.float32)
+    shade = cv2.GaussianBlur(shadow, (k_blur, k_blur), sensor.shadow_blur_px)
     bg = (empty * (1.0 - sensor.shadow_strength * shade)[..., None]).astype(np.uint8)
     body = render(camera, verts, mesh.faces, mesh.colours, background=bg, light_dir=LIGHT_DIR)
     color = body.color
