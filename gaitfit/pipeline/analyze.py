@@ -109,8 +109,9 @@ def _fit_trial(
     """The shape fit, the per-frame fits and the motion model, in one pool of worker processes."""
     F, K = inputs.n_frames, len(inputs.cameras)
     jobs = min(options.jobs or (os.cpu_count() or 1), max(1, -(-F // CHUNK)), MAX_JOBS)
-    cones = cones_from_model(model, start.lengths, start.height_m)
-    fitting = FittingModel(model, cones, templates_from_model(model, start.height_m), start.lengths)
+    cones = tuple(cones_from_model(model, start.lengths, start.height_m))
+    templates = tuple(templates_from_model(model, start.height_m))
+    fitting = FittingModel(model, cones, templates, start.lengths)
     given = ShapeStage(None, fitting, start.lengths_sd, start.lengths_source, {})
     context = FitContext(model, inputs.cameras, settings, inputs.shapes, obs.packed, obs.keypoints)
     pool_of = worker_pool(jobs, context, options.start_method)

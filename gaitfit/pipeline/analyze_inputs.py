@@ -175,9 +175,10 @@ def read_inputs(trial: Path, options: AnalyzeOptions) -> AnalyzeInputs:
     )
     kp_dir = Path(options.keypoints_dir) if options.keypoints_dir else trial / "keypoints"
     start = start_mode(options.init, kp_dir, options.keypoints_dir is not None)
-    manual = (
-        manual_phase(options.init, len(streams), fps) if start == "manual" else None
-    )  # bad marks fail now
+    manual = None
+    if start == "manual":  # bad marks fail now
+        assert options.init is not None  # start_mode says "manual" only for an --init .toml file
+        manual = manual_phase(options.init, len(streams), fps)
     if start in ("auto", "manual") and "keypoints" in options.observations and not kp_dir.is_dir():
         raise InputError(f"{trial}: --observations {options.observations} needs keypoints; no {kp_dir}")
     return AnalyzeInputs(

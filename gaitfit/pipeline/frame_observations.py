@@ -109,7 +109,7 @@ def subject_keypoints(
         people = cand.people[i]
         xy, conf, flip = frame_subject(people, predicted, predicted, cameras, cand.joints, min_confidence)
         if flip.any():
-            names = [cameras[k].name for k in np.flatnonzero(flip)]
+            names = [cameras[int(k)].name for k in np.flatnonzero(flip)]
             log.debug("frame %d: left/right labels exchanged in %s", f, names)
         out[f] = xy, conf
     return out

@@ -169,7 +169,9 @@ def _remux(src: Path, dst: Path) -> bool:
         with av.open(str(src)) as inp, av.open(str(dst), "w", format="mp4") as out:
             ist = inp.streams.video[0]
             add = getattr(out, "add_stream_from_template", None)
-            ost = add(ist) if add is not None else out.add_stream(template=ist)
+            # PyAV < 14 (pyproject allows ≥ 12) has no add_stream_from_template but add_stream(template=);
+            # the installed stubs only know the newer signature
+            ost = add(ist) if add is not None else out.add_stream(template=ist)  # type: ignore[call-overload]
             for packet in inp.demux(ist):
                 if packet.dts is None:
                     continue

@@ -59,7 +59,7 @@ def compute_outcomes(
     fps: float,
     x: NDArray,
     sd: NDArray,
-    phase: NDArray,
+    phase: NDArray | None,
     joints: NDArray,
     joint_names: Sequence[str] = JOINT_NAMES,
     normative_path: str | os.PathLike[str] | None = None,
@@ -76,8 +76,8 @@ def compute_outcomes(
     fps : float
     x, sd : ndarray, shape (F, n_dof)
         States and σ̂ (SI units; nan rows for frames without a fit).
-    phase : ndarray, shape (F,)
-        Gait phase θ_t of the motion model (nan without it).
+    phase : ndarray, shape (F,), or None
+        Gait phase θ_t of the motion model (None or nan without it).
     joints : ndarray, shape (F, J, 3)
     joint_names : sequence of str
     normative_path : path-like, optional
@@ -87,7 +87,7 @@ def compute_outcomes(
     f0 = int(frames[0]) if len(frames) else 0
     events = [(s, e, f + f0, (f + f0) / fps) for s, e, f, _ in events]
     st = spatiotemporal([(s, e, f - f0, t) for s, e, f, t in events], joints, joint_names, fps)
-    info["phase_consistency"] = phase_consistency(events, frames, phase)
+    info["phase_consistency"] = phase_consistency(events, frames, phase) if phase is not None else None
     st["events_method"] = info["method"]
     scale = model.to_file
     cycles = {

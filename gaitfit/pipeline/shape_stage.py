@@ -26,8 +26,9 @@ __all__ = ["ShapeStage", "fit_shape"]
 log = logging.getLogger(__name__)
 
 # cones that share their radii in the shape fit (4.12): left and right are one person
-RADIUS_GROUPS = {"thigh": ("thigh_l", "thigh_r"), "shank": ("shank_l", "shank_r")}
-TEMPLATE_GROUPS = {"foot": ("foot_l", "foot_r")}  # feet whose upper contour the shape fit estimates
+RADIUS_GROUPS: dict[str, Sequence[str]] = {"thigh": ("thigh_l", "thigh_r"), "shank": ("shank_l", "shank_r")}
+# feet whose upper contour the shape fit estimates
+TEMPLATE_GROUPS: dict[str, Sequence[str]] = {"foot": ("foot_l", "foot_r")}
 SHAPE_LENGTHS = ("hip_half_width", "thigh", "shank")  # the lengths the shape fit estimates
 
 
