@@ -571,7 +571,8 @@ class _Parser:
         at = s.get("at", [0.0, 0.0, 0.0])
         if not isinstance(at, list) or len(at) != 3:
             raise self.fail(where, "'at' must be [x, y, z]")
-        return Landmark(name, s["bone"], tuple(self.coordinate(c, where, lengths) for c in at))  # type: ignore[arg-type]
+        x, y, z = (self.coordinate(c, where, lengths) for c in at)
+        return Landmark(name, s["bone"], (x, y, z))
 
     def coordinate(self, c: Any, where: str, lengths: set[str]) -> Coordinate:
         """A number (m) or a string ``"[-][k*]length"``, e.g. ``"-shank"``, ``"0.5*foot"``."""

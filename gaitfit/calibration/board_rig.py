@@ -86,7 +86,8 @@ class Intrinsics:
     @classmethod
     def from_opencv(cls, K: ArrayLike, dist: ArrayLike | None) -> Intrinsics:
         """A lens from elsewhere (another tool's K and distortion), with no views of its own."""
-        return cls(np.asarray(K), np.zeros(5) if dist is None else np.asarray(dist), math.nan, 0, (), ())
+        no_views = np.zeros(0), np.zeros(0, dtype=int)  # per_view_rms, frames
+        return cls(np.asarray(K), np.zeros(5) if dist is None else np.asarray(dist), math.nan, 0, *no_views)
 
 
 def _usable_views(board: Board, detections: BoardDetections) -> list[tuple[int, NDArray, NDArray]]:
@@ -184,7 +185,7 @@ def calibrate_intrinsics(
     def run(vs: list) -> tuple[float, NDArray, NDArray, NDArray]:
         op = [obj[ids].astype(np.float32).reshape(-1, 1, 3) for _, ids, _ in vs]
         ip = [xy.astype(np.float32).reshape(-1, 1, 2) for _, _, xy in vs]
-        out = cv2.calibrateCameraExtended(op, ip, detections.image_size, None, None, flags=flags)
+        out = cv2.calibrateCameraExtended(op, ip, detections.image_size, None, None, flags=flags)  # type: ignore[call-overload]  # cv2 stubs: K and dist may be None (OpenCV allocates them)
         rms, K, dist, per_view = out[0], out[1], out[2], out[7]
         return (
             float(rms),
@@ -400,8 +401,8 @@ def initial_rig(
         _, a, b = max(edges, key=lambda e: (e[0], -names.index(e[2])))
         frames = shared[a, b]
         rel = np.array([poses[a][f] @ invert_rigid(poses[b][f]) for f in frames])
-        w = np.array([min(counts[a][f], counts[b][f]) for f in frames], dtype=float)
-        T_world_cam[b] = T_world_cam[a] @ _robust_mean_pose(rel, w)
+        weights = np.array([min(counts[a][f], counts[b][f]) for f in frames], dtype=float)
+        T_world_cam[b] = T_world_cam[a] @ _robust_mean_pose(rel, weights)
     T_world_board: dict[int, NDArray] = {}
     for f in sorted(seen):
         cams = seen[f]

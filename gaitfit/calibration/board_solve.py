@@ -10,7 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gaitfit.calibration.board_rig import Intrinsics, calibrate_intrinsics, initial_rig
-from gaitfit.calibration.boards import detect_board_video, read_board
+from gaitfit.calibration.boards import Board, BoardDetections, detect_board_video, read_board
 from gaitfit.calibration.bundle import BoardObservations, BundleResult, bundle_adjust, expand_interior
 from gaitfit.calibration.quality import check_result, image_coverage, rms_px
 from gaitfit.camera import INTERIOR_NAMES, Camera
@@ -22,8 +22,9 @@ __all__ = ["BOARD_INTERIOR", "board_detections", "board_lenses", "board_observat
 BOARD_INTERIOR = INTERIOR_NAMES
 
 
-def board_detections(board_path: Path, videos: Mapping[str, Path],
-                      progress: Callable[[int, int], None] | None) -> tuple[object, dict, float]:  # fmt: skip
+def board_detections(
+    board_path: Path, videos: Mapping[str, Path], progress: Callable[[int, int], None] | None
+) -> tuple[Board, dict[str, BoardDetections], float]:
     """The board and its detections per camera, with the time they took."""
     board = read_board(board_path)
     t0 = time.perf_counter()
@@ -35,8 +36,12 @@ def board_detections(board_path: Path, videos: Mapping[str, Path],
     return board, dets, time.perf_counter() - t0
 
 
-def board_lenses(board, dets: Mapping, lens: Mapping[str, Camera] | None,  # noqa: ANN001
-                  interior: tuple[str, ...] = BOARD_INTERIOR) -> dict:  # fmt: skip
+def board_lenses(
+    board: Board,
+    dets: Mapping[str, BoardDetections],
+    lens: Mapping[str, Camera] | None,
+    interior: tuple[str, ...] = BOARD_INTERIOR,
+) -> dict[str, Intrinsics]:
     """A lens per camera: given (``lens``), or OpenCV's calibration from its board views.
 
     OpenCV calibrates only what the adjustment will adjust: a distortion term left out of
@@ -103,8 +108,13 @@ def solve_board(
     return result, extra, warnings
 
 
-def board_observations(board, dets: Mapping, names: list[str], poses: Mapping[int, NDArray],  # noqa: ANN001
-                        datum_frame: int | None) -> BoardObservations:  # fmt: skip
+def board_observations(
+    board: Board,
+    dets: Mapping[str, BoardDetections],
+    names: list[str],
+    poses: Mapping[int, NDArray],
+    datum_frame: int | None,
+) -> BoardObservations:
     """The corners of the frames with a pose (views in frame order) as bundle observations."""
     frames = sorted(poses)
     view_of = {f: v for v, f in enumerate(frames)}
@@ -117,8 +127,9 @@ def board_observations(board, dets: Mapping, names: list[str], poses: Mapping[in
         co.append(d.ids[sel])
         xy.append(d.xy_px[sel])
     datum = None if datum_frame is None else view_of[datum_frame]
-    stacked = [np.concatenate(a) for a in (ci, vi, co, xy)]
-    return BoardObservations(board.object_points(), *stacked, np.array([poses[f] for f in frames]), datum)
+    camera, view, corner, xy_px = (np.concatenate(a) for a in (ci, vi, co, xy))
+    poses_v = np.array([poses[f] for f in frames])
+    return BoardObservations(board.object_points(), camera, view, corner, xy_px, poses_v, datum)
 
 
 def board_tables(doc: dict, result: BundleResult, obs: BoardObservations, names: list[str],

@@ -296,12 +296,13 @@ def _board_from_xml(text: str) -> Board:
     values = []
     for key in ("CheckerBoardWidth", "CheckerBoardHeight", "CheckerBoardSquareSize"):
         node = root.find(key)
-        if node is None or not (node.text or "").strip():
+        text = "" if node is None else (node.text or "").strip()
+        if not text:
             raise CalibrationError(f"is missing <{key}>")
         try:
-            values.append(float(node.text))
+            values.append(float(text))
         except ValueError:
-            raise CalibrationError(f"<{key}> must be a number, got {node.text.strip()!r}") from None
+            raise CalibrationError(f"<{key}> must be a number, got {text!r}") from None
     w, h, mm = values
     if w != int(w) or h != int(h):
         raise CalibrationError(f"CheckerBoardWidth/Height must be integers, got {w:g}, {h:g}")
@@ -360,10 +361,10 @@ def detect_board(board: Board, image: NDArray) -> tuple[NDArray, NDArray]:
         xy = np.asarray(corners, dtype=float).reshape(-1, 2)
         order = np.argsort(ids)
         return ids[order], xy[order]
-    xy = _find_checkerboard(board, grey)
-    if xy is None:
+    found = _find_checkerboard(board, grey)
+    if found is None:
         return np.zeros(0, dtype=int), np.zeros((0, 2))
-    return np.arange(board.n_corners), _canonical_checkerboard(board, grey, xy)
+    return np.arange(board.n_corners), _canonical_checkerboard(board, grey, found)
 
 
 def _find_checkerboard(board: Board, grey: NDArray[np.uint8]) -> NDArray | None:
@@ -378,11 +379,14 @@ def _find_checkerboard(board: Board, grey: NDArray[np.uint8]) -> NDArray | None:
     import cv2
 
     size = board.corner_grid
-    found, corners = cv2.findChessboardCornersSB(grey, size, cv2.CALIB_CB_NORMALIZE_IMAGE)
+    # flags=0: CALIB_CB_NORMALIZE_IMAGE used to be passed third, where OpenCV takes the `corners`
+    # output, so SB never normalised; every detection so far is without it (with it SB's corners
+    # differ), so it stays off until a change that compares both on real boards.
+    found, corners = cv2.findChessboardCornersSB(grey, size, flags=0)
     classic = not found
     if classic:
-        flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
-        found, corners = cv2.findChessboardCorners(grey, size, flags)
+        flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE  # OpenCV's default
+        found, corners = cv2.findChessboardCorners(grey, size, flags=flags)
     if not found:
         return None
     xy = np.asarray(corners, dtype=np.float32).reshape(-1, 2)

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -240,7 +241,7 @@ def _view_pose(lay: _Layout, x: NDArray, poses0: NDArray, v: int) -> NDArray:
     return T
 
 
-def _update(lay: _Layout) -> object:
+def _update(lay: _Layout) -> Callable[[NDArray, NDArray], NDArray]:
     def update(x: NDArray, dx: NDArray) -> NDArray:
         out = x + dx
         if lay.rot_slots.size:
@@ -327,6 +328,80 @@ class _Problem:
     n_views: int
 
 
+def _interior_per_camera(
+    interior: Sequence[str] | Sequence[Sequence[str]], n_cams: int
+) -> list[tuple[str, ...]]:
+    """The adjusted interior names of each camera: one list for all, or one list per camera."""
+    if isinstance(interior, str) or all(isinstance(n, str) for n in interior):
+        return [tuple(n for n in interior if isinstance(n, str))] * n_cams  # (every n is a str)
+    per_cam = [tuple(n) for n in interior]
+    if len(per_cam) != n_cams:
+        raise InputError(f"interior: {len(per_cam)} lists for {n_cams} cameras")
+    return per_cam
+
+
+def _start_state(
+    lay: _Layout, cams: tuple[Camera, ...], X0: NDArray, boards: BoardObservations | None
+) -> NDArray:
+    """The starting parameters: each camera's, the points (0 where not known), the free board views' poses."""
+    x0 = np.zeros(lay.u)
+    for k, cam in enumerate(cams):
+        x0[lay.cam_cols(k)] = _camera_state(cam, lay.interior[k])
+    x0[lay.point_start : lay.point_start + 3 * len(X0)] = np.where(np.isfinite(X0), X0, 0.0).ravel()
+    if boards is not None:
+        for v, T in enumerate(boards.poses):
+            start = lay.view_start[v]
+            if start >= 0:
+                x0[start : start + 3] = T[:3, 3]
+                x0[start + 3 : start + 6] = Rotation.from_matrix(T[:3, :3]).as_rotvec()
+    return x0
+
+
+def _point_image_rows(lay: _Layout, cams_x: Sequence[Camera], X: NDArray, obs: PointObservations,
+                      sigma_px: float) -> list[RowBlock]:  # fmt: skip
+    """The image rows of the points: one block of two rows per measurement, camera by camera."""
+    blocks: list[RowBlock] = []
+    for k, cam in enumerate(cams_x):
+        sel = np.flatnonzero(obs.camera == k)
+        if not sel.size:
+            continue
+        j = obs.point[sel]
+        p, Jc, Jw = camera_rows(cam, lay.interior[k], X[j])
+        r = obs.xy_px[sel] - p
+        cc = lay.cam_cols(k)
+        for i in range(sel.size):
+            pc = lay.point_start + 3 * j[i] + np.arange(3)
+            blocks.append(RowBlock(np.concatenate([cc, pc]), np.hstack([Jc[i], Jw[i]]), r[i],
+                                   np.full(2, sigma_px), "image", np.full(2, k)))  # fmt: skip
+    return blocks
+
+
+def _board_image_rows(lay: _Layout, x: NDArray, cams_x: Sequence[Camera], boards: BoardObservations,
+                      sigma_px: float) -> list[RowBlock]:  # fmt: skip
+    """The image rows of the board corners: one block per camera and view (the datum view's pose held)."""
+    blocks: list[RowBlock] = []
+    n_views = len(boards.poses)
+    order = np.lexsort((boards.view, boards.camera))
+    cam_v = boards.camera[order] * (n_views + 1) + boards.view[order]
+    cuts = np.flatnonzero(np.diff(cam_v)) + 1
+    for sel in np.split(order, cuts):
+        k, v = int(boards.camera[sel[0]]), int(boards.view[sel[0]])
+        T = _view_pose(lay, x, boards.poses, v)
+        RX = boards.object_points[boards.corner[sel]] @ T[:3, :3].T
+        p, Jc, Jw = camera_rows(cams_x[k], lay.interior[k], RX + T[:3, 3])
+        r = (boards.xy_px[sel] - p).ravel()
+        cc = lay.cam_cols(k)
+        if lay.view_start[v] >= 0:
+            Jv = np.concatenate([Jw, -Jw @ skew(RX)], axis=-1)
+            J = np.concatenate([Jc, Jv], axis=-1).reshape(-1, cc.size + 6)
+            cols = np.concatenate([cc, lay.view_start[v] + np.arange(6)])
+        else:
+            J, cols = Jc.reshape(-1, cc.size), cc
+        blocks.append(RowBlock(cols, J, r, np.full(r.size, sigma_px), "image",
+                               np.full(r.size, k)))  # fmt: skip
+    return blocks
+
+
 def _setup(
     cameras: Sequence[Camera],
     interior: Sequence[str] | Sequence[Sequence[str]],
@@ -338,15 +413,11 @@ def _setup(
     boards: BoardObservations | None,
     sigma_px: float,
 ) -> _Problem:
+    """The checked inputs as a problem: layout, starting state, names and the rows at a state."""
     cams = tuple(cameras)
     if not cams:
         raise InputError("bundle_adjust: no cameras")
-    if isinstance(interior, str) or all(isinstance(n, str) for n in interior):
-        per_cam: list[Sequence[str]] = [tuple(interior)] * len(cams)  # type: ignore[arg-type]
-    else:
-        per_cam = [tuple(n) for n in interior]  # type: ignore[misc]
-        if len(per_cam) != len(cams):
-            raise InputError(f"interior: {len(per_cam)} lists for {len(cams)} cameras")
+    per_cam = _interior_per_camera(interior, len(cams))
     X0 = np.zeros((0, 3)) if points is None else np.asarray(points, dtype=float).reshape(-1, 3)
     P = len(X0)
     names_p = [f"P{j}" for j in range(P)] if point_names is None else list(point_names)
@@ -355,16 +426,7 @@ def _setup(
     _check_observations(len(cams), P, point_observations, boards)
     n_views = 0 if boards is None else len(boards.poses)
     lay = _layout(cams, per_cam, P, n_views, None if boards is None else boards.datum_view)
-
-    x0 = np.zeros(lay.u)
-    for k, cam in enumerate(cams):
-        x0[lay.cam_cols(k)] = _camera_state(cam, lay.interior[k])
-    x0[lay.point_start : lay.point_start + 3 * P] = np.where(np.isfinite(X0), X0, 0.0).ravel()
-    for v in range(n_views):
-        if lay.view_start[v] >= 0:
-            T = boards.poses[v]  # type: ignore[union-attr]
-            x0[lay.view_start[v] : lay.view_start[v] + 3] = T[:3, 3]
-            x0[lay.view_start[v] + 3 : lay.view_start[v] + 6] = Rotation.from_matrix(T[:3, :3]).as_rotvec()
+    x0 = _start_state(lay, cams, X0, boards)
     known_idx = np.flatnonzero(np.isfinite(known).ravel())
 
     def evaluate(x: NDArray) -> list[RowBlock]:
@@ -372,43 +434,15 @@ def _setup(
         cams_x = [_camera_from_state(lay, k, x) for k in range(len(cams))]
         X = x[lay.point_start : lay.point_start + 3 * P].reshape(P, 3)
         if point_observations is not None:
-            for k, cam in enumerate(cams_x):
-                sel = np.flatnonzero(point_observations.camera == k)
-                if not sel.size:
-                    continue
-                j = point_observations.point[sel]
-                p, Jc, Jw = camera_rows(cam, lay.interior[k], X[j])
-                r = point_observations.xy_px[sel] - p
-                cc = lay.cam_cols(k)
-                for i in range(sel.size):
-                    pc = lay.point_start + 3 * j[i] + np.arange(3)
-                    blocks.append(RowBlock(np.concatenate([cc, pc]), np.hstack([Jc[i], Jw[i]]), r[i],
-                                           np.full(2, sigma_px), "image", np.full(2, k)))  # fmt: skip
+            blocks += _point_image_rows(lay, cams_x, X, point_observations, sigma_px)
         if boards is not None:
-            order = np.lexsort((boards.view, boards.camera))
-            cam_v = boards.camera[order] * (n_views + 1) + boards.view[order]
-            cuts = np.flatnonzero(np.diff(cam_v)) + 1
-            for sel in np.split(order, cuts):
-                k, v = int(boards.camera[sel[0]]), int(boards.view[sel[0]])
-                T = _view_pose(lay, x, boards.poses, v)
-                RX = boards.object_points[boards.corner[sel]] @ T[:3, :3].T
-                p, Jc, Jw = camera_rows(cams_x[k], lay.interior[k], RX + T[:3, 3])
-                r = (boards.xy_px[sel] - p).ravel()
-                cc = lay.cam_cols(k)
-                if lay.view_start[v] >= 0:
-                    Jv = np.concatenate([Jw, -Jw @ skew(RX)], axis=-1)
-                    J = np.concatenate([Jc, Jv], axis=-1).reshape(-1, cc.size + 6)
-                    cols = np.concatenate([cc, lay.view_start[v] + np.arange(6)])
-                else:
-                    J, cols = Jc.reshape(-1, cc.size), cc
-                blocks.append(RowBlock(cols, J, r, np.full(r.size, sigma_px), "image",
-                                       np.full(r.size, k)))  # fmt: skip
+            blocks += _board_image_rows(lay, x, cams_x, boards, sigma_px)
         if known_idx.size:
             cols = lay.point_start + known_idx
             blocks.append(prior_rows(x, known.ravel()[known_idx], ksig.ravel()[known_idx], cols, "known"))
         return blocks
 
-    return _Problem(lay, x0, _names(lay, names_p), evaluate, _update(lay), P, n_views)  # type: ignore[arg-type]
+    return _Problem(lay, x0, _names(lay, names_p), evaluate, _update(lay), P, n_views)
 
 
 def bundle_adjust(
@@ -422,7 +456,7 @@ def bundle_adjust(
     known_sigma_m: ArrayLike | None = None,
     boards: BoardObservations | None = None,
     sigma_px: float = 0.5,
-    robust: str | None = "huber",
+    robust: Literal["huber", "tukey"] | None = "huber",
     max_iterations: int = 300,
     tol: float = 1e-8,
 ) -> BundleResult:
@@ -473,8 +507,8 @@ def bundle_adjust(
     cam_cols = tuple(lay.cam_cols(k) for k in range(len(cams)))
     all_cam_cols = np.concatenate(cam_cols)
     res = adjust(
-        prob.evaluate, prob.x0, prob.names, max_iterations=max_iterations, tol=tol, update=prob.update,  # type: ignore[arg-type]
-        robust=robust, robust_kinds=["image"], covariance_cols=all_cam_cols.tolist(),  # type: ignore[arg-type]
+        prob.evaluate, prob.x0, prob.names, max_iterations=max_iterations, tol=tol, update=prob.update,
+        robust=robust, robust_kinds=["image"], covariance_cols=all_cam_cols.tolist(),
     )  # fmt: skip
     x = res.x
     cams_out = tuple(_camera_from_state(lay, k, x) for k in range(len(cams)))
@@ -539,7 +573,7 @@ def _parameters(
     K = camera_parameter_covariance(cam, K_state, len(interior))
     sd = np.sqrt(np.clip(np.diag(K), 0.0, None))
     sd = np.where(np.isfinite(np.diag(K)), sd, np.nan)
-    out: dict[str, tuple[float, float]] = {}
+    out: dict[str, tuple[float, float | None]] = {}
     for i, a in enumerate("xyz"):
         out[f"position_{a}"] = (float(cam.position[i]), float(sd[i]))
     for i, a in enumerate(("omega", "phi", "kappa")):

@@ -80,7 +80,9 @@ def board_sources(folder: Path, board_path: Path | None) -> tuple[Path, dict[str
     videos: dict[str, Path] = {}
     if (folder / "board").is_dir():
         for cam in camera_names(folder / "board"):
-            videos[cam] = media(folder / "board", cam)  # type: ignore[assignment]
+            path = media(folder / "board", cam)
+            if path is not None:  # always: the names are those of board/'s media
+                videos[cam] = path
     if not videos:  # a caliscope project: cam_<i>.mp4 beside charuco.toml
         for p in sorted(folder.iterdir()):
             if p.is_file() and p.suffix.lower() in VIDEO_EXT:

@@ -218,9 +218,9 @@ def detect_led(
     sign = np.zeros(N, int)
     reason = ["not in the video"] * N
     owner: dict[int, int] = {}
-    for i, pos in enumerate(positions):
+    for k, pos in enumerate(positions):
         for t in range(pos.first_frame, pos.last_frame + 1):
-            owner[t] = i
+            owner[t] = k
     last = max((p.last_frame for p in positions), default=-1)
     acc: dict[int, NDArray] = {}
     count: dict[int, int] = {}

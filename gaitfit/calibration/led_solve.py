@@ -6,6 +6,7 @@ import logging
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -117,11 +118,12 @@ def starting_cameras(
             seen = np.isfinite(data.xy[cam][:, 0]) & full
             if size is None:
                 raise InputError(f"{cam}: no image size; give --initial cameras")
-            start = starting_camera(cam, size, data.points.known_xyz[seen], data.xy[cam][seen])
-            if start is None:
+            found = starting_camera(cam, size, data.points.known_xyz[seen], data.xy[cam][seen])
+            if found is None:
                 raise MeasurementError(f"{cam}: no starting pose: it sees {int(seen.sum())} control "
                                        "points (need 6 not in one plane, or 4 on the floor); give "
                                        "rough poses with --initial")  # fmt: skip
+            start = found
         cams.append(start)
     return cams
 
@@ -188,7 +190,7 @@ def solve_led(
     Solved = tuple[BundleResult, NDArray, PointObservations]
 
     def solve(cams: Sequence[Camera], X: NDArray, boards: BoardObservations | None, interior: tuple[str, ...],
-              sigma: float, robust: str | None = "huber") -> Solved:  # fmt: skip
+              sigma: float, robust: Literal["huber", "tukey"] | None = "huber") -> Solved:  # fmt: skip
         """Adjust the kept points only (a point left out has no rows and would be a rank defect)."""
         idx = np.flatnonzero(keep)
         pos = np.full(len(pts), -1)
@@ -220,9 +222,9 @@ def solve_led(
     # out, then the final adjustments are plain least squares, whose covariance is exact for the rest
     bad = np.linalg.norm(result.point_residuals_px, axis=1) > max(6.0 * sigma_px, OUTLIER_PX)
     for i in np.flatnonzero(bad):
-        j, k = int(obs.point[i]), int(obs.camera[i])
-        use[j, k] = False
-        warnings.append(f"{names[k]}: the LED at {pts.names[j]} is left out, "
+        pt, k = int(obs.point[i]), int(obs.camera[i])
+        use[pt, k] = False
+        warnings.append(f"{names[k]}: the LED at {pts.names[pt]} is left out, "
                         f"{float(np.linalg.norm(result.point_residuals_px[i])):.1f} px off the adjusted "
                         "point (a false detection, or the LED moved?)")  # fmt: skip
     for j in np.flatnonzero(keep & ~np.all(np.isfinite(pts.known_xyz), axis=1) & (use.sum(axis=1) < 2)):
@@ -316,11 +318,11 @@ def led_tables(doc: dict, sol: LedSolution, data: LedData, names: list[str]) -> 
             "max_px": float(np.max(np.linalg.norm(r, axis=1))) if len(r) else None,
             "hull_fraction": image_coverage(sol.obs.xy_px[obs_cam == k], (cam.width, cam.height)),
         })  # fmt: skip
-    points = []
+    points: list[dict[str, Any]] = []
     for j, name in enumerate(data.points.names):
         sel = np.flatnonzero(obs_pt == j)
         used = bool(sol.keep[j])
-        entry = {"point": name, "kind": data.points.kinds[j], "used": used,
+        entry: dict[str, Any] = {"point": name, "kind": data.points.kinds[j], "used": used,
                  "xyz_m": sol.points[j].tolist() if used else None,
                  "sd_m": sol.point_sd[j].tolist() if used else None,
                  "n_cameras": int(sel.size), "rms_px": rms_px(res[sel]) if sel.size else None,

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import csv
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -59,16 +59,25 @@ class LedPoints:
 
 
 def _number(path: Path, row: int, key: str, text: str | None, integer: bool = False) -> float:
-    try:
-        value = float(text) if not integer else int(text)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
+    value = _parsed(text, integer)
+    if value is None:
         what = "an integer" if integer else "a number"
-        raise InputError(f"{path}: row {row}: {key} must be {what}, got {text!r}") from None
+        raise InputError(f"{path}: row {row}: {key} must be {what}, got {text!r}")
     if not math.isfinite(value):
         raise InputError(f"{path}: row {row}: {key} must be finite, got {text!r}")
     if integer and abs(value) > 2**31 - 1:  # a frame number, not an accident of the keyboard
         raise InputError(f"{path}: row {row}: {key} {text!r} is out of range for a frame number")
     return value
+
+
+def _parsed(text: str | None, integer: bool) -> float | None:
+    """The number ``text`` holds (an int when ``integer``); None when it holds none."""
+    if text is None:
+        return None
+    try:
+        return float(text) if not integer else int(text)
+    except ValueError:
+        return None
 
 
 def _rows(path: Path) -> tuple[list[str], list[dict[str, str]]]:
@@ -102,13 +111,7 @@ def read_points_csv(path: str | Path, need_frames: bool = True) -> LedPoints:
     """
     p = Path(path)
     header, rows = _rows(p)
-    required = _REQUIRED + (("first_frame", "last_frame") if need_frames else ())
-    missing = [k for k in required if k not in header]
-    if missing:
-        raise InputError(f"{p}: missing column {missing[0]!r} (columns: {', '.join(header) or 'none'})")
-    unknown = [k for k in header if k not in _REQUIRED + _OPTIONAL]
-    if unknown:
-        raise InputError(f"{p}: unknown column {unknown[0]!r}")
+    _check_header(p, header, need_frames)
     if not rows:
         raise InputError(f"{p}: no points")
     names, kinds, frames, known, sigma = [], [], [], [], []
@@ -121,40 +124,70 @@ def read_points_csv(path: str | Path, need_frames: bool = True) -> LedPoints:
         kind = (r.get("kind") or "").strip()
         if kind not in KINDS:
             raise InputError(f"{p}: row {i}: kind must be one of {', '.join(KINDS)}, got {kind!r}")
-        xyz = []
-        for key, needed in zip(("x_m", "y_m", "z_m"), KINDS[kind], strict=True):
-            text = (r.get(key) or "").strip()
-            if needed and not text:
-                raise InputError(f"{p}: row {i}: a {kind} point needs {key}")
-            if not needed and text:
-                raise InputError(f"{p}: row {i}: a {kind} point has no known {key}; leave it empty")
-            xyz.append(_number(p, i, key, text) if needed else math.nan)
-        s = []
-        for key in ("sigma_xy_m", "sigma_z_m"):
-            text = (r.get(key) or "").strip()
-            value = _number(p, i, key, text) if text else _DEFAULT_SIGMA_M
-            if value <= 0:
-                raise InputError(f"{p}: row {i}: {key} must be > 0, got {text!r}")
-            s.append(value)
-        if "first_frame" in header:
-            a = int(_number(p, i, "first_frame", r.get("first_frame"), integer=True))
-            b = int(_number(p, i, "last_frame", r.get("last_frame"), integer=True))
-            if a < 0 or b < a + 1:
-                raise InputError(f"{p}: row {i}: frames {a}–{b}: need 0 ≤ first_frame < last_frame")
-        else:
-            a = b = -1
+        xyz = _known_xyz(p, i, r, kind)
+        s_xy, s_z = _sigmas(p, i, r)
         names.append(name)
         kinds.append(kind)
-        frames.append((a, b))
+        frames.append(_frame_range(p, i, r) if "first_frame" in header else (-1, -1))
         known.append(xyz)
-        sigma.append([s[0], s[0], s[1]])
+        sigma.append([s_xy, s_xy, s_z])
     fr = np.array(frames, np.int64)
+    _check_overlaps(p, names, fr)
+    return LedPoints(tuple(names), tuple(kinds), fr, np.array(known), np.array(sigma))
+
+
+def _check_header(p: Path, header: list[str], need_frames: bool) -> None:
+    """Every required column (the frames too when ``need_frames``) and no unknown one."""
+    required = _REQUIRED + (("first_frame", "last_frame") if need_frames else ())
+    missing = [k for k in required if k not in header]
+    if missing:
+        raise InputError(f"{p}: missing column {missing[0]!r} (columns: {', '.join(header) or 'none'})")
+    unknown = [k for k in header if k not in _REQUIRED + _OPTIONAL]
+    if unknown:
+        raise InputError(f"{p}: unknown column {unknown[0]!r}")
+
+
+def _known_xyz(p: Path, i: int, r: Mapping[str, str], kind: str) -> list[float]:
+    """Row ``i``'s x_m, y_m, z_m: given exactly where its ``kind`` knows them, nan elsewhere."""
+    xyz = []
+    for key, needed in zip(("x_m", "y_m", "z_m"), KINDS[kind], strict=True):
+        text = (r.get(key) or "").strip()
+        if needed and not text:
+            raise InputError(f"{p}: row {i}: a {kind} point needs {key}")
+        if not needed and text:
+            raise InputError(f"{p}: row {i}: a {kind} point has no known {key}; leave it empty")
+        xyz.append(_number(p, i, key, text) if needed else math.nan)
+    return xyz
+
+
+def _sigmas(p: Path, i: int, r: Mapping[str, str]) -> tuple[float, float]:
+    """Row ``i``'s σ of the known coordinates (m): horizontal, vertical; > 0, 1 mm when not given."""
+    s = []
+    for key in ("sigma_xy_m", "sigma_z_m"):
+        text = (r.get(key) or "").strip()
+        value = _number(p, i, key, text) if text else _DEFAULT_SIGMA_M
+        if value <= 0:
+            raise InputError(f"{p}: row {i}: {key} must be > 0, got {text!r}")
+        s.append(value)
+    return s[0], s[1]
+
+
+def _frame_range(p: Path, i: int, r: Mapping[str, str]) -> tuple[int, int]:
+    """Row ``i``'s first and last frame (inclusive), at least two frames."""
+    a = int(_number(p, i, "first_frame", r.get("first_frame"), integer=True))
+    b = int(_number(p, i, "last_frame", r.get("last_frame"), integer=True))
+    if a < 0 or b < a + 1:
+        raise InputError(f"{p}: row {i}: frames {a}–{b}: need 0 ≤ first_frame < last_frame")
+    return a, b
+
+
+def _check_overlaps(p: Path, names: list[str], fr: NDArray) -> None:
+    """No two points' frame ranges overlap (when the file has frames)."""
     if fr[0, 0] >= 0:
         order = np.argsort(fr[:, 0])
         for a, b in zip(order[:-1], order[1:], strict=True):
             if fr[b, 0] <= fr[a, 1]:
                 raise InputError(f"{p}: the frames of {names[a]!r} and {names[b]!r} overlap")
-    return LedPoints(tuple(names), tuple(kinds), fr, np.array(known), np.array(sigma))
 
 
 def read_observations_csv(path: str | Path, points: LedPoints, cameras: Sequence[str]) -> dict[str, NDArray]:

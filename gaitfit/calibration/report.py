@@ -23,7 +23,7 @@ import math
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 import plotly.graph_objects as go
@@ -54,7 +54,8 @@ _LABELS = {"omega": "ω", "phi": "φ", "kappa": "κ"} | {
     k: f"{k[0]}<sub>{k[-1]}</sub>" for k in ("hx", "hy", "s_y")
 }
 _UNITS = {"position": "m", "omega": "deg", "phi": "deg", "kappa": "deg", "c": "px", "hx": "px", "hy": "px"}
-_KINDS = {"led": "LED", "board": "board", "led+board": "LED + board"}
+# keyed by whatever the report's "kind" holds (any JSON value is looked up)
+_KINDS: dict[object, str] = {"led": "LED", "board": "board", "led+board": "LED + board"}
 _FLAG = '<strong class="flag" style="color:#b00020">⚠ {}</strong>'
 _UNUSED = '<span class="muted">not used</span>'
 _BOX = (
@@ -84,7 +85,7 @@ def _map(value: Any) -> Mapping[str, Any]:
     return value if isinstance(value, Mapping) else {}
 
 
-def _xy(value: Any, n: int = 2) -> bool:
+def _xy(value: Any, n: int = 2) -> TypeGuard[Sequence[float]]:
     """Whether ``value`` is a list of ``n`` finite numbers."""
     return isinstance(value, list | tuple) and len(value) == n and all(map(finite, value))
 
@@ -191,7 +192,8 @@ def _summary(report: Mapping[str, Any]) -> tuple[str, ...]:
 
 def _sync(cam: Mapping[str, Any]) -> tuple[str, str]:
     sign = cam.get("sync_sign")
-    text = {1: "+1 (LED on in even frames)", -1: "−1 (LED on in odd frames)"}.get(sign, "not available")
+    texts: dict[object, str] = {1: "+1 (LED on in even frames)", -1: "−1 (LED on in odd frames)"}
+    text = texts.get(sign, "not available")
     delayed = cam.get("delayed")
     late = "not available" if delayed is None else (_FLAG.format("yes") if delayed else "no")
     return text, late
@@ -321,17 +323,17 @@ def _rig_figure(
         )
     vol = _map(report.get("volume"))
     xr, yr, zs = vol.get("x_m"), vol.get("y_m"), [z for z in vol.get("heights_m") or [] if finite(z)]
-    have_box = _xy(xr) and _xy(yr)
+    box = (xr, yr) if _xy(xr) and _xy(yr) else None
     if pts is not None and len(pts):
         (x0, y0), (x1, y1) = np.nanmin(pts[:, :2], axis=0), np.nanmax(pts[:, :2], axis=0)
-    elif have_box:
-        (x0, x1), (y0, y1) = xr, yr
-    if (pts is not None and len(pts)) or have_box:
+    elif box is not None:
+        (x0, x1), (y0, y1) = box
+    if (pts is not None and len(pts)) or box is not None:
         floor = np.array([[x0, y0, 0], [x1, y0, 0], [x1, y1, 0], [x0, y1, 0], [x0, y0, 0]], dtype=float)
         fig.add_trace(_lines3d([floor], "floor z = 0", "#777777", "floor"))
-    if have_box:
+    if box is not None:
         z0, z1 = (min(zs), max(zs)) if zs else (0.0, 1.8)
-        c = np.array([[x, y, z] for z in (z0, z1) for y in yr for x in xr], dtype=float)
+        c = np.array([[x, y, z] for z in (z0, z1) for y in box[1] for x in box[0]], dtype=float)
         edges = [(a, b) for a in range(8) for b in range(a + 1, 8) if (a ^ b) in (1, 2, 4)]
         fig.add_trace(_lines3d([c[[a, b]] for a, b in edges], "volume grid", "#2ca02c", "volume", "dash"))
     scene = {f"{a}axis": {"title": f"{a} (m)", "showbackground": False} for a in "xyz"}

@@ -107,9 +107,9 @@ def _report(kind: str, folder: Path, names: list[str], result: BundleResult, war
     doc["cameras"] = cams
     doc["warnings"] = list(warnings)
     if sync is not None:
-        for cam in sync.delayed:
+        for name in sync.delayed:
             doc["warnings"].append(
-                f"{cam}: the LED's band-pass response has the other sign than in the other cameras: "
+                f"{name}: the LED's band-pass response has the other sign than in the other cameras: "
                 "this camera runs one frame late (or early); check its trigger"
             )
     return doc
@@ -179,7 +179,7 @@ def run_calibrate(
     inputs = _inputs(root, options)
     timings: dict[str, float] = {}
     if inputs.points is not None:
-        doc, result, points_xyz = _calibrate_led(inputs, timings, progress)
+        doc, result, points_xyz = _calibrate_led(inputs, inputs.points, timings, progress)
     else:
         doc, result = _calibrate_boards(inputs, timings, progress)
         points_xyz = None
@@ -228,21 +228,24 @@ def _inputs(root: Path, options: CalibrateOptions) -> _Inputs:
 
 
 def _calibrate_led(
-    inputs: _Inputs, timings: dict[str, float], progress: Callable[[int, int], None] | None
+    inputs: _Inputs,
+    points_path: Path,
+    timings: dict[str, float],
+    progress: Callable[[int, int], None] | None,
 ) -> tuple[dict, BundleResult, np.ndarray]:
     """The LED flow (:mod:`~gaitfit.calibration.led_solve`), the board views joining it when there is a board.
 
-    Returns the report, the adjustment and the adjusted points (P, 3), m; adds the stage times to
-    ``timings``.
+    ``points_path`` is the LED point list (``inputs.points``). Returns the report, the adjustment
+    and the adjusted points (P, 3), m; adds the stage times to ``timings``.
     """
     root, boards, initial_path = inputs.root, inputs.boards, inputs.initial
     kind = "led+board" if boards is not None else "led"
-    board = None
+    detected = None
     if boards is not None:  # the board views join the LED adjustment and give the lens distortion
         b, dets, timings["board_detection_s"] = board_detections(boards[0], boards[1], None)
-        board = (b, dets)
+        detected = (boards[0], b, dets)
     t0 = time.perf_counter()
-    data = read_led_data(root, inputs.points, inputs.settings.get("cameras"), progress)
+    data = read_led_data(root, points_path, inputs.settings.get("cameras"), progress)
     timings["detection_s"] = time.perf_counter() - t0
     names = list(data.xy)
     sizes = data.sizes
@@ -253,8 +256,10 @@ def _calibrate_led(
         data = LedData(data.points, data.xy, {c: (initial[c].width, initial[c].height)
                                                for c in names if c in initial}, None, None)  # fmt: skip
     cams0 = starting_cameras(names, data, initial)
-    if board is not None:
-        board = check_board_for_led(board, boards[0], cams0)
+    board = None
+    if detected is not None:
+        board_path, b, dets = detected
+        board = check_board_for_led((b, dets), board_path, cams0)
     t0 = time.perf_counter()
     sol = solve_led(names, data, cams0, inputs.interior, inputs.sigma_px, board)
     result = sol.result
