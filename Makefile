@@ -32,6 +32,7 @@ demo: $(STAMP)
 
 test: $(DEVSTAMP)
 	$(BIN)/python -m ruff check gaitfit tests bench tools
+	$(BIN)/python -m mypy gaitfit
 	$(BIN)/python -m pytest -q -n $(PYTEST_WORKERS) --dist loadfile --durations=15
 
 lint: $(DEVSTAMP)
@@ -55,4 +56,4 @@ bench: $(STAMP)
 	$(BIN)/python bench/bench_real_video.py bench-real-video
 
 clean:
-	rm -rf $(VENV) demo-results bench-analyze bench-motion bench-outcomes bench-init bench-calibration bench-fuzz bench-rigs bench-real-video .pytest_cache
+	rm -rf $(VENV) demo-results bench-analyze bench-motion bench-outcomes bench-init bench-calibration bench-fuzz bench-rigs bench-real-video .pytest_cache .mypy_cache

@@ -145,7 +145,6 @@ class ArrowSystem:
         yl[self.dummy] = 0.0
         return yg / sg, yl / sl
 
-
     def covariance(self, rank_tol: float, n_frames: int) -> ArrowCovariance:
         """Rank, null space and the cofactor blocks of the undamped system at a solution.
 
