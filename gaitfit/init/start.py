@@ -32,7 +32,7 @@ from gaitfit.camera import Camera
 from gaitfit.init.phase import leg_spread
 from gaitfit.render.labels import shape_label_crop, shape_label_image
 from gaitfit.shape import Cone, TemplateAttachment
-from gaitfit.shape.fitting_mesh import shape_meshes
+from gaitfit.shape.fitting_mesh import ShapeMeshes, shape_meshes
 
 __all__ = [
     "LEG_BAND_M",
@@ -127,9 +127,9 @@ def spread_phase_offset(
     return float(np.angle(c))
 
 
-def _crop_mask(camera: Camera, meshes: object, box: tuple[int, int, int, int]) -> NDArray:
+def _crop_mask(camera: Camera, meshes: ShapeMeshes, box: tuple[int, int, int, int]) -> NDArray:
     """The model's silhouette inside ``box`` (x0, y0, x1, y1) only, rendered in its own crop."""
-    labels, (lx, ly) = shape_label_crop(camera, meshes)  # type: ignore[arg-type]
+    labels, (lx, ly) = shape_label_crop(camera, meshes)
     x0, y0, x1, y1 = box
     out = np.zeros((y1 - y0, x1 - x0), dtype=bool)
     ax, ay = max(x0, lx), max(y0, ly)

@@ -295,7 +295,7 @@ class SequenceLayout:
             parts.append(np.delete(th, self._fixed))
         elif self.timing == "period":
             try:
-                period = float(timing)  # type: ignore[arg-type]
+                period = float(timing)  # type: ignore[arg-type]  # any ArrayLike: what float() refuses is caught
             except (TypeError, ValueError):
                 period = math.nan
             if not period > 0:
