@@ -282,6 +282,9 @@ class Camera:
     position: NDArray
     rotation: NDArray
     distortion: NDArray | None = None
+    # (5.1) and its inverse, derived from the fields above in __post_init__
+    _T_world_cam: NDArray = dataclasses.field(init=False, repr=False)
+    _T_cam_world: NDArray = dataclasses.field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name:
@@ -325,7 +328,10 @@ class Camera:
             and np.array_equal(self.h, other.h)
             and np.array_equal(self.position, other.position)
             and np.array_equal(self.rotation, other.rotation)
-            and (self.distortion is None or np.array_equal(self.distortion, other.distortion))
+            and (
+                self.distortion is None  # then other's is None too (checked above)
+                or (other.distortion is not None and np.array_equal(self.distortion, other.distortion))
+            )
         )
 
     def __hash__(self) -> int:
@@ -343,12 +349,12 @@ class Camera:
     @property
     def T_world_cam(self) -> NDArray:
         """Pose (5.1), shape (4, 4): camera coordinates → world coordinates (read-only)."""
-        return self._T_world_cam  # type: ignore[attr-defined]
+        return self._T_world_cam
 
     @property
     def T_cam_world(self) -> NDArray:
         """Inverse of (5.1), shape (4, 4): world coordinates → camera coordinates (read-only)."""
-        return self._T_cam_world  # type: ignore[attr-defined]
+        return self._T_cam_world
 
     @property
     def R_world_cam(self) -> NDArray:
@@ -681,5 +687,5 @@ class Camera:
             s_y=1.0,
             position=pos,
             rotation=euler_from_rotation(R_world_cam),
-            distortion=distortion,
+            distortion=None if distortion is None else _array("distortion", distortion, (5,)),
         )

@@ -286,6 +286,7 @@ def world_shapes(
                 groups.append((tpl.template, [t]))
         for template, idx in groups:
             c = template.evaluate(pk[idx], pf[idx], n, side=side[idx])
+            assert c.dp_dside is not None  # given a side, a template in 3D gives ∂p/∂s
             tp[idx], tn[idx] = c.points, c.normals
             tj[idx] = (
                 c.dp_dpk @ dpk[idx][:, None, None]
@@ -362,7 +363,7 @@ def model_contours(
     n = int(n_per_line)
     if n < 2:
         raise ValueError(f"n_per_line must be ≥ 2, got {n_per_line}")
-    fitting = FittingModel(model, cones, templates, lengths)
+    fitting = FittingModel(model, tuple(cones), tuple(templates), np.asarray(lengths))
     world = world_shapes(fitting, x, n)
     return project_contours(
         world, fitting, [camera], len(model.dofs), n, method=method, min_foreshortening=min_foreshortening

@@ -213,7 +213,7 @@ def _next_flip(
     cost = np.where(np.isfinite(per_view) & seeing, per_view, 0.0).sum(axis=1)
     ref = np.full(cur.shape, np.nan)
     for i, k in enumerate(cand):
-        ref[k] = cameras[k].project(tri.points[1 + n + i])
+        ref[k] = cameras[int(k)].project(tri.points[1 + n + i])
     clear = _clearly_swapped(cur, cur_ok, ref, perm, joints, rule)[cand] & (cost[1:] < cost[0])
     if not clear.any():
         return None

@@ -14,7 +14,7 @@ A region of interest ``roi`` is ``(x0, y0, x1, y1)`` px, half-open: columns ``x0
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Sequence, Sized
 from dataclasses import dataclass
 
 import numpy as np
@@ -96,7 +96,7 @@ class BackgroundModel:
         return self.mean.shape[0], self.mean.shape[1]
 
     @classmethod
-    def from_images(cls, images: ArrayLike | Iterable[ArrayLike]) -> BackgroundModel:
+    def from_images(cls, images: NDArray | Iterable[ArrayLike]) -> BackgroundModel:
         """Background model from one or more empty-scene images.
 
         Parameters
@@ -120,7 +120,7 @@ class BackgroundModel:
 
     @classmethod
     def from_frames(
-        cls, frames: ArrayLike | Iterable[ArrayLike], n_samples: int = 25, n_frames: int | None = None
+        cls, frames: NDArray | Iterable[ArrayLike], n_samples: int = 25, n_frames: int | None = None
     ) -> BackgroundModel:
         """Background model estimated from the trial itself (subject present but moving).
 
@@ -151,21 +151,21 @@ class BackgroundModel:
         if int(n_samples) < 1:
             raise InputError(f"n_samples: must be >= 1, got {n_samples}")
         n_samples = int(n_samples)
-        if hasattr(frames, "__len__") and hasattr(frames, "__getitem__"):
-            n = len(frames)  # type: ignore[arg-type]
+        if isinstance(frames, Sized) and hasattr(frames, "__getitem__"):
+            n = len(frames)
             if n == 0:
                 raise InputError("frames: no frames given")
             idx = np.unique(np.linspace(0, n - 1, min(n, n_samples)).round().astype(int))
-            picked = [frames[int(i)] for i in idx]  # type: ignore[index]
+            picked = [frames[int(i)] for i in idx]
         elif n_frames is not None:
             want = set(
                 np.unique(
                     np.linspace(0, int(n_frames) - 1, min(int(n_frames), n_samples)).round().astype(int)
                 ).tolist()
             )
-            picked = [f for i, f in enumerate(frames) if i in want]  # type: ignore[union-attr]
+            picked = [f for i, f in enumerate(frames) if i in want]
         else:
-            allf = list(frames)  # type: ignore[arg-type]
+            allf = list(frames)
             if not allf:
                 raise InputError("frames: no frames given")
             idx = np.unique(np.linspace(0, len(allf) - 1, min(len(allf), n_samples)).round().astype(int))
@@ -187,14 +187,15 @@ class BackgroundModel:
         return cls(mean.astype(np.float32), spread.astype(np.float32), n)
 
 
-def _stack(images: ArrayLike | Iterable[ArrayLike], name: str) -> NDArray:
+def _stack(images: NDArray | Iterable[ArrayLike], name: str) -> NDArray:
     """Images as one float32 array (N, H, W, 3)."""
+    seq: list[ArrayLike]
     if isinstance(images, np.ndarray) and images.ndim in (2, 3):
         seq = [images]
     elif isinstance(images, np.ndarray) and images.ndim == 4:
         seq = list(images)
     else:
-        seq = list(images)  # type: ignore[arg-type]
+        seq = list(images)
     if not seq:
         raise InputError(f"{name}: no images given")
     out = [_as_image(im, f"{name}[{i}]") for i, im in enumerate(seq)]

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Iterator, Sequence
+from collections.abc import Generator, Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -128,7 +128,9 @@ class CameraStream:
     def __iter__(self) -> Iterator[NDArray[np.uint8]]:
         return self.iter_frames()
 
-    def iter_frames(self, start: int = 0, stop: int | None = None) -> Iterator[NDArray[np.uint8]]:
+    def iter_frames(
+        self, start: int = 0, stop: int | None = None
+    ) -> Generator[NDArray[np.uint8], None, None]:
         """Yield frames ``start … stop-1`` as RGB arrays (height, width, 3) uint8, decoded in order.
 
         A video is decoded sequentially from its first frame (frames before ``start`` are decoded
@@ -176,13 +178,13 @@ class CameraStream:
                 f"the first frame is {self._width}×{self._height}"
             )
 
-    def _iter_images(self, start: int, stop: int) -> Iterator[NDArray[np.uint8]]:
+    def _iter_images(self, start: int, stop: int) -> Generator[NDArray[np.uint8], None, None]:
         for index in range(start, stop):
             image = read_image(self.files[index], self.camera_id, index)
             self._check_shape(image, index)
             yield image
 
-    def _iter_video(self, start: int, stop: int) -> Iterator[NDArray[np.uint8]]:
+    def _iter_video(self, start: int, stop: int) -> Generator[NDArray[np.uint8], None, None]:
         import av
 
         container = _open_container(self.path, self.camera_id)
@@ -206,6 +208,7 @@ class CameraStream:
                         self.repeated_frames = missing
                     if frame is None:
                         frame = last  # not-coded frames at the end: repeat the last picture
+                        assert frame is not None  # a video without any frame raised above
                     last = frame
                     if index >= start:
                         image = frame.to_ndarray(format="rgb24")

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import weakref
 from collections.abc import Sequence
+from types import ModuleType
 
 import cv2
 import numpy as np
@@ -21,6 +22,7 @@ from gaitfit.errors import InputError
 from gaitfit.image.background import _CroppedBackground
 from gaitfit.image.segmentation import Segmenter, _kernel
 
+_numba: ModuleType | None
 try:
     import numba as _numba
 except ImportError:  # pragma: no cover
@@ -256,7 +258,7 @@ class ColourSegmenter(Segmenter):
             held[np.unique(lab[inner > 0])] = True
             held[0] = False
             if held.any():
-                out = held[lab]
+                out = held[lab]  # type: ignore[index]  # cv2 stubs: int32 labels typed as an int or float MatLike
         res = mask.copy()
         res[y0:y1, x0:x1] = out
         return res

@@ -13,6 +13,7 @@ import os
 import re
 from collections.abc import Iterator
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -69,7 +70,8 @@ def read_image(path: str | os.PathLike[str], camera_id: str, index: int | None =
         image = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
     if image is None:
         raise InputError(f"{where}: not a readable image (corrupt or empty file)")
-    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+    # cv2's stubs type every image as an int or float MatLike; a uint8 image converts to uint8
+    return cast("NDArray[np.uint8]", cv2.cvtColor(image, cv2.COLOR_BGR2RGB))
 
 
 def numbered_frames(path: Path, camera_id: str) -> list[Path]:

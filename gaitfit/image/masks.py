@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -76,4 +77,5 @@ class MaskFolder:
                 f"{path}: --masks: {image.shape[1]}×{image.shape[0]} px, but camera {cam.name} is "
                 f"{cam.width}×{cam.height} px"
             )
-        return image.any(axis=2)
+        # numpy's stubs give any(axis=...) as a bool scalar or array; an (H, W, 3) image gives (H, W)
+        return cast("NDArray[np.bool_]", image.any(axis=2))

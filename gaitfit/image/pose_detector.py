@@ -123,6 +123,10 @@ def require_blazepose() -> ModuleType:
     except ImportError as exc:
         raise InputError(f"the keypoint detector is not installed ({exc}); {INSTALL_HINT}") from None
     version = getattr(mp, "__version__", "?")
+    if mp.__file__ is None:  # a namespace package: some folder named mediapipe, not the library
+        raise InputError(
+            f"the keypoint detector is not installed (mediapipe has no module file); {INSTALL_HINT}"
+        )
     root = Path(mp.__file__).parent
     if not hasattr(mp, "solutions") or not hasattr(mp.solutions, "pose"):
         raise InputError(f"mediapipe {version}: no BlazePose solution (1.x dropped it); {INSTALL_HINT}")

@@ -176,7 +176,7 @@ class Segmenter:
 
     def _clean(self, raw: NDArray, xy: tuple[float, float] | None) -> tuple[NDArray, int]:
         """Morphology, component selection and hole filling; returns (mask bool, n components)."""
-        m = raw.view(np.uint8) if raw.dtype == bool else raw.astype(np.uint8)
+        m: NDArray = raw.view(np.uint8) if raw.dtype == bool else raw.astype(np.uint8)
         if self.open_px > 1:
             m = cv2.morphologyEx(m, cv2.MORPH_OPEN, _kernel(self.open_px))
         if self.close_px > 1:  # before the selection, so a limb cut by a background edge stays joined
@@ -186,6 +186,7 @@ class Segmenter:
         if ncomp == 0:
             return np.zeros(raw.shape, bool), 0
         areas = stats[1:, cv2.CC_STAT_AREA]
+        keep: NDArray | list[int]
         if self.keep == "all":
             keep = np.flatnonzero(areas >= self.min_component_fraction * areas.max()) + 1
         else:
@@ -199,7 +200,7 @@ class Segmenter:
                 keep = sorted(set(keep) | set(extra.tolist()))
         lut = np.zeros(n, np.uint8)
         lut[np.asarray(keep)] = 1
-        m = lut[labels]
+        m = lut[labels]  # type: ignore[index]  # cv2 stubs: int32 labels typed as an int or float MatLike
         if self.fill_holes_max_fraction > 0:
             m = _fill_holes(m, self.fill_holes_max_fraction)
         return m.astype(bool), ncomp
@@ -253,7 +254,7 @@ def _fill_holes(mask: NDArray, max_fraction: float) -> NDArray:
     if not holes[1:].any():
         return mask
     out = mask.copy()
-    out[y : y + h, x : x + w] |= holes[lab[1:-1, 1:-1]].view(np.uint8)
+    out[y : y + h, x : x + w] |= holes[lab[1:-1, 1:-1]].view(np.uint8)  # type: ignore[index]  # cv2 stubs: int32 labels typed as an int or float MatLike
     return out
 
 

@@ -217,20 +217,20 @@ def open_streams(
         if s.n_frames != n_ref:
             raise InputError(f"{s._where()}: {s.n_frames} frames, the other cameras have {n_ref}")
 
-    videos = [s for s in listed if s.fps is not None]
+    videos = [(s, s.fps) for s in listed if s.fps is not None]  # (stream, its rate)
     if fps is not None:
-        for s in videos:
-            if not math.isclose(s.fps, fps, rel_tol=_RATE_RTOL):
-                raise InputError(f"{s._where()}: video is at {s.fps:g} fps, the trial's rate is {fps:g} fps")
+        for s, s_fps in videos:
+            if not math.isclose(s_fps, fps, rel_tol=_RATE_RTOL):
+                raise InputError(f"{s._where()}: video is at {s_fps:g} fps, the trial's rate is {fps:g} fps")
         rate: float | None = float(fps)
     elif videos:
-        rate = _reference(round(s.fps, 3) for s in videos)
-        for s in videos:
-            if not math.isclose(s.fps, rate, rel_tol=_RATE_RTOL):
+        rate = _reference(round(s_fps, 3) for _, s_fps in videos)
+        for s, s_fps in videos:
+            if not math.isclose(s_fps, rate, rel_tol=_RATE_RTOL):
                 raise InputError(
-                    f"{s._where()}: video is at {s.fps:g} fps, the other cameras at {rate:g} fps"
+                    f"{s._where()}: video is at {s_fps:g} fps, the other cameras at {rate:g} fps"
                 )
-        rate = next(s.fps for s in videos if math.isclose(s.fps, rate, rel_tol=_RATE_RTOL))
+        rate = next(s_fps for _, s_fps in videos if math.isclose(s_fps, rate, rel_tol=_RATE_RTOL))
     else:
         rate = None
 
@@ -313,7 +313,7 @@ def open_trial_streams(
         No camera list, a missing or unreadable video (the message names the camera and the paths
         looked for), or cameras that disagree in frame count, rate or calibrated size.
     """
-    trial = read_trial(trial_dir, missing_ok=True)
+    trial = read_trial(Path(trial_dir), missing_ok=True)
     root, toml_path = trial.folder, trial.path
     if cameras is None:
         if trial.cameras is None:

@@ -109,7 +109,7 @@ def _fitting(
 
     The foot templates only with ``settings.use_feet``.
     """
-    return FittingModel(ctx.model, cones, templates, lengths).with_feet(ctx.settings.use_feet)
+    return FittingModel(ctx.model, tuple(cones), tuple(templates), lengths).with_feet(ctx.settings.use_feet)
 
 
 def _init_worker(context: FitContext) -> None:

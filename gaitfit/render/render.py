@@ -78,7 +78,7 @@ class Rendering:
     @property
     def shape(self) -> tuple[int, int]:
         """Image size ``(H, W)`` in pixels."""
-        return self.index.shape  # type: ignore[return-value]
+        return self.index.shape
 
 
 # ------------------------------------------------------------------------------ validation
