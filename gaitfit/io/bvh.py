@@ -382,6 +382,8 @@ def _parse(path: Path) -> tuple[list[tuple[str, int, list[str]]], NDArray, float
             raise InputError(f"{path}: not a BVH file (no HIERARCHY)")
         joints, i = _parse_hierarchy(path, tokens)
         n_frames, dt, vals = _parse_motion(path, tokens, i)
+    except InputError:  # an InputError is a ValueError: its own message, not "malformed"
+        raise
     except (IndexError, ValueError):
         raise InputError(f"{path}: malformed BVH") from None
     n_ch = sum(len(c) for _, _, c in joints)

@@ -424,6 +424,8 @@ def bvh_joint_positions(path: Path) -> tuple[list[str], list[int], NDArray, floa
         n_frames = int(tokens[i + 2])
         dt = float(tokens[i + 5])
         vals = np.array([float(v) for v in tokens[i + 6 :]])
+    except InputError:  # an InputError is a ValueError: its own message, not "malformed"
+        raise
     except (IndexError, ValueError):
         raise _fail(path, "malformed BVH") from None
     n_ch = sum(len(c) for c in h.channels)

@@ -128,3 +128,16 @@ def test_bad_files(tmp_path):
     # a valid BVH of another model: the message says which joint differs
     with pytest.raises(InputError, match="good.bvh: hierarchy is not that of model 'legs_obliquity'"):
         read_bvh_angles(good, load_model("legs_obliquity"))
+
+
+def test_a_bad_hierarchy_is_named_not_just_malformed(tmp_path):
+    """The parsers' own messages reach the user (an InputError is a ValueError: not re-wrapped)."""
+    model = load_model("legs")
+    good = write_bvh(tmp_path / "good.bvh", model, lengths_from_height(model, 1.7),
+                     np.tile(model.default_state(), (3, 1)), FPS)  # fmt: skip
+    bad = tmp_path / "bad.bvh"
+    bad.write_text(good.read_text().replace("OFFSET", "OFFSE", 1))
+    with pytest.raises(InputError, match=r"bad\.bvh: unexpected token 'OFFSE' in HIERARCHY"):
+        read_bvh_angles(bad, model)
+    with pytest.raises(InputError, match=r"bad\.bvh: unexpected token 'OFFSE' in HIERARCHY"):
+        read_bvh(bad)
