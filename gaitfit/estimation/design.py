@@ -244,6 +244,23 @@ def _analyse_dense(Ns: NDArray, s: NDArray, rank_tol: float, cov_cols: NDArray) 
     return Analysis(rank, Vt[~keep].T, condition, Q[np.ix_(cov_cols, cov_cols)], np.diag(Q))
 
 
+def _onenormest_reproducible(op: spla.LinearOperator) -> float:
+    """``scipy.sparse.linalg.onenormest`` with the same answer every run.
+
+    It draws its starting vectors from numpy's global random state, so the estimate (and a
+    condition number, a rank decision and a calibration report with it) would change from run to
+    run and with whatever drew random numbers before; here it draws from a fixed seed and the
+    global state is left as it was.
+    """
+    # the legacy global state is what onenormest draws from (NPY002 is about new code's own draws)
+    state = np.random.get_state()  # noqa: NPY002
+    np.random.seed(0)  # noqa: NPY002
+    try:
+        return float(spla.onenormest(op))
+    finally:
+        np.random.set_state(state)  # noqa: NPY002
+
+
 def _analyse_sparse(Ns: sp.csc_matrix, s: NDArray, rank_tol: float, cov_cols: NDArray) -> Analysis:
     u = Ns.shape[0]
     eye = sp.identity(u, format="csc")
@@ -255,12 +272,12 @@ def _analyse_sparse(Ns: sp.csc_matrix, s: NDArray, rank_tol: float, cov_cols: ND
         singular = True
     piv = np.abs(lu.U.diagonal())
     n_small = int(np.count_nonzero(piv <= rank_tol * piv.max()))
-    norm1 = spla.onenormest(Ns)
+    norm1 = float(abs(Ns).sum(axis=0).max())  # exact: the largest column sum
     if singular:
         condition = math.inf
     else:
         inv = spla.LinearOperator((u, u), matvec=lu.solve, rmatvec=lu.solve, dtype=float)
-        condition = float(norm1 * spla.onenormest(inv))
+        condition = norm1 * _onenormest_reproducible(inv)
     null = np.zeros((u, 0))
     if n_small > 0 or condition > 1.0 / rank_tol:
         # subspace inverse iteration: (N_s + δI)⁻¹ amplifies null directions by ~1/δ

@@ -439,3 +439,18 @@ def test_large_sparse_problem_skips_the_covariance_block_but_not_the_sds():
     assert np.all(np.isfinite(res.sd)) and np.all(res.sd > 0) and res.undetermined == ()
     block = adjust(evaluate, x0, names, covariance_cols=[0, 1, 2099])
     np.testing.assert_allclose(np.sqrt(np.diag(block.covariance)), res.sd[[0, 1, 2099]], rtol=1e-9)
+
+
+def test_the_sparse_condition_number_is_reproducible_and_leaves_the_global_random_state():
+    """onenormest draws from numpy's global state: the estimate must not depend on it."""
+    evaluate, x0, names = range_sequence(np.random.default_rng(9))
+    dense = adjust(evaluate, x0, names, sparse=False)
+    conditions = []
+    for seed in (1, 2, 3):
+        np.random.seed(seed)  # noqa: NPY002 — what some other code did before
+        before = np.random.get_state()[1].copy()  # noqa: NPY002
+        conditions.append(adjust(evaluate, x0, names).condition)
+        assert np.array_equal(np.random.get_state()[1], before)  # noqa: NPY002
+    assert conditions[0] == conditions[1] == conditions[2]
+    # the 1-norm condition (estimated) and the dense path's 2-norm one agree within a small factor
+    assert 0.1 * dense.condition <= conditions[0] <= 10 * dense.condition
