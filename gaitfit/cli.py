@@ -10,7 +10,7 @@ import logging
 import math
 import sys
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import typer
 
@@ -105,14 +105,15 @@ def fit_keypoints(
     from gaitfit.errors import InputError
     from gaitfit.pipeline.fit_keypoints import FitKeypointsOptions
 
-    if robust not in ("huber", "tukey", "none"):
+    losses: dict[str, Literal["huber", "tukey"] | None] = {"huber": "huber", "tukey": "tukey", "none": None}
+    if robust not in losses:
         raise InputError(f"--robust: expected huber, tukey or none, got {robust!r}")
     options = FitKeypointsOptions(
         fps=fps,
         height_m=height,
         layout=layout,
         estimate_lengths=estimate_lengths,
-        robust=None if robust == "none" else robust,
+        robust=losses[robust],
         sigma_px=sigma_px,
         min_confidence=min_confidence,
         force=force,

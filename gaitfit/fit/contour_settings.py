@@ -8,6 +8,7 @@ tolerances, the keypoint rows' weight and the floor condition.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import Literal
 
 import numpy as np
 
@@ -74,7 +75,7 @@ class ContourFitSettings:
     method: str = "exact"
     hip_zone: float = 0.3
     visibility: bool = True
-    robust: str | None = "huber"
+    robust: Literal["huber", "tukey"] | None = "huber"
     max_rounds: int = 8
     max_iterations: int = 3
     tol_rad: float = 3e-3

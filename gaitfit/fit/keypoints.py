@@ -13,6 +13,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -150,7 +151,7 @@ class KeypointFitSettings:
 
     sigma_px: float = 5.0
     min_confidence: float = 0.3
-    robust: str | None = "huber"
+    robust: Literal["huber", "tukey"] | None = "huber"
     estimate_lengths: tuple[str, ...] = ()
     length_prior_rel: float = 0.2
     max_iterations: int = 50

@@ -18,6 +18,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from functools import partial
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -435,7 +436,7 @@ def contour_fit_shape(
             correspondences(fz, cameras, masks[f], z[f * n_dof : (f + 1) * n_dof], settings) for f in range(F)
         ]
         result = adjust(
-            lambda v, obs=obs: _shape_rows(u, cameras, obs, settings, v),
+            partial(_shape_rows, u, cameras, obs, settings),
             z,
             u.names,
             max_iterations=max_iterations,
@@ -455,7 +456,6 @@ def contour_fit_shape(
             break
     assert result is not None
     cols = F * n_dof + np.arange(u.nl)
-    jackknife = _leave_one_camera_out(
-        _shape_rows(u, cameras, obs, settings, z), z.size, settings.robust, cols, u.li, start.lengths.size
-    )
+    rows = _shape_rows(u, cameras, obs, settings, z)
+    jackknife = _leave_one_camera_out(rows, z.size, bool(settings.robust), cols, u.li, start.lengths.size)
     return _shape_fit(u, z, result, rounds, jackknife)

@@ -12,7 +12,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -58,7 +58,7 @@ class FitKeypointsOptions:
     height_m: float | None = None
     layout: str = "auto"
     estimate_lengths: bool = True
-    robust: str | None = "huber"
+    robust: Literal["huber", "tukey"] | None = "huber"
     sigma_px: float = 5.0
     min_confidence: float = 0.3
     force: bool = False
