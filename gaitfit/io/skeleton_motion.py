@@ -113,7 +113,14 @@ def _asf_units(path: Path, asf: _AsfFile, tok: list[str]) -> None:
 
 
 def _asf_root(path: Path, asf: _AsfFile, tok: list[str]) -> None:
-    """A line of ``:root``: the ``order`` of its channels, the ``axis`` order of its rotation."""
+    """A line of ``:root``: the ``order`` of its channels, the ``axis`` order of its rotation.
+
+    Raises
+    ------
+    ValueError
+        An order with other channels than TX TY TZ RX RY RZ; :func:`_read_asf` re-raises it as an
+        InputError naming the file and the line.
+    """
     if tok[0] == "order":
         asf.root_order = [t.upper() for t in tok[1:]]
         if not set(asf.root_order) <= set(_ROOT_CHANNELS):
@@ -140,7 +147,14 @@ def _asf_bonedata(path: Path, asf: _AsfFile, tok: list[str]) -> None:
 
 
 def _asf_bone_keyword(path: Path, cur: dict[str, Any], tok: list[str]) -> None:
-    """A line inside a bone's ``begin … end``: its name, direction, length, axis or dof."""
+    """A line inside a bone's ``begin … end``: its name, direction, length, axis or dof.
+
+    Raises
+    ------
+    ValueError
+        A direction that is not three numbers; :func:`_read_asf` re-raises it as an InputError
+        naming the file and the line.
+    """
     if tok[0] == "name":
         cur["name"] = tok[1]
     elif tok[0] == "direction":
