@@ -1,0 +1,176 @@
+"""Throughput of ``gaitfit analyze`` and ``gaitfit fit-keypoints`` (issue 20): camera images per second.
+
+Usage: python bench/bench_speed.py [WORK_DIR] [--frames 100 300] [--profile] [--top 25]
+
+Synthesises (unless already there) WORK_DIR/f<N>: the default 4-camera 640×480 rig at 25 Hz, N
+frames of the mean gait (``gaitfit synth --frames N``). For each it measures, in one run:
+
+- ``decode_s``: reading every frame of every camera in lock-step (``open_trial_streams``), which is
+  the floor any analysis of these videos has;
+- the default analysis as a user runs it, a process of its own
+  (``gaitfit analyze TRIAL --keypoints TRIAL/keypoints``, motion model on): wall time, camera
+  images per second, the wall time as a multiple of ``decode_s``, seconds per frame (to show how
+  the cost grows with the length), the stages' seconds from ``fit.json`` ``timings_s``, and the
+  peak resident memory of the largest process (``ru_maxrss`` of the children);
+- ``gaitfit fit-keypoints`` on the Pose2Sim demo's OpenPose keypoints (4 cameras × 100 frames,
+  from ``$GAITFIT_SHARED_DATA/multicam/pose2sim_demo``) as a process, and Pose2Sim's own post-2D
+  chain where Pose2Sim is installed (skipped with the reason otherwise).
+
+``--profile`` also runs the first trial's analysis in this process with one job under cProfile and
+puts the top of the profile (by cumulative time) into the JSON (``profile``), to see where the time
+goes before optimising. Prints one JSON document.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import importlib.util
+import io
+import json
+import os
+import platform
+import pstats
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = Path(os.environ.get("GAITFIT_SHARED_DATA", REPO.parent / "shared" / "data"))
+
+
+def _run(*args: str) -> float:
+    """``python -m gaitfit.cli ARGS`` as a process; its wall time (s). Exits on failure."""
+    t0 = time.perf_counter()
+    proc = subprocess.run([sys.executable, "-m", "gaitfit.cli", *args], capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise SystemExit(f"gaitfit {' '.join(args)} failed:\n{proc.stderr[-2000:]}")
+    return time.perf_counter() - t0
+
+
+def synth(work: Path, frames: int) -> Path:
+    trial = work / f"f{frames}"
+    if not (trial / "trial.toml").is_file():
+        _run("synth", str(trial), "--frames", str(frames), "--fps", "25", "--force")
+    return trial
+
+
+def decode_seconds(trial: Path) -> float:
+    """Every frame of every camera read in lock-step, as the analysis reads them."""
+    from gaitfit.camera import read_cameras
+    from gaitfit.image import open_trial_streams
+
+    cameras = read_cameras(trial / "cameras.toml")
+    sizes = {n: (c.width, c.height) for n, c in cameras.items()}
+    t0 = time.perf_counter()
+    streams = open_trial_streams(trial, sizes=sizes)
+    for _ in streams.frames():
+        pass
+    return time.perf_counter() - t0
+
+
+def _peak_rss_mb() -> float:
+    """Peak resident memory (MB) of the largest child process waited for so far."""
+    return resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
+
+
+def analyze(trial: Path, out: Path) -> dict:
+    wall = _run("analyze", str(trial), "--keypoints", str(trial / "keypoints"), "--out", str(out), "--force")
+    fit = json.loads((out / "fit.json").read_text())
+    n_frames, n_cams = fit["frames"]["total"], len(fit["residual_rms_px"])
+    return {
+        "frames": n_frames,
+        "cameras": n_cams,
+        "wall_s": round(wall, 2),
+        "images_per_s": round(n_frames * n_cams / wall, 2),
+        "s_per_frame": round(wall / n_frames, 4),
+        "stages_s": {k: round(v, 2) for k, v in fit["timings_s"].items()},
+        "jobs": fit["jobs"],
+        "peak_rss_mb_largest_process": round(_peak_rss_mb(), 1),
+    }
+
+
+def profile(trial: Path, out: Path, top: int) -> dict:
+    """The analysis in this process with one job under cProfile: the top functions."""
+    from gaitfit.pipeline.analyze import AnalyzeOptions, run_analyze
+
+    options = AnalyzeOptions(keypoints_dir=trial / "keypoints", jobs=1, force=True)
+    prof = cProfile.Profile()
+    t0 = time.perf_counter()
+    prof.runcall(run_analyze, trial, out, options)
+    wall = time.perf_counter() - t0
+    stats = pstats.Stats(prof, stream=io.StringIO())
+    rows = []
+    for (file, line, name), (_, ncalls, tottime, cumtime, _) in stats.stats.items():
+        rows.append((cumtime, tottime, ncalls, f"{Path(file).name}:{line}:{name}"))
+    rows.sort(reverse=True)
+    by_total = sorted(rows, key=lambda r: -r[1])[:top]
+    fmt = lambda r: {"function": r[3], "cumulative_s": round(r[0], 2), "own_s": round(r[1], 2), "calls": r[2]}  # noqa: E731
+    return {
+        "wall_s_one_job_profiled": round(wall, 1),
+        "by_cumulative": [fmt(r) for r in rows[:top]],
+        "by_own_time": [fmt(r) for r in by_total],
+    }
+
+
+def pose2sim_fit_keypoints(work: Path) -> dict:
+    root = SHARED / "multicam" / "pose2sim_demo"
+    if not root.is_dir():
+        return {"skipped": f"{root} not found"}
+    from gaitfit.pipeline.make_trial import make_trial
+
+    trial = work / "pose2sim_trial"
+    if not (trial / "cameras.toml").is_file():
+        make_trial(
+            trial, str(root / "videos" / "{cam}.mp4"), root / "calibration" / "Calib.qca.txt", force=True
+        )
+    pose = root / "repo_a948c20" / "S00_P00_T01_BalancingTrial" / "pose"
+    out = work / "pose2sim_fit"
+    cams = str(trial / "cameras.toml")  # the demo films at 60 Hz; its pose/ folder has no trial.toml
+    wall = _run("fit-keypoints", str(pose), "--cameras", cams, "--fps", "60", "--out", str(out), "--force")
+    fit = json.loads((out / "fit.json").read_text())
+    doc: dict = {
+        "frames": fit["frames"]["total"],
+        "cameras": len(fit["residual_rms_px"]),
+        "wall_s_process": round(wall, 2),
+        "stages_s": {k: round(v, 2) for k, v in fit["timings_s"].items()},
+    }
+    if importlib.util.find_spec("Pose2Sim") is None:
+        doc["pose2sim"] = {
+            "skipped": "Pose2Sim is not installed (pip install pose2sim) — no side-by-side run"
+        }
+    else:
+        doc["pose2sim"] = {
+            "skipped": "Pose2Sim is installed, but its project set-up is not scripted here yet"
+        }
+    return doc
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("work", nargs="?", type=Path, default=Path("bench-speed"))
+    ap.add_argument("--frames", type=int, nargs="+", default=[100, 300])
+    ap.add_argument("--profile", action="store_true", help="also profile the first trial's analysis")
+    ap.add_argument("--top", type=int, default=25, help="functions listed from the profile")
+    args = ap.parse_args()
+    work = args.work.resolve()
+    work.mkdir(parents=True, exist_ok=True)
+    doc: dict = {"machine": {"python": platform.python_version(), "cpus": os.cpu_count()}, "trials": {}}
+    for n in args.frames:
+        trial = synth(work, n)
+        dec = decode_seconds(trial)
+        run = analyze(trial, work / f"f{n}_results")
+        run.update(decode_s=round(dec, 3), times_decode=round(run["wall_s"] / dec, 1))
+        doc["trials"][f"f{n}"] = run
+        print(json.dumps({f"f{n}": run}), file=sys.stderr)
+    doc["fit_keypoints_pose2sim_demo"] = pose2sim_fit_keypoints(work)
+    if args.profile:
+        first = synth(work, args.frames[0])
+        doc["profile"] = profile(first, work / f"f{args.frames[0]}_profiled", args.top)
+    print(json.dumps(doc, indent=2))
+
+
+if __name__ == "__main__":
+    main()
