@@ -11,7 +11,7 @@ frames of the mean gait (``gaitfit synth --frames N``). For each it measures, in
   (``gaitfit analyze TRIAL --keypoints TRIAL/keypoints``, motion model on): wall time, camera
   images per second, the wall time as a multiple of ``decode_s``, seconds per frame (to show how
   the cost grows with the length), the stages' seconds from ``fit.json`` ``timings_s``, and the
-  peak resident memory of the largest process (``ru_maxrss`` of the children);
+  peak resident memory of its largest process (``wait4``: the command or one of its workers);
 - ``gaitfit fit-keypoints`` on the Pose2Sim demo's OpenPose keypoints (4 cameras × 100 frames,
   from ``$GAITFIT_SHARED_DATA/multicam/pose2sim_demo``) as a process, and Pose2Sim's own post-2D
   chain where Pose2Sim is installed (skipped with the reason otherwise).
@@ -31,9 +31,9 @@ import json
 import os
 import platform
 import pstats
-import resource
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -41,13 +41,25 @@ REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("GAITFIT_SHARED_DATA", REPO.parent / "shared" / "data"))
 
 
-def _run(*args: str) -> float:
-    """``python -m gaitfit.cli ARGS`` as a process; its wall time (s). Exits on failure."""
-    t0 = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "gaitfit.cli", *args], capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise SystemExit(f"gaitfit {' '.join(args)} failed:\n{proc.stderr[-2000:]}")
-    return time.perf_counter() - t0
+def _run(*args: str) -> tuple[float, float]:
+    """``python -m gaitfit.cli ARGS`` as a process: its wall time (s) and peak memory (MB).
+
+    The peak is that of this process's own largest process (``wait4``: the command or one of
+    its worker processes), not of every child this bench ever ran. Exits on failure.
+    """
+    with tempfile.TemporaryFile() as err:
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "gaitfit.cli", *args], stdout=subprocess.DEVNULL, stderr=err
+        )
+        _, status, usage = os.wait4(proc.pid, 0)
+        wall = time.perf_counter() - t0
+        proc.returncode = os.waitstatus_to_exitcode(status)
+        if proc.returncode != 0:
+            err.seek(0)
+            tail = err.read().decode(errors="replace")[-2000:]
+            raise SystemExit(f"gaitfit {' '.join(args)} failed:\n{tail}")
+    return wall, usage.ru_maxrss / 1024.0
 
 
 def synth(work: Path, frames: int) -> Path:
@@ -71,13 +83,10 @@ def decode_seconds(trial: Path) -> float:
     return time.perf_counter() - t0
 
 
-def _peak_rss_mb() -> float:
-    """Peak resident memory (MB) of the largest child process waited for so far."""
-    return resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
-
-
 def analyze(trial: Path, out: Path) -> dict:
-    wall = _run("analyze", str(trial), "--keypoints", str(trial / "keypoints"), "--out", str(out), "--force")
+    wall, peak_mb = _run(
+        "analyze", str(trial), "--keypoints", str(trial / "keypoints"), "--out", str(out), "--force"
+    )
     fit = json.loads((out / "fit.json").read_text())
     n_frames, n_cams = fit["frames"]["total"], len(fit["residual_rms_px"])
     return {
@@ -88,7 +97,7 @@ def analyze(trial: Path, out: Path) -> dict:
         "s_per_frame": round(wall / n_frames, 4),
         "stages_s": {k: round(v, 2) for k, v in fit["timings_s"].items()},
         "jobs": fit["jobs"],
-        "peak_rss_mb_largest_process": round(_peak_rss_mb(), 1),
+        "peak_rss_mb_largest_process": round(peak_mb, 1),
     }
 
 
@@ -129,7 +138,7 @@ def pose2sim_fit_keypoints(work: Path) -> dict:
     pose = root / "repo_a948c20" / "S00_P00_T01_BalancingTrial" / "pose"
     out = work / "pose2sim_fit"
     cams = str(trial / "cameras.toml")  # the demo films at 60 Hz; its pose/ folder has no trial.toml
-    wall = _run("fit-keypoints", str(pose), "--cameras", cams, "--fps", "60", "--out", str(out), "--force")
+    wall, _ = _run("fit-keypoints", str(pose), "--cameras", cams, "--fps", "60", "--out", str(out), "--force")
     fit = json.loads((out / "fit.json").read_text())
     doc: dict = {
         "frames": fit["frames"]["total"],
