@@ -541,15 +541,70 @@ def project_contours(
     return out
 
 
+class _ContourMemo:
+    """The last few :func:`contours_in_cameras` results, by the identity of their inputs and x's bytes.
+
+    A frame's fit asks for the contours at the same state several times: the correspondence
+    search at x, the first linearisation of the round's adjustment at x, the serial sums at the
+    solution, the next round's search at the solution. The results are read-only and the
+    inputs immutable (a frozen :class:`FittingModel`, cameras, settings), so the same call gives
+    the same arrays; a small memo spares recomputing them.
+    """
+
+    def __init__(self, size: int = 4) -> None:
+        self.size = size
+        self.entries: list[tuple[tuple, tuple, tuple[WorldShapes, list[ContourPoints]]]] = []
+
+    def get(self, inputs: tuple, key: tuple) -> tuple[WorldShapes, list[ContourPoints]] | None:
+        for i, (held, k, value) in enumerate(self.entries):
+            same = len(held) == len(inputs) and all(a is b for a, b in zip(held, inputs, strict=True))
+            if k == key and same:
+                if i:
+                    self.entries.insert(0, self.entries.pop(i))
+                return value
+        return None
+
+    def put(self, inputs: tuple, key: tuple, value: tuple[WorldShapes, list[ContourPoints]]) -> None:
+        self.entries.insert(0, (inputs, key, value))
+        del self.entries[self.size :]
+
+
+_MEMO = _ContourMemo()
+
+
+def _read_only(value: Any) -> Any:
+    """The dataclass ``value`` with every array field made read-only (it is shared by the memo)."""
+    for name in value.__dataclass_fields__:
+        field_value = getattr(value, name)
+        if isinstance(field_value, np.ndarray):
+            field_value.setflags(write=False)
+    return value
+
+
 def contours_in_cameras(
-    fitting: FittingModel, cameras: Sequence[Camera], x: NDArray, settings: ContourFitSettings
+    fitting: FittingModel,
+    cameras: Sequence[Camera],
+    x: NDArray,
+    settings: ContourFitSettings,
+    with_lengths: bool = False,
 ) -> tuple[WorldShapes, list[ContourPoints]]:
     """The shapes' contour points in the world at x and projected into every camera, with ∂/∂x.
 
     Sampled and outlined as ``settings`` says (``n_per_line``, ``method``); the derivatives are
-    with respect to the n_dof DOFs.
+    with respect to the n_dof DOFs, and with ``with_lengths`` also to the model's segment lengths
+    (n_dof + n_lengths columns). The arrays returned are read-only: the last few results are
+    kept and returned again for the same inputs (:class:`_ContourMemo`).
     """
-    world = world_shapes(fitting, x, settings.n_per_line)
-    return world, project_contours(
-        world, fitting, cameras, fitting.n_dof, settings.n_per_line, method=settings.method
-    )
+    x = np.asarray(x, dtype=float)
+    inputs = (fitting, *cameras)
+    key = (x.tobytes(), settings.n_per_line, settings.method, with_lengths)
+    found = _MEMO.get(inputs, key)
+    if found is not None:
+        return found
+    n = settings.n_per_line
+    world = world_shapes(fitting, x, n, with_lengths)
+    n_cols = len(fitting.model.dofs) + (len(fitting.model.length_names) if with_lengths else 0)
+    projected = project_contours(world, fitting, cameras, n_cols, n, method=settings.method)
+    value = (_read_only(world), [_read_only(cp) for cp in projected])
+    _MEMO.put(inputs, key, value)
+    return value

@@ -28,8 +28,6 @@ from gaitfit.fit.contour_model import (
     FittingModel,
     WorldShapes,
     contours_in_cameras,
-    project_contours,
-    world_shapes,
 )
 from gaitfit.fit.contour_settings import ContourFitSettings, keypoint_rows_settings
 from gaitfit.fit.correspondences import ContourObservations
@@ -121,11 +119,7 @@ def frame_rows(
         if unknown:
             raise ValueError(f"unknown length {unknown[0]!r}; the model has {', '.join(model.length_names)}")
         li = np.array([model.length_index(nm) for nm in length_names], dtype=int)
-        world = world_shapes(fitting, x, settings.n_per_line, True)
-        n_world = n_dof + len(model.length_names)
-        projected = project_contours(
-            world, fitting, cameras, n_world, settings.n_per_line, method=settings.method
-        )
+        world, projected = contours_in_cameras(fitting, cameras, x, settings, with_lengths=True)
         cols, take = np.arange(n_dof + li.size), np.concatenate([np.arange(n_dof), n_dof + li])
         length_cols = {int(i): n_dof + j for j, i in enumerate(li)}
     blocks = contour_blocks(projected, obs, settings.sigma_px, cols, take)
