@@ -10,11 +10,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gaitfit.body import BodyModel
+from gaitfit.body.kinematics import bone_transforms, landmark_local
 from gaitfit.shape.attachments import TemplateAttachment
 from gaitfit.shape.cones import Cone, cone_surface_points
 
@@ -39,12 +41,9 @@ class ShapeMeshes:
     face_label: NDArray
 
 
-def _cone_mesh(
-    wo: NDArray, wu: NDArray, r_o: float, r_u: float, n_u: int, n_theta: int
-) -> tuple[NDArray, NDArray]:
-    """Closed mesh of a truncated cone: mantle grid from :func:`cone_surface_points` plus end caps."""
-    pts, _ = cone_surface_points(wo, wu, r_o, r_u, n_u=n_u, n_theta=n_theta)
-    verts = np.concatenate([pts.reshape(-1, 3), wo[None], wu[None]])
+@lru_cache(maxsize=8)
+def _cone_faces(n_u: int, n_theta: int) -> NDArray:
+    """Faces of a closed cone mesh of :func:`_cone_mesh` (mantle grid, then the two end caps)."""
     i = np.arange(n_u - 1)[:, None]
     j = np.arange(n_theta)[None, :]
     jn = (j + 1) % n_theta
@@ -56,18 +55,35 @@ def _cone_mesh(
     cap_o = np.stack([np.full(n_theta, top), (jj + 1) % n_theta, jj], -1)
     last = (n_u - 1) * n_theta
     cap_u = np.stack([np.full(n_theta, bottom), last + jj, last + (jj + 1) % n_theta], -1)
-    return verts, np.concatenate([mantle, cap_o, cap_u])
+    faces = np.concatenate([mantle, cap_o, cap_u])
+    faces.setflags(write=False)
+    return faces
 
 
-def _foot_mesh(outline: NDArray, half_width: float, lateral: NDArray) -> tuple[NDArray, NDArray]:
-    """The closed foot outline (P, 3) extruded by ±half_width along ``lateral``: a prism."""
-    P = outline.shape[0]
-    verts = np.concatenate([outline + half_width * lateral, outline - half_width * lateral])
+def _cone_mesh(
+    wo: NDArray, wu: NDArray, r_o: float, r_u: float, n_u: int, n_theta: int
+) -> tuple[NDArray, NDArray]:
+    """Closed mesh of a truncated cone: mantle grid from :func:`cone_surface_points` plus end caps."""
+    pts, _ = cone_surface_points(wo, wu, r_o, r_u, n_u=n_u, n_theta=n_theta)
+    return np.concatenate([pts.reshape(-1, 3), wo[None], wu[None]]), _cone_faces(n_u, n_theta)
+
+
+@lru_cache(maxsize=8)
+def _foot_faces(P: int) -> NDArray:
+    """Faces of the prism of :func:`_foot_mesh` over a closed outline of P points."""
     k = np.arange(P)
     kn = (k + 1) % P
     side = np.concatenate([np.stack([k, kn, P + kn], -1), np.stack([k, P + kn, P + k], -1)])
     fan = np.stack([np.zeros(P - 2, int), k[1:-1], k[2:]], -1)  # the outline is star-shaped enough
-    return verts, np.concatenate([side, fan, fan[:, ::-1] + P])
+    faces = np.concatenate([side, fan, fan[:, ::-1] + P])
+    faces.setflags(write=False)
+    return faces
+
+
+def _foot_mesh(outline: NDArray, half_width: float, lateral: NDArray) -> tuple[NDArray, NDArray]:
+    """The closed foot outline (P, 3) extruded by ±half_width along ``lateral``: a prism."""
+    verts = np.concatenate([outline + half_width * lateral, outline - half_width * lateral])
+    return verts, _foot_faces(outline.shape[0])
 
 
 def shape_meshes(
@@ -100,19 +116,26 @@ def shape_meshes(
     ShapeMeshes
     """
     x = np.asarray(x, dtype=float)
+    L = np.asarray(lengths, dtype=float)
+    T = bone_transforms(model, x, L)  # one pass down the skeleton for every shape
+
+    def at(name: str) -> NDArray:
+        bone, local, _ = landmark_local(model, name, L)
+        return T[bone][:3, :3] @ local + T[bone][:3, 3]
+
     verts: list[NDArray] = []
     faces: list[NDArray] = []
     labels: list[NDArray] = []
     offset = 0
     for s, cone in enumerate(cones):
-        wo, wu = cone.axis_points(model, x, lengths)
-        v, f = _cone_mesh(wo, wu, cone.r_o, cone.r_u, n_u, n_theta)
+        v, f = _cone_mesh(at(cone.top), at(cone.bottom), cone.r_o, cone.r_u, n_u, n_theta)
         verts.append(v)
         faces.append(f + offset)
         labels.append(np.full(len(f), s))
         offset += len(v)
     for t, tpl in enumerate(templates):
-        c, _ = tpl.evaluate(model, x, lengths, 16)
+        side = T[tpl.bone][:3, :3] @ tpl.side  # the template plane turns with the bone
+        c = tpl.template.evaluate(at(tpl.start), at(tpl.end), 16, side=side)
         outline = np.concatenate([c.points[0], c.points[1][::-1]])
         heel_toe = c.points[0, -1] - c.points[0, 0]
         axis = c.points[1, -1] - c.points[1, 0]
