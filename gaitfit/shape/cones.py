@@ -24,13 +24,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from gaitfit.body import BodyModel, landmark_jacobian, landmark_positions
 
 __all__ = ["Cone", "ConeSilhouette", "cone_surface_points", "silhouette_arrays", "silhouette_points"]
-
-_N_PARAM = 8  # w_o (3), w_u (3), r_o, r_u
 
 
 @dataclass(frozen=True)
@@ -114,20 +113,6 @@ class ConeSilhouette:
         return out[0], out[1]
 
 
-def _cross(a: NDArray, b: NDArray) -> NDArray:
-    """Cross product over axis −2 of tangent stacks (..., 3, k) or of vectors (..., 3, 1)."""
-    a0, a1, a2 = a[..., 0, :], a[..., 1, :], a[..., 2, :]
-    b0, b1, b2 = b[..., 0, :], b[..., 1, :], b[..., 2, :]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-2)
-
-
-def _cross3(a: NDArray, b: NDArray) -> NDArray:
-    """Cross product over the last axis of (broadcastable) vector stacks (..., 3)."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
-
-
 @dataclass(frozen=True)
 class _SilhouetteArrays:
     """Unchecked result of :func:`silhouette_arrays`, with per-cone failure flags (shape batch)."""
@@ -147,6 +132,132 @@ class _SilhouetteArrays:
         return self.zero_axis | self.on_axis | self.inside
 
 
+@njit(cache=True, error_model="numpy")
+def _axis_terms(
+    a: NDArray, ro: float, ru: float, ah: NDArray, dL: NDArray, dah: NDArray, dk: NDArray
+) -> tuple:
+    """The axis: |a|, â, k = (r_u − r_o)/|a| and their derivatives (into ah, dL, dah, dk); returns (L, k)."""
+    L = np.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+    for j in range(3):
+        ah[j] = a[j] / L
+        dL[j], dL[3 + j] = -ah[j], ah[j]  # ∂a/∂p = [−I, I, 0]
+    for j in range(3):
+        for p in range(8):
+            da = -1.0 if p == j else (1.0 if p == 3 + j else 0.0)
+            dah[j, p] = (da - ah[j] * dL[p]) / L
+    k = (ru - ro) / L
+    for p in range(8):
+        dk_raw = -1.0 if p == 6 else (1.0 if p == 7 else 0.0)
+        dk[p] = (dk_raw - k * dL[p]) / L
+    return L, k
+
+
+@njit(cache=True, error_model="numpy")
+def _ray_frame(v: NDArray, ah: NDArray, dah: NDArray, dwa: NDArray, out: tuple) -> tuple:
+    """The ray's frame and its derivatives (into ``out``); returns (s, D).
+
+    s = v·â, v_⊥ = v − s·â, D = |v_⊥|, e_1 = −v_⊥/D, d_mn = â × v_⊥/D.
+    """
+    ds, vp, dvp, dD, e1, de1, e2, de2 = out
+    s = v[0] * ah[0] + v[1] * ah[1] + v[2] * ah[2]
+    for p in range(8):
+        ds[p] = (ah[0] * dwa[0, p] + ah[1] * dwa[1, p] + ah[2] * dwa[2, p]) + (
+            v[0] * dah[0, p] + v[1] * dah[1, p] + v[2] * dah[2, p]
+        )
+    for j in range(3):
+        vp[j] = v[j] - s * ah[j]
+        for p in range(8):
+            dvp[j, p] = dwa[j, p] - ah[j] * ds[p] - s * dah[j, p]
+    D = np.sqrt(vp[0] * vp[0] + vp[1] * vp[1] + vp[2] * vp[2])
+    for p in range(8):
+        dD[p] = (vp[0] * dvp[0, p] + vp[1] * dvp[1, p] + vp[2] * dvp[2, p]) / D
+    for j in range(3):
+        e1[j] = -vp[j] / D
+        for p in range(8):
+            de1[j, p] = -dvp[j, p] / D + vp[j] * dD[p] / (D * D)
+    e2[0] = (ah[1] * vp[2] - ah[2] * vp[1]) / D
+    e2[1] = (ah[2] * vp[0] - ah[0] * vp[2]) / D
+    e2[2] = (ah[0] * vp[1] - ah[1] * vp[0]) / D
+    for p in range(8):
+        d0 = (dah[1, p] * vp[2] - dah[2, p] * vp[1]) + (ah[1] * dvp[2, p] - ah[2] * dvp[1, p])
+        d1 = (dah[2, p] * vp[0] - dah[0, p] * vp[2]) + (ah[2] * dvp[0, p] - ah[0] * dvp[2, p])
+        d2 = (dah[0, p] * vp[1] - dah[1, p] * vp[0]) + (ah[0] * dvp[1, p] - ah[1] * dvp[0, p])
+        de2[0, p] = d0 / D - e2[0] * dD[p] / D
+        de2[1, p] = d1 / D - e2[1] * dD[p] / D
+        de2[2, p] = d2 / D - e2[2] * dD[p] / D
+    return s, D
+
+
+@njit(cache=True, error_model="numpy")
+def _tangent_angle(
+    exact: bool, r: float, k: float, s: float, D: float, terms: tuple, dq: NDArray, dsn: NDArray
+) -> tuple:
+    """The tangent angle: (cos θ, sin θ), cos θ = (r − k·s)/D, derivatives into dq, dsn.
+
+    θ = 90° for the source's approximation (``exact`` False).
+    """
+    dr, dk, ds, dD = terms
+    if not exact:
+        dq[:] = 0.0
+        dsn[:] = 0.0
+        return 0.0, 1.0
+    q = (r - k * s) / D
+    for p in range(8):
+        dq[p] = (dr[p] - dk[p] * s - k * ds[p]) / D
+        dq[p] = dq[p] - q * dD[p] / D
+    sn = np.sqrt(1.0 - q * q)
+    for p in range(8):
+        dsn[p] = -q * dq[p] / sn
+    return q, sn
+
+
+@njit(cache=True, error_model="numpy")
+def _silhouette_kernel(
+    wo: NDArray, wu: NDArray, ro: NDArray, ru: NDArray, c: NDArray, uu: NDArray, exact: bool
+) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray, NDArray, NDArray, NDArray]:
+    """(4.16)–(4.29) per cone b of B and axis parameter u_i, as :func:`silhouette_arrays` documents.
+
+    ``wo``, ``wu``, ``c`` (B, 3), ``ro``, ``ru`` (B,), ``uu`` (n,). Derivatives are with respect
+    to p = [w_o, w_u, r_o, r_u] (8 columns): ∂a/∂p = [−I, I, 0], ∂w_a/∂p = [(1−u)·I, u·I, 0],
+    ∂r/∂p = [0, 0, 1−u, u].
+    """
+    B, n = wo.shape[0], uu.size
+    w_l, w_r, d_mn = np.empty((B, n, 3)), np.empty((B, n, 3)), np.empty((B, n, 3))
+    dw_l, dw_r = np.empty((B, n, 3, 8)), np.empty((B, n, 3, 8))
+    zero_axis, on_axis, inside = np.zeros(B, np.bool_), np.zeros(B, np.bool_), np.zeros(B, np.bool_)
+    ah, dL, dk, dah = np.empty(3), np.zeros(8), np.empty(8), np.empty((3, 8))
+    v, dwa, dr, dq, dsn = np.empty(3), np.zeros((3, 8)), np.zeros(8), np.empty(8), np.empty(8)
+    frame = (np.empty(8), np.empty(3), np.empty((3, 8)), np.empty(8), np.empty(3), np.empty((3, 8)),
+             np.empty(3), np.empty((3, 8)))  # fmt: skip
+    ds, _, _, dD, e1, de1, e2, de2 = frame
+    for b in range(B):
+        L, k = _axis_terms(wu[b] - wo[b], ro[b], ru[b], ah, dL, dah, dk)
+        zero_axis[b] = L <= 0
+        for i in range(n):
+            u = uu[i]
+            r = (1.0 - u) * ro[b] + u * ru[b]
+            dr[6], dr[7] = 1.0 - u, u
+            for j in range(3):
+                dwa[j, j], dwa[j, 3 + j] = 1.0 - u, u
+                v[j] = ((1.0 - u) * wo[b, j] + u * wu[b, j]) - c[b, j]
+            s, D = _ray_frame(v, ah, dah, dwa, frame)
+            on_axis[b] |= D <= 1e-12 * max(L, 1.0)
+            q, sn = _tangent_angle(exact, r, k, s, D, (dr, dk, ds, dD), dq, dsn)
+            inside[b] |= exact and abs(q) >= 1.0
+            for j in range(3):
+                wa = (1.0 - u) * wo[b, j] + u * wu[b, j]
+                radial_l, radial_r = q * e1[j] + sn * e2[j], q * e1[j] - sn * e2[j]
+                w_l[b, i, j], w_r[b, i, j], d_mn[b, i, j] = wa + r * radial_l, wa + r * radial_r, e2[j]
+                for p in range(8):
+                    d1 = e1[j] * dq[p] + q * de1[j, p]
+                    d2 = e2[j] * dsn[p] + sn * de2[j, p]
+                    dw_l[b, i, j, p] = dwa[j, p] + radial_l * dr[p] + r * (d1 + d2)
+                    dw_r[b, i, j, p] = dwa[j, p] + radial_r * dr[p] + r * (d1 - d2)
+        on_axis[b] &= not zero_axis[b]
+        inside[b] &= not (zero_axis[b] or on_axis[b])
+    return w_l, w_r, dw_l, dw_r, d_mn, zero_axis, on_axis, inside
+
+
 def silhouette_arrays(
     wo: NDArray, wu: NDArray, ro: NDArray, ru: NDArray, c: NDArray, uu: NDArray, method: str
 ) -> _SilhouetteArrays:
@@ -154,85 +265,25 @@ def silhouette_arrays(
 
     Does not raise for degenerate cones: their outputs are meaningless and flagged instead.
     ``wo``, ``wu``, ``c`` have shape (..., 3) and ``ro``, ``ru`` shape (...), broadcastable.
+    One compiled loop (:func:`_silhouette_kernel`) over the batch.
     """
     batch = np.broadcast_shapes(wo.shape[:-1], wu.shape[:-1], c.shape[:-1], ro.shape, ru.shape)
-    nb = len(batch)
     n = uu.size
-    wo = np.broadcast_to(wo, batch + (3,))[..., None, :]  # (..., 1, 3)
-    wu = np.broadcast_to(wu, batch + (3,))[..., None, :]
-    c = np.broadcast_to(c, batch + (3,))[..., None, :]
-    ro = np.broadcast_to(ro, batch)[..., None]  # (..., 1)
-    ru = np.broadcast_to(ru, batch)[..., None]
-    uc = uu.reshape((1,) * nb + (-1,))  # (..., n)
-    I3 = np.eye(3)
 
-    a = wu - wo  # (..., 1, 3)
-    # da/dp = [−I, I, 0] for p = [w_o, w_u, r_o, r_u]
-    da = np.zeros((3, _N_PARAM))
-    da[:, 0:3] = -I3
-    da[:, 3:6] = I3
-    L = np.sqrt(np.sum(a * a, axis=-1))  # (..., 1)
-    zero_axis = L[..., 0] <= 0
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        ah = a / L[..., None]
-        dL = ah @ da  # (..., 1, 8)
-        dah = (da - ah[..., :, None] * dL[..., None, :]) / L[..., None, None]  # (..., 1, 3, 8)
+    def flat(arr: NDArray, tail: tuple[int, ...]) -> NDArray:
+        full = np.broadcast_to(np.asarray(arr, dtype=float), batch + tail)
+        return np.ascontiguousarray(full).reshape((-1,) + tail)
 
-        wa = (1.0 - uc)[..., None] * wo + uc[..., None] * wu  # (..., n, 3)
-        dwa = np.zeros((n, 3, _N_PARAM))
-        dwa[:, :, 0:3] = (1.0 - uu)[:, None, None] * I3
-        dwa[:, :, 3:6] = uu[:, None, None] * I3
-        r = (1.0 - uc) * ro + uc * ru  # (..., n)
-        dr = np.zeros((n, _N_PARAM))
-        dr[:, 6] = 1.0 - uu
-        dr[:, 7] = uu
-        k = (ru - ro) / L  # (..., 1)
-        dk_raw = np.zeros(_N_PARAM)
-        dk_raw[6], dk_raw[7] = -1.0, 1.0
-        dk = (dk_raw - k[..., None] * dL) / L[..., None]  # (..., 1, 8)
-
-        v = wa - c  # (..., n, 3)
-        dv = dwa  # (n, 3, 8)
-        s = np.sum(v * ah, axis=-1)  # (..., n)
-        ds = (ah[..., None, :] @ dv)[..., 0, :] + v @ dah[..., 0, :, :]  # (..., n, 8)
-        vp = v - s[..., None] * ah
-        dvp = dv - ah[..., :, None] * ds[..., None, :] - s[..., None, None] * dah  # (..., n, 3, 8)
-        D = np.sqrt(np.sum(vp * vp, axis=-1))  # (..., n)
-        on_axis = np.any(D <= 1e-12 * np.maximum(L, 1.0), axis=-1) & ~zero_axis
-        dD = (vp[..., None, :] @ dvp)[..., 0, :] / D[..., None]  # (..., n, 8)
-        e1 = -vp / D[..., None]
-        de1 = -dvp / D[..., None, None] + vp[..., :, None] * dD[..., None, :] / (D**2)[..., None, None]
-        cr = _cross3(ah, vp)
-        dcr = _cross(dah, vp[..., :, None]) + _cross(ah[..., :, None], dvp)
-        e2 = cr / D[..., None]  # d_mn (4.19)
-        de2 = dcr / D[..., None, None] - e2[..., :, None] * dD[..., None, :] / D[..., None, None]
-
-        if method == "exact":
-            q = (r - k * s) / D  # cos θ
-            inside = np.any(np.abs(q) >= 1.0, axis=-1) & ~zero_axis & ~on_axis
-            dq = (dr - dk * s[..., None] - k[..., None] * ds) / D[..., None]
-            dq = dq - q[..., None] * dD / D[..., None]
-            p = np.sqrt(1.0 - q**2)  # sin θ
-            dp = -q[..., None] * dq / p[..., None]
-        else:
-            inside = np.zeros(batch, bool)
-            q = np.zeros_like(r)
-            dq = np.zeros(r.shape + (_N_PARAM,))
-            p = np.ones_like(r)
-            dp = np.zeros(r.shape + (_N_PARAM,))
-
-        qe1 = q[..., None] * e1
-        pe2 = p[..., None] * e2
-        radial_l = qe1 + pe2
-        radial_r = qe1 - pe2
-        d1 = e1[..., :, None] * dq[..., None, :] + q[..., None, None] * de1
-        d2 = e2[..., :, None] * dp[..., None, :] + p[..., None, None] * de2
-        rr = r[..., None, None]
-        w_l = wa + r[..., None] * radial_l
-        w_r = wa + r[..., None] * radial_r
-        dw_l = dwa + radial_l[..., :, None] * dr[..., None, :] + rr * (d1 + d2)
-        dw_r = dwa + radial_r[..., :, None] * dr[..., None, :] + rr * (d1 - d2)
-    return _SilhouetteArrays(w_l, w_r, dw_l, dw_r, e2, zero_axis, on_axis, inside)
+    out = _silhouette_kernel(
+        flat(wo, (3,)), flat(wu, (3,)), flat(ro, ()), flat(ru, ()), flat(c, (3,)),
+        np.ascontiguousarray(uu, dtype=float), method == "exact",
+    )  # fmt: skip
+    w_l, w_r, dw_l, dw_r, d_mn, zero_axis, on_axis, inside = out
+    points, flags = batch + (n, 3), batch
+    return _SilhouetteArrays(
+        w_l.reshape(points), w_r.reshape(points), dw_l.reshape(points + (8,)), dw_r.reshape(points + (8,)),
+        d_mn.reshape(points), zero_axis.reshape(flags), on_axis.reshape(flags), inside.reshape(flags),
+    )  # fmt: skip
 
 
 def silhouette_points(
