@@ -302,6 +302,52 @@ def test_world_shapes_match_per_shape_evaluation(trial: Trial) -> None:
         np.testing.assert_allclose(world.template_dp_dx[t], d, atol=1e-10)
 
 
+def test_contours_in_cameras_memo_returns_the_same_contours(trial: Trial) -> None:
+    from gaitfit.fit.contour_model import contours_in_cameras
+
+    settings = ContourFitSettings()
+    fitting, x = trial.fitting, trial.x[1]
+    world, projected = contours_in_cameras(fitting, trial.cameras, x, settings)
+    again = contours_in_cameras(fitting, trial.cameras, x.copy(), settings)
+    assert again[1] is projected  # the same state: the memo's arrays
+    assert not projected[0].dp_dx.flags.writeable and not world.w_o.flags.writeable
+    fresh = project_contours(
+        world_shapes(fitting, x, settings.n_per_line), fitting, trial.cameras, len(trial.model.dofs),
+        settings.n_per_line, method=settings.method,
+    )  # fmt: skip
+    for a, b in zip(projected, fresh, strict=True):
+        np.testing.assert_array_equal(a.p, b.p)
+        np.testing.assert_array_equal(a.dp_dx, b.dp_dx)
+    x2 = x.copy()
+    x2[trial.model.dof_index("knee_flex_l")] += 0.1
+    other = contours_in_cameras(fitting, trial.cameras, x2, settings)[1]
+    assert not np.allclose(other[0].p, projected[0].p, equal_nan=True)
+    # another fitting model (same shapes) or the lengths' columns are other entries
+    copy = fitting.replace()
+    assert contours_in_cameras(copy, trial.cameras, x, settings)[1] is not projected
+    with_l = contours_in_cameras(fitting, trial.cameras, x, settings, with_lengths=True)[1]
+    assert with_l[0].dp_dx.shape[-1] == len(trial.model.dofs) + len(trial.model.length_names)
+    np.testing.assert_array_equal(with_l[0].dp_dx[..., : len(trial.model.dofs)], projected[0].dp_dx)
+
+
+def test_shape_meshes_follow_the_shapes(trial: Trial) -> None:
+    x = trial.x[2]
+    meshes = shape_meshes(trial.model, trial.cones, x, trial.lengths, templates=trial.templates)
+    world = world_shapes(trial.fitting, x, 16)
+    per_cone = 8 * 24 + 2  # mantle grid and the two end-face centres
+    for i in range(len(trial.cones)):
+        v = meshes.vertices[i * per_cone : (i + 1) * per_cone]
+        np.testing.assert_allclose(v[-2], world.w_o[i], atol=1e-12)
+        np.testing.assert_allclose(v[-1], world.w_u[i], atol=1e-12)
+    start = len(trial.cones) * per_cone
+    for t in range(len(trial.templates)):  # the foot prism: both outlines about the template's
+        outline = np.concatenate([world.template_points[t, 0], world.template_points[t, 1][::-1]])
+        v = meshes.vertices[start + t * 64 : start + (t + 1) * 64]
+        np.testing.assert_allclose(0.5 * (v[:32] + v[32:]), outline, atol=1e-12)
+    assert meshes.faces.max() == len(meshes.vertices) - 1
+    assert np.array_equal(np.unique(meshes.face_label), np.arange(len(trial.cones) + len(trial.templates)))
+
+
 def test_all_cameras_at_once_match_one_by_one(trial: Trial) -> None:
     from gaitfit.shape import silhouette_points
 
