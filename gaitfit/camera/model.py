@@ -37,6 +37,7 @@ __all__ = [
 _RX90 = elementary("rx", np.pi / 2)[:3, :3]
 # OpenCV's camera frame (x right, y down, z forward) is ours turned by 180° about l_z.
 _FLIP_CV = np.diag([-1.0, -1.0, 1.0])
+_UNDISTORT_TOL = 1e-15  # undistort: a point's Newton steps stop below this relative size
 # Below this value of cos(phi) the decomposition treats the rotation as gimbal-locked.
 _GIMBAL_COS = 1e-9
 
@@ -172,10 +173,12 @@ def undistort(uv_distorted: ArrayLike, distortion: ArrayLike | None, iterations:
     ----------
     uv_distorted : array_like, shape (..., 2)
         Distorted normalised coordinates.
-    distortion : array_like, shape (5,), or None
-        ``[k1, k2, p1, p2, k3]``.
+    distortion : array_like, shape (5,) or (5, ...) broadcasting with the points' leading axes
+        ``[k1, k2, p1, p2, k3]`` (per camera: :class:`gaitfit.camera.stack.CameraStack`), or None.
     iterations : int
-        Newton steps; convergence is quadratic inside the monotonic range of the model.
+        Most Newton steps; convergence is quadratic inside the monotonic range of the model.
+        A point stops after a step below 1e-15·(1 + |uv|), the next would be below rounding (a
+        calibrated lens takes 3–4), so its result does not depend on the other points.
 
     Returns
     -------
@@ -186,13 +189,18 @@ def undistort(uv_distorted: ArrayLike, distortion: ArrayLike | None, iterations:
     if distortion is None:
         return target.copy()
     uv = target.copy()
+    active = np.ones(uv.shape[:-1], bool)
     for _ in range(iterations):
         r = distort(uv, distortion) - target
         J = distort_jacobian(uv, distortion)
         det = J[..., 0, 0] * J[..., 1, 1] - J[..., 0, 1] * J[..., 1, 0]
         du = (J[..., 1, 1] * r[..., 0] - J[..., 0, 1] * r[..., 1]) / det
         dv = (-J[..., 1, 0] * r[..., 0] + J[..., 0, 0] * r[..., 1]) / det
-        uv = uv - np.stack([du, dv], axis=-1)
+        step = np.stack([du, dv], axis=-1)
+        uv = np.where(active[..., None], uv - step, uv)
+        active &= np.any(np.abs(step) > _UNDISTORT_TOL * (1.0 + np.abs(uv)), axis=-1)  # nan: done
+        if not active.any():
+            break
     return uv
 
 

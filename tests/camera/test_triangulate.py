@@ -3,7 +3,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gaitfit.camera import Camera, triangulate
+from gaitfit.camera import Camera, distort, distort_jacobian, triangulate, undistort
+from gaitfit.camera.triangulate import triangulate_frames
 
 
 def rig(distorted: bool = True) -> list[Camera]:
@@ -89,3 +90,38 @@ def test_bad_shapes() -> None:
         triangulate(cams, np.zeros((5, 3, 2)))
     with pytest.raises(ValueError, match="weights"):
         triangulate(cams, np.zeros((5, 4, 2)), np.ones((5, 3)))
+
+
+@pytest.mark.parametrize("distorted", [False, True])
+def test_frames_at_once_equal_frame_by_frame(distorted: bool) -> None:
+    """triangulate_frames stops each frame's iterations by its own test: the same numbers."""
+    rng = np.random.default_rng(13)
+    cams = rig(distorted)
+    X = rng.uniform([-1, -1, 0], [1, 1, 2], (6, 10, 3))
+    obs = project_all(cams, X) + rng.normal(0, 2.0, (6, 10, 4, 2)) * rng.uniform(0, 3, (6, 1, 1, 1))
+    w = rng.uniform(0.3, 1.0, (6, 10, 4))
+    w[0, :, 2:] = 0.0  # a frame seen by two cameras
+    w[1, 3] = 0.0  # a point seen by none
+    obs[2, 4, 1] = np.nan
+    together = triangulate_frames(cams, obs, w)
+    for f in range(6):
+        alone = triangulate(cams, obs[f], w[f])
+        for name in ("points", "covariance", "n_views", "reprojection_px"):
+            np.testing.assert_array_equal(getattr(together, name)[f], getattr(alone, name))
+    with pytest.raises(ValueError, match=r"\(F, \.\.\., K, 2\)"):
+        triangulate_frames(cams, obs[0, 0])
+
+
+def test_undistort_stops_when_converged() -> None:
+    """The early stop leaves the fixed 20 Newton steps' result within rounding."""
+    dist = np.array([-0.2, 0.05, 1e-3, -5e-4, 0.01])
+    rng = np.random.default_rng(14)
+    uv = rng.uniform(-0.6, 0.6, (500, 2))
+    target = distort(uv, dist)
+    fixed = target.copy()
+    for _ in range(20):  # the former loop, without the stop
+        r = distort(fixed, dist) - target
+        J = distort_jacobian(fixed, dist)
+        fixed = fixed - np.linalg.solve(J, r[..., None])[..., 0]
+    np.testing.assert_allclose(undistort(target, dist), fixed, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(undistort(target, dist), uv, rtol=0, atol=1e-13)
