@@ -3,6 +3,8 @@
 The skeleton link s(x, S) of the synthesis chain: a state x (DOFs) and constant skeleton data
 S (segment lengths) give world coordinates of every bone frame and landmark, with derivatives
 with respect to the DOFs and, when asked, the segment lengths (for estimating them).
+:class:`LandmarkChain` gives the landmarks' Jacobian of :func:`landmark_jacobian` from the tree
+compiled once, in a number of numpy calls that does not grow with the bones or frames.
 """
 
 from __future__ import annotations
@@ -18,9 +20,11 @@ from gaitfit.body.model import BodyModel, Operation
 from gaitfit.geometry import elementary, elementary_derivative
 
 __all__ = [
+    "LandmarkChain",
     "LandmarkJacobian",
     "bone_jacobians",
     "bone_transforms",
+    "landmark_chain",
     "landmark_jacobian",
     "landmark_local",
     "landmark_positions",
@@ -255,9 +259,10 @@ def point_jacobian(
 def _points_on(T: NDArray, dT: NDArray, lp: NDArray) -> tuple[NDArray, NDArray]:
     """Points lp (..., M, 3) on a bone: w = T·l and ∂w = ∂T·l (..., M, 3, P) for the P parameters of dT."""
     w = np.einsum("...ij,...mj->...mi", T[..., :3, :3], lp) + T[..., None, :3, 3]
-    d = np.einsum("...kij,...mj->...mik", dT[..., :3, :3], lp) + np.swapaxes(dT[..., :3, 3], -1, -2)[
-        ..., None, :, :
-    ]
+    d = (
+        np.einsum("...kij,...mj->...mik", dT[..., :3, :3], lp)
+        + np.swapaxes(dT[..., :3, 3], -1, -2)[..., None, :, :]
+    )
     return w, d
 
 
@@ -306,3 +311,251 @@ def landmark_jacobian(
         dw_dx[..., idx, :, :] = dxb
         dw_dL[..., idx, :, :] = dLb + np.einsum("...ij,mjk->...mik", R, dlocal)
     return LandmarkJacobian(names, w, dw_dx, dw_dL)
+
+
+# Entries of E_op and dE_op/dvalue (D.1, D.3), as codes into the basis of _LandmarkChain._basis:
+# 0, 1, value, cos, sin, −sin, −cos.
+_ZERO, _ONE, _VALUE, _COS, _SIN, _NSIN, _NCOS = range(7)
+_ROTATION_PLANES = {"rx": (1, 2), "ry": (2, 0), "rz": (0, 1)}
+_TRANSLATION_ROWS = {"tx": 0, "ty": 1, "tz": 2}
+_SCALED_AXES = {"sx": (0,), "sy": (1,), "sz": (2,), "s": (0, 1, 2)}
+
+
+def _entry_codes(op: str) -> tuple[NDArray, NDArray]:
+    """The 16 entry codes (4, 4) of E_op and of dE_op/dvalue."""
+    E = np.full((4, 4), _ZERO)
+    dE = np.full((4, 4), _ZERO)
+    if op in _ROTATION_PLANES:
+        i, j = _ROTATION_PLANES[op]
+        k = 3 - i - j
+        E[k, k] = E[3, 3] = _ONE
+        E[i, i], E[i, j], E[j, i], E[j, j] = _COS, _NSIN, _SIN, _COS
+        dE[i, i], dE[i, j], dE[j, i], dE[j, j] = _NSIN, _NCOS, _COS, _NSIN
+        return E, dE
+    E[np.arange(4), np.arange(4)] = _ONE
+    if op in _TRANSLATION_ROWS:
+        E[_TRANSLATION_ROWS[op], 3] = _VALUE
+        dE[_TRANSLATION_ROWS[op], 3] = _ONE
+    else:
+        for d in _SCALED_AXES[op]:
+            E[d, d] = _VALUE
+            dE[d, d] = _ONE
+    return E, dE
+
+
+@dataclass(frozen=True, eq=False)
+class LandmarkChain:
+    """A model's kinematic tree compiled for the landmarks ``names`` (:func:`landmark_chain`).
+
+    Each operation q of the bones the landmarks hang on (and their ancestors) has the world
+    transform P_q = P_q'·E_q, q' the operation before it in the tree and P_0 = I (3.26); a landmark
+    is w = P_b·l, b the last operation of its bone — the products of :func:`bone_jacobians`, in the
+    same order. The derivative with respect to the argument a_q = sign·x_i (or sign·L_i) of an
+    operation is ∂w/∂a_q = P_q'·∂E_q/∂a·E_{q+1}⋯E_p·l = P_q'·∂E_q/∂a·[s; 1] with s = P_q⁻¹·w the
+    landmark in the frame after q: the terms of the product rule (E.1), summed over the
+    operations of the same parameter, and for the lengths the landmark's own coordinates (E.2).
+    All operations and landmarks are evaluated together, so the numpy calls of an evaluation do
+    not grow with the bones or the frames.
+    """
+
+    model: BodyModel
+    names: tuple[str, ...]
+    prev: tuple[int, ...]  # per operation: index into P of the transform before it (0 = world)
+    src_E: NDArray  # (n_ops·16,) gather indices of E's entries into the flattened basis
+    src_dE: NDArray  # (n_ops·16,) the same for dE/da
+    sign: NDArray  # (n_ops,)
+    sign16: NDArray  # (n_ops·16,) the sign of every entry's operation
+    dof_ops: NDArray  # operations driven by a DOF, and the DOF's index
+    dof_of: NDArray
+    length_ops: NDArray  # operations driven by a length, and the length's index
+    length_of: NDArray
+    const_ops: NDArray  # constant operations, and their value
+    const_value: NDArray
+    end: NDArray  # (J,) index into P of each landmark's bone frame
+    local_value: NDArray  # (J, 3) landmark coordinates: value + sign·L[length]
+    local_sign: NDArray  # (J, 3)
+    local_length: NDArray  # (J, 3) int (0 where no length; its sign is 0)
+    dlocal: NDArray  # (J, 3, n_lengths)
+    param_ops: NDArray  # (Q,) operations with a parameter
+    param_prev: NDArray  # (Q,) their entries of prev
+    pair_layers: tuple[tuple[NDArray, NDArray, NDArray], ...]  # (landmark, param op slot, column)
+    rigid: bool  # no scaling: P_q⁻¹ is the transpose
+
+    def _transforms(self, x: NDArray, L: NDArray) -> tuple[NDArray, NDArray]:
+        """P (..., 1 + n_ops, 4, 4) and dE_q/da_q·sign (..., n_ops, 4, 4)."""
+        batch = x.shape[:-1]
+        n_ops = len(self.prev)
+        basis = np.empty(batch + (7, n_ops))
+        arg = basis[..., _VALUE, :]
+        arg[..., self.dof_ops] = self.sign[self.dof_ops] * x[..., self.dof_of]
+        arg[..., self.length_ops] = self.sign[self.length_ops] * L[self.length_of]
+        arg[..., self.const_ops] = self.const_value
+        basis[..., _ZERO, :] = 0.0
+        basis[..., _ONE, :] = 1.0
+        np.cos(arg, out=basis[..., _COS, :])
+        np.sin(arg, out=basis[..., _SIN, :])
+        np.negative(basis[..., _SIN, :], out=basis[..., _NSIN, :])
+        np.negative(basis[..., _COS, :], out=basis[..., _NCOS, :])
+        flat = basis.reshape(batch + (7 * n_ops,))
+        E = flat[..., self.src_E].reshape(batch + (n_ops, 4, 4))
+        dE = (flat[..., self.src_dE] * self.sign16).reshape(batch + (n_ops, 4, 4))
+        P = np.empty(batch + (1 + n_ops, 4, 4))
+        P[..., 0, :, :] = np.eye(4)
+        for q, before in enumerate(self.prev):
+            np.matmul(P[..., before, :, :], E[..., q, :, :], out=P[..., q + 1, :, :])
+        return P, dE
+
+    def jacobian(self, x: ArrayLike, lengths: ArrayLike) -> LandmarkJacobian:
+        """The landmarks and their derivatives, as :func:`landmark_jacobian` gives them.
+
+        Parameters
+        ----------
+        x : array_like, shape (..., n_dof)
+            States (m, rad); leading axes are frames.
+        lengths : array_like, shape (n_lengths,)
+            Segment lengths, metres.
+
+        Returns
+        -------
+        LandmarkJacobian
+            w (..., J, 3), dw_dx (..., J, 3, n_dof), dw_dlengths (..., J, 3, n_lengths).
+        """
+        x, L = _check_state(self.model, x, lengths)
+        n_dof, n_len = len(self.model.dofs), len(self.model.length_names)
+        batch = x.shape[:-1]
+        P, dE = self._transforms(x, L)
+        local = self.local_value + self.local_sign * L[self.local_length]  # (J, 3)
+        Pj = P[..., self.end, :, :]  # (..., J, 4, 4)
+        w = np.einsum("...ij,...j->...i", Pj[..., :3, :3], local) + Pj[..., :3, 3]
+        Pq = P[..., self.param_ops + 1, :, :]  # (..., Q, 4, 4), the frames after the operations
+        A = P[..., self.param_prev, :3, :] @ dE[..., self.param_ops, :, :]
+        R, t = Pq[..., :3, :3], Pq[..., :3, 3]
+        R_inv = np.swapaxes(R, -1, -2) if self.rigid else np.linalg.inv(R)
+        A_R, A_t = A[..., :3], A[..., 3]
+        D = np.zeros(batch + (len(self.names), n_dof + n_len, 3))
+        for layer, (j, slot, col) in enumerate(self.pair_layers):
+            s = np.einsum("...ik,...k->...i", R_inv[..., slot, :, :], w[..., j, :] - t[..., slot, :])
+            d = np.einsum("...ik,...k->...i", A_R[..., slot, :, :], s) + A_t[..., slot, :]
+            if layer == 0:
+                D[..., j, col, :] = d
+            else:  # the same parameter in several operations of one chain: the terms add up
+                D[..., j, col, :] += d
+        dw = np.swapaxes(D, -1, -2)
+        dw_dL = dw[..., n_dof:] + Pj[..., :3, :3] @ self.dlocal
+        return LandmarkJacobian(self.names, w, dw[..., :n_dof], dw_dL)
+
+
+def _tree_operations(
+    model: BodyModel, names: tuple[str, ...]
+) -> tuple[list[Operation], list[int], dict[str, int], dict[str, list[int]]]:
+    """The operations of the bones ``names`` hang on (and their ancestors), parents first.
+
+    Returns the operations, per operation the index into P of the transform before it, per bone
+    the index into P of its frame and the operations of its chain from the world.
+    """
+    need: set[str] = set()
+    for name in names:
+        b: str | None = model.landmark(name).bone
+        while b is not None and b not in need:
+            need.add(b)
+            b = model.bone(b).parent
+    ops: list[Operation] = []
+    prev: list[int] = []
+    end: dict[str, int] = {}
+    chain_ops: dict[str, list[int]] = {}
+    for bone in model.bones:  # parents first
+        if bone.name not in need:
+            continue
+        at = 0 if bone.parent is None else end[bone.parent]
+        mine = [] if bone.parent is None else list(chain_ops[bone.parent])
+        for op in bone.ops:
+            prev.append(at)
+            ops.append(op)
+            mine.append(len(ops) - 1)
+            at = len(ops)
+        end[bone.name], chain_ops[bone.name] = at, mine
+    return ops, prev, end, chain_ops
+
+
+def _pair_layers(pairs: list[tuple[int, int, int]]) -> tuple[tuple[NDArray, NDArray, NDArray], ...]:
+    """(landmark, operation slot, column) pairs in layers that each hold a (landmark, column) once."""
+    layers: list[list[tuple[int, int, int]]] = []
+    for pair in pairs:
+        free = next((lay for lay in layers if all((p[0], p[2]) != (pair[0], pair[2]) for p in lay)), None)
+        if free is None:
+            free = []
+            layers.append(free)
+        free.append(pair)
+    return tuple(
+        (np.array([p[0] for p in lay]), np.array([p[1] for p in lay]), np.array([p[2] for p in lay]))
+        for lay in layers
+    )
+
+
+def _compile_chain(model: BodyModel, names: tuple[str, ...]) -> LandmarkChain:
+    """The index tables of :class:`LandmarkChain` for ``names`` of ``model``."""
+    ops, prev, end, chain_ops = _tree_operations(model, names)
+    n_dof, n_ops = len(model.dofs), len(ops)
+    codes = [_entry_codes(op.op) for op in ops]
+    dof_ops = [q for q, op in enumerate(ops) if op.dof is not None]
+    length_ops = [q for q, op in enumerate(ops) if op.dof is None and op.length is not None]
+    const_ops = [q for q, op in enumerate(ops) if op.dof is None and op.length is None]
+    col = {q: model.dof_index(str(ops[q].dof)) for q in dof_ops}
+    col.update({q: n_dof + model.length_index(str(ops[q].length)) for q in length_ops})
+    param_ops = np.array(sorted(col), dtype=int)
+    slot = {int(q): i for i, q in enumerate(param_ops)}
+    pairs = [
+        (j, slot[q], col[q])
+        for j, name in enumerate(names)
+        for q in chain_ops[model.landmark(name).bone]
+        if q in slot
+    ]
+    coords = [model.landmark(name).at for name in names]
+    return LandmarkChain(
+        model=model,
+        names=names,
+        prev=tuple(prev),
+        src_E=np.array([c[0].ravel() * n_ops + q for q, c in enumerate(codes)], dtype=int).reshape(-1),
+        src_dE=np.array([c[1].ravel() * n_ops + q for q, c in enumerate(codes)], dtype=int).reshape(-1),
+        sign=np.array([op.sign for op in ops], dtype=float),
+        sign16=np.repeat(np.array([op.sign for op in ops], dtype=float), 16),
+        dof_ops=np.array(dof_ops, dtype=int),
+        dof_of=np.array([col[q] for q in dof_ops], dtype=int),
+        length_ops=np.array(length_ops, dtype=int),
+        length_of=np.array([col[q] - n_dof for q in length_ops], dtype=int),
+        const_ops=np.array(const_ops, dtype=int),
+        const_value=np.array([ops[q].value for q in const_ops], dtype=float),
+        end=np.array([end[model.landmark(name).bone] for name in names], dtype=int),
+        local_value=np.array([[c.value for c in at] for at in coords], dtype=float).reshape(-1, 3),
+        local_sign=np.array([[c.sign if c.length else 0.0 for c in at] for at in coords]).reshape(-1, 3),
+        local_length=np.array(
+            [[model.length_index(c.length) if c.length else 0 for c in at] for at in coords], dtype=int
+        ).reshape(-1, 3),
+        dlocal=np.stack([landmark_local(model, name, np.zeros(len(model.length_names)))[2] for name in names])
+        if names
+        else np.zeros((0, 3, len(model.length_names))),
+        param_ops=param_ops,
+        param_prev=np.array(prev, dtype=int)[param_ops],
+        pair_layers=_pair_layers(pairs),
+        rigid=not any(op.op in _SCALED_AXES for op in ops),
+    )
+
+
+_CHAINS: dict[tuple[int, tuple[str, ...]], LandmarkChain] = {}
+
+
+def landmark_chain(model: BodyModel, names: Sequence[str] | None = None) -> LandmarkChain:
+    """The :class:`LandmarkChain` of ``names`` (default: all landmarks) of ``model``, compiled once.
+
+    A fit evaluates the same model's landmarks hundreds of times; the compiled chain is kept for
+    the identical model object (models are immutable), a few at a time.
+    """
+    names = model.landmark_names if names is None else tuple(names)
+    key = (id(model), names)
+    found = _CHAINS.get(key)
+    if found is not None and found.model is model:
+        return found
+    if len(_CHAINS) >= 16:
+        _CHAINS.clear()
+    chain = _CHAINS[key] = _compile_chain(model, names)
+    return chain
