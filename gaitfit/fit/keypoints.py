@@ -17,13 +17,15 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
+from threadpoolctl import threadpool_limits
 
-from gaitfit.body import BodyModel, clamp_to_limits, landmark_jacobian, landmark_positions, limit_violations
+from gaitfit.body import BodyModel, clamp_to_limits, landmark_positions, limit_violations
+from gaitfit.body.kinematics import landmark_chain
 from gaitfit.camera import Camera, triangulate
+from gaitfit.camera.stack import camera_stack
 from gaitfit.errors import MeasurementError
 from gaitfit.estimation import AdjustmentResult, RowBlock, adjust, point2d_rows, prior_rows
-from gaitfit.fit.left_right import exchange_left_right, find_left_right_swaps, left_right_permutation
-from gaitfit.io.keypoints import choose_person
+from gaitfit.fit.keypoint_subject import choose_subject, frame_subject
 from gaitfit.io.results import JOINT_NAMES
 
 __all__ = [
@@ -39,6 +41,7 @@ __all__ = [
     "initial_state",
     "keypoint_rows",
     "reprojection_errors",
+    "trial_keypoint_rows",
 ]
 
 log = logging.getLogger(__name__)
@@ -177,7 +180,7 @@ def keypoint_rows(
     x_cols: NDArray | None = None,
     length_cols: Mapping[int, int] | None = None,
 ) -> list[RowBlock]:
-    """Observation equations (6.7) of one frame's 2D keypoints, one block per camera.
+    """Observation equations (6.7) of one frame's 2D keypoints (one block, group = camera).
 
     Parameters
     ----------
@@ -195,23 +198,75 @@ def keypoint_rows(
     """
     n = len(model.dofs)
     x_cols = np.arange(n) if x_cols is None else np.asarray(x_cols)
+    x, xy, confidence, x_cols = x[None], xy[None], confidence[None], x_cols[None]  # one frame
+    return _rows(model, cameras, x, lengths, xy, confidence, settings, joints, x_cols, length_cols)
+
+
+def trial_keypoint_rows(
+    model: BodyModel,
+    cameras: Sequence[Camera],
+    x: NDArray,
+    lengths: NDArray,
+    xy: NDArray,
+    confidence: NDArray,
+    settings: KeypointFitSettings,
+    *,
+    joints: Sequence[str] = FIT_JOINTS,
+    length_cols: Mapping[int, int] | None = None,
+) -> list[RowBlock]:
+    """:func:`keypoint_rows` of F frames at once: frame f's DOFs in columns f·n_dof … (f+1)·n_dof − 1.
+
+    The rows and their order are those of :func:`keypoint_rows` called frame by frame (one block
+    per frame with rows); the landmarks and projections of all frames are evaluated together.
+
+    Parameters
+    ----------
+    x : ndarray, shape (F, n_dof)
+        States of the frames.
+    xy : ndarray, shape (F, K, J, 2)
+        Keypoints (px); nan where missing.
+    confidence : ndarray, shape (F, K, J)
+    length_cols : mapping of length index to column, optional
+        Lengths estimated as unknowns (common to all frames), and their columns.
+    """
+    F, n = x.shape
+    x_cols = np.arange(F * n).reshape(F, n)
+    return _rows(model, cameras, x, lengths, xy, confidence, settings, joints, x_cols, length_cols)
+
+
+def _rows(
+    model: BodyModel,
+    cameras: Sequence[Camera],
+    x: NDArray,
+    lengths: NDArray,
+    xy: NDArray,
+    confidence: NDArray,
+    settings: KeypointFitSettings,
+    joints: Sequence[str],
+    x_cols: NDArray,
+    length_cols: Mapping[int, int] | None,
+) -> list[RowBlock]:
+    """The keypoint rows of F frames (x (F, n_dof), xy (F, K, J, 2)), one block per frame with rows."""
     length_cols = dict(length_cols or {})
-    lj = landmark_jacobian(model, x, lengths, joints)
-    mask = _observation_mask(confidence, xy, settings)
     li = np.array(sorted(length_cols), dtype=int)
-    cols = np.concatenate([x_cols, np.array([length_cols[i] for i in li], dtype=int)])
-    blocks = []
-    for k, cam in enumerate(cameras):
-        m = mask[k] & cam.in_front(lj.w)
-        if not m.any():
-            continue
-        p, dp_dw = cam.project_jacobian(lj.w[m])
-        J = np.einsum("mij,mjk->mik", dp_dw, lj.dw_dx[m])
-        if li.size:
-            J = np.concatenate([J, np.einsum("mij,mjk->mik", dp_dw, lj.dw_dlengths[m][..., li])], axis=-1)
-        sigma = settings.sigma_px / np.sqrt(confidence[k][m])
-        blocks.append(point2d_rows(p, J, xy[k][m], sigma, cols, group=k))
-    return blocks
+    lcols = np.array([length_cols[i] for i in li], dtype=int)
+    lj = landmark_chain(model, joints).jacobian(x, lengths)  # (F, J, 3), (F, J, 3, n_dof) …
+    p, dp_dw, front = camera_stack(cameras).project_jacobian(lj.w)  # (K, F, J, 2), (K, F, J, 2, 3)
+    m = _observation_mask(confidence, xy, settings) & np.swapaxes(front, 0, 1)  # (F, K, J)
+    f, k, j = np.nonzero(m)  # frame by frame, camera by camera, joints in order
+    if not f.size:
+        return []
+    dw = np.concatenate([lj.dw_dx, lj.dw_dlengths[..., li]], axis=-1) if li.size else lj.dw_dx
+    J = np.einsum("mij,mjk->mik", dp_dw[k, f, j], dw[f, j])
+    sigma = settings.sigma_px / np.sqrt(confidence[f, k, j])
+    p_m, xy_m = p[k, f, j], xy[f, k, j]
+    bounds = np.searchsorted(f, np.arange(len(x) + 1))
+    cols = np.concatenate([x_cols, np.broadcast_to(lcols, (len(x), lcols.size))], axis=1)
+    return [
+        point2d_rows(p_m[a:b], J[a:b], xy_m[a:b], sigma[a:b], cols[g], group=k[a:b])
+        for g, (a, b) in enumerate(zip(bounds[:-1], bounds[1:], strict=True))
+        if b > a
+    ]
 
 
 def initial_state(
@@ -369,95 +424,6 @@ def reprojection_errors(
     return out
 
 
-def choose_subject(
-    people: Sequence[NDArray],
-    predicted: NDArray | None,
-    cameras: Sequence[Camera],
-    joints: Sequence[str],
-    min_confidence: float,
-) -> tuple[NDArray, NDArray]:
-    """The subject's joints in every camera: xy (K, J, 2), confidence (K, J).
-
-    With a prediction (the previous frame's fit projected), each camera takes the person nearest
-    to it, but none farther than one projected leg length (hip to ankle): a view that shows only
-    somebody else gives no observations. Nearest counts the prediction as it is or mirrored
-    (left and right exchanged), whichever is nearer: a view whose detector swapped the subject's
-    sides is still the subject (the swap is caught afterwards, :mod:`gaitfit.fit.left_right`).
-    Without a prediction each camera first takes its most confident person; then every camera
-    with several people takes the one nearest the projection of what the *other* cameras
-    triangulate, so a bystander is not picked in one view while the subject is picked in the
-    others.
-    """
-    K = len(people)
-    J = people[0].shape[1] if K else 0
-    idx = np.arange(J)
-    if predicted is None:
-        predicted = _cross_view_prediction(people, cameras, min_confidence)
-    xy = np.full((K, J, 2), np.nan)
-    conf = np.zeros((K, J))
-    j = {n: i for i, n in enumerate(joints)}
-    perm = left_right_permutation(joints)
-    for k, cand in enumerate(people):
-        if cand.shape[0] == 0:
-            continue
-        pred = None if predicted is None else predicted[k]
-        i = choose_person(cand, pred, idx, min_confidence=min_confidence)
-        if i is None:
-            continue
-        if pred is not None:
-            mirrored = choose_person(cand, pred[perm], idx, min_confidence=min_confidence)
-            dist = _median_distance(cand[i], pred, min_confidence)
-            dist_mirrored = _median_distance(cand[mirrored], pred[perm], min_confidence)
-            if dist_mirrored < dist:
-                i, dist = mirrored, dist_mirrored
-            limit = np.nanmedian([np.linalg.norm(pred[j[f"hip_{s}"]] - pred[j[f"ankle_{s}"]]) for s in "lr"])
-            if np.isfinite(dist) and np.isfinite(limit) and dist > limit:
-                log.debug("camera %d: nearest person %.0f px from the prediction (limit %.0f px); none taken",
-                          k, dist, limit)  # fmt: skip
-                continue
-        xy[k], conf[k] = cand[i, :, :2], cand[i, :, 2]
-    conf = np.where(np.all(np.isfinite(xy), axis=-1), conf, 0.0)
-    return xy, conf
-
-
-def _median_distance(person: NDArray, pred: NDArray, min_confidence: float) -> float:
-    """Median px distance of one person's keypoints (J, 3) to predicted points (J, 2); nan if none shared."""
-    ok = (person[:, 2] >= min_confidence) & np.all(np.isfinite(pred), axis=-1)
-    ok &= np.all(np.isfinite(person), axis=-1)
-    return float(np.median(np.linalg.norm(person[ok, :2] - pred[ok], axis=-1))) if ok.any() else float("nan")
-
-
-def _cross_view_prediction(
-    people: Sequence[NDArray], cameras: Sequence[Camera], min_confidence: float
-) -> NDArray | None:
-    """Per camera, the projection of what the other cameras triangulate (K, J, 2).
-
-    The most confident person of every *other* camera is triangulated; None when no camera shows
-    several people.
-    """
-    if all(c.shape[0] <= 1 for c in people):
-        return None
-    K = len(people)
-    J = next(c.shape[1] for c in people if c.shape[0])
-    best = np.full((K, J, 3), np.nan)
-    for k, cand in enumerate(people):
-        if cand.shape[0]:
-            best[k] = cand[np.argmax(np.nansum(cand[:, :, 2], axis=1))]
-    weights = np.where(best[..., 2] >= min_confidence, np.sqrt(np.clip(best[..., 2], 0, None)), 0.0)
-    predicted = np.full((K, J, 2), np.nan)
-    for k in range(K):
-        others = [m for m in range(K) if m != k]
-        if len(others) < 2:
-            continue
-        pts = triangulate(
-            [cameras[m] for m in others],
-            np.swapaxes(best[others, :, :2], 0, 1),
-            np.swapaxes(weights[others], 0, 1),
-        ).points
-        predicted[k] = cameras[k].project(pts)
-    return predicted
-
-
 def fit_trial(
     model: BodyModel,
     cameras: Sequence[Camera],
@@ -589,45 +555,6 @@ def _trial_adjustment(
     return trial_result, lengths, lengths_sd
 
 
-def frame_subject(
-    people: Sequence[NDArray],
-    predicted: NDArray | None,
-    reference: NDArray | None,
-    cameras: Sequence[Camera],
-    joints: Sequence[str],
-    min_confidence: float,
-    check_left_right: bool = True,
-) -> tuple[NDArray, NDArray, NDArray]:
-    """The subject's keypoints of one frame, left/right corrected, and the cameras exchanged.
-
-    Parameters
-    ----------
-    people : sequence of ndarray, one (P, J, 3) per camera
-        The frame's candidates (:class:`KeypointCandidates` ``people[f]``).
-    predicted : ndarray, shape (K, J, 2), or None
-        Chooses the person (:func:`choose_subject`).
-    reference : ndarray, shape (K, J, 2), or None
-        Judges left and right (:func:`gaitfit.fit.left_right.find_left_right_swaps`): a
-        prediction for this very frame (the previous frame's fit, the frame's start state), not
-        an older one, which has moved on; None compares the cameras with each other.
-    check_left_right : bool, optional
-        False: labels as the detector gave them.
-
-    Returns
-    -------
-    xy : ndarray, shape (K, J, 2)
-    confidence : ndarray, shape (K, J)
-    exchanged : ndarray of bool, shape (K,)
-    """
-    xy, conf = choose_subject(people, predicted, cameras, joints, min_confidence)
-    flip = np.zeros(len(cameras), bool)
-    if check_left_right:
-        flip = find_left_right_swaps(xy, conf, cameras, joints, min_confidence, reference)
-    if flip.any():
-        xy, conf = exchange_left_right(xy, conf, flip, joints)
-    return xy, conf, flip
-
-
 def _log_swaps(camera_names: Sequence[str], swapped: Mapping[int, tuple[str, ...]], n_frames: int) -> None:
     """One INFO line per camera with exchanged labels: in how many (and which first) frames."""
     for name in camera_names:
@@ -660,23 +587,15 @@ def _fit_lengths(
         settings.estimate_lengths
     )
 
+    xy, confidence = obs.xy[good], obs.confidence[good]
+
     def evaluate(z: NDArray) -> list[RowBlock]:
         L = lengths.copy()
         L[li] = z[G * n :]
-        blocks: list[RowBlock] = []
-        for g, f in enumerate(good):
-            blocks += keypoint_rows(
-                model,
-                cameras,
-                z[g * n : (g + 1) * n],
-                L,
-                obs.xy[f],
-                obs.confidence[f],
-                settings,
-                joints=obs.joints,
-                x_cols=np.arange(g * n, (g + 1) * n),
-                length_cols=length_cols,
-            )
+        blocks = trial_keypoint_rows(
+            model, cameras, z[: G * n].reshape(G, n), L, xy, confidence, settings, joints=obs.joints,
+            length_cols=length_cols,
+        )  # fmt: skip
         blocks.append(
             prior_rows(z, lengths[li], prior_sigma, np.arange(G * n, G * n + len(li)), kind="length_prior")
         )
@@ -684,14 +603,17 @@ def _fit_lengths(
 
     z0 = np.concatenate([x_all[good].ravel(), lengths[li]])
     guard = _LimitGuard(model, G)
-    result = adjust(
-        evaluate,
-        z0,
-        names,
-        max_iterations=settings.max_iterations,
-        tol=settings.tol,
-        robust=settings.robust,
-        robust_kinds=("point2d",),  # the length priors are not outlier candidates
-        update=guard,
-    )
+    # σ̂ of every unknown solves the sparse LU for all of them: BLAS threads gain nothing there
+    # (0.15 s for 100 frames either way) and spin when another process holds a core (7 s).
+    with threadpool_limits(limits=1, user_api="blas"):
+        result = adjust(
+            evaluate,
+            z0,
+            names,
+            max_iterations=settings.max_iterations,
+            tol=settings.tol,
+            robust=settings.robust,
+            robust_kinds=("point2d",),  # the length priors are not outlier candidates
+            update=guard,
+        )
     return result, guard.last_violations

@@ -18,8 +18,9 @@ import numpy as np
 
 import gaitfit
 from gaitfit.body import BodyModel, landmark_positions, lengths_from_height, load_model
-from gaitfit.camera import Camera, read_cameras, triangulate
+from gaitfit.camera import Camera, read_cameras
 from gaitfit.camera.checks import check_upright
+from gaitfit.camera.triangulate import triangulate_frames
 from gaitfit.errors import InputError, MeasurementError
 from gaitfit.fit.keypoints import FIT_JOINTS, KeypointCandidates, KeypointFitSettings, TrialFit, fit_trial
 from gaitfit.io.atomic import RESULTS_FOLDER_ENTRIES, refuse_existing_outputs
@@ -120,28 +121,37 @@ def candidates_from_sequences(
 def estimate_height(
     model: BodyModel, cameras: Sequence[Camera], cand: KeypointCandidates, min_confidence: float
 ) -> float | None:
-    """Body height from triangulated thigh and shank lengths (Winter's fractions), or None."""
+    """Body height from triangulated thigh and shank lengths (Winter's fractions), or None.
+
+    Every frame in which all cameras see somebody counts, with each camera's most confident
+    person; the frames are triangulated together (:func:`gaitfit.camera.triangulate_frames`).
+    """
     j = {n: i for i, n in enumerate(cand.joints)}
-    legs = []
+    xy, wt = [], []
     for people in cand.people:
         if any(p.shape[0] == 0 for p in people):
             continue
         best = [p[np.argmax(p[:, :, 2].sum(axis=1))] for p in people]  # most confident person
-        xy = np.stack([b[:, :2] for b in best], axis=1)  # (J, K, 2)
-        wt = np.stack(
-            [np.where(b[:, 2] >= min_confidence, np.sqrt(np.clip(b[:, 2], 0, None)), 0.0) for b in best],
-            axis=1,
+        xy.append(np.stack([b[:, :2] for b in best], axis=1))  # (J, K, 2)
+        wt.append(
+            np.stack(
+                [np.where(b[:, 2] >= min_confidence, np.sqrt(np.clip(b[:, 2], 0, None)), 0.0) for b in best],
+                axis=1,
+            )
         )
-        pts = triangulate(list(cameras), xy, wt).points
-        for s in "lr":
-            hip, knee, ankle = pts[j[f"hip_{s}"]], pts[j[f"knee_{s}"]], pts[j[f"ankle_{s}"]]
-            leg = np.linalg.norm(hip - knee) + np.linalg.norm(knee - ankle)
-            if np.isfinite(leg):
-                legs.append(leg)
-    if len(legs) < 3:
+    if not xy:
+        return None
+    pts = triangulate_frames(list(cameras), np.stack(xy), np.stack(wt)).points  # (F, J, 3)
+    legs = []
+    for s in "lr":
+        hip, knee, ankle = pts[:, j[f"hip_{s}"]], pts[:, j[f"knee_{s}"]], pts[:, j[f"ankle_{s}"]]
+        legs.append(np.linalg.norm(hip - knee, axis=-1) + np.linalg.norm(knee - ankle, axis=-1))
+    leg = np.stack(legs, axis=1).ravel()  # frame by frame, left then right
+    leg = leg[np.isfinite(leg)]
+    if len(leg) < 3:
         return None
     fractions = model.length_fractions[[model.length_index("thigh"), model.length_index("shank")]].sum()
-    return float(np.median(legs) / fractions)
+    return float(np.median(leg) / fractions)
 
 
 #: Files ``fit-keypoints`` writes into the results folder.

@@ -13,6 +13,7 @@ from gaitfit.fit.keypoints import (
     fit_frame,
     fit_trial,
     keypoint_rows,
+    trial_keypoint_rows,
 )
 from gaitfit.synth import mean_gait
 
@@ -58,6 +59,28 @@ def test_composed_jacobian_dp_dx_matches_central_differences():
 
     z = np.concatenate([x, L[list(li)]])
     assert check_jacobian(residual, jacobian, z) < 1e-6
+
+
+def test_rows_of_all_frames_at_once_are_those_of_frame_by_frame():
+    """trial_keypoint_rows: the blocks of keypoint_rows per frame (columns shifted), same numbers."""
+    rng = np.random.default_rng(5)
+    X = mean_gait(20, 50.0).x[2:8] + rng.normal(0, 0.02, (6, 12))
+    xy = np.stack([project(x) for x in mean_gait(20, 50.0).x[2:8]]) + rng.normal(0, 2.0, (6, 4, 10, 2))
+    conf = rng.uniform(0.0, 1.0, (6, 4, 10))
+    xy[1] = np.nan  # a frame without keypoints gives no block
+    xy[3, 2, 4] = np.nan
+    settings = KeypointFitSettings(min_confidence=0.3)
+    li = {LEGS.length_index("thigh"): 72, LEGS.length_index("foot"): 73}
+    together = trial_keypoint_rows(LEGS, CAMS, X, L, xy, conf, settings, length_cols=li)
+    alone = []
+    for f in range(6):
+        cols = np.arange(12 * f, 12 * f + 12)
+        alone += keypoint_rows(LEGS, CAMS, X[f], L, xy[f], conf[f], settings, x_cols=cols, length_cols=li)
+    assert len(together) == len(alone) == 5
+    for a, b in zip(together, alone, strict=True):
+        for name in ("cols", "J", "r", "sigma", "group"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+        assert a.kind == b.kind == "point2d"
 
 
 def test_exact_keypoints_recover_the_pose():
