@@ -267,7 +267,7 @@ class ColourSegmenter(Segmenter):
 if _numba is not None:
     # serial on purpose: faster than numba's thread pool on the subject's crops (3.7 vs 4.9 ms per
     # 640×480 image), and no thread pool in a process that forks workers (gaitfit analyze)
-    @_numba.njit(cache=True, fastmath=True)
+    @_numba.njit(cache=True, fastmath=True, nogil=True)
     def _horprasert(img, ew, w, d, score, inv_cd, bd_thr, a_min, a_max):  # noqa: ANN001, ANN202
         H, W = score.shape
         for y in range(H):

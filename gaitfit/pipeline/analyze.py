@@ -277,7 +277,8 @@ def run_analyze(
     timings.update(start.timings)
     settings = ContourFitSettings(floor_sd_m=options.floor_sd_m)
     kp_confidence = settings.keypoints.min_confidence if "keypoints" in options.observations else None
-    obs = frame_observations(inputs, start, overlay_at, kp_confidence, progress)
+    threads = min(options.jobs or (os.cpu_count() or 1), MAX_JOBS)
+    obs = frame_observations(inputs, start, overlay_at, kp_confidence, progress, threads)
     if obs.seconds is not None:
         timings["segmentation_s"] = obs.seconds
 

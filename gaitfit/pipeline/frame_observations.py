@@ -9,8 +9,10 @@ subject's 2D keypoints, the person nearest the starting state in every camera.
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -115,38 +117,73 @@ def subject_keypoints(
     return out
 
 
+def _segment_camera(
+    inputs: AnalyzeInputs,
+    k: int,
+    boxes: list[list[tuple[int, int, int, int] | None]],
+    overlay_at: set[int],
+    done: Callable[[], None],
+) -> tuple[list[np.ndarray], dict[int, np.ndarray]]:
+    """One camera's images segmented in order (its illumination tracker follows the recording).
+
+    Returns every frame's bit-packed mask and the images of the overlay frames; ``done`` is
+    called after every frame.
+    """
+    name = inputs.streams.cameras[k]
+    packed, overlay_images = [], {}
+    segmenter = ColourSegmenter()
+    light = IlluminationTracker(inputs.backgrounds[name])
+    frames = inputs.streams.streams[name].iter_frames(0, inputs.n_frames)
+    try:
+        for f, image in enumerate(frames):
+            if inputs.given is not None:
+                mask = inputs.given.mask(f, k)
+            else:
+                mask = segmenter.segment(image, light.model, roi=boxes[f][k]).mask_
+                light.update(image, mask, boxes[f][k])
+            packed.append(np.packbits(mask))
+            if f in overlay_at:
+                overlay_images[f] = image
+            done()
+    finally:
+        frames.close()
+    return packed, overlay_images
+
+
 def _segment_in_boxes(
     inputs: AnalyzeInputs,
     start: StartValues,
     overlay_at: set[int],
     progress: Callable[[int, int], None] | None,
+    threads: int = 1,
 ) -> tuple[list[list[np.ndarray]], dict[int, dict[str, np.ndarray]]]:
-    """Every camera image segmented inside the subject's box (or its given mask), bit-packed."""
+    """Every camera image segmented inside the subject's box (or its given mask), bit-packed.
+
+    The cameras are independent (each its own video and illumination tracker), so ``threads``
+    of them are decoded and segmented at the same time (decoding, OpenCV and the segmenter's
+    compiled kernel run without the interpreter lock); the masks do not depend on it.
+    """
     legs = load_model("legs")
     F, K, names = inputs.n_frames, len(inputs.cameras), inputs.streams.cameras
-    overlay_images = {}
-    packed = []
-    segmenter = ColourSegmenter()
-    light = {c: IlluminationTracker(inputs.backgrounds[c]) for c in names}
-    for f, images in inputs.streams.frames():
-        x = start.x[f]
-        finite = np.all(np.isfinite(x))
-        boxes = (
-            subject_boxes(legs, inputs.cameras, x, start.lengths, start.height_m) if finite else [None] * K
-        )
-        row = []
-        for k, c in enumerate(names):
-            if inputs.given is not None:
-                mask = inputs.given.mask(f, k)
-            else:
-                mask = segmenter.segment(images[c], light[c].model, roi=boxes[k]).mask_
-                light[c].update(images[c], mask, boxes[k])
-            row.append(np.packbits(mask))
-        packed.append(row)
-        if f in overlay_at:
-            overlay_images[f] = {c: images[c] for c in names}
-        if progress is not None:
-            progress(f + 1, 2 * F)
+    boxes = [
+        subject_boxes(legs, inputs.cameras, x, start.lengths, start.height_m)
+        if np.all(np.isfinite(x))
+        else [None] * K
+        for x in start.x
+    ]
+    lock = threading.Lock()
+    count = [0]
+
+    def done() -> None:
+        with lock:
+            count[0] += 1
+            if progress is not None and count[0] % K == 0:
+                progress(count[0] // K, 2 * F)
+
+    with ThreadPoolExecutor(max(1, min(threads, K))) as pool:
+        cams = list(pool.map(lambda k: _segment_camera(inputs, k, boxes, overlay_at, done), range(K)))
+    packed = [[cams[k][0][f] for k in range(K)] for f in range(F)]
+    overlay_images = {f: {names[k]: cams[k][1][f] for k in range(K)} for f in sorted(cams[0][1])}
     return packed, overlay_images
 
 
@@ -156,11 +193,12 @@ def frame_observations(
     overlay_at: set[int],
     keypoints_min_confidence: float | None,
     progress: Callable[[int, int], None] | None = None,
+    threads: int = 1,
 ) -> FrameObservations:
     """The silhouettes (and with ``keypoints_min_confidence``, the keypoints) of every frame.
 
     The segmentation pass is the first half of ``progress`` (skipped where the automatic start
-    segmented every image already).
+    segmented every image already); ``threads`` cameras are segmented at a time.
     """
     F = inputs.n_frames
     keypoints: list[FrameKeypoints] = [None] * F
@@ -172,5 +210,5 @@ def frame_observations(
     if start.segmented is not None:
         return FrameObservations(start.segmented.packed, start.segmented.overlay_images, keypoints, None)
     t = time.perf_counter()
-    packed, overlay_images = _segment_in_boxes(inputs, start, overlay_at, progress)
+    packed, overlay_images = _segment_in_boxes(inputs, start, overlay_at, progress, threads)
     return FrameObservations(packed, overlay_images, keypoints, time.perf_counter() - t)

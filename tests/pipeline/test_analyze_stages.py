@@ -39,6 +39,31 @@ def test_the_keypoint_fit_in_memory_is_what_fit_keypoints_writes(walk36, tmp_pat
     assert set(source.values()) == {"keypoint fit"}
 
 
+def test_the_cameras_segmented_at_once_give_the_same_masks(walk36):
+    from gaitfit.pipeline.frame_observations import frame_observations
+    from gaitfit.pipeline.start_values import start_values
+
+    options = AnalyzeOptions(keypoints_dir=str(walk36 / "keypoints"))
+    inputs = read_inputs(walk36, options)
+    overlay_at = {0, 7}
+    start = start_values(inputs, options, overlay_at, None)
+    calls: list[tuple[int, int]] = []
+    one = frame_observations(inputs, start, overlay_at, None, threads=1)
+    three = frame_observations(inputs, start, overlay_at, None, lambda d, t: calls.append((d, t)), threads=3)
+    F, K = inputs.n_frames, len(inputs.cameras)
+    assert len(one.packed) == len(three.packed) == F and all(len(row) == K for row in three.packed)
+    for a, b in zip(one.packed, three.packed, strict=True):
+        assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    assert sorted(three.overlay_images) == sorted(overlay_at)
+    for f in overlay_at:
+        assert list(three.overlay_images[f]) == list(inputs.streams.cameras)
+        for c in inputs.streams.cameras:
+            np.testing.assert_array_equal(one.overlay_images[f][c], three.overlay_images[f][c])
+    # the first half of the progress: every frame once all cameras have it, in order
+    assert calls == [(f, 2 * F) for f in range(1, F + 1)]
+    assert all(np.unpackbits(m).any() for m in three.packed[F // 2])  # the subject is segmented
+
+
 def _frame(x: float, s0: float, rms: float) -> FrameResult:
     x, sd, rms_px, found = np.full(12, x), np.full(12, 0.01), np.array([rms, 2 * rms]), np.array([40, 50])
     return FrameResult(x, sd, s0, 100, 3, rms_px, found, serial=(0.0, 1.0, 10))
