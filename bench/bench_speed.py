@@ -1,9 +1,14 @@
 """Throughput of ``gaitfit analyze`` and ``gaitfit fit-keypoints`` (issue 20): camera images per second.
 
-Usage: python bench/bench_speed.py [WORK_DIR] [--frames 100 300] [--profile] [--top 25]
+Usage: python bench/bench_speed.py [WORK_DIR] [--trials f100 t100 t300 t600] [--profile] [--top 25]
 
-Synthesises (unless already there) WORK_DIR/f<N>: the default 4-camera 640×480 rig at 25 Hz, N
-frames of the mean gait (``gaitfit synth --frames N``). For each it measures, in one run:
+Synthesises (unless already there) the trials in WORK_DIR, all on the default 4-camera 640×480
+rig: ``f<N>`` N frames of the mean gait walked over ground at 25 Hz (``gaitfit synth --frames
+N``; f100 is the issue's trial), ``t<N>`` N frames of the treadmill recording
+``mocap/treadmill_events.c3d`` kept in place (``--treadmill``; 25 Hz up to 300 frames, 50 Hz
+beyond), so that the subject stays in the volume at every length and the seconds per frame show
+how the cost grows with the length (``s_per_frame_growth``), and t600 gives the peak memory of
+a 600-frame analysis. For each it measures, in one run:
 
 - ``decode_s``: reading every frame of every camera in lock-step (``open_trial_streams``), which is
   the floor any analysis of these videos has;
@@ -62,10 +67,31 @@ def _run(*args: str) -> tuple[float, float]:
     return wall, usage.ru_maxrss / 1024.0
 
 
-def synth(work: Path, frames: int) -> Path:
-    trial = work / f"f{frames}"
-    if not (trial / "trial.toml").is_file():
+TREADMILL = SHARED / "mocap" / "treadmill_events.c3d"  # 12 s at 100 Hz: 301 frames at 25 Hz
+
+
+def synth(work: Path, name: str) -> Path:
+    """The trial ``name``: ``f<N>`` the mean gait walked over ground, ``t<N>`` the treadmill recording.
+
+    Both 4 cameras, 640×480; f<N> at 25 Hz, t<N> at 25 Hz up to 300 frames and at 50 Hz beyond
+    (the recording is 12 s long). The treadmill keeps the subject in the volume at every length.
+    """
+    kind, frames = name[0], int(name[1:])
+    trial = work / name
+    if (trial / "trial.toml").is_file():
+        return trial
+    if kind == "f":
         _run("synth", str(trial), "--frames", str(frames), "--fps", "25", "--force")
+    elif kind == "t":
+        if not TREADMILL.is_file():
+            raise SystemExit(f"{TREADMILL} not found (GAITFIT_SHARED_DATA)")
+        fps = "25" if frames <= 300 else "50"
+        _run(
+            "synth", str(trial), "--motion", str(TREADMILL), "--treadmill", "--frames", str(frames),
+            "--fps", fps, "--force",
+        )  # fmt: skip
+    else:
+        raise SystemExit(f"trial {name!r}: expected f<N> (mean gait) or t<N> (treadmill)")
     return trial
 
 
@@ -157,27 +183,40 @@ def pose2sim_fit_keypoints(work: Path) -> dict:
     return doc
 
 
+def growth(trials: dict) -> dict:
+    """Seconds per frame of each treadmill trial over the shortest one's (1 = no growth with length)."""
+    tread = sorted((int(k[1:]), v["s_per_frame"]) for k, v in trials.items() if k.startswith("t"))
+    if len(tread) < 2:
+        return {}
+    n0, s0 = tread[0]
+    return {f"t{n}_over_t{n0}": round(s / s0, 3) for n, s in tread[1:]}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("work", nargs="?", type=Path, default=Path("bench-speed"))
-    ap.add_argument("--frames", type=int, nargs="+", default=[100, 300])
+    ap.add_argument(
+        "--trials", nargs="+", default=["f100", "t100", "t300", "t600"],
+        help="f<N>: mean gait over ground (the issue's trial); t<N>: the treadmill recording",
+    )  # fmt: skip
     ap.add_argument("--profile", action="store_true", help="also profile the first trial's analysis")
     ap.add_argument("--top", type=int, default=25, help="functions listed from the profile")
     args = ap.parse_args()
     work = args.work.resolve()
     work.mkdir(parents=True, exist_ok=True)
     doc: dict = {"machine": {"python": platform.python_version(), "cpus": os.cpu_count()}, "trials": {}}
-    for n in args.frames:
-        trial = synth(work, n)
+    for name in args.trials:
+        trial = synth(work, name)
         dec = decode_seconds(trial)
-        run = analyze(trial, work / f"f{n}_results")
+        run = analyze(trial, work / f"{name}_results")
         run.update(decode_s=round(dec, 3), times_decode=round(run["wall_s"] / dec, 1))
-        doc["trials"][f"f{n}"] = run
-        print(json.dumps({f"f{n}": run}), file=sys.stderr)
+        doc["trials"][name] = run
+        print(json.dumps({name: run}), file=sys.stderr)
+    doc["s_per_frame_growth"] = growth(doc["trials"])
     doc["fit_keypoints_pose2sim_demo"] = pose2sim_fit_keypoints(work)
     if args.profile:
-        first = synth(work, args.frames[0])
-        doc["profile"] = profile(first, work / f"f{args.frames[0]}_profiled", args.top)
+        first = synth(work, args.trials[0])
+        doc["profile"] = profile(first, work / f"{args.trials[0]}_profiled", args.top)
     print(json.dumps(doc, indent=2))
 
 
