@@ -3,11 +3,12 @@
 A fit or a triangulation of K views asks :class:`~gaitfit.camera.model.Camera` K times per
 evaluation, each time a dozen numpy operations on a few points; the cost is those calls, not the
 arithmetic. :class:`CameraStack` holds the same parameters stacked along a leading camera axis
-and evaluates the same expressions (:func:`~gaitfit.camera.model.distort`,
-:func:`~gaitfit.camera.model.distort_jacobian` with the coefficients broadcast over the cameras)
-once for all of them. A camera without distortion has the coefficients 0, which the distortion
-model maps to the identity exactly, so every camera's result is that of its own
-:meth:`~gaitfit.camera.model.Camera.project_jacobian` (``tests/camera/test_stack.py``).
+and evaluates the model once for all of them: the pixel coordinates with the expressions of
+:meth:`~gaitfit.camera.model.Camera.project` (equal bit for bit), ∂p/∂w = ∂p/∂l·R_cam_world with
+the distortion's Jacobian and the rotation folded into two rows (the same terms regrouped, within
+1e-15 relative), and :func:`~gaitfit.camera.model.undistort`'s Newton steps. A camera without
+distortion has the coefficients 0, which the distortion model maps to the identity exactly
+(``tests/camera/test_stack.py``).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gaitfit.camera.model import Camera, distort, distort_jacobian
+from gaitfit.camera.model import _UNDISTORT_TOL, Camera
 
 __all__ = ["CameraStack", "camera_stack"]
 
@@ -93,12 +94,6 @@ class CameraStack:
         """A per-camera array (K, ...) shaped to broadcast against (K, *batch) of ``ndim`` axes."""
         return a.reshape(a.shape[:1] + (1,) * (ndim - 1) + a.shape[1:])
 
-    def _coefficients(self, ndim: int) -> NDArray | None:
-        """The distortion coefficients as (5, K, 1, …): unpacked by ``distort`` into (K, 1, …) each."""
-        if self.distortion is None:
-            return None
-        return self.distortion.T.reshape((5, len(self)) + (1,) * (ndim - 1))
-
     def world_to_camera(self, points_world: ArrayLike) -> NDArray:
         """Camera coordinates l = T_world_cam⁻¹·w (5.2) in every camera.
 
@@ -129,36 +124,88 @@ class CameraStack:
         """Whether points lie in front of each camera (l_z > 0), shape (K, ...) bool."""
         return self.world_to_camera(points_world)[..., 2] > 0.0
 
-    def _project_cam(self, l_cam: NDArray) -> NDArray:
-        """Pixel coordinates (K, ..., 2) of camera points (K, ..., 3), as ``Camera._project_cam``."""
-        ndim = l_cam.ndim - 1
-        uv = np.stack([-l_cam[..., 0] / l_cam[..., 2], -l_cam[..., 1] / l_cam[..., 2]], axis=-1)
-        uvd = distort(uv, self._coefficients(ndim)) if self.distortion is not None else uv
-        c = self._per_camera(self.c, ndim)
-        cs = self._per_camera(self.c * self.s_y, ndim)
-        h = self._per_camera(self.h, ndim)
-        p = np.empty_like(uvd)
-        p[..., 0] = h[..., 0] - c * uvd[..., 0]
-        p[..., 1] = h[..., 1] - cs * uvd[..., 1]
-        return p
+    def _distorted(
+        self, u: NDArray, v: NDArray, jacobian: bool
+    ) -> tuple[NDArray, NDArray, tuple[NDArray, NDArray, NDArray] | None]:
+        """(u_d, v_d) of :func:`~gaitfit.camera.model.distort` (same expressions) for u, v (K, M).
 
-    def _dp_dl(self, l_cam: NDArray) -> NDArray:
-        """∂p/∂l (K, ..., 2, 3) of camera points (K, ..., 3), as ``Camera._dp_dl``."""
-        ndim = l_cam.ndim - 1
-        inv_z = 1.0 / l_cam[..., 2]
-        uv = np.stack([-l_cam[..., 0] * inv_z, -l_cam[..., 1] * inv_z], axis=-1)
-        duv_dl = np.zeros(l_cam.shape[:-1] + (2, 3))
-        duv_dl[..., 0, 0] = -inv_z
-        duv_dl[..., 0, 2] = l_cam[..., 0] * inv_z**2
-        duv_dl[..., 1, 1] = -inv_z
-        duv_dl[..., 1, 2] = l_cam[..., 1] * inv_z**2
+        With ``jacobian`` also ∂(u_d, v_d)/∂(u, v) as (D00, D01 = D10, D11), each (K, M); None
+        without distortion (the identity) or ``jacobian``.
+        """
         if self.distortion is None:
-            J = distort_jacobian(uv, None) @ duv_dl
+            return u, v, None
+        k1, k2, p1, p2, k3 = (self.distortion[:, i, None] for i in range(5))
+        uu, vv = u * u, v * v
+        r2 = uu + vv
+        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        ud = u * radial + 2.0 * p1 * u * v + p2 * (r2 + 2.0 * uu)
+        vd = v * radial + p1 * (r2 + 2.0 * vv) + 2.0 * p2 * u * v
+        if not jacobian:
+            return ud, vd, None
+        dradial = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)  # d radial / d r²
+        d00 = radial + 2.0 * uu * dradial + 2.0 * p1 * v + 6.0 * p2 * u
+        d01 = 2.0 * u * v * dradial + 2.0 * p1 * u + 2.0 * p2 * v
+        d11 = radial + 2.0 * vv * dradial + 6.0 * p1 * v + 2.0 * p2 * u
+        return ud, vd, (d00, d01, d11)
+
+    def _project(self, points_world: ArrayLike, jacobian: bool) -> tuple[NDArray, NDArray | None, NDArray]:
+        """Pixel coordinates (K, ..., 2), ∂p/∂w (K, ..., 2, 3) or None, and l_z (K, ...)."""
+        l_cam = self.world_to_camera(points_world)
+        K, shape = len(self), l_cam.shape[:-1]
+        lx, ly, lz = (l_cam[..., i].reshape(K, -1) for i in range(3))
+        u, v = -lx / lz, -ly / lz  # as Camera._project_cam
+        ud, vd, D = self._distorted(u, v, jacobian)
+        c, cs = self.c[:, None], (self.c * self.s_y)[:, None]
+        p = np.empty((K, u.shape[1], 2))
+        p[..., 0] = self.h[:, 0, None] - c * ud
+        p[..., 1] = self.h[:, 1, None] - cs * vd
+        if not jacobian:
+            return p.reshape(shape + (2,)), None, lz.reshape(shape)
+        # ∂p/∂l = diag(c, c·s_y)/l_z · D · [[1, 0, u], [0, 1, v]] (5.10 with distortion), times
+        # R_cam_world (5.11): rows c/l_z·(D00·a + D01·b) and c·s_y/l_z·(D01·a + D11·b) with
+        # a = R₀ + u·R₂, b = R₁ + v·R₂ the rows of R_cam_world.
+        R = self.R_cam_world[:, None]  # (K, 1, 3, 3)
+        a = R[..., 0, :] + u[..., None] * R[..., 2, :]
+        b = R[..., 1, :] + v[..., None] * R[..., 2, :]
+        iz = 1.0 / lz
+        J = np.empty((K, u.shape[1], 2, 3))
+        if D is None:
+            J[..., 0, :] = (c * iz)[..., None] * a
+            J[..., 1, :] = (cs * iz)[..., None] * b
         else:
-            J = distort_jacobian(uv, self._coefficients(ndim)) @ duv_dl
-        J[..., 0, :] *= self._per_camera(-self.c, ndim + 1)
-        J[..., 1, :] *= self._per_camera(-self.c * self.s_y, ndim + 1)
-        return J
+            d00, d01, d11 = (d[..., None] for d in D)
+            J[..., 0, :] = (c * iz)[..., None] * (d00 * a + d01 * b)
+            J[..., 1, :] = (cs * iz)[..., None] * (d01 * a + d11 * b)
+        return p.reshape(shape + (2,)), J.reshape(shape + (2, 3)), lz.reshape(shape)
+
+    def undistort(self, uv_distorted: NDArray, iterations: int = 20) -> NDArray:
+        """:func:`~gaitfit.camera.model.undistort` of normalised coordinates (K, ..., 2) in every camera.
+
+        The same Newton steps with the same stopping rule, with each camera's coefficients.
+        """
+        target = np.asarray(uv_distorted, dtype=float)
+        if self.distortion is None:
+            return target.copy()
+        K, shape = len(self), target.shape
+        tu, tv = target[..., 0].reshape(K, -1), target[..., 1].reshape(K, -1)
+        u, v = tu.copy(), tv.copy()
+        active = np.ones(u.shape, bool)
+        for _ in range(iterations):
+            ud, vd, D = self._distorted(u, v, jacobian=True)
+            assert D is not None  # with distortion
+            d00, d01, d11 = D
+            ru, rv = ud - tu, vd - tv
+            det = d00 * d11 - d01 * d01
+            du = (d11 * ru - d01 * rv) / det
+            dv = (-d01 * ru + d00 * rv) / det
+            u = np.where(active, u - du, u)
+            v = np.where(active, v - dv, v)
+            active &= (np.abs(du) > _UNDISTORT_TOL * (1.0 + np.abs(u))) | (
+                np.abs(dv) > _UNDISTORT_TOL * (1.0 + np.abs(v))
+            )  # nan: done
+            if not active.any():
+                break
+        return np.stack([u, v], axis=-1).reshape(shape)
 
     def project(self, points_world: ArrayLike) -> NDArray:
         """Project world points into every camera, (5.2) then (5.3) with distortion.
@@ -173,7 +220,7 @@ class CameraStack:
         ndarray, shape (K, ..., 2)
             Pixel coordinates; points behind a camera are projected too (see :meth:`in_front`).
         """
-        return self._project_cam(self.world_to_camera(points_world))
+        return self._project(points_world, jacobian=False)[0]
 
     def project_jacobian(self, points_world: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
         """Projection into every camera, its Jacobian ∂p/∂w (5.12) and whether in front.
@@ -192,10 +239,9 @@ class CameraStack:
         in_front : ndarray of bool, shape (K, ...)
             l_z > 0.
         """
-        l_cam = self.world_to_camera(points_world)
-        ndim = l_cam.ndim - 1
-        J = self._dp_dl(l_cam) @ self._per_camera(self.R_cam_world, ndim)
-        return self._project_cam(l_cam), J, l_cam[..., 2] > 0.0
+        p, J, lz = self._project(points_world, jacobian=True)
+        assert J is not None  # asked for
+        return p, J, lz > 0.0
 
 
 _STACKS: dict[tuple[int, ...], CameraStack] = {}

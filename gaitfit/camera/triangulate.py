@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gaitfit.camera.model import Camera, undistort
+from gaitfit.camera.model import Camera
 from gaitfit.camera.stack import CameraStack, camera_stack
 
 __all__ = ["TriangulatedPoints", "triangulate", "triangulate_frames"]
@@ -200,8 +200,7 @@ def _linear(stack: CameraStack, obs: NDArray, w: NDArray) -> NDArray:
     u = (obs_k[..., 0] - stack.h[:, 0, None]) / -stack.c[:, None]
     v = (obs_k[..., 1] - stack.h[:, 1, None]) / (-stack.c * stack.s_y)[:, None]
     uv = np.stack([u, v], axis=-1)
-    if stack.distortion is not None:
-        uv = undistort(uv, stack.distortion.T[:, :, None])
+    uv = stack.undistort(uv)
     P = stack.opencv_projection  # (K, 3, 4)
     wk = np.swapaxes(w, 0, 1)[..., None]
     A[:, 0::2] = np.swapaxes(wk * (uv[..., 0, None] * P[:, None, 2] - P[:, None, 0]), 0, 1)
@@ -214,22 +213,25 @@ def _refine(
 ) -> NDArray:
     """Gauss–Newton steps of points X (n, 3); a group stops when its points no longer move."""
     X = X.copy()
+    groups, at = np.unique(group, return_inverse=True)
     active = np.ones(X.shape[0], bool)
-    groups = np.unique(group)
     for _ in range(iterations):
-        idx = np.flatnonzero(active)
-        if not idx.size:
-            break
+        idx = np.flatnonzero(active) if not active.all() else slice(None)
         N, b, _ = _normal_equations(stack, X[idx], obs[idx], w[idx])
         dx = (_inverse(N, group[idx]) @ b[..., None])[..., 0]
         X[idx] = X[idx] + dx
-        step = np.full(groups.size, -np.inf)
-        size = np.full(groups.size, -np.inf)
-        at = np.searchsorted(groups, group[idx])
-        np.maximum.at(step, at, np.max(np.abs(dx), axis=1))  # nan propagates: not converged
-        np.maximum.at(size, at, np.max(np.abs(X[idx]), axis=1))
-        done = step < 1e-12 * np.maximum(1.0, size)
-        active[idx] = ~done[at]
+        step, size = np.max(np.abs(dx), axis=1), np.max(np.abs(X[idx]), axis=1)
+        if groups.size == 1:  # one test over all points (triangulate)
+            if np.max(step) < 1e-12 * max(1.0, float(np.max(size))):
+                break
+            continue
+        group_step = np.full(groups.size, -np.inf)
+        group_size = np.full(groups.size, -np.inf)
+        np.maximum.at(group_step, at[idx], step)  # nan propagates: not converged
+        np.maximum.at(group_size, at[idx], size)
+        active[idx] = ~(group_step < 1e-12 * np.maximum(1.0, group_size))[at[idx]]
+        if not active.any():
+            break
     return X
 
 

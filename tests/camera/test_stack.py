@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gaitfit.camera import Camera
+from gaitfit.camera import Camera, undistort
 from gaitfit.camera.stack import CameraStack, camera_stack
 from gaitfit.estimation.numdiff import check_jacobian
 
@@ -32,8 +32,9 @@ def test_equal_to_every_camera_of_its_own(shape: tuple[int, ...], distorted: boo
     assert p.shape == (4,) + shape[:-1] + (2,) and dp_dw.shape == (4,) + shape[:-1] + (2, 3)
     for k, cam in enumerate(cams):
         p_k, dp_k = cam.project_jacobian(w)
-        np.testing.assert_array_equal(p[k], p_k)
-        np.testing.assert_array_equal(dp_dw[k], dp_k)
+        np.testing.assert_array_equal(p[k], p_k)  # the same expressions
+        scale = np.max(np.abs(dp_k), axis=(-1, -2), keepdims=True)  # the Jacobian's, regrouped
+        np.testing.assert_allclose(dp_dw[k] / scale, dp_k / scale, rtol=0, atol=1e-14)
         np.testing.assert_array_equal(front[k], cam.in_front(w))
         np.testing.assert_array_equal(stack.project(w)[k], cam.project(w))
         np.testing.assert_array_equal(stack.world_to_camera(w)[k], cam.world_to_camera(w))
@@ -43,6 +44,16 @@ def test_jacobian_matches_central_differences() -> None:
     stack = CameraStack.from_cameras(mixed_rig())
     w0 = np.array([0.3, -0.2, 1.1])
     assert check_jacobian(stack.project, lambda w: stack.project_jacobian(w)[1], w0) < 1e-6
+
+
+def test_undistort_equals_every_camera_of_its_own() -> None:
+    cams = mixed_rig()
+    rng = np.random.default_rng(3)
+    uv = rng.uniform(-0.6, 0.6, (4, 50, 2))
+    uv[1, 3] = np.nan
+    got = CameraStack.from_cameras(cams).undistort(uv)
+    for k, cam in enumerate(cams):
+        np.testing.assert_array_equal(got[k], undistort(uv[k], cam.distortion))
 
 
 def test_stack_is_built_once_per_rig_and_checks_its_input() -> None:
