@@ -16,7 +16,7 @@ the unknowns.
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from functools import partial
 
@@ -269,31 +269,46 @@ def _shape_unknowns(
     )
 
 
+#: Maps a function of one task over tasks, in order: ``map`` (here) or an executor's ``map``.
+TaskMap = Callable[[Callable[[tuple], list[RowBlock]], Sequence[tuple]], Iterable[list[RowBlock]]]
+
+
+def shape_frame_rows(task: tuple) -> list[RowBlock]:
+    """One frame's rows of the joint system: (6.10) and the floor at the unknowns ``v``.
+
+    ``task`` is (u, cameras, obs, settings, v, f): the unknowns' layout, the cameras, the frame's
+    correspondences, the settings, all unknowns and the frame's index — picklable, so that the
+    frames can be evaluated in worker processes.
+    """
+    u, cameras, obs, settings, v, f = task
+    fitting = u.unpack(v)
+    n_dof = u.n_dof
+    cols = np.concatenate([f * n_dof + np.arange(n_dof), u.shape_cols])
+    world = world_shapes(
+        fitting, v[f * n_dof : (f + 1) * n_dof], settings.n_per_line, True, u.control_cols if u.nc else None
+    )
+    projected = project_contours(
+        world, fitting, cameras, u.n_cols + 1, settings.n_per_line,
+        method=settings.method, radius_cols=u.radius_cols,
+    )  # fmt: skip
+    blocks = contour_blocks(projected, obs, settings.sigma_px, cols, u.take)
+    if settings.floor_sd_m is not None and fitting.templates:
+        k = n_dof + u.nl + u.nc  # the floor row does not depend on the radii
+        blocks.append(floor_contact_rows(world, settings.floor_sd_m, cols[:k], u.take[:k]))
+    return blocks
+
+
 def _shape_rows(
     u: _ShapeUnknowns,
     cameras: Sequence[Camera],
     obs: list[list[ContourObservations]],
     settings: ContourFitSettings,
+    task_map: TaskMap,
     v: NDArray,
 ) -> list[RowBlock]:
-    """The joint system's rows at the unknowns ``v``: (6.10) and the floor per frame, the priors."""
-    fitting = u.unpack(v)
-    n_dof = u.n_dof
-    blocks = []
-    for f in range(u.F):
-        cols = np.concatenate([f * n_dof + np.arange(n_dof), u.shape_cols])
-        world = world_shapes(
-            fitting, v[f * n_dof : (f + 1) * n_dof], settings.n_per_line, True,
-            u.control_cols if u.nc else None,
-        )  # fmt: skip
-        projected = project_contours(
-            world, fitting, cameras, u.n_cols + 1, settings.n_per_line,
-            method=settings.method, radius_cols=u.radius_cols,
-        )  # fmt: skip
-        blocks += contour_blocks(projected, obs[f], settings.sigma_px, cols, u.take)
-        if settings.floor_sd_m is not None and fitting.templates:
-            k = n_dof + u.nl + u.nc  # the floor row does not depend on the radii
-            blocks.append(floor_contact_rows(world, settings.floor_sd_m, cols[:k], u.take[:k]))
+    """The joint system's rows at the unknowns ``v``: every frame's (:func:`shape_frame_rows`), the priors."""
+    tasks = [(u, tuple(cameras), obs[f], settings, v, f) for f in range(u.F)]
+    blocks = [b for frame in task_map(shape_frame_rows, tasks) for b in frame]
     blocks.append(prior_rows(v, u.prior, u.prior_sd, u.shape_cols))
     return blocks
 
@@ -370,6 +385,7 @@ def contour_fit_shape(
     control_prior_sd_m: float = 0.01,
     max_rounds: int = 6,
     max_iterations: int = 5,
+    task_map: TaskMap = map,
 ) -> ShapeFit:
     """Segment lengths and cone radii as common unknowns of several frames fitted together (4.12).
 
@@ -405,6 +421,9 @@ def contour_fit_shape(
         given (it carries the floor condition). Default none.
     max_rounds, max_iterations : int
         Correspondence searches, and Gauss–Newton iterations of the joint system per search.
+    task_map : callable, default ``map``
+        Evaluates the frames' rows (:func:`shape_frame_rows` over tasks, in order); an executor's
+        ``map`` evaluates them in its workers. The result does not depend on it.
 
     Returns
     -------
@@ -436,7 +455,7 @@ def contour_fit_shape(
             correspondences(fz, cameras, masks[f], z[f * n_dof : (f + 1) * n_dof], settings) for f in range(F)
         ]
         result = adjust(
-            partial(_shape_rows, u, cameras, obs, settings),
+            partial(_shape_rows, u, cameras, obs, settings, task_map),
             z,
             u.names,
             max_iterations=max_iterations,
@@ -456,6 +475,6 @@ def contour_fit_shape(
             break
     assert result is not None
     cols = F * n_dof + np.arange(u.nl)
-    rows = _shape_rows(u, cameras, obs, settings, z)
+    rows = _shape_rows(u, cameras, obs, settings, task_map, z)
     jackknife = _leave_one_camera_out(rows, z.size, bool(settings.robust), cols, u.li, start.lengths.size)
     return _shape_fit(u, z, result, rounds, jackknife)

@@ -56,8 +56,11 @@ def _shape(
     frames: list[int],
     xs: np.ndarray,
     settings: ContourFitSettings,
+    pool: Any = None,
 ) -> ShapeStage:
     """The shape fit (4.12) over ``frames`` (states ``xs``), starting from ``given``.
+
+    The frames' rows are evaluated in ``pool`` (the per-frame fits' workers) where there is one.
 
     Lengths the frames leave undetermined (named by the rank check) are dropped from the unknowns
     and kept as given; ``lengths_source`` names the shape fit for those estimated.
@@ -67,7 +70,7 @@ def _shape(
     while True:
         sf = contour_fit_shape(
             given.fitting, cameras, masks, xs, settings, free=free, radius_groups=RADIUS_GROUPS,
-            template_groups=TEMPLATE_GROUPS,
+            template_groups=TEMPLATE_GROUPS, task_map=pool.map if pool is not None else map,
         )  # fmt: skip
         drop = [nm for nm in free if nm in sf.result.undetermined]
         if not sf.result.rank_defect or not drop:
@@ -127,4 +130,4 @@ def fit_shape(
         return given
     shapes = [(cam.height, cam.width) for cam in cameras]
     xs = np.array([fits[f].x for f in used])
-    return _shape(given, cameras, [unpack_masks(packed[f], shapes) for f in used], used, xs, settings)
+    return _shape(given, cameras, [unpack_masks(packed[f], shapes) for f in used], used, xs, settings, pool)

@@ -117,6 +117,26 @@ def test_shape_fit_recovers_lengths_and_radii(scene) -> None:  # noqa: ANN001
     assert np.degrees(np.abs(fit.x - x)[:, 4:]).max() < 2.5
 
 
+def test_shape_fit_rows_in_worker_processes_give_the_same_fit(scene) -> None:  # noqa: ANN001
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    model, lengths, cams, x, cones, templates = scene
+    true_cones = [replace(c, r_o=c.r_o * 1.1) for c in cones]
+    masks = [_masks(model, true_cones, cams, xf, lengths, templates) for xf in x[:3]]
+    fitting = FittingModel(model, cones, templates, lengths)
+    here = contour_fit_shape(fitting, cams, masks, x[:3], radius_groups=GROUPS, max_rounds=2)
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("fork")) as pool:
+        there = contour_fit_shape(
+            fitting, cams, masks, x[:3], radius_groups=GROUPS, max_rounds=2, task_map=pool.map
+        )
+    np.testing.assert_array_equal(here.x, there.x)
+    np.testing.assert_array_equal(here.lengths, there.lengths)
+    np.testing.assert_array_equal(here.lengths_sd, there.lengths_sd)
+    assert here.radii == there.radii and here.rounds == there.rounds
+    assert here.lengths_jackknife.keys() == there.lengths_jackknife.keys()
+
+
 def test_shape_fit_bad_input(scene) -> None:  # noqa: ANN001
     model, lengths, cams, x, cones, templates = scene
     masks = [_masks(model, cones, cams, xf, lengths, templates) for xf in x[:2]]
