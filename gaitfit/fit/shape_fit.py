@@ -19,6 +19,7 @@ import logging
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from functools import partial
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -270,7 +271,15 @@ def _shape_unknowns(
 
 
 #: Maps a function of one task over tasks, in order: ``map`` (here) or an executor's ``map``.
-TaskMap = Callable[[Callable[[tuple], list[RowBlock]], Sequence[tuple]], Iterable[list[RowBlock]]]
+TaskMap = Callable[[Callable[[tuple], Any], Sequence[tuple]], Iterable[Any]]
+
+
+def shape_frame_search(task: tuple) -> list[ContourObservations]:
+    """One frame's correspondences (:func:`correspondences`).
+
+    ``task`` is (fitting, cameras, masks, x, settings), picklable as :func:`shape_frame_rows`'s.
+    """
+    return correspondences(*task)
 
 
 def shape_frame_rows(task: tuple) -> list[RowBlock]:
@@ -422,8 +431,9 @@ def contour_fit_shape(
     max_rounds, max_iterations : int
         Correspondence searches, and Gauss–Newton iterations of the joint system per search.
     task_map : callable, default ``map``
-        Evaluates the frames' rows (:func:`shape_frame_rows` over tasks, in order); an executor's
-        ``map`` evaluates them in its workers. The result does not depend on it.
+        Evaluates the frames' correspondences and rows (:func:`shape_frame_search`,
+        :func:`shape_frame_rows` over tasks, in order); an executor's ``map`` evaluates them in its
+        workers. The result does not depend on it.
 
     Returns
     -------
@@ -451,9 +461,10 @@ def contour_fit_shape(
     rounds = 0
     for rounds in range(1, max_rounds + 1):
         fz = u.unpack(z)
-        obs = [
-            correspondences(fz, cameras, masks[f], z[f * n_dof : (f + 1) * n_dof], settings) for f in range(F)
+        searches = [
+            (fz, tuple(cameras), masks[f], z[f * n_dof : (f + 1) * n_dof], settings) for f in range(F)
         ]
+        obs = list(task_map(shape_frame_search, searches))
         result = adjust(
             partial(_shape_rows, u, cameras, obs, settings, task_map),
             z,
