@@ -14,7 +14,7 @@ distortion has the coefficients 0, which the distortion model maps to the identi
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -60,6 +60,7 @@ class CameraStack:
     h: NDArray
     distortion: NDArray | None
     opencv_projection: NDArray
+    _constants: dict[int, dict[str, NDArray]] = field(default_factory=dict, init=False, repr=False)
 
     @classmethod
     def from_cameras(cls, cameras: Sequence[Camera]) -> CameraStack:
@@ -124,28 +125,53 @@ class CameraStack:
         """Whether points lie in front of each camera (l_z > 0), shape (K, ...) bool."""
         return self.world_to_camera(points_world)[..., 2] > 0.0
 
+    def _repeated(self, M: int) -> dict[str, NDArray]:
+        """Per-camera constants repeated to (K, M), kept per M.
+
+        numpy's same-shape operations on a few points cost a third of broadcasting ones, and a fit
+        asks for the same M again and again.
+        """
+        found = self._constants.get(M)
+        if found is not None:
+            return found
+        K = len(self)
+        columns = {"c": self.c, "cs": self.c * self.s_y, "h0": self.h[:, 0], "h1": self.h[:, 1]}
+        if self.distortion is not None:
+            k1, k2, p1, p2, k3 = self.distortion.T
+            columns |= {"k1": k1, "k2": k2, "k3": k3, "p1": p1, "p2": p2, "one": np.ones(K)}
+            columns |= {"2p1": 2.0 * p1, "2p2": 2.0 * p2, "6p1": 6.0 * p1, "6p2": 6.0 * p2}
+            columns |= {"2k2": 2.0 * k2, "3k3": 3.0 * k3}
+        found = {name: np.repeat(col[:, None], M, axis=1) for name, col in columns.items()}
+        if len(self._constants) >= 8:
+            self._constants.clear()
+        self._constants[M] = found
+        return found
+
     def _distorted(
         self, u: NDArray, v: NDArray, jacobian: bool
     ) -> tuple[NDArray, NDArray, tuple[NDArray, NDArray, NDArray] | None]:
-        """(u_d, v_d) of :func:`~gaitfit.camera.model.distort` (same expressions) for u, v (K, M).
+        """(u_d, v_d) of :func:`~gaitfit.camera.model.distort` (its values) for u, v (K, M).
 
         With ``jacobian`` also ∂(u_d, v_d)/∂(u, v) as (D00, D01 = D10, D11), each (K, M); None
-        without distortion (the identity) or ``jacobian``.
+        without distortion (the identity) or ``jacobian``. The terms are those of
+        :func:`~gaitfit.camera.model.distort` in the same order (2·x as x + x, exact).
         """
         if self.distortion is None:
             return u, v, None
-        k1, k2, p1, p2, k3 = (self.distortion[:, i, None] for i in range(5))
+        C = self._repeated(u.shape[1])
         uu, vv = u * u, v * v
         r2 = uu + vv
-        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        ud = u * radial + 2.0 * p1 * u * v + p2 * (r2 + 2.0 * uu)
-        vd = v * radial + p1 * (r2 + 2.0 * vv) + 2.0 * p2 * u * v
+        radial = C["one"] + r2 * (C["k1"] + r2 * (C["k2"] + r2 * C["k3"]))
+        uu2, vv2 = uu + uu, vv + vv
+        p1u2, p2u2 = C["2p1"] * u, C["2p2"] * u
+        ud = u * radial + p1u2 * v + C["p2"] * (r2 + uu2)
+        vd = v * radial + C["p1"] * (r2 + vv2) + p2u2 * v
         if not jacobian:
             return ud, vd, None
-        dradial = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)  # d radial / d r²
-        d00 = radial + 2.0 * uu * dradial + 2.0 * p1 * v + 6.0 * p2 * u
-        d01 = 2.0 * u * v * dradial + 2.0 * p1 * u + 2.0 * p2 * v
-        d11 = radial + 2.0 * vv * dradial + 6.0 * p1 * v + 2.0 * p2 * u
+        dradial = C["k1"] + r2 * (C["2k2"] + C["3k3"] * r2)  # d radial / d r²
+        d00 = radial + uu2 * dradial + C["2p1"] * v + C["6p2"] * u
+        d01 = (u + u) * v * dradial + p1u2 + C["2p2"] * v
+        d11 = radial + vv2 * dradial + C["6p1"] * v + p2u2
         return ud, vd, (d00, d01, d11)
 
     def _project(self, points_world: ArrayLike, jacobian: bool) -> tuple[NDArray, NDArray | None, NDArray]:
@@ -155,10 +181,11 @@ class CameraStack:
         lx, ly, lz = (l_cam[..., i].reshape(K, -1) for i in range(3))
         u, v = -lx / lz, -ly / lz  # as Camera._project_cam
         ud, vd, D = self._distorted(u, v, jacobian)
-        c, cs = self.c[:, None], (self.c * self.s_y)[:, None]
+        C = self._repeated(u.shape[1])
+        c, cs = C["c"], C["cs"]
         p = np.empty((K, u.shape[1], 2))
-        p[..., 0] = self.h[:, 0, None] - c * ud
-        p[..., 1] = self.h[:, 1, None] - cs * vd
+        p[..., 0] = C["h0"] - c * ud
+        p[..., 1] = C["h1"] - cs * vd
         if not jacobian:
             return p.reshape(shape + (2,)), None, lz.reshape(shape)
         # ∂p/∂l = diag(c, c·s_y)/l_z · D · [[1, 0, u], [0, 1, v]] (5.10 with distortion), times

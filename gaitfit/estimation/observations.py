@@ -168,10 +168,13 @@ def _point_rows(
     if np.any(np.isnan(s) | (s <= 0)):
         raise InputError("sigma must be > 0 (use inf to skip a point)")
     keep = np.all(np.isfinite(targets), axis=1) & np.isfinite(s)
-    r = (targets[keep] - p[keep]).reshape(-1)
-    J = dp_dx[keep].reshape(-1, k)
-    sig = np.repeat(s[keep], dim)
-    grp = None if g is None else np.repeat(g[keep], dim)
+    if not keep.all():
+        targets, p, dp_dx, s = targets[keep], p[keep], dp_dx[keep], s[keep]
+        g = None if g is None else g[keep]
+    r = (targets - p).reshape(-1)
+    J = dp_dx.reshape(-1, k)
+    sig = np.repeat(s, dim)
+    grp = None if g is None else np.repeat(g, dim)
     return RowBlock(c, J, r, sig, kind, grp)
 
 
