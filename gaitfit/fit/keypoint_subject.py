@@ -64,7 +64,8 @@ def choose_subject(
             dist_mirrored = _median_distance(cand[mirrored], pred[perm], min_confidence)
             if dist_mirrored < dist:
                 i, dist = mirrored, dist_mirrored
-            limit = np.nanmedian([np.linalg.norm(pred[j[f"hip_{s}"]] - pred[j[f"ankle_{s}"]]) for s in "lr"])
+            legs = [float(np.linalg.norm(pred[j[f"hip_{s}"]] - pred[j[f"ankle_{s}"]])) for s in "lr"]
+            limit = _median(legs)
             if np.isfinite(dist) and np.isfinite(limit) and dist > limit:
                 log.debug("camera %d: nearest person %.0f px from the prediction (limit %.0f px); none taken",
                           k, dist, limit)  # fmt: skip
@@ -78,7 +79,19 @@ def _median_distance(person: NDArray, pred: NDArray, min_confidence: float) -> f
     """Median px distance of one person's keypoints (J, 3) to predicted points (J, 2); nan if none shared."""
     ok = (person[:, 2] >= min_confidence) & np.all(np.isfinite(pred), axis=-1)
     ok &= np.all(np.isfinite(person), axis=-1)
-    return float(np.median(np.linalg.norm(person[ok, :2] - pred[ok], axis=-1))) if ok.any() else float("nan")
+    return _median(np.linalg.norm(person[ok, :2] - pred[ok], axis=-1))
+
+
+def _median(values: NDArray | Sequence[float]) -> float:
+    """The median of the values that are not nan (nan if none): ``np.nanmedian``'s, for a tenth.
+
+    The middle value, or the mean (a + b)/2 of the two middle ones, as numpy's median takes it.
+    """
+    v = np.sort(np.asarray(values, dtype=float))  # nan sorts last
+    n = int(np.count_nonzero(~np.isnan(v)))
+    if n == 0:
+        return float("nan")
+    return float(v[n // 2]) if n % 2 else float((v[n // 2 - 1] + v[n // 2]) / 2.0)
 
 
 def _cross_view_prediction(

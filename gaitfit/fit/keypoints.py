@@ -470,7 +470,7 @@ def fit_trial(
         predicted = None
         if previous is not None:
             w = landmark_positions(model, previous, lengths, cand.joints)
-            predicted = np.stack([cam.project(w) for cam in cameras])
+            predicted = camera_stack(cameras).project(w)  # (K, J, 2)
         reference = predicted if previous_index == f - 1 else None
         xy, conf, flip = frame_subject(
             cand.people[f], predicted, reference, cameras, cand.joints, settings.min_confidence,
