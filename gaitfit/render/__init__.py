@@ -10,6 +10,7 @@ and :func:`occlusion_edges` give the silhouette contour and the self-occlusion b
 from gaitfit.render.render import (
     Rendering,
     face_adjacency,
+    index_buffer,
     occlusion_edges,
     pixel_points,
     render,
@@ -19,6 +20,7 @@ from gaitfit.render.render import (
 __all__ = [
     "Rendering",
     "face_adjacency",
+    "index_buffer",
     "occlusion_edges",
     "pixel_points",
     "render",

@@ -9,13 +9,11 @@ are built on them.
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 from numpy.typing import NDArray
 
 from gaitfit.camera import Camera
-from gaitfit.render import render
+from gaitfit.render import index_buffer
 from gaitfit.shape.fitting_mesh import ShapeMeshes
 
 __all__ = ["sample_labels", "shape_label_crop", "shape_label_image"]
@@ -24,8 +22,8 @@ __all__ = ["sample_labels", "shape_label_crop", "shape_label_image"]
 def shape_label_crop(camera: Camera, meshes: ShapeMeshes) -> tuple[NDArray, tuple[int, int]]:
     """:func:`shape_label_image` inside the box of the projected meshes only, and its origin.
 
-    The fitting model covers a small part of the image; rendering with the camera cropped to
-    that box (principal point shifted) gives the same index buffer there at a fraction of the
+    The fitting model covers a small part of the image; rendering only that box
+    (:func:`gaitfit.render.index_buffer`) gives the same index buffer there at a fraction of the
     cost. Returns the labels (h, w) and the image position (x0, y0) of their first pixel.
     """
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -39,8 +37,7 @@ def shape_label_crop(camera: Camera, meshes: ShapeMeshes) -> tuple[NDArray, tupl
     x1, y1 = min(int(x1), camera.width), min(int(y1), camera.height)
     if x1 <= x0 or y1 <= y0:
         return np.full((0, 0), -1, dtype=np.int64), (0, 0)
-    crop = replace(camera, width=x1 - x0, height=y1 - y0, h=camera.h - np.array([x0, y0], dtype=float))
-    index = np.asarray(render(crop, meshes.vertices, meshes.faces).index)
+    index = index_buffer(camera, meshes.vertices, meshes.faces, (x0, y0, x1, y1))
     out = np.full(index.shape, -1, dtype=np.int64)
     fg = index > 0
     out[fg] = meshes.face_label[index[fg] - 1]

@@ -34,6 +34,7 @@ from gaitfit.render.raster import (
 __all__ = [
     "Rendering",
     "face_adjacency",
+    "index_buffer",
     "occlusion_edges",
     "pixel_points",
     "render",
@@ -311,6 +312,42 @@ def render(
     vertex_rgb, face_rgb = _shaded_colours(v, f, rgb, light, ambient, normals, shading)
     shade_kernel(index, bary, f, vertex_rgb, face_rgb, shading == "gouraud", color)
     return Rendering(color=color, silhouette=index > 0, index=index, bary=bary, depth=depth)
+
+
+def index_buffer(
+    camera: Camera, vertices: ArrayLike, faces: ArrayLike, box: tuple[int, int, int, int] | None = None
+) -> NDArray:
+    """The index buffer of :func:`render` alone (no colours): 1 + the face seen at each pixel, 0 = none.
+
+    Parameters
+    ----------
+    camera : Camera
+    vertices : array_like, shape (V, 3)
+    faces : array_like, shape (F, 3), int
+    box : (x0, y0, x1, y1), optional
+        Only the pixels x0 ≤ x < x1, y0 ≤ y < y1 of the image (the same values there as the
+        whole image's buffer): a mesh covering a small part of the image costs that part.
+
+    Returns
+    -------
+    ndarray of int32, shape (y1 − y0, x1 − x0), or (height, width) without ``box``
+
+    Raises
+    ------
+    InputError
+        (a ValueError) for wrong shapes or values, as :func:`render`.
+    """
+    v = _points("vertices", vertices)
+    f = _faces(faces, v.shape[0])
+    x0, y0, x1, y1 = (0, 0, camera.width, camera.height) if box is None else box
+    px, lz, face_ok = _projected(camera, v, f)
+    if x0 or y0:
+        px = np.ascontiguousarray(px - np.array([x0, y0], dtype=float))
+    shape = (max(y1 - y0, 0), max(x1 - x0, 0))
+    index = np.zeros(shape, dtype=np.int32)
+    bary, depth = np.zeros(shape + (3,), np.float32), np.full(shape, np.inf, np.float32)
+    rasterize_kernel(px, lz, f, face_ok, index, bary, depth)
+    return index
 
 
 def pixel_points(rendering: Rendering, vertices: ArrayLike, faces: ArrayLike) -> NDArray:

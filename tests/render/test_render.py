@@ -11,6 +11,7 @@ from gaitfit.camera import Camera
 from gaitfit.render import (
     Rendering,
     face_adjacency,
+    index_buffer,
     occlusion_edges,
     pixel_points,
     render,
@@ -225,6 +226,18 @@ def test_index_ids_are_valid_faces():
     tri = verts[faces[fid]]
     n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
     assert np.all(np.einsum("nd,nd->n", n, cam.position - tri.mean(axis=1)) > 0)
+
+
+@pytest.mark.parametrize("distortion", [None, DISTORTION], ids=["pinhole", "distorted"])
+def test_index_buffer_of_a_box_is_that_part_of_the_rendering(distortion):
+    cam = side_camera(width=160, height=120, focal=112.5).replace(distortion=distortion)
+    verts, faces = tube(CONE_P0, CONE_P1, CONE_R0, CONE_R1, caps=True)
+    full = render(cam, verts, faces).index
+    assert full.max() > 0
+    np.testing.assert_array_equal(index_buffer(cam, verts, faces), full)
+    for box in [(0, 0, 160, 120), (37, 21, 101, 95), (150, 0, 160, 7), (60, 40, 60, 50)]:
+        x0, y0, x1, y1 = box
+        np.testing.assert_array_equal(index_buffer(cam, verts, faces, box), full[y0:y1, x0:x1])
 
 
 def test_fill_rule_covers_shared_edges_exactly_once():
