@@ -19,6 +19,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from dataclasses import replace as _replace
+from functools import lru_cache
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -162,7 +163,11 @@ def _image_normals(p: NDArray, hint: NDArray) -> tuple[NDArray, NDArray]:
     normals : ndarray, shape (..., n, 2)
     ok : ndarray of bool, shape (..., n)
     """
-    t = np.gradient(p, axis=-2) if p.shape[-2] > 1 else np.zeros_like(p)
+    t = np.zeros_like(p)
+    if p.shape[-2] > 1:  # np.gradient's differences (central inside, one-sided at the ends)
+        t[..., 1:-1, :] = (p[..., 2:, :] - p[..., :-2, :]) / 2.0
+        t[..., 0, :] = p[..., 1, :] - p[..., 0, :]
+        t[..., -1, :] = p[..., -1, :] - p[..., -2, :]
     nrm = np.stack([-t[..., 1], t[..., 0]], axis=-1)
     ln = np.sqrt(nrm[..., 0] ** 2 + nrm[..., 1] ** 2)
     ok = np.isfinite(ln) & (ln > 1e-9)
@@ -430,6 +435,19 @@ def _cone_generators(
     return _ConeGenerators(w_cone, out_cone, dw8, dw_r, d_axis, bad)
 
 
+@lru_cache(maxsize=16)
+def _point_layout(S: int, n: int) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """Shape index, side and axis parameter of the 2·n·S contour points, and the n axis parameters.
+
+    The same at every state (read-only, shared by every :class:`ContourPoints` of that layout).
+    """
+    uu = np.linspace(0.0, 1.0, n)
+    out = (np.repeat(np.arange(S), 2 * n), np.tile(np.repeat([0, 1], n), S), np.tile(uu, 2 * S), uu)
+    for a in out:
+        a.setflags(write=False)
+    return out
+
+
 def project_contours(
     world: WorldShapes,
     fitting: FittingModel,
@@ -473,7 +491,7 @@ def project_contours(
     if K == 0:
         return []
     names = fitting.shapes
-    uu = np.linspace(0.0, 1.0, n)
+    uu = _point_layout(S, n)[3]
     if C:
         g = _cone_generators(world, cones, cameras, uu, method, n_dof, radius_cols is not None)
         bad = g.bad
@@ -519,9 +537,7 @@ def project_contours(
         P[:, :C] = np.where(b4[..., None], np.nan, P[:, :C])
         nrm[:, :C] = np.where(b4[..., None], np.nan, nrm[:, :C])
         J[:, :C] = np.where(b4[..., None, None], 0.0, J[:, :C])
-    label = np.repeat(np.arange(S), 2 * n)
-    side = np.tile(np.repeat([0, 1], n), S)
-    u_all = np.tile(uu, 2 * S)
+    label, side, u_all, _ = _point_layout(S, n)
     out = []
     for k in range(K):
         p = P[k].reshape(-1, 2)
