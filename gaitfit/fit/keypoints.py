@@ -5,7 +5,9 @@ Each detected joint j in camera k gives two observation equations
 confidence c becomes the weight p = c (σ = σ_px / √c). A joint seen by one camera still
 contributes. Frames are fitted one by one (each starting from the previous result); the
 segment lengths (thigh, shank, foot, hip width …) can then be estimated as unknowns common to
-all frames in one sparse adjustment of the whole trial.
+all frames in one sparse adjustment of the whole trial. The rows come from the model's compiled
+kinematic chain (:class:`gaitfit.body.kinematics.LandmarkChain`) and all cameras at once
+(:class:`gaitfit.camera.stack.CameraStack`); the trial adjustment's rows of all frames in one pass.
 """
 
 from __future__ import annotations

@@ -244,3 +244,17 @@ def test_first_frame_bystander_more_confident_in_one_view_is_not_taken():
     np.testing.assert_allclose(r.observations.xy[0, 1], project(X[0])[1])
     assert np.all(r.observations.confidence[1, 1] == 0)  # frame 1: camera 1 sees only the bystander
     np.testing.assert_allclose(r.x, X, atol=1e-6)
+
+
+def test_median_of_the_subject_choice_is_numpys():
+    from gaitfit.fit.keypoint_subject import _median
+
+    rng = np.random.default_rng(8)
+    for n in range(9):
+        for _ in range(200):
+            d = rng.normal(0, 100.0, n)
+            d[rng.uniform(size=n) < 0.2] = np.nan
+            if np.isnan(d).all():
+                assert np.isnan(_median(d))
+            else:
+                assert _median(d) == np.nanmedian(d)
