@@ -165,11 +165,11 @@ def _segment_in_boxes(
     """
     legs = load_model("legs")
     F, K, names = inputs.n_frames, len(inputs.cameras), inputs.streams.cameras
-    boxes = [
-        subject_boxes(legs, inputs.cameras, x, start.lengths, start.height_m)
-        if np.all(np.isfinite(x))
-        else [None] * K
-        for x in start.x
+    Box = tuple[int, int, int, int] | None
+    none: list[Box] = [None] * K
+    L, height = start.lengths, start.height_m
+    boxes: list[list[Box]] = [
+        subject_boxes(legs, inputs.cameras, x, L, height) if np.isfinite(x).all() else none for x in start.x
     ]
     lock = threading.Lock()
     count = [0]
