@@ -66,20 +66,33 @@ def contour_blocks(
     cols: NDArray,
     take: NDArray | None = None,
 ) -> list[RowBlock]:
-    """The (6.10) rows of every camera's fixed correspondences, grouped by camera.
+    """The (6.10) rows of every camera's fixed correspondences: one block, the camera as each row's group.
 
-    ``take`` selects the columns of ∂p/∂x that the state columns ``cols`` are (all by default).
+    Camera by camera in order, the points of a camera in the order of its correspondences (a
+    point whose model contour has no outline at this state is left out). ``take`` selects the
+    columns of ∂p/∂x that the state columns ``cols`` are (all by default). Empty when no camera
+    has a correspondence.
     """
-    blocks = []
+    p, J, targets, normals, group = [], [], [], [], []
     for k, (cp, o) in enumerate(zip(projected, obs, strict=True)):
         if o.index.size == 0:
             continue
-        p = cp.p[o.index]
-        J = cp.dp_dx[o.index] if take is None else cp.dp_dx[o.index][..., take]
-        ok = np.all(np.isfinite(p), axis=1)
-        if ok.any():
-            blocks.append(contour_rows(p[ok], J[ok], o.targets[ok], o.normals[ok], sigma_px, cols, group=k))
-    return blocks
+        pk = cp.p[o.index]
+        ok = np.isfinite(pk).all(axis=1)
+        if not ok.any():
+            continue
+        idx = o.index if ok.all() else o.index[ok]
+        p.append(pk if ok.all() else pk[ok])
+        J.append(cp.dp_dx[idx] if take is None else cp.dp_dx[idx][..., take])
+        targets.append(o.targets if ok.all() else o.targets[ok])
+        normals.append(o.normals if ok.all() else o.normals[ok])
+        group.append(np.full(idx.size, k))
+    if not p:
+        return []
+    if len(p) == 1:
+        return [contour_rows(p[0], J[0], targets[0], normals[0], sigma_px, cols, group=group[0])]
+    cat = np.concatenate
+    return [contour_rows(cat(p), cat(J), cat(targets), cat(normals), sigma_px, cols, group=cat(group))]
 
 
 def frame_rows(
