@@ -39,6 +39,7 @@ import pstats
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -46,25 +47,75 @@ REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("GAITFIT_SHARED_DATA", REPO.parent / "shared" / "data"))
 
 
-def _run(*args: str) -> tuple[float, float]:
-    """``python -m gaitfit.cli ARGS`` as a process: its wall time (s) and peak memory (MB).
+def _tree_pss_mb(root: int) -> float | None:
+    """The proportional set size (MB) of ``root`` and all its descendants, None where unreadable.
 
-    The peak is that of this process's own largest process (``wait4``: the command or one of
-    its worker processes), not of every child this bench ever ran. Exits on failure.
+    PSS shares the pages a forked worker still has in common with its parent between them, so
+    the sum over the tree is the memory the analysis occupies (the RSS of the processes would
+    count those pages once per process).
+    """
+    parent: dict[int, int] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            parent[int(entry.name)] = int(stat.rsplit(")", 1)[1].split()[1])
+    tree, todo = set(), [root]
+    while todo:
+        pid = todo.pop()
+        tree.add(pid)
+        todo += [c for c, p in parent.items() if p == pid and c not in tree]
+    total = 0.0
+    for pid in tree:
+        try:
+            rollup = Path(f"/proc/{pid}/smaps_rollup").read_text()
+        except OSError:
+            continue
+        pss = [float(line.split()[1]) for line in rollup.splitlines() if line.startswith("Pss:")]
+        total += pss[0] if pss else 0.0
+    return total / 1024.0 if total else None
+
+
+class _PeakSampler(threading.Thread):
+    """Samples :func:`_tree_pss_mb` of a process every 0.2 s until stopped; keeps the largest."""
+
+    def __init__(self, pid: int) -> None:
+        super().__init__(daemon=True)
+        self.pid, self.peak, self.done = pid, None, threading.Event()
+
+    def run(self) -> None:
+        while not self.done.wait(0.2):
+            mb = _tree_pss_mb(self.pid) if Path("/proc/self/smaps_rollup").is_file() else None
+            if mb is not None:
+                self.peak = mb if self.peak is None else max(self.peak, mb)
+
+
+def _run(*args: str) -> tuple[float, float, float | None]:
+    """``python -m gaitfit.cli ARGS`` as a process: wall time (s), peak memory (MB) two ways.
+
+    The largest process's own peak RSS (``wait4``: the command or one of its worker processes,
+    not every child this bench ever ran), and the peak of the whole process tree's PSS sampled
+    every 0.2 s (None where /proc has no smaps_rollup). Exits on failure.
     """
     with tempfile.TemporaryFile() as err:
         t0 = time.perf_counter()
         proc = subprocess.Popen(
             [sys.executable, "-m", "gaitfit.cli", *args], stdout=subprocess.DEVNULL, stderr=err
         )
+        sampler = _PeakSampler(proc.pid)
+        sampler.start()
         _, status, usage = os.wait4(proc.pid, 0)
         wall = time.perf_counter() - t0
+        sampler.done.set()
+        sampler.join()
         proc.returncode = os.waitstatus_to_exitcode(status)
         if proc.returncode != 0:
             err.seek(0)
             tail = err.read().decode(errors="replace")[-2000:]
             raise SystemExit(f"gaitfit {' '.join(args)} failed:\n{tail}")
-    return wall, usage.ru_maxrss / 1024.0
+    return wall, usage.ru_maxrss / 1024.0, sampler.peak
 
 
 TREADMILL = SHARED / "mocap" / "treadmill_events.c3d"  # 12 s at 100 Hz: 301 frames at 25 Hz
@@ -110,7 +161,7 @@ def decode_seconds(trial: Path) -> float:
 
 
 def analyze(trial: Path, out: Path) -> dict:
-    wall, peak_mb = _run(
+    wall, peak_mb, tree_mb = _run(
         "analyze", str(trial), "--keypoints", str(trial / "keypoints"), "--out", str(out), "--force"
     )
     fit = json.loads((out / "fit.json").read_text())
@@ -124,6 +175,7 @@ def analyze(trial: Path, out: Path) -> dict:
         "stages_s": {k: round(v, 2) for k, v in fit["timings_s"].items()},
         "jobs": fit["jobs"],
         "peak_rss_mb_largest_process": round(peak_mb, 1),
+        "peak_pss_mb_all_processes": None if tree_mb is None else round(tree_mb, 1),
     }
 
 
@@ -164,7 +216,9 @@ def pose2sim_fit_keypoints(work: Path) -> dict:
     pose = root / "repo_a948c20" / "S00_P00_T01_BalancingTrial" / "pose"
     out = work / "pose2sim_fit"
     cams = str(trial / "cameras.toml")  # the demo films at 60 Hz; its pose/ folder has no trial.toml
-    wall, _ = _run("fit-keypoints", str(pose), "--cameras", cams, "--fps", "60", "--out", str(out), "--force")
+    wall, _, _ = _run(
+        "fit-keypoints", str(pose), "--cameras", cams, "--fps", "60", "--out", str(out), "--force"
+    )
     fit = json.loads((out / "fit.json").read_text())
     doc: dict = {
         "frames": fit["frames"]["total"],
