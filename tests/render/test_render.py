@@ -240,6 +240,42 @@ def test_index_buffer_of_a_box_is_that_part_of_the_rendering(distortion):
         np.testing.assert_array_equal(index_buffer(cam, verts, faces, box), full[y0:y1, x0:x1])
 
 
+def _covers(a, b, c, x, y):  # noqa: ANN001, ANN202
+    """Edge functions of the clockwise triangle abc at pixel (x, y), with the top-left rule."""
+
+    def top_left(p, q):  # noqa: ANN001, ANN202
+        return (p[1] == q[1] and q[0] > p[0]) or (q[1] < p[1])
+
+    for p, q in ((b, c), (c, a), (a, b)):
+        w = (q[0] - p[0]) * (y - p[1]) - (q[1] - p[1]) * (x - p[0])
+        if w < 0.0 or (w == 0.0 and not top_left(p, q)):
+            return False
+    return True
+
+
+def test_rows_are_scanned_only_where_the_triangle_is():
+    # thin slivers, horizontal and vertical edges, vertices on pixel centres: the index buffer is
+    # every pixel whose centre passes the three edge tests, as over the whole bounding box
+    rng = np.random.default_rng(11)
+    for trial in range(12):
+        px = rng.uniform(-6.0, 30.0, size=(3, 2))
+        if trial % 3 == 0:
+            px = np.round(px * 2.0) / 2.0
+        if trial % 4 == 1:
+            px[1, 1] = px[0, 1]  # a horizontal edge
+        if trial % 4 == 2:
+            px[2] = px[0] + (px[1] - px[0]) * 0.5 + [0.0, 0.02]  # a sliver
+        area = (px[1, 0] - px[0, 0]) * (px[2, 1] - px[0, 1]) - (px[1, 1] - px[0, 1]) * (px[2, 0] - px[0, 0])
+        if area == 0.0:
+            continue
+        a, b, c = (px[0], px[1], px[2]) if area > 0 else (px[0], px[2], px[1])
+        index = np.zeros((24, 32), np.int32)
+        bary, depth = np.zeros((24, 32, 3), np.float32), np.full((24, 32), np.inf, np.float32)
+        rasterize_kernel(px, np.ones(3), np.array([[0, 1, 2]]), np.ones(1, bool), index, bary, depth)
+        expected = np.array([[_covers(a, b, c, float(x), float(y)) for x in range(32)] for y in range(24)])
+        np.testing.assert_array_equal(index == 1, expected)
+
+
 def test_fill_rule_covers_shared_edges_exactly_once():
     # A 7 × 5 grid of unit squares at integer pixel coordinates, split along both diagonals.
     height, width = 10, 12
