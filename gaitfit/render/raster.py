@@ -33,38 +33,6 @@ def _is_top_left(x0: float, y0: float, x1: float, y1: float) -> bool:
 
 
 @njit(cache=True, nogil=True)
-def _edge_bound(slope: float, offset: float, lo: float, hi: float) -> tuple[float, float]:
-    """Narrow [lo, hi] to the x where slope·x + offset ≥ 0 (an edge function along a row)."""
-    if slope > 0.0:
-        lo = max(lo, -offset / slope)
-    elif slope < 0.0:
-        hi = min(hi, -offset / slope)
-    elif offset < 0.0:
-        hi = lo - 3.0  # the row lies outside this edge (its function is the offset everywhere)
-    return lo, hi
-
-
-@njit(cache=True, nogil=True)
-def _row_span(
-    ax: float, ay: float, bx: float, by: float, cx: float, cy: float, fy: float, x_lo: int, x_hi: int
-) -> tuple[int, int]:
-    """The pixels x_lo … x_hi of row fy that can lie in the clockwise triangle abc.
-
-    Each edge function is linear in x along the row; the interval where all three are ≥ 0 is
-    widened by a pixel each side (rounding), so the per-pixel tests decide exactly as over the
-    whole bounding box, at the cost of the triangle's area instead of its box.
-    """
-    lo, hi = float(x_lo), float(x_hi)
-    lo, hi = _edge_bound(-(cy - by), (cx - bx) * (fy - by) + (cy - by) * bx, lo, hi)
-    lo, hi = _edge_bound(-(ay - cy), (ax - cx) * (fy - cy) + (ay - cy) * cx, lo, hi)
-    lo, hi = _edge_bound(-(by - ay), (bx - ax) * (fy - ay) + (by - ay) * ax, lo, hi)
-    if lo != lo or hi != hi:  # nan from a degenerate edge: test the whole row
-        return x_lo, x_hi
-    lo, hi = min(lo, x_hi + 2.0), max(hi, x_lo - 2.0)  # finite before the conversion
-    return max(x_lo, int(math.floor(lo)) - 1), min(x_hi, int(math.ceil(hi)) + 1)
-
-
-@njit(cache=True, nogil=True)
 def rasterize_kernel(px, lz, faces, face_ok, index, bary, depth):  # noqa: D417
     """Z-buffer rasterisation of triangles with perspective-correct barycentric weights.
 
@@ -134,8 +102,7 @@ def rasterize_kernel(px, lz, faces, face_ok, index, bary, depth):  # noqa: D417
         izc = 1.0 / lz[ic]
         for y in range(y_lo, y_hi + 1):
             fy = float(y)
-            x_from, x_to = _row_span(ax, ay, bx, by, cx, cy, fy, x_lo, x_hi)
-            for x in range(x_from, x_to + 1):
+            for x in range(x_lo, x_hi + 1):
                 fx = float(x)
                 wa = (cx - bx) * (fy - by) - (cy - by) * (fx - bx)
                 if wa < 0.0 or (wa == 0.0 and not tl_a):
