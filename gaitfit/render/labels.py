@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 
 from gaitfit.camera import Camera
 from gaitfit.render import index_buffer
+from gaitfit.render.render import NEAR_M, projected_mesh
 from gaitfit.shape.fitting_mesh import ShapeMeshes
 
 __all__ = ["sample_labels", "shape_label_crop", "shape_label_image"]
@@ -26,10 +27,9 @@ def shape_label_crop(camera: Camera, meshes: ShapeMeshes) -> tuple[NDArray, tupl
     (:func:`gaitfit.render.index_buffer`) gives the same index buffer there at a fraction of the
     cost. Returns the labels (h, w) and the image position (x0, y0) of their first pixel.
     """
-    with np.errstate(invalid="ignore", divide="ignore"):
-        ok = camera.world_to_camera(meshes.vertices)[:, 2] > 1e-3
-        q = camera.project(meshes.vertices[ok])
-    q = q[np.all(np.isfinite(q), axis=1)]
+    projected = projected_mesh(camera, meshes.vertices, meshes.faces)
+    _, px, lz, _ = projected
+    q = px[(lz > NEAR_M) & np.isfinite(px).all(axis=1)]
     if q.size == 0:
         return np.full((0, 0), -1, dtype=np.int64), (0, 0)
     x0, y0 = (max(int(v), 0) for v in np.floor(q.min(axis=0)) - 2)
@@ -37,7 +37,7 @@ def shape_label_crop(camera: Camera, meshes: ShapeMeshes) -> tuple[NDArray, tupl
     x1, y1 = min(int(x1), camera.width), min(int(y1), camera.height)
     if x1 <= x0 or y1 <= y0:
         return np.full((0, 0), -1, dtype=np.int64), (0, 0)
-    index = index_buffer(camera, meshes.vertices, meshes.faces, (x0, y0, x1, y1))
+    index = index_buffer(camera, meshes.vertices, meshes.faces, (x0, y0, x1, y1), projected)
     out = np.full(index.shape, -1, dtype=np.int64)
     fg = index > 0
     out[fg] = meshes.face_label[index[fg] - 1]

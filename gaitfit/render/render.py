@@ -35,6 +35,7 @@ __all__ = [
     "Rendering",
     "face_adjacency",
     "index_buffer",
+    "projected_mesh",
     "occlusion_edges",
     "pixel_points",
     "render",
@@ -314,8 +315,33 @@ def render(
     return Rendering(color=color, silhouette=index > 0, index=index, bary=bary, depth=depth)
 
 
+def projected_mesh(
+    camera: Camera, vertices: ArrayLike, faces: ArrayLike
+) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """The mesh as :func:`render` draws it: faces, image points, depths and the faces drawn.
+
+    Returns faces (F, 3) int64, image points (V, 2) px, depths l_z (V,) m and which faces (F,)
+    are drawn.
+
+    A face is drawn when all its vertices lie beyond :data:`NEAR_M`, inside the radius where the
+    radial distortion is monotonic, and project to finite points (:func:`index_buffer` takes it).
+
+    Raises
+    ------
+    InputError
+        (a ValueError) for wrong shapes or values, as :func:`render`.
+    """
+    v = _points("vertices", vertices)
+    f = _faces(faces, v.shape[0])
+    return (f, *_projected(camera, v, f))
+
+
 def index_buffer(
-    camera: Camera, vertices: ArrayLike, faces: ArrayLike, box: tuple[int, int, int, int] | None = None
+    camera: Camera,
+    vertices: ArrayLike,
+    faces: ArrayLike,
+    box: tuple[int, int, int, int] | None = None,
+    projected: tuple[NDArray, NDArray, NDArray, NDArray] | None = None,
 ) -> NDArray:
     """The index buffer of :func:`render` alone (no colours): 1 + the face seen at each pixel, 0 = none.
 
@@ -327,6 +353,8 @@ def index_buffer(
     box : (x0, y0, x1, y1), optional
         Only the pixels x0 ≤ x < x1, y0 ≤ y < y1 of the image (the same values there as the
         whole image's buffer): a mesh covering a small part of the image costs that part.
+    projected : tuple, optional
+        :func:`projected_mesh` of these camera, vertices and faces, when the caller has it.
 
     Returns
     -------
@@ -337,10 +365,8 @@ def index_buffer(
     InputError
         (a ValueError) for wrong shapes or values, as :func:`render`.
     """
-    v = _points("vertices", vertices)
-    f = _faces(faces, v.shape[0])
+    f, px, lz, face_ok = projected_mesh(camera, vertices, faces) if projected is None else projected
     x0, y0, x1, y1 = (0, 0, camera.width, camera.height) if box is None else box
-    px, lz, face_ok = _projected(camera, v, f)
     if x0 or y0:
         px = np.ascontiguousarray(px - np.array([x0, y0], dtype=float))
     shape = (max(y1 - y0, 0), max(x1 - x0, 0))
