@@ -4,7 +4,8 @@ The skeleton link s(x, S) of the synthesis chain: a state x (DOFs) and constant 
 S (segment lengths) give world coordinates of every bone frame and landmark, with derivatives
 with respect to the DOFs and, when asked, the segment lengths (for estimating them).
 :class:`LandmarkChain` gives the landmarks' Jacobian of :func:`landmark_jacobian` from the tree
-compiled once, in a number of numpy calls that does not grow with the bones or frames.
+compiled once, in a number of numpy calls that does not grow with the bones or frames; it also
+gives directions fixed in bones (a template's side vector, :class:`DirectionJacobian`).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from gaitfit.body.model import BodyModel, Operation
 from gaitfit.geometry import elementary, elementary_derivative
 
 __all__ = [
+    "DirectionJacobian",
     "LandmarkChain",
     "LandmarkJacobian",
     "bone_jacobians",
@@ -284,6 +286,27 @@ class LandmarkJacobian:
     dw_dlengths: NDArray
 
 
+@dataclass(frozen=True)
+class DirectionJacobian:
+    """Directions fixed in bones, s = R_world_bone·v, with derivatives (the rotation part of E.1).
+
+    Attributes
+    ----------
+    bones : tuple of str
+        The bone of each direction.
+    s : ndarray, shape (..., V, 3)
+        World directions (the units of v).
+    ds_dx : ndarray, shape (..., V, 3, n_dof)
+    ds_dlengths : ndarray, shape (..., V, 3, n_lengths)
+        Non-zero only where a length drives a rotation or scaling of the chain.
+    """
+
+    bones: tuple[str, ...]
+    s: NDArray
+    ds_dx: NDArray
+    ds_dlengths: NDArray
+
+
 def landmark_jacobian(
     model: BodyModel, x: ArrayLike, lengths: ArrayLike, names: Sequence[str] | None = None
 ) -> LandmarkJacobian:
@@ -354,12 +377,14 @@ class LandmarkChain:
     operation is ∂w/∂a_q = P_q'·∂E_q/∂a·E_{q+1}⋯E_p·l = P_q'·∂E_q/∂a·[s; 1] with s = P_q⁻¹·w the
     landmark in the frame after q: the terms of the product rule (E.1), summed over the
     operations of the same parameter, and for the lengths the landmark's own coordinates (E.2).
-    All operations and landmarks are evaluated together, so the numpy calls of an evaluation do
-    not grow with the bones or the frames.
+    A direction v fixed in a bone is the same with the homogeneous coordinate 0: s = P_b·[v; 0],
+    ∂s/∂a_q = P_q'·∂E_q/∂a·[R_q⁻¹·s; 0]. All operations, landmarks and directions are evaluated
+    together, so the numpy calls of an evaluation do not grow with the bones or the frames.
     """
 
     model: BodyModel
     names: tuple[str, ...]
+    direction_bones: tuple[str, ...]  # the bone of each direction (items J … J + V − 1)
     prev: tuple[int, ...]  # per operation: index into P of the transform before it (0 = world)
     src_E: NDArray  # (n_ops·16,) gather indices of E's entries into the flattened basis
     src_dE: NDArray  # (n_ops·16,) the same for dE/da
@@ -371,14 +396,15 @@ class LandmarkChain:
     length_of: NDArray
     const_ops: NDArray  # constant operations, and their value
     const_value: NDArray
-    end: NDArray  # (J,) index into P of each landmark's bone frame
-    local_value: NDArray  # (J, 3) landmark coordinates: value + sign·L[length]
-    local_sign: NDArray  # (J, 3)
-    local_length: NDArray  # (J, 3) int (0 where no length; its sign is 0)
-    dlocal: NDArray  # (J, 3, n_lengths)
+    end: NDArray  # (J + V,) index into P of each item's bone frame
+    local_value: NDArray  # (J + V, 3) item coordinates: value + sign·L[length]
+    local_sign: NDArray  # (J + V, 3)
+    local_length: NDArray  # (J + V, 3) int (0 where no length; its sign is 0)
+    homogeneous: NDArray  # (J + V, 1): 1 for a landmark, 0 for a direction
+    dlocal: NDArray  # (J + V, 3, n_lengths)
     param_ops: NDArray  # (Q,) operations with a parameter
     param_prev: NDArray  # (Q,) their entries of prev
-    pair_layers: tuple[tuple[NDArray, NDArray, NDArray], ...]  # (landmark, param op slot, column)
+    pair_layers: tuple[tuple[NDArray, NDArray, NDArray, NDArray], ...]  # (item, op slot, column, h)
     rigid: bool  # no scaling: P_q⁻¹ is the transpose
 
     def _transforms(self, x: NDArray, L: NDArray) -> tuple[NDArray, NDArray]:
@@ -405,6 +431,32 @@ class LandmarkChain:
             np.matmul(P[..., before, :, :], E[..., q, :, :], out=P[..., q + 1, :, :])
         return P, dE
 
+    def _items(self, x: ArrayLike, lengths: ArrayLike) -> tuple[NDArray, NDArray]:
+        """All items (landmarks, then directions) (..., J + V, 3) and ∂/∂(x, L) (..., J + V, 3, n_par)."""
+        x, L = _check_state(self.model, x, lengths)
+        n_dof, n_len = len(self.model.dofs), len(self.model.length_names)
+        batch = x.shape[:-1]
+        P, dE = self._transforms(x, L)
+        local = self.local_value + self.local_sign * L[self.local_length]  # (J + V, 3)
+        Pj = P[..., self.end, :, :]  # (..., J + V, 4, 4)
+        w = np.einsum("...ij,...j->...i", Pj[..., :3, :3], local) + self.homogeneous * Pj[..., :3, 3]
+        Pq = P[..., self.param_ops + 1, :, :]  # (..., Q, 4, 4), the frames after the operations
+        A = P[..., self.param_prev, :3, :] @ dE[..., self.param_ops, :, :]
+        R, t = Pq[..., :3, :3], Pq[..., :3, 3]
+        R_inv = np.swapaxes(R, -1, -2) if self.rigid else np.linalg.inv(R)
+        A_R, A_t = A[..., :3], A[..., 3]
+        D = np.zeros(batch + (len(self.end), n_dof + n_len, 3))
+        for layer, (j, slot, col, h) in enumerate(self.pair_layers):
+            s = np.einsum("...ik,...k->...i", R_inv[..., slot, :, :], w[..., j, :] - h * t[..., slot, :])
+            d = np.einsum("...ik,...k->...i", A_R[..., slot, :, :], s) + h * A_t[..., slot, :]
+            if layer == 0:
+                D[..., j, col, :] = d
+            else:  # the same parameter in several operations of one chain: the terms add up
+                D[..., j, col, :] += d
+        dw = np.swapaxes(D, -1, -2)
+        dw[..., n_dof:] += Pj[..., :3, :3] @ self.dlocal
+        return w, dw
+
     def jacobian(self, x: ArrayLike, lengths: ArrayLike) -> LandmarkJacobian:
         """The landmarks and their derivatives, as :func:`landmark_jacobian` gives them.
 
@@ -420,42 +472,45 @@ class LandmarkChain:
         LandmarkJacobian
             w (..., J, 3), dw_dx (..., J, 3, n_dof), dw_dlengths (..., J, 3, n_lengths).
         """
-        x, L = _check_state(self.model, x, lengths)
-        n_dof, n_len = len(self.model.dofs), len(self.model.length_names)
-        batch = x.shape[:-1]
-        P, dE = self._transforms(x, L)
-        local = self.local_value + self.local_sign * L[self.local_length]  # (J, 3)
-        Pj = P[..., self.end, :, :]  # (..., J, 4, 4)
-        w = np.einsum("...ij,...j->...i", Pj[..., :3, :3], local) + Pj[..., :3, 3]
-        Pq = P[..., self.param_ops + 1, :, :]  # (..., Q, 4, 4), the frames after the operations
-        A = P[..., self.param_prev, :3, :] @ dE[..., self.param_ops, :, :]
-        R, t = Pq[..., :3, :3], Pq[..., :3, 3]
-        R_inv = np.swapaxes(R, -1, -2) if self.rigid else np.linalg.inv(R)
-        A_R, A_t = A[..., :3], A[..., 3]
-        D = np.zeros(batch + (len(self.names), n_dof + n_len, 3))
-        for layer, (j, slot, col) in enumerate(self.pair_layers):
-            s = np.einsum("...ik,...k->...i", R_inv[..., slot, :, :], w[..., j, :] - t[..., slot, :])
-            d = np.einsum("...ik,...k->...i", A_R[..., slot, :, :], s) + A_t[..., slot, :]
-            if layer == 0:
-                D[..., j, col, :] = d
-            else:  # the same parameter in several operations of one chain: the terms add up
-                D[..., j, col, :] += d
-        dw = np.swapaxes(D, -1, -2)
-        dw_dL = dw[..., n_dof:] + Pj[..., :3, :3] @ self.dlocal
-        return LandmarkJacobian(self.names, w, dw[..., :n_dof], dw_dL)
+        return self.jacobians(x, lengths)[0]
+
+    def jacobians(self, x: ArrayLike, lengths: ArrayLike) -> tuple[LandmarkJacobian, DirectionJacobian]:
+        """The landmarks and the bone-fixed directions with their derivatives, in one pass.
+
+        Parameters
+        ----------
+        x : array_like, shape (..., n_dof)
+            States (m, rad); leading axes are frames.
+        lengths : array_like, shape (n_lengths,)
+            Segment lengths, metres.
+
+        Returns
+        -------
+        LandmarkJacobian
+            As :meth:`jacobian`.
+        DirectionJacobian
+            s (..., V, 3), ds_dx (..., V, 3, n_dof), ds_dlengths (..., V, 3, n_lengths).
+        """
+        w, dw = self._items(x, lengths)
+        J, n_dof = len(self.names), len(self.model.dofs)
+        lm = LandmarkJacobian(self.names, w[..., :J, :], dw[..., :J, :, :n_dof], dw[..., :J, :, n_dof:])
+        dirs = DirectionJacobian(
+            self.direction_bones, w[..., J:, :], dw[..., J:, :, :n_dof], dw[..., J:, :, n_dof:]
+        )
+        return lm, dirs
 
 
 def _tree_operations(
-    model: BodyModel, names: tuple[str, ...]
+    model: BodyModel, bones: Sequence[str]
 ) -> tuple[list[Operation], list[int], dict[str, int], dict[str, list[int]]]:
-    """The operations of the bones ``names`` hang on (and their ancestors), parents first.
+    """The operations of ``bones`` (and their ancestors), parents first.
 
     Returns the operations, per operation the index into P of the transform before it, per bone
     the index into P of its frame and the operations of its chain from the world.
     """
     need: set[str] = set()
-    for name in names:
-        b: str | None = model.landmark(name).bone
+    for name in bones:
+        b: str | None = name
         while b is not None and b not in need:
             need.add(b)
             b = model.bone(b).parent
@@ -477,8 +532,13 @@ def _tree_operations(
     return ops, prev, end, chain_ops
 
 
-def _pair_layers(pairs: list[tuple[int, int, int]]) -> tuple[tuple[NDArray, NDArray, NDArray], ...]:
-    """(landmark, operation slot, column) pairs in layers that each hold a (landmark, column) once."""
+def _pair_layers(
+    pairs: list[tuple[int, int, int]], homogeneous: NDArray
+) -> tuple[tuple[NDArray, NDArray, NDArray, NDArray], ...]:
+    """(item, operation slot, column) pairs in layers that each hold an (item, column) once.
+
+    Each layer also holds the items' homogeneous coordinates, shape (m, 1).
+    """
     layers: list[list[tuple[int, int, int]]] = []
     for pair in pairs:
         free = next((lay for lay in layers if all((p[0], p[2]) != (pair[0], pair[2]) for p in lay)), None)
@@ -486,15 +546,51 @@ def _pair_layers(pairs: list[tuple[int, int, int]]) -> tuple[tuple[NDArray, NDAr
             free = []
             layers.append(free)
         free.append(pair)
-    return tuple(
-        (np.array([p[0] for p in lay]), np.array([p[1] for p in lay]), np.array([p[2] for p in lay]))
-        for lay in layers
-    )
+    out = []
+    for lay in layers:
+        j = np.array([p[0] for p in lay])
+        out.append((j, np.array([p[1] for p in lay]), np.array([p[2] for p in lay]), homogeneous[j]))
+    return tuple(out)
 
 
-def _compile_chain(model: BodyModel, names: tuple[str, ...]) -> LandmarkChain:
-    """The index tables of :class:`LandmarkChain` for ``names`` of ``model``."""
-    ops, prev, end, chain_ops = _tree_operations(model, names)
+def _item_coordinates(
+    model: BodyModel, names: tuple[str, ...], directions: tuple[tuple[str, tuple[float, ...]], ...]
+) -> dict[str, NDArray]:
+    """Local coordinates of the landmarks and directions: value, sign, length index, ∂/∂L, h."""
+    coords = [model.landmark(name).at for name in names]
+    n_len, V = len(model.length_names), len(directions)
+    vectors = np.array([v for _, v in directions], dtype=float).reshape(V, 3)
+    dlocal = [landmark_local(model, name, np.zeros(n_len))[2] for name in names]
+    return {
+        "local_value": np.concatenate(
+            [np.array([[c.value for c in at] for at in coords], dtype=float).reshape(-1, 3), vectors]
+        ),
+        "local_sign": np.concatenate(
+            [
+                np.array([[c.sign if c.length else 0.0 for c in at] for at in coords]).reshape(-1, 3),
+                np.zeros((V, 3)),
+            ]
+        ),
+        "local_length": np.concatenate(
+            [
+                np.array(
+                    [[model.length_index(c.length) if c.length else 0 for c in at] for at in coords],
+                    dtype=int,
+                ).reshape(-1, 3),
+                np.zeros((V, 3), dtype=int),
+            ]
+        ),
+        "dlocal": np.concatenate([np.array(dlocal).reshape(-1, 3, n_len), np.zeros((V, 3, n_len))]),
+        "homogeneous": np.concatenate([np.ones(len(names)), np.zeros(V)])[:, None],
+    }
+
+
+def _compile_chain(
+    model: BodyModel, names: tuple[str, ...], directions: tuple[tuple[str, tuple[float, ...]], ...]
+) -> LandmarkChain:
+    """The index tables of :class:`LandmarkChain` for ``names`` and ``directions`` of ``model``."""
+    item_bones = [model.landmark(name).bone for name in names] + [bone for bone, _ in directions]
+    ops, prev, end, chain_ops = _tree_operations(model, item_bones)
     n_dof, n_ops = len(model.dofs), len(ops)
     codes = [_entry_codes(op.op) for op in ops]
     dof_ops = [q for q, op in enumerate(ops) if op.dof is not None]
@@ -504,16 +600,12 @@ def _compile_chain(model: BodyModel, names: tuple[str, ...]) -> LandmarkChain:
     col.update({q: n_dof + model.length_index(str(ops[q].length)) for q in length_ops})
     param_ops = np.array(sorted(col), dtype=int)
     slot = {int(q): i for i, q in enumerate(param_ops)}
-    pairs = [
-        (j, slot[q], col[q])
-        for j, name in enumerate(names)
-        for q in chain_ops[model.landmark(name).bone]
-        if q in slot
-    ]
-    coords = [model.landmark(name).at for name in names]
+    pairs = [(j, slot[q], col[q]) for j, bone in enumerate(item_bones) for q in chain_ops[bone] if q in slot]
+    items = _item_coordinates(model, names, directions)
     return LandmarkChain(
         model=model,
         names=names,
+        direction_bones=tuple(bone for bone, _ in directions),
         prev=tuple(prev),
         src_E=np.array([c[0].ravel() * n_ops + q for q, c in enumerate(codes)], dtype=int).reshape(-1),
         src_dE=np.array([c[1].ravel() * n_ops + q for q, c in enumerate(codes)], dtype=int).reshape(-1),
@@ -525,37 +617,39 @@ def _compile_chain(model: BodyModel, names: tuple[str, ...]) -> LandmarkChain:
         length_of=np.array([col[q] - n_dof for q in length_ops], dtype=int),
         const_ops=np.array(const_ops, dtype=int),
         const_value=np.array([ops[q].value for q in const_ops], dtype=float),
-        end=np.array([end[model.landmark(name).bone] for name in names], dtype=int),
-        local_value=np.array([[c.value for c in at] for at in coords], dtype=float).reshape(-1, 3),
-        local_sign=np.array([[c.sign if c.length else 0.0 for c in at] for at in coords]).reshape(-1, 3),
-        local_length=np.array(
-            [[model.length_index(c.length) if c.length else 0 for c in at] for at in coords], dtype=int
-        ).reshape(-1, 3),
-        dlocal=np.stack([landmark_local(model, name, np.zeros(len(model.length_names)))[2] for name in names])
-        if names
-        else np.zeros((0, 3, len(model.length_names))),
+        end=np.array([end[bone] for bone in item_bones], dtype=int),
         param_ops=param_ops,
         param_prev=np.array(prev, dtype=int)[param_ops],
-        pair_layers=_pair_layers(pairs),
+        pair_layers=_pair_layers(pairs, items["homogeneous"]),
         rigid=not any(op.op in _SCALED_AXES for op in ops),
+        **items,
     )
 
 
-_CHAINS: dict[tuple[int, tuple[str, ...]], LandmarkChain] = {}
+_CHAINS: dict[tuple, LandmarkChain] = {}
 
 
-def landmark_chain(model: BodyModel, names: Sequence[str] | None = None) -> LandmarkChain:
+def landmark_chain(
+    model: BodyModel,
+    names: Sequence[str] | None = None,
+    directions: Sequence[tuple[str, ArrayLike]] = (),
+) -> LandmarkChain:
     """The :class:`LandmarkChain` of ``names`` (default: all landmarks) of ``model``, compiled once.
 
-    A fit evaluates the same model's landmarks hundreds of times; the compiled chain is kept for
-    the identical model object (models are immutable), a few at a time.
+    ``directions`` are (bone, v) pairs: vectors v (3,) fixed in a bone's frame, whose world
+    directions :meth:`LandmarkChain.jacobians` gives with the landmarks. A fit evaluates the same
+    model's landmarks hundreds of times; the compiled chain is kept for the identical model object
+    (models are immutable), a few at a time.
     """
     names = model.landmark_names if names is None else tuple(names)
-    key = (id(model), names)
+    dirs = tuple(
+        (str(bone), tuple(float(c) for c in np.asarray(v, dtype=float).reshape(3))) for bone, v in directions
+    )
+    key = (id(model), names, dirs)
     found = _CHAINS.get(key)
     if found is not None and found.model is model:
         return found
     if len(_CHAINS) >= 16:
         _CHAINS.clear()
-    chain = _CHAINS[key] = _compile_chain(model, names)
+    chain = _CHAINS[key] = _compile_chain(model, names, dirs)
     return chain
