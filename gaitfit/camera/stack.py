@@ -50,6 +50,8 @@ class CameraStack:
         has distortion.
     opencv_projection : ndarray, shape (K, 3, 4)
         OpenCV's [R | t] of every camera (:meth:`~gaitfit.camera.model.Camera.to_opencv`).
+    position : ndarray, shape (K, 3)
+        Projection centres (world, m), :attr:`~gaitfit.camera.model.Camera.position`.
     """
 
     cameras: tuple[Camera, ...]
@@ -60,6 +62,7 @@ class CameraStack:
     h: NDArray
     distortion: NDArray | None
     opencv_projection: NDArray
+    position: NDArray
     _constants: dict[int, dict[str, NDArray]] = field(default_factory=dict, init=False, repr=False)
 
     @classmethod
@@ -86,6 +89,7 @@ class CameraStack:
             h=_readonly(np.stack([cam.h for cam in cams])),
             distortion=dist,
             opencv_projection=_readonly(np.stack([np.column_stack(cam.to_opencv()[2:]) for cam in cams])),
+            position=_readonly(np.stack([np.asarray(cam.position, dtype=float).reshape(3) for cam in cams])),
         )
 
     def __len__(self) -> int:
@@ -120,6 +124,23 @@ class CameraStack:
         R = self._per_camera(np.swapaxes(self.R_cam_world, -1, -2), max(ndim - 1, 1))
         t = self._per_camera(self.t_cam_world, ndim)
         return w @ R + t  # the matrix products of Camera.world_to_camera, one per camera
+
+    def _each_to_camera(self, points_world: ArrayLike) -> NDArray:
+        """Camera coordinates (K, ..., 3) of each camera's own points (K, ..., 3).
+
+        Raises
+        ------
+        ValueError
+            If ``points_world`` is not of shape (K, ..., 3).
+        """
+        w = np.asarray(points_world, dtype=float)
+        K = len(self)
+        if w.ndim < 2 or w.shape[0] != K or w.shape[-1] != 3:
+            raise ValueError(
+                f"points_world must have shape ({K}, ..., 3) (one set per camera), got {w.shape}"
+            )
+        flat = w.reshape(K, -1, 3)  # a matrix product per camera, as Camera.world_to_camera
+        return (flat @ np.swapaxes(self.R_cam_world, -1, -2) + self.t_cam_world[:, None, :]).reshape(w.shape)
 
     def in_front(self, points_world: ArrayLike) -> NDArray:
         """Whether points lie in front of each camera (l_z > 0), shape (K, ...) bool."""
@@ -174,9 +195,14 @@ class CameraStack:
         d11 = radial + vv2 * dradial + C["6p1"] * v + p2u2
         return ud, vd, (d00, d01, d11)
 
-    def _project(self, points_world: ArrayLike, jacobian: bool) -> tuple[NDArray, NDArray | None, NDArray]:
-        """Pixel coordinates (K, ..., 2), ∂p/∂w (K, ..., 2, 3) or None, and l_z (K, ...)."""
-        l_cam = self.world_to_camera(points_world)
+    def _project(
+        self, points_world: ArrayLike, jacobian: bool, each: bool = False
+    ) -> tuple[NDArray, NDArray | None, NDArray]:
+        """Pixel coordinates (K, ..., 2), ∂p/∂w (K, ..., 2, 3) or None, and l_z (K, ...).
+
+        The same points in every camera, or with ``each`` each camera's own (K, ..., 3).
+        """
+        l_cam = self._each_to_camera(points_world) if each else self.world_to_camera(points_world)
         K, shape = len(self), l_cam.shape[:-1]
         lx, ly, lz = (l_cam[..., i].reshape(K, -1) for i in range(3))
         u, v = -lx / lz, -ly / lz  # as Camera._project_cam
@@ -269,6 +295,35 @@ class CameraStack:
         p, J, lz = self._project(points_world, jacobian=True)
         assert J is not None  # asked for
         return p, J, lz > 0.0
+
+    def project_jacobian_each(self, points_world: ArrayLike) -> tuple[NDArray, NDArray, NDArray]:
+        """:meth:`project_jacobian` of each camera's own points, and their depths l_z.
+
+        For points that differ from camera to camera (a cone's outline depends on where it is seen
+        from), in one evaluation: camera k projects ``points_world[k]``.
+
+        Parameters
+        ----------
+        points_world : array_like, shape (K, ..., 3)
+            World points of every camera, metres.
+
+        Returns
+        -------
+        p : ndarray, shape (K, ..., 2)
+            Pixel coordinates.
+        dp_dw : ndarray, shape (K, ..., 2, 3)
+            px per metre, as :meth:`project_jacobian`.
+        l_z : ndarray, shape (K, ...)
+            Depths in the cameras (m), > 0 in front.
+
+        Raises
+        ------
+        ValueError
+            If ``points_world`` is not of shape (K, ..., 3).
+        """
+        p, J, lz = self._project(points_world, jacobian=True, each=True)
+        assert J is not None  # asked for
+        return p, J, lz
 
 
 _STACKS: dict[tuple[int, ...], CameraStack] = {}

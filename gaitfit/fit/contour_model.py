@@ -25,12 +25,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gaitfit.body import BodyModel, bone_jacobians
-from gaitfit.body.kinematics import landmark_local
+from gaitfit.body import BodyModel
+from gaitfit.body.kinematics import LandmarkChain, landmark_chain
 from gaitfit.camera import Camera
+from gaitfit.camera.stack import CameraStack, camera_stack
 from gaitfit.shape import Cone, TemplateAttachment
-from gaitfit.shape.cones import silhouette_arrays
-from gaitfit.shape.templates import ContourTemplate
+from gaitfit.shape.cones import cone_silhouettes
+from gaitfit.shape.templates import ContourTemplate, chained_plane_contours
 
 if TYPE_CHECKING:
     from gaitfit.fit.contour_settings import ContourFitSettings
@@ -163,18 +164,28 @@ def _image_normals(p: NDArray, hint: NDArray) -> tuple[NDArray, NDArray]:
     normals : ndarray, shape (..., n, 2)
     ok : ndarray of bool, shape (..., n)
     """
-    t = np.zeros_like(p)
-    if p.shape[-2] > 1:  # np.gradient's differences (central inside, one-sided at the ends)
-        t[..., 1:-1, :] = (p[..., 2:, :] - p[..., :-2, :]) / 2.0
-        t[..., 0, :] = p[..., 1, :] - p[..., 0, :]
-        t[..., -1, :] = p[..., -1, :] - p[..., -2, :]
-    nrm = np.stack([-t[..., 1], t[..., 0]], axis=-1)
-    ln = np.sqrt(nrm[..., 0] ** 2 + nrm[..., 1] ** 2)
-    ok = np.isfinite(ln) & (ln > 1e-9)
-    nrm = np.where(ok[..., None], nrm / np.where(ok, ln, 1.0)[..., None], np.nan)
-    sign = np.sign(nrm[..., 0] * hint[..., 0] + nrm[..., 1] * hint[..., 1])
-    sign = np.where(sign == 0, 1.0, sign)
-    return nrm * sign[..., None], ok
+    shape, n = p.shape, p.shape[-2]
+    p, hint = p.reshape(-1, n, 2), hint.reshape(-1, n, 2)
+    q = np.empty_like(p)  # the polylines turned by 90°: their differences are the normals
+    np.negative(p[..., 1], out=q[..., 0])
+    q[..., 1] = p[..., 0]
+    nrm = np.zeros_like(p)
+    if n > 1:  # np.gradient's differences (central inside, one-sided at the ends)
+        np.subtract(q[:, 2:], q[:, :-2], out=nrm[:, 1:-1])
+        nrm[:, 1:-1] /= 2.0
+        np.subtract(q[:, 1], q[:, 0], out=nrm[:, 0])
+        np.subtract(q[:, -1], q[:, -2], out=nrm[:, -1])
+    sq = nrm * nrm
+    ln = np.sqrt(sq[..., 0] + sq[..., 1])
+    ok = ln > 1e-9
+    ok &= np.isfinite(ln)
+    nrm /= np.where(ok, ln, 1.0)[..., None]
+    nrm[~ok] = np.nan
+    dot = nrm * hint
+    sign = np.sign(dot[..., 0] + dot[..., 1])
+    sign[sign == 0] = 1.0
+    nrm *= sign[..., None]
+    return nrm.reshape(shape), ok.reshape(shape[:-1])
 
 
 @dataclass(frozen=True)
@@ -202,13 +213,57 @@ class WorldShapes:
     template_dp_dx: NDArray
 
 
-def _same_template(a: ContourTemplate, b: ContourTemplate) -> bool:
-    return a is b or (
-        a.degree == b.degree
-        and np.array_equal(a.left, b.left)
-        and np.array_equal(a.right, b.right)
-        and np.array_equal(a.knots, b.knots)
+@dataclass(frozen=True, eq=False)
+class _ModelPlan:
+    """What the contours of a fitting model need at every state, built once per model object.
+
+    The kinematic chain of the cones' end-face landmarks and the templates' end points (in that
+    order: top, bottom per cone, then start, end per template) with the templates' side vectors
+    as bone-fixed directions (:func:`gaitfit.body.kinematics.landmark_chain`), the cone radii,
+    the shape names and the templates' profiles.
+    """
+
+    chain: LandmarkChain
+    templates: tuple[ContourTemplate, ...]
+    r_o: NDArray  # (C,)
+    r_u: NDArray
+    shapes: tuple[str, ...]
+    profiles: dict[int, tuple[NDArray, NDArray]]  # per n: d(u), d'(u) of all templates (T, 2, n)
+
+    def template_profiles(self, n: int) -> tuple[NDArray, NDArray]:
+        hit = self.profiles.get(n)
+        if hit is None:
+            grids = [t.profiles(n) for t in self.templates]
+            hit = self.profiles[n] = (
+                np.array([g[0] for g in grids]).reshape(-1, 2, n),
+                np.array([g[1] for g in grids]).reshape(-1, 2, n),
+            )
+        return hit
+
+
+_PLANS: dict[int, tuple[FittingModel, _ModelPlan]] = {}
+
+
+def _model_plan(fitting: FittingModel) -> _ModelPlan:
+    """The :class:`_ModelPlan` of this fitting model object (immutable), kept for a few models."""
+    found = _PLANS.get(id(fitting))
+    if found is not None and found[0] is fitting:
+        return found[1]
+    names = [lm for c in fitting.cones for lm in (c.top, c.bottom)]
+    names += [lm for tpl in fitting.templates for lm in (tpl.start, tpl.end)]
+    chain = landmark_chain(fitting.model, names, [(tpl.bone, tpl.side) for tpl in fitting.templates])
+    plan = _ModelPlan(
+        chain,
+        tuple(tpl.template for tpl in fitting.templates),
+        np.array([c.r_o for c in fitting.cones], dtype=float),
+        np.array([c.r_u for c in fitting.cones], dtype=float),
+        fitting.shapes,
+        {},
     )
+    if len(_PLANS) >= 16:
+        _PLANS.clear()
+    _PLANS[id(fitting)] = (fitting, plan)
+    return plan
 
 
 def world_shapes(
@@ -226,10 +281,11 @@ def world_shapes(
     control point j of template t are columns ``base + control_cols[t][0|1, j]`` (base = the
     columns before); templates sharing columns share their control points (4.12, 4.14).
 
-    One pass down the skeleton for the landmarks of all cones and templates (as
-    :func:`gaitfit.body.landmark_jacobian`); the foot templates are
-    evaluated as :meth:`TemplateAttachment.evaluate` does, batched over templates that share
-    the same control points.
+    One pass down the skeleton for the landmarks of all cones and templates and the templates'
+    side vectors (:class:`gaitfit.body.kinematics.LandmarkChain`, the derivatives of
+    :func:`gaitfit.body.landmark_jacobian`); the foot templates are evaluated as
+    :meth:`TemplateAttachment.evaluate` does, all at once with the derivatives chained
+    (:func:`gaitfit.shape.templates.chained_plane_contours`).
 
     Parameters
     ----------
@@ -246,66 +302,52 @@ def world_shapes(
     Returns
     -------
     WorldShapes
+
+    Raises
+    ------
+    ValueError
+        If ``x`` is not one value per DOF, or a template's end points coincide or its side vector
+        is parallel to its axis.
     """
-    model, cones, templates, lengths = fitting.model, fitting.cones, fitting.templates, fitting.lengths
-    base = len(model.dofs) + (len(model.length_names) if with_lengths else 0)
+    model, C, T = fitting.model, len(fitting.cones), len(fitting.templates)
+    n_x = len(model.dofs)
+    base = n_x + (len(model.length_names) if with_lengths else 0)
     extra = 0
     if control_cols is not None:
         extra = 1 + max((int(np.max(c)) for c in control_cols if c is not None), default=-1)
-    n_dof = base + extra
-    C, T = len(cones), len(templates)
-    names = [lm for c in cones for lm in (c.top, c.bottom)]
-    names += [lm for tpl in templates for lm in (tpl.start, tpl.end)]
-    frames = bone_jacobians(model, x, lengths, with_lengths=with_lengths) if names else {}
-    w_all = np.zeros((len(names), 3))
-    dw_all = np.zeros((len(names), 3, n_dof))
-    for j, name in enumerate(names):
-        bone, local, dlocal = landmark_local(model, name, lengths)
-        Tb, dTb = frames[bone]
-        w_all[j] = Tb[:3, :3] @ local + Tb[:3, 3]
-        dw_all[j, :, :base] = (dTb[:, :3, :3] @ local + dTb[:, :3, 3]).T
-        if with_lengths:
-            dw_all[j, :, len(model.dofs) : base] += Tb[:3, :3] @ dlocal
-    w = w_all[: 2 * C].reshape(C, 2, 3)
-    dw = dw_all[: 2 * C].reshape(C, 2, 3, n_dof)
-    tp = np.zeros((T, 2, n, 3))
-    tn = np.zeros((T, 2, n, 3))
-    tj = np.zeros((T, 2, n, 3, n_dof))
-    if T:
-        pk, pf = w_all[2 * C :: 2], w_all[2 * C + 1 :: 2]  # (T, 3)
-        dpk, dpf = dw_all[2 * C :: 2], dw_all[2 * C + 1 :: 2]  # (T, 3, n_dof)
-        # the side vector is the difference of two points fixed on the bone
-        side = np.zeros((T, 3))
-        dside = np.zeros((T, 3, n_dof))
-        for t, tpl in enumerate(templates):
-            Tb, dTb = frames[tpl.bone]
-            side[t] = Tb[:3, :3] @ tpl.side
-            dside[t, :, :base] = (dTb[:, :3, :3] @ tpl.side).T
-        groups: list[tuple[ContourTemplate, list[int]]] = []
-        for t, tpl in enumerate(templates):
-            for g in groups:
-                if _same_template(g[0], tpl.template):
-                    g[1].append(t)
-                    break
-            else:
-                groups.append((tpl.template, [t]))
-        for template, idx in groups:
-            c = template.evaluate(pk[idx], pf[idx], n, side=side[idx])
-            assert c.dp_dside is not None  # given a side, a template in 3D gives ∂p/∂s
-            tp[idx], tn[idx] = c.points, c.normals
-            tj[idx] = (
-                c.dp_dpk @ dpk[idx][:, None, None]
-                + c.dp_dpf @ dpf[idx][:, None, None]
-                + c.dp_dside @ dside[idx][:, None, None]
-            )
-            if control_cols is not None:
-                for i, t in enumerate(idx):
-                    cc = control_cols[t]
-                    if cc is None:
-                        continue
-                    for side_i in (0, 1):
-                        tj[t, side_i][..., base + np.asarray(cc[side_i])] += c.dp_dc[i, side_i]
-    return WorldShapes(w[:, 0], w[:, 1], dw[:, 0], dw[:, 1], tp, tn, tj)
+    n_cols = base + extra
+    plan = _model_plan(fitting)
+    lm, dirs = plan.chain.jacobians(x, fitting.lengths)
+    dw = _columns(lm.dw_dx, lm.dw_dlengths if with_lengths else None, extra)
+    w_o, w_u, dwo, dwu = lm.w[0 : 2 * C : 2], lm.w[1 : 2 * C : 2], dw[0 : 2 * C : 2], dw[1 : 2 * C : 2]
+    if not T:
+        empty = np.zeros((0, 2, n, 3))
+        return WorldShapes(w_o, w_u, dwo, dwu, empty, empty, np.zeros((0, 2, n, 3, n_cols)))
+    uu = _point_layout(C + T, n)[3]
+    d, dd = plan.template_profiles(n)
+    ds = _columns(dirs.ds_dx, dirs.ds_dlengths if with_lengths else None, extra)
+    tp, tn, na, tj = chained_plane_contours(
+        uu, d, dd, lm.w[2 * C :: 2], lm.w[2 * C + 1 :: 2], dirs.s, dw[2 * C :: 2], dw[2 * C + 1 :: 2], ds
+    )
+    if control_cols is not None:
+        sigma = np.array([1.0, -1.0])[:, None, None, None]
+        for t, cc in enumerate(control_cols):
+            if cc is None:
+                continue
+            dp_dc = (sigma * na[t][None, None, :, None]) * plan.templates[t].profiles(n)[2][None, :, None, :]
+            for side_i in (0, 1):
+                tj[t, side_i][..., base + np.asarray(cc[side_i])] += dp_dc[side_i]
+    return WorldShapes(w_o, w_u, dwo, dwu, tp, tn, tj)
+
+
+def _columns(d_x: NDArray, d_lengths: NDArray | None, extra: int) -> NDArray:
+    """Derivatives (..., 3, n_dof) with the lengths' columns (or none) and ``extra`` zero columns."""
+    if d_lengths is None and not extra:
+        return d_x
+    parts = [d_x] if d_lengths is None else [d_x, d_lengths]
+    if extra:
+        parts.append(np.zeros(d_x.shape[:-1] + (extra,)))
+    return np.concatenate(parts, axis=-1)
 
 
 def model_contours(
@@ -388,51 +430,34 @@ class _ConeGenerators:
 
     ``w`` (K, C, 2, n, 3): world points of the left and right line (nan where camera k sees no
     outline of cone c, ``bad`` (K, C): on the axis or inside the cone); ``outward``: from the axis
-    to the generator (0 there); ``dw_daxis`` (K, C, 2, n, 3, 6): ∂w/∂(w_o, w_u); ``dw_dr``
-    (…, 3, 2): ∂w/∂(r_o, r_u), only with radius columns; ``d_axis`` (C, 6, n_dof):
-    ∂(w_o, w_u)/∂x, padded with zero columns for the radii.
+    to the generator (0 there); ``dw`` (K, C, 2, n, 3, 8): ∂w/∂(w_o, w_u, r_o, r_u) (0 there);
+    ``d_axis`` (C, 6, n_dof): ∂(w_o, w_u)/∂x, padded with zero columns for the radii.
     """
 
     w: NDArray
     outward: NDArray
-    dw_daxis: NDArray
-    dw_dr: NDArray | None
+    dw: NDArray
     d_axis: NDArray
     bad: NDArray
 
 
 def _cone_generators(
-    world: WorldShapes,
-    cones: Sequence[Cone],
-    cameras: Sequence[Camera],
-    uu: NDArray,
-    method: str,
-    n_dof: int,
-    with_radii: bool,
+    world: WorldShapes, plan: _ModelPlan, stack: CameraStack, uu: NDArray, method: str, n_dof: int
 ) -> _ConeGenerators:
-    """The generator lines of all cones from all cameras at once (:func:`silhouette_arrays`)."""
-    C = len(cones)
-    centres = np.stack([np.asarray(cam.position, dtype=float).reshape(3) for cam in cameras])
-    ro = np.array([c.r_o for c in cones], dtype=float)
-    ru = np.array([c.r_u for c in cones], dtype=float)
-    sil = silhouette_arrays(world.w_o, world.w_u, ro, ru, centres[:, None, :], uu, method)
-    bad = sil.bad  # (K, C): camera on the axis or inside the cone: no outline
-    w_cone = np.stack([sil.w_l, sil.w_r], axis=2)  # (K, C, 2, n, 3)
-    dw_all = np.stack([sil.dw_l, sil.dw_r], axis=2)
-    dw8 = dw_all[..., 0:6]  # (K, C, 2, n, 3, 6)
-    dw_r = dw_all[..., 6:8] if with_radii else None  # (K, C, 2, n, 3, 2)
+    """The generator lines of all cones from all cameras at once (:func:`cone_silhouettes`)."""
+    C = plan.r_o.size
+    w_o, w_u = np.ascontiguousarray(world.w_o), np.ascontiguousarray(world.w_u)
+    w_cone, dw, bad = cone_silhouettes(w_o, w_u, plan.r_o, plan.r_u, stack.position, uu, method)
     d_axis = np.concatenate([world.dwo_dx, world.dwu_dx], axis=1)  # (C, 6, n_world)
     if d_axis.shape[-1] < n_dof:  # radius columns follow the world parameters
         d_axis = np.concatenate([d_axis, np.zeros((C, 6, n_dof - d_axis.shape[-1]))], axis=-1)
-    wa = (1.0 - uu)[:, None] * world.w_o[:, None, :] + uu[:, None] * world.w_u[:, None, :]  # (C, n, 3)
-    out_cone = w_cone - wa[None, :, None]
-    if bad.any():
+    wa = (1.0 - uu)[:, None] * w_o[:, None, :] + uu[:, None] * w_u[:, None, :]  # (C, n, 3)
+    out_cone = w_cone - wa[:, None]
+    if bad.any():  # camera on the axis or inside the cone: no outline
         w_cone = np.where(bad[..., None, None, None], np.nan, w_cone)
         out_cone = np.where(bad[..., None, None, None], 0.0, out_cone)
-        dw8 = np.where(bad[..., None, None, None, None], 0.0, dw8)
-        if dw_r is not None:
-            dw_r = np.where(bad[..., None, None, None, None], 0.0, dw_r)
-    return _ConeGenerators(w_cone, out_cone, dw8, dw_r, d_axis, bad)
+        dw = np.where(bad[..., None, None, None, None], 0.0, dw)
+    return _ConeGenerators(w_cone, out_cone, dw, d_axis, bad)
 
 
 @lru_cache(maxsize=16)
@@ -448,6 +473,48 @@ def _point_layout(S: int, n: int) -> tuple[NDArray, NDArray, NDArray, NDArray]:
     return out
 
 
+def _jacobians(
+    dp_dw: NDArray,
+    world: WorldShapes,
+    g: _ConeGenerators | None,
+    n_dof: int,
+    radius_cols: Sequence[tuple[int, int]] | None,
+) -> NDArray:
+    """∂p/∂x (K, S, 2, n, 2, n_dof) = ∂p/∂w·∂w/∂x (5.13) of the cone and template points."""
+    K, S, _, n = dp_dw.shape[:4]
+    C = 0 if g is None else g.w.shape[1]
+    J = np.empty((K, S, 2, n, 2, n_dof))
+    if g is not None:
+        dpc = dp_dw[:, :C]
+        np.matmul(dpc @ g.dw[..., 0:6], g.d_axis[:, None, None], out=J[:, :C])
+        if radius_cols is not None:
+            dp_dr = dpc @ g.dw[..., 6:8]  # (K, C, 2, n, 2, 2)
+            for c, (i_o, i_u) in enumerate(radius_cols):
+                J[:, c, ..., i_o] += dp_dr[:, c, ..., 0]
+                J[:, c, ..., i_u] += dp_dr[:, c, ..., 1]
+    if S > C:
+        nt = world.template_dp_dx.shape[-1]
+        J[:, C:, ..., nt:] = 0.0
+        np.matmul(dp_dw[:, C:], world.template_dp_dx, out=J[:, C:, ..., :nt])
+    return J
+
+
+def _visible(
+    P: NDArray, H: NDArray, lz: NDArray, stack: CameraStack, C: int, min_foreshortening: float
+) -> tuple[NDArray, NDArray]:
+    """Image normals and validity (K, S, 2, n) of the points, as :func:`model_contours` documents."""
+    with np.errstate(invalid="ignore"):
+        nrm, ok = _image_normals(P, H)  # (K, S, 2, n, ·)
+        ok[:, :C] &= lz[:, :C] > 0.0
+        if P.shape[1] > C:
+            dt = lz[:, C:]
+            scale = np.abs(stack.c)[:, None, None, None] / np.where(dt > 0, dt, np.inf)
+            hn = np.sqrt(H[:, C:, ..., 0] ** 2 + H[:, C:, ..., 1] ** 2)
+            ok[:, C:] &= (hn >= min_foreshortening * scale) & (dt > 0)
+    ok &= np.isfinite(P[..., 0]) & np.isfinite(P[..., 1])
+    return nrm, ok
+
+
 def project_contours(
     world: WorldShapes,
     fitting: FittingModel,
@@ -460,6 +527,9 @@ def project_contours(
     radius_cols: Sequence[tuple[int, int]] | None = None,
 ) -> list[ContourPoints]:
     """The camera-dependent part of :func:`model_contours`, the cone silhouettes of all cameras at once.
+
+    All cameras' points are projected in one evaluation (:class:`gaitfit.camera.stack.CameraStack`,
+    each camera its own cone generators).
 
     Parameters
     ----------
@@ -483,78 +553,39 @@ def project_contours(
     list of ContourPoints
         One per camera.
     """
-    cones, templates = fitting.cones, fitting.templates
-    K, C, T = len(cameras), len(cones), len(templates)
+    K, C, T = len(cameras), len(fitting.cones), len(fitting.templates)
     S = C + T
     if S == 0:
         return [_empty_contours(n_dof) for _ in range(K)]
     if K == 0:
         return []
-    names = fitting.shapes
-    uu = _point_layout(S, n)[3]
-    if C:
-        g = _cone_generators(world, cones, cameras, uu, method, n_dof, radius_cols is not None)
-        bad = g.bad
-    else:
-        g, bad = None, np.zeros((K, 0), bool)
-    P = np.empty((K, S, 2, n, 2))
-    H = np.empty((K, S, 2, n, 2))
-    J = np.empty((K, S, 2, n, 2, n_dof))
-    Wp = np.empty((K, S, 2, n, 3))
-    depth = np.empty((K, S, 2, n))
-    for k, cam in enumerate(cameras):
-        w, o = world.template_points, world.template_normals
-        if g is not None:
-            w, o = np.concatenate([g.w[k], w]), np.concatenate([g.outward[k], o])
-        with np.errstate(invalid="ignore"):
-            p, dp_dw = cam.project_jacobian(w)  # (S, 2, n, 2), (S, 2, n, 2, 3)
-            depth[k] = cam.world_to_camera(w)[..., 2]
-        P[k] = p
-        H[k] = (dp_dw @ o[..., None])[..., 0]
-        Wp[k] = w
-        if g is not None:
-            J[k, :C] = (dp_dw[:C] @ g.dw_daxis[k]) @ g.d_axis[:, None, None]
-            if g.dw_dr is not None and radius_cols is not None:
-                dp_dr = dp_dw[:C] @ g.dw_dr[k]  # (C, 2, n, 2, 2)
-                for c, (i_o, i_u) in enumerate(radius_cols):
-                    J[k, c, ..., i_o] += dp_dr[c, ..., 0]
-                    J[k, c, ..., i_u] += dp_dr[c, ..., 1]
-        if T:
-            J[k, C:] = 0.0
-            J[k, C:, ..., : world.template_dp_dx.shape[-1]] = dp_dw[C:] @ world.template_dp_dx
+    plan, stack = _model_plan(fitting), camera_stack(cameras)
+    label, side, u_all, uu = _point_layout(S, n)
+    W = np.empty((K, S, 2, n, 3))
+    D = np.empty((K, S, 2, n, 3))  # outward directions
+    g = _cone_generators(world, plan, stack, uu, method, n_dof) if C else None
+    if g is not None:
+        W[:, :C], D[:, :C] = g.w, g.outward
+    if T:
+        W[:, C:], D[:, C:] = world.template_points, world.template_normals
     with np.errstate(invalid="ignore"):
-        nrm, ok = _image_normals(P, H)  # (K, S, 2, n, ·)
-        ok[:, :C] &= depth[:, :C] > 0.0
-        if T:
-            dt = depth[:, C:]
-            cs = np.array([abs(cam.c) for cam in cameras], dtype=float)[:, None, None, None]
-            scale = cs / np.where(dt > 0, dt, np.inf)
-            hn = np.sqrt(H[:, C:, ..., 0] ** 2 + H[:, C:, ..., 1] ** 2)
-            ok[:, C:] &= (hn >= min_foreshortening * scale) & (dt > 0)
-    if bad.any():
-        b4 = bad[..., None, None]
+        P, dp_dw, lz = stack.project_jacobian_each(W)  # (K, S, 2, n, 2), (…, 2, 3), (K, S, 2, n)
+    H = (dp_dw @ D[..., None])[..., 0]  # the image direction of the outward direction
+    J = _jacobians(dp_dw, world, g, n_dof, radius_cols)
+    nrm, ok = _visible(P, H, lz, stack, C, min_foreshortening)
+    if g is not None and g.bad.any():
+        b4 = g.bad[..., None, None]
         ok[:, :C] &= ~b4
         P[:, :C] = np.where(b4[..., None], np.nan, P[:, :C])
         nrm[:, :C] = np.where(b4[..., None], np.nan, nrm[:, :C])
         J[:, :C] = np.where(b4[..., None, None], 0.0, J[:, :C])
-    label, side, u_all, _ = _point_layout(S, n)
-    out = []
-    for k in range(K):
-        p = P[k].reshape(-1, 2)
-        out.append(
-            ContourPoints(
-                shapes=names,
-                p=p,
-                normals=nrm[k].reshape(-1, 2),
-                dp_dx=J[k].reshape(-1, 2, n_dof),
-                w=Wp[k].reshape(-1, 3),
-                label=label,
-                side=side,
-                u=u_all,
-                valid=ok[k].reshape(-1) & np.all(np.isfinite(p), axis=1),
-            )
-        )
-    return out
+    M = 2 * n * S
+    p_k, n_k, J_k = P.reshape(K, M, 2), nrm.reshape(K, M, 2), J.reshape(K, M, 2, n_dof)
+    w_k, ok_k = W.reshape(K, M, 3), ok.reshape(K, M)
+    return [
+        ContourPoints(plan.shapes, p_k[k], n_k[k], J_k[k], w_k[k], label, side, u_all, ok_k[k])
+        for k in range(K)
+    ]
 
 
 class _ContourMemo:

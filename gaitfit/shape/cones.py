@@ -29,7 +29,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from gaitfit.body import BodyModel, landmark_jacobian, landmark_positions
 
-__all__ = ["Cone", "ConeSilhouette", "cone_surface_points", "silhouette_arrays", "silhouette_points"]
+__all__ = [
+    "Cone",
+    "ConeSilhouette",
+    "cone_silhouettes",
+    "cone_surface_points",
+    "silhouette_arrays",
+    "silhouette_points",
+]
 
 
 @dataclass(frozen=True)
@@ -214,16 +221,16 @@ def _tangent_angle(
 @njit(cache=True, error_model="numpy")
 def _silhouette_kernel(
     wo: NDArray, wu: NDArray, ro: NDArray, ru: NDArray, c: NDArray, uu: NDArray, exact: bool
-) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray, NDArray, NDArray, NDArray]:
+) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray, NDArray]:
     """(4.16)–(4.29) per cone b of B and axis parameter u_i, as :func:`silhouette_arrays` documents.
 
-    ``wo``, ``wu``, ``c`` (B, 3), ``ro``, ``ru`` (B,), ``uu`` (n,). Derivatives are with respect
-    to p = [w_o, w_u, r_o, r_u] (8 columns): ∂a/∂p = [−I, I, 0], ∂w_a/∂p = [(1−u)·I, u·I, 0],
-    ∂r/∂p = [0, 0, 1−u, u].
+    ``wo``, ``wu``, ``c`` (B, 3), ``ro``, ``ru`` (B,), ``uu`` (n,). Returns the left and right
+    lines together, w (B, 2, n, 3) and dw (B, 2, n, 3, 8), then d_mn (B, n, 3) and the failure
+    flags (B,). Derivatives are with respect to p = [w_o, w_u, r_o, r_u] (8 columns):
+    ∂a/∂p = [−I, I, 0], ∂w_a/∂p = [(1−u)·I, u·I, 0], ∂r/∂p = [0, 0, 1−u, u].
     """
     B, n = wo.shape[0], uu.size
-    w_l, w_r, d_mn = np.empty((B, n, 3)), np.empty((B, n, 3)), np.empty((B, n, 3))
-    dw_l, dw_r = np.empty((B, n, 3, 8)), np.empty((B, n, 3, 8))
+    w, d_mn, dw = np.empty((B, 2, n, 3)), np.empty((B, n, 3)), np.empty((B, 2, n, 3, 8))
     zero_axis, on_axis, inside = np.zeros(B, np.bool_), np.zeros(B, np.bool_), np.zeros(B, np.bool_)
     ah, dL, dk, dah = np.empty(3), np.zeros(8), np.empty(8), np.empty((3, 8))
     v, dwa, dr, dq, dsn = np.empty(3), np.zeros((3, 8)), np.zeros(8), np.empty(8), np.empty(8)
@@ -247,15 +254,15 @@ def _silhouette_kernel(
             for j in range(3):
                 wa = (1.0 - u) * wo[b, j] + u * wu[b, j]
                 radial_l, radial_r = q * e1[j] + sn * e2[j], q * e1[j] - sn * e2[j]
-                w_l[b, i, j], w_r[b, i, j], d_mn[b, i, j] = wa + r * radial_l, wa + r * radial_r, e2[j]
+                w[b, 0, i, j], w[b, 1, i, j], d_mn[b, i, j] = wa + r * radial_l, wa + r * radial_r, e2[j]
                 for p in range(8):
                     d1 = e1[j] * dq[p] + q * de1[j, p]
                     d2 = e2[j] * dsn[p] + sn * de2[j, p]
-                    dw_l[b, i, j, p] = dwa[j, p] + radial_l * dr[p] + r * (d1 + d2)
-                    dw_r[b, i, j, p] = dwa[j, p] + radial_r * dr[p] + r * (d1 - d2)
+                    dw[b, 0, i, j, p] = dwa[j, p] + radial_l * dr[p] + r * (d1 + d2)
+                    dw[b, 1, i, j, p] = dwa[j, p] + radial_r * dr[p] + r * (d1 - d2)
         on_axis[b] &= not zero_axis[b]
         inside[b] &= not (zero_axis[b] or on_axis[b])
-    return w_l, w_r, dw_l, dw_r, d_mn, zero_axis, on_axis, inside
+    return w, dw, d_mn, zero_axis, on_axis, inside
 
 
 def silhouette_arrays(
@@ -278,12 +285,53 @@ def silhouette_arrays(
         flat(wo, (3,)), flat(wu, (3,)), flat(ro, ()), flat(ru, ()), flat(c, (3,)),
         np.ascontiguousarray(uu, dtype=float), method == "exact",
     )  # fmt: skip
-    w_l, w_r, dw_l, dw_r, d_mn, zero_axis, on_axis, inside = out
-    points, flags = batch + (n, 3), batch
+    w, dw, d_mn, zero_axis, on_axis, inside = out
+    w, dw = w.reshape(batch + (2, n, 3)), dw.reshape(batch + (2, n, 3, 8))
     return _SilhouetteArrays(
-        w_l.reshape(points), w_r.reshape(points), dw_l.reshape(points + (8,)), dw_r.reshape(points + (8,)),
-        d_mn.reshape(points), zero_axis.reshape(flags), on_axis.reshape(flags), inside.reshape(flags),
+        w[..., 0, :, :], w[..., 1, :, :], dw[..., 0, :, :, :], dw[..., 1, :, :, :],
+        d_mn.reshape(batch + (n, 3)), zero_axis.reshape(batch), on_axis.reshape(batch), inside.reshape(batch),
     )  # fmt: skip
+
+
+def cone_silhouettes(
+    w_o: NDArray, w_u: NDArray, r_o: NDArray, r_u: NDArray, centres: NDArray, uu: NDArray, method: str
+) -> tuple[NDArray, NDArray, NDArray]:
+    """The generator lines of C cones seen from K projection centres, both lines together.
+
+    :func:`silhouette_arrays` for every cone and centre without its broadcasting and splitting
+    (the same values), for a model's cones in every camera.
+
+    Parameters
+    ----------
+    w_o, w_u : ndarray, shape (C, 3)
+        End-face centres (world, m).
+    r_o, r_u : ndarray, shape (C,)
+        End-face radii (m).
+    centres : ndarray, shape (K, 3)
+        Projection centres (world, m).
+    uu : ndarray, shape (n,)
+        Axis parameters.
+    method : {"exact", "calow"}
+        As :func:`silhouette_points`; unchecked.
+
+    Returns
+    -------
+    w : ndarray, shape (K, C, 2, n, 3)
+        Left (0) and right (1) generator points.
+    dw : ndarray, shape (K, C, 2, n, 3, 8)
+        Their derivatives with respect to ``[w_o, w_u, r_o, r_u]``.
+    bad : ndarray of bool, shape (K, C)
+        No outline from that centre (degenerate axis, centre on the axis or inside the cone);
+        the points and derivatives there are meaningless.
+    """
+    K, C = centres.shape[0], w_o.shape[0]
+    w, dw, _, zero_axis, on_axis, inside = _silhouette_kernel(
+        np.tile(w_o, (K, 1)), np.tile(w_u, (K, 1)), np.tile(r_o, K), np.tile(r_u, K),
+        np.repeat(np.asarray(centres, dtype=float), C, axis=0), uu, method == "exact",
+    )  # fmt: skip
+    n = uu.size
+    bad = (zero_axis | on_axis | inside).reshape(K, C)
+    return w.reshape(K, C, 2, n, 3), dw.reshape(K, C, 2, n, 3, 8), bad
 
 
 def silhouette_points(

@@ -29,6 +29,7 @@ __all__ = [
     "ContourTemplate",
     "TemplateContours",
     "bspline_basis",
+    "chained_plane_contours",
     "clamped_knots",
     "observation_rows",
     "search_normals",
@@ -273,6 +274,14 @@ class ContourTemplate:
             self._grids[uu.size] = hit
         return hit
 
+    def profiles(self, n: int) -> tuple[NDArray, NDArray, NDArray]:
+        """d(u), d'(u) (2, n) of both contours and the basis (n, N) at n points evenly spaced in u.
+
+        What :meth:`evaluate` uses for ``n`` points (read-only, computed once per n).
+        """
+        hit = self._grids.get(int(n))
+        return hit if hit is not None else self._on_grid(np.linspace(0.0, 1.0, int(n)))
+
     def evaluate(
         self,
         p_k: ArrayLike,
@@ -381,3 +390,81 @@ class ContourTemplate:
         uu = np.linspace(0.0, 1.0, int(n))
         d = self.distance(uu) * np.array([1.0, -1.0])[:, None]
         return np.stack([np.broadcast_to(uu * length, d.shape), d], axis=-1)
+
+
+def _norm(v: NDArray) -> NDArray:
+    """|v| over the last axis, the same sums as ``np.linalg.norm(v, axis=-1)``."""
+    return np.sqrt(np.add.reduce(v * v, axis=-1))
+
+
+def chained_plane_contours(
+    uu: NDArray,
+    d: NDArray,
+    dd: NDArray,
+    p_k: NDArray,
+    p_f: NDArray,
+    side: NDArray,
+    dpk_dx: NDArray,
+    dpf_dx: NDArray,
+    dside_dx: NDArray,
+) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """Contours of T templates in their segment planes (3D) and ∂p_c/∂x, chained to parameters x.
+
+    The points and normals of :meth:`ContourTemplate.evaluate` (3D, the same expressions) for
+    templates of any control points, given their profiles (:meth:`ContourTemplate.profiles`), and
+    ∂p_c/∂x = ∂p_c/∂p_k·∂p_k/∂x + ∂p_c/∂p_f·∂p_f/∂x + ∂p_c/∂s·∂s/∂x (4.15 with E.2) without
+    forming the per-point 3×3 blocks: ∂p_c/∂x = (1 − u)·∂p_k/∂x + u·∂p_f/∂x + σ·d·∂n_a/∂x with
+    ∂n_a/∂x = ∂n_a/∂a·(∂p_f/∂x − ∂p_k/∂x) + ∂n_a/∂s·∂s/∂x ((4.9), (4.10) and the turning of n_a).
+
+    Parameters
+    ----------
+    uu : ndarray, shape (n,)
+        Axis parameters of the profiles.
+    d, dd : ndarray, shape (T, 2, n)
+        d(u) and d'(u) of each template's left and right contour.
+    p_k, p_f, side : ndarray, shape (T, 3)
+        Segment end points (m) and side vectors (a direction in the template plane).
+    dpk_dx, dpf_dx, dside_dx : ndarray, shape (T, 3, P)
+        Their derivatives with respect to the P parameters.
+
+    Returns
+    -------
+    points, normals : ndarray, shape (T, 2, n, 3)
+        Contour points (m) and outward unit normals.
+    n_a : ndarray, shape (T, 3)
+        Unit normal of each axis (left side).
+    dp_dx : ndarray, shape (T, 2, n, 3, P)
+
+    Raises
+    ------
+    ValueError
+        For coincident end points or a side vector parallel to the axis.
+    """
+    a = p_f - p_k
+    L = _norm(a)
+    if np.any(L <= 0):
+        raise ValueError("p_k and p_f must differ")
+    ah = a / L[:, None]
+    eye = np.eye(3)
+    P = eye - ah[:, :, None] * ah[:, None, :]
+    sa = np.add.reduce(side * ah, axis=-1)
+    g = side - sa[:, None] * ah
+    gn = _norm(g)
+    if np.any(gn <= 1e-9 * _norm(side)):
+        raise ValueError("side must not be parallel to the segment axis")
+    na = g / gn[:, None]
+    Pn = (eye - na[:, :, None] * na[:, None, :]) / gn[:, None, None]
+    dg_dah = -sa[:, None, None] * eye - ah[:, :, None] * side[:, None, :]
+    dna_da = Pn @ dg_dah @ (P / L[:, None, None])
+    dna_dx = dna_da @ (dpf_dx - dpk_dx) + (Pn @ P) @ dside_dx  # (T, 3, P)
+    sd = d * np.array([1.0, -1.0])[:, None]  # σ·d
+    one_u = (1.0 - uu)[:, None]
+    pm = one_u * p_k[:, None, :] + uu[:, None] * p_f[:, None, :]  # (T, n, 3)
+    points = pm[:, None] + sd[..., None] * na[:, None, None, :]
+    nrm = np.array([1.0, -1.0])[:, None, None] * L[:, None, None, None] * na[:, None, None, :]
+    nrm = nrm - dd[..., None] * ah[:, None, None, :]
+    nn = _norm(nrm)
+    normals = nrm / np.where(nn > 0, nn, 1.0)[..., None]
+    dp_dm = one_u[:, :, None] * dpk_dx[:, None, None] + uu[:, None, None] * dpf_dx[:, None, None]
+    dp_dx = dp_dm + sd[..., None, None] * dna_dx[:, None, None]  # (4.15): axis point, turning n_a
+    return points, normals, na, dp_dx

@@ -66,3 +66,30 @@ def test_stack_is_built_once_per_rig_and_checks_its_input() -> None:
         CameraStack.from_cameras([])
     with pytest.raises(ValueError, match="points_world"):
         camera_stack(cams).project(np.zeros((4, 2)))
+
+
+@pytest.mark.parametrize("shape", [(3,), (7, 3), (4, 5, 3)])
+@pytest.mark.parametrize("distorted", [True, False])
+def test_each_camera_its_own_points(shape: tuple[int, ...], distorted: bool) -> None:
+    cams = mixed_rig() if distorted else [c.replace(distortion=None) for c in mixed_rig()]
+    rng = np.random.default_rng(5)
+    w = rng.uniform([-1, -1, 0], [1, 1, 2], (4,) + shape)
+    w[..., 0] *= 4  # some points behind a camera
+    stack = CameraStack.from_cameras(cams)
+    p, dp_dw, l_z = stack.project_jacobian_each(w)
+    assert p.shape == (4,) + shape[:-1] + (2,) and dp_dw.shape == (4,) + shape[:-1] + (2, 3)
+    for k, cam in enumerate(cams):
+        p_k, dp_k = cam.project_jacobian(w[k])
+        np.testing.assert_array_equal(p[k], p_k)
+        scale = np.max(np.abs(dp_k), axis=(-1, -2), keepdims=True)
+        np.testing.assert_allclose(dp_dw[k] / scale, dp_k / scale, rtol=0, atol=1e-14)
+        np.testing.assert_array_equal(l_z[k], cam.world_to_camera(w[k])[..., 2])
+        np.testing.assert_array_equal(stack.position[k], cam.position)
+    same = stack.project_jacobian(w[0])
+    each = stack.project_jacobian_each(np.broadcast_to(w[0], w.shape))
+    np.testing.assert_array_equal(each[0], same[0])
+    np.testing.assert_array_equal(each[2] > 0, same[2])
+    with pytest.raises(ValueError, match="one set per camera"):
+        stack.project_jacobian_each(w[:3])
+    with pytest.raises(ValueError, match="one set per camera"):
+        stack.project_jacobian_each(np.zeros(3))

@@ -424,3 +424,92 @@ def test_soles_are_observed_one_sidedly(trial: Trial) -> None:
     # one up on its toe (cutting its heel's lowest rows also cuts the back of the heel's outline)
     assert np.all(np.abs(err[0.0]) < 0.7 * np.abs(err[None]))
     assert abs(err[0.0][0]) < 1.5 and np.all(np.abs(err[None]) > 3.0)
+
+
+def _reference_contours(trial: Trial, cams: list, x: np.ndarray, n: int, method: str, radius_cols: list):  # noqa: ANN202
+    """Every camera's contour points one shape and one camera at a time, with lengths and radii columns."""
+    from gaitfit.body import bone_jacobians, landmark_jacobian
+    from gaitfit.shape import silhouette_points
+
+    model, L = trial.model, trial.lengths
+    n_x = len(model.dofs) + len(model.length_names)
+    n_cols = max(max(rc) for rc in radius_cols) + 1
+    lj = landmark_jacobian(model, x, L)
+    at = {
+        name: (lj.w[j], np.concatenate([lj.dw_dx[j], lj.dw_dlengths[j]], axis=1))
+        for j, name in enumerate(lj.names)
+    }
+    uu = np.linspace(0.0, 1.0, n)
+
+    def image(cam, w, dw_dx, outward):  # noqa: ANN001, ANN202
+        p, dp_dw = cam.project_jacobian(w)
+        t = np.gradient(p, axis=0)
+        nrm = np.stack([-t[:, 1], t[:, 0]], axis=1) / np.linalg.norm(t, axis=1)[:, None]
+        h = np.einsum("nij,nj->ni", dp_dw, outward)
+        nrm *= np.where(np.sum(nrm * h, axis=1) < 0, -1.0, 1.0)[:, None]
+        J = np.zeros((n, 2, n_cols))
+        J[..., : dw_dx.shape[-1]] = dp_dw @ dw_dx
+        return p, nrm, J, dp_dw, h
+
+    out = []
+    for cam in cams:
+        rows = []  # (p, normals, J, valid) of every line
+        for c, cone in enumerate(trial.cones):
+            (wo, dwo), (wu, dwu) = at[cone.top], at[cone.bottom]
+            try:
+                sil = silhouette_points(wo, wu, cone.r_o, cone.r_u, cam.position, n, method=method)
+            except ValueError:
+                rows += [
+                    (
+                        np.full((n, 2), np.nan),
+                        np.full((n, 2), np.nan),
+                        np.zeros((n, 2, n_cols)),
+                        np.zeros(n, bool),
+                    )
+                ] * 2
+                continue
+            for w, dw in ((sil.w_l, sil.dw_l), (sil.w_r, sil.dw_r)):
+                axis = (1.0 - uu)[:, None] * wo + uu[:, None] * wu
+                p, nrm, J, dp_dw, _ = image(cam, w, dw[..., :3] @ dwo + dw[..., 3:6] @ dwu, w - axis)
+                for r, i in enumerate(radius_cols[c]):
+                    J[..., i] += np.einsum("nij,nj->ni", dp_dw, dw[..., 6 + r])
+                rows.append((p, nrm, J, cam.in_front(w)))
+        for tpl in trial.templates:
+            (pk, dpk), (pf, dpf) = at[tpl.start], at[tpl.end]
+            T, dT = bone_jacobians(model, x, L, with_lengths=True)[tpl.bone]
+            s, ds = T[:3, :3] @ tpl.side, (dT[:, :3, :3] @ tpl.side).T
+            tc = tpl.template.evaluate(pk, pf, n, side=s)
+            d = tc.dp_dpk @ dpk + tc.dp_dpf @ dpf + tc.dp_dside @ ds
+            for side in (0, 1):
+                w = tc.points[side]
+                p, nrm, J, _, h = image(cam, w, d[side], tc.normals[side])
+                depth = cam.world_to_camera(w)[:, 2]
+                rows.append(
+                    (p, nrm, J, (np.linalg.norm(h, axis=1) >= 0.25 * abs(cam.c) / depth) & (depth > 0))
+                )
+        out.append([np.concatenate(a) for a in zip(*rows, strict=True)])
+    assert n_x <= n_cols
+    return out
+
+
+@pytest.mark.parametrize("method", ["exact", "calow"])
+def test_contours_equal_the_one_shape_one_camera_computation(trial: Trial, method: str) -> None:
+    """All shapes and cameras at once (world_shapes, project_contours) against a naive reference."""
+    model, x, n = trial.model, trial.x[2], 9
+    world = world_shapes(trial.fitting, x, n, with_lengths=True)
+    n_x = len(model.dofs) + len(model.length_names)
+    inside = trial.cameras[0].replace(position=0.5 * (world.w_o[0] + world.w_u[0]) + [0.001, 0.0, 0.0])
+    distorted = trial.cameras[1].replace(distortion=np.array([-0.2, 0.05, 1e-3, -5e-4, 0.01]))
+    cams = [*trial.cameras, inside, distorted]
+    radius_cols = [(n_x, n_x + 1), (n_x + 2, n_x + 3), (n_x, n_x + 1), (n_x + 4, n_x + 4)]
+    got = project_contours(world, trial.fitting, cams, n_x + 5, n, method=method, radius_cols=radius_cols)
+    for cp, (p, nrm, J, valid) in zip(
+        got, _reference_contours(trial, cams, x, n, method, radius_cols), strict=True
+    ):
+        np.testing.assert_array_equal(cp.valid, valid & np.all(np.isfinite(p), axis=1))
+        np.testing.assert_allclose(cp.p, p, rtol=1e-13, atol=0)
+        ok = cp.valid
+        np.testing.assert_allclose(cp.normals[ok], nrm[ok], rtol=0, atol=1e-10)
+        np.testing.assert_allclose(cp.dp_dx, J, rtol=0, atol=1e-12 * np.abs(J).max())
+    if method == "exact":  # the camera inside the first cone sees no outline of it
+        assert not got[len(trial.cameras)].valid[got[0].label == 0].any()

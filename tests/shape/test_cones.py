@@ -6,6 +6,7 @@ from gaitfit.camera import Camera
 from gaitfit.errors import ModelFileError
 from gaitfit.estimation.numdiff import check_jacobian
 from gaitfit.shape import cone_surface_points, cones_from_model, silhouette_points
+from gaitfit.shape.cones import cone_silhouettes
 
 WO = np.array([0.1, 0.2, 0.9])
 WU = np.array([0.15, 0.1, 0.5])
@@ -158,3 +159,26 @@ def test_batched_over_cameras_and_cones():
             np.testing.assert_allclose(sil.dw_r[k, i], one.dw_r, atol=1e-12)
     with pytest.raises(ValueError, match="inside"):  # one bad cone of the batch fails the call
         silhouette_points(wo, wu, radii_o, radii_u, np.stack([C, (WO + WU) / 2 + [0.02, 0, 0]])[:, None], 4)
+
+
+@pytest.mark.parametrize("method", ["exact", "calow"])
+def test_cone_silhouettes_of_every_cone_from_every_centre(method):
+    wo = np.stack([WO, WO + 0.1, WO - 0.05])
+    wu = np.stack([WU, WU + 0.2, WO - 0.05])  # the last axis has zero length
+    radii_o, radii_u = np.array([0.07, 0.06, 0.05]), np.array([0.05, 0.05, 0.04])
+    inside = (WO + WU) / 2 + [0.02, 0, 0]
+    centres = np.stack([C, C + [0.5, -1.0, 0.2], inside])
+    uu = np.linspace(0.0, 1.0, 5)
+    w, dw, bad = cone_silhouettes(wo, wu, radii_o, radii_u, centres, uu, method)
+    assert w.shape == (3, 3, 2, 5, 3) and dw.shape == (3, 3, 2, 5, 3, 8)
+    for k in range(3):
+        for i in range(3):
+            try:
+                one = silhouette_points(wo[i], wu[i], radii_o[i], radii_u[i], centres[k], u=uu, method=method)
+            except ValueError:
+                assert bad[k, i]
+                continue
+            assert not bad[k, i]
+            np.testing.assert_array_equal(w[k, i], np.stack([one.w_l, one.w_r]))
+            np.testing.assert_array_equal(dw[k, i], np.stack([one.dw_l, one.dw_r]))
+    assert bad[:, 2].all() and bad[2, 0] == (method == "exact") and not bad[:2, :2].any()

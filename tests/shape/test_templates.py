@@ -12,6 +12,7 @@ from gaitfit.shape import (
     observation_rows,
     templates_from_model,
 )
+from gaitfit.shape.templates import chained_plane_contours
 
 TPL = ContourTemplate([30.0, 50.0, 42.0, 25.0, 20.0], [20.0, 40.0, 45.0, 30.0, 22.0])
 PK = np.array([100.0, 200.0])
@@ -120,3 +121,63 @@ def test_bad_template(tmp_path):
     p.write_text(text)
     with pytest.raises(ModelFileError, match=r"m.toml: \[shapes.templates.f\]: bone"):
         templates_from_model(load_model(p), 1.7)
+
+
+def test_chained_plane_contours_equal_evaluate_chained():
+    """All templates at once (different control points) with ∂/∂x chained, against evaluate's blocks."""
+    rng = np.random.default_rng(7)
+    tpls = [
+        ContourTemplate([0.02, 0.05, 0.04, 0.01], [0.0, 0.01, 0.01, 0.0]),
+        ContourTemplate([0.03, 0.04, 0.05, 0.02, 0.01], [0.01, 0.0, 0.02, 0.01, 0.0], degree=2),
+    ]
+    pk = np.array([[0.0, 0.1, 0.3], [0.4, -0.2, 0.1]])
+    pf = pk + [[0.25, 0.05, -0.28], [0.2, 0.1, -0.02]]
+    side = np.array([[0.1, 0.3, 1.0], [0.0, 0.0, 1.0]])
+    dpk, dpf, dside = (rng.normal(size=(2, 3, 5)) for _ in range(3))
+    n = 7
+    uu = np.linspace(0.0, 1.0, n)
+    d = np.stack([t.profiles(n)[0] for t in tpls])
+    dd = np.stack([t.profiles(n)[1] for t in tpls])
+    points, normals, na, dp_dx = chained_plane_contours(uu, d, dd, pk, pf, side, dpk, dpf, dside)
+    assert points.shape == (2, 2, n, 3) and dp_dx.shape == (2, 2, n, 3, 5)
+    for t, tpl in enumerate(tpls):
+        c = tpl.evaluate(pk[t], pf[t], n, side=side[t])
+        np.testing.assert_array_equal(tpl.profiles(n)[2], tpl.basis(uu))
+        np.testing.assert_allclose(points[t], c.points, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(normals[t], c.normals, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(na[t], c.n_a, rtol=0, atol=1e-15)
+        ref = c.dp_dpk @ dpk[t] + c.dp_dpf @ dpf[t] + c.dp_dside @ dside[t]
+        np.testing.assert_allclose(dp_dx[t], ref, rtol=0, atol=1e-14 * np.abs(ref).max())
+
+
+def test_chained_plane_contours_against_central_differences():
+    t = ContourTemplate([0.02, 0.05, 0.04, 0.01], [0.0, 0.01, 0.01, 0.0])
+    n, uu = 6, np.linspace(0.0, 1.0, 6)
+    d, dd, _ = t.profiles(n)
+    # end points and side vector as functions of 4 parameters
+    A = np.random.default_rng(8).normal(size=(3, 3, 4))
+
+    def parts(q):  # noqa: ANN001, ANN202
+        return (
+            np.array([0.0, 0.1, 0.3]) + A[0] @ q,
+            np.array([0.25, 0.05, 0.02]) + A[1] @ q + 0.1 * np.sin(q[0]),
+            np.array([0.1, 0.3, 1.0]) + A[2] @ q * q[1],
+        )
+
+    def f(q):  # noqa: ANN001, ANN202
+        pk, pf, s = parts(q)
+        return chained_plane_contours(uu, d[None], dd[None], pk[None], pf[None], s[None], *_d(q))[0]
+
+    def _d(q):  # noqa: ANN001, ANN202
+        from gaitfit.estimation.numdiff import central_difference
+
+        return [central_difference(lambda v, i=i: parts(v)[i], q)[None] for i in range(3)]
+
+    q0 = np.array([0.1, -0.2, 0.05, 0.3])
+    dp_dx = chained_plane_contours(uu, d[None], dd[None], *(p[None] for p in parts(q0)), *_d(q0))[3]
+    assert check_jacobian(f, dp_dx, q0) < 1e-6
+    with pytest.raises(ValueError, match="differ"):
+        pk = np.zeros((1, 3))
+        chained_plane_contours(uu, d[None], dd[None], pk, pk, np.ones((1, 3)), *_d(q0))
+    with pytest.raises(ValueError, match="parallel"):
+        chained_plane_contours(uu, d[None], dd[None], pk, pk + 1, np.ones((1, 3)), *_d(q0))
