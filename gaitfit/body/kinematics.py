@@ -17,6 +17,7 @@ from typing import Literal, overload
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from gaitfit.body.chain_kernel import chain_items
 from gaitfit.body.model import BodyModel, Operation
 from gaitfit.geometry import elementary, elementary_derivative
 
@@ -378,84 +379,31 @@ class LandmarkChain:
     landmark in the frame after q: the terms of the product rule (E.1), summed over the
     operations of the same parameter, and for the lengths the landmark's own coordinates (E.2).
     A direction v fixed in a bone is the same with the homogeneous coordinate 0: s = P_b·[v; 0],
-    ∂s/∂a_q = P_q'·∂E_q/∂a·[R_q⁻¹·s; 0]. All operations, landmarks and directions are evaluated
-    together, so the numpy calls of an evaluation do not grow with the bones or the frames.
+    ∂s/∂a_q = P_q'·∂E_q/∂a·[R_q⁻¹·s; 0]. The tree is compiled into index tables once; an
+    evaluation runs them through one compiled loop per state (:mod:`gaitfit.body.chain_kernel`).
     """
 
     model: BodyModel
     names: tuple[str, ...]
     direction_bones: tuple[str, ...]  # the bone of each direction (items J … J + V − 1)
-    prev: tuple[int, ...]  # per operation: index into P of the transform before it (0 = world)
-    src_E: NDArray  # (n_ops·16,) gather indices of E's entries into the flattened basis
-    src_dE: NDArray  # (n_ops·16,) the same for dE/da
-    sign: NDArray  # (n_ops,)
-    sign16: NDArray  # (n_ops·16,) the sign of every entry's operation
-    dof_ops: NDArray  # operations driven by a DOF, and the DOF's index
-    dof_of: NDArray
-    length_ops: NDArray  # operations driven by a length, and the length's index
-    length_of: NDArray
-    const_ops: NDArray  # constant operations, and their value
-    const_value: NDArray
-    end: NDArray  # (J + V,) index into P of each item's bone frame
-    local_value: NDArray  # (J + V, 3) item coordinates: value + sign·L[length]
-    local_sign: NDArray  # (J + V, 3)
-    local_length: NDArray  # (J + V, 3) int (0 where no length; its sign is 0)
-    homogeneous: NDArray  # (J + V, 1): 1 for a landmark, 0 for a direction
-    dlocal: NDArray  # (J + V, 3, n_lengths)
-    param_ops: NDArray  # (Q,) operations with a parameter
-    param_prev: NDArray  # (Q,) their entries of prev
-    pair_layers: tuple[tuple[NDArray, NDArray, NDArray, NDArray], ...]  # (item, op slot, column, h)
+    # per operation: entry codes (n_ops, 2, 4, 4) of E and dE/da, the argument's kind (0 DOF,
+    # 1 length, 2 constant), index and value, sign, index into P of the transform before it (0 =
+    # world); per operation with a parameter: index into P before it
+    ops: tuple[NDArray, NDArray, NDArray, NDArray, NDArray, NDArray, NDArray]
+    # per item: index into P of its bone frame, coordinates value + sign·L[length] (value, sign,
+    # length index (J + V, 3)), homogeneous coordinate (1 landmark, 0 direction), ∂l/∂L; the
+    # operations with a parameter (Q,); the (item, operation slot, column) pairs (M, 3)
+    tables: tuple[NDArray, NDArray, NDArray, NDArray, NDArray, NDArray, NDArray, NDArray]
     rigid: bool  # no scaling: P_q⁻¹ is the transpose
-
-    def _transforms(self, x: NDArray, L: NDArray) -> tuple[NDArray, NDArray]:
-        """P (..., 1 + n_ops, 4, 4) and dE_q/da_q·sign (..., n_ops, 4, 4)."""
-        batch = x.shape[:-1]
-        n_ops = len(self.prev)
-        basis = np.empty(batch + (7, n_ops))
-        arg = basis[..., _VALUE, :]
-        arg[..., self.dof_ops] = self.sign[self.dof_ops] * x[..., self.dof_of]
-        arg[..., self.length_ops] = self.sign[self.length_ops] * L[self.length_of]
-        arg[..., self.const_ops] = self.const_value
-        basis[..., _ZERO, :] = 0.0
-        basis[..., _ONE, :] = 1.0
-        np.cos(arg, out=basis[..., _COS, :])
-        np.sin(arg, out=basis[..., _SIN, :])
-        np.negative(basis[..., _SIN, :], out=basis[..., _NSIN, :])
-        np.negative(basis[..., _COS, :], out=basis[..., _NCOS, :])
-        flat = basis.reshape(batch + (7 * n_ops,))
-        E = flat[..., self.src_E].reshape(batch + (n_ops, 4, 4))
-        dE = (flat[..., self.src_dE] * self.sign16).reshape(batch + (n_ops, 4, 4))
-        P = np.empty(batch + (1 + n_ops, 4, 4))
-        P[..., 0, :, :] = np.eye(4)
-        for q, before in enumerate(self.prev):
-            np.matmul(P[..., before, :, :], E[..., q, :, :], out=P[..., q + 1, :, :])
-        return P, dE
 
     def _items(self, x: ArrayLike, lengths: ArrayLike) -> tuple[NDArray, NDArray]:
         """All items (landmarks, then directions) (..., J + V, 3) and ∂/∂(x, L) (..., J + V, 3, n_par)."""
         x, L = _check_state(self.model, x, lengths)
         n_dof, n_len = len(self.model.dofs), len(self.model.length_names)
         batch = x.shape[:-1]
-        P, dE = self._transforms(x, L)
-        local = self.local_value + self.local_sign * L[self.local_length]  # (J + V, 3)
-        Pj = P[..., self.end, :, :]  # (..., J + V, 4, 4)
-        w = np.einsum("...ij,...j->...i", Pj[..., :3, :3], local) + self.homogeneous * Pj[..., :3, 3]
-        Pq = P[..., self.param_ops + 1, :, :]  # (..., Q, 4, 4), the frames after the operations
-        A = P[..., self.param_prev, :3, :] @ dE[..., self.param_ops, :, :]
-        R, t = Pq[..., :3, :3], Pq[..., :3, 3]
-        R_inv = np.swapaxes(R, -1, -2) if self.rigid else np.linalg.inv(R)
-        A_R, A_t = A[..., :3], A[..., 3]
-        D = np.zeros(batch + (len(self.end), n_dof + n_len, 3))
-        for layer, (j, slot, col, h) in enumerate(self.pair_layers):
-            s = np.einsum("...ik,...k->...i", R_inv[..., slot, :, :], w[..., j, :] - h * t[..., slot, :])
-            d = np.einsum("...ik,...k->...i", A_R[..., slot, :, :], s) + h * A_t[..., slot, :]
-            if layer == 0:
-                D[..., j, col, :] = d
-            else:  # the same parameter in several operations of one chain: the terms add up
-                D[..., j, col, :] += d
-        dw = np.swapaxes(D, -1, -2)
-        dw[..., n_dof:] += Pj[..., :3, :3] @ self.dlocal
-        return w, dw
+        w, dw = chain_items(x.reshape(-1, n_dof), L, self.ops, self.tables, self.rigid, n_dof + n_len)
+        n_items = self.tables[0].size
+        return w.reshape(batch + (n_items, 3)), dw.reshape(batch + (n_items, 3, n_dof + n_len))
 
     def jacobian(self, x: ArrayLike, lengths: ArrayLike) -> LandmarkJacobian:
         """The landmarks and their derivatives, as :func:`landmark_jacobian` gives them.
@@ -532,27 +480,6 @@ def _tree_operations(
     return ops, prev, end, chain_ops
 
 
-def _pair_layers(
-    pairs: list[tuple[int, int, int]], homogeneous: NDArray
-) -> tuple[tuple[NDArray, NDArray, NDArray, NDArray], ...]:
-    """(item, operation slot, column) pairs in layers that each hold an (item, column) once.
-
-    Each layer also holds the items' homogeneous coordinates, shape (m, 1).
-    """
-    layers: list[list[tuple[int, int, int]]] = []
-    for pair in pairs:
-        free = next((lay for lay in layers if all((p[0], p[2]) != (pair[0], pair[2]) for p in lay)), None)
-        if free is None:
-            free = []
-            layers.append(free)
-        free.append(pair)
-    out = []
-    for lay in layers:
-        j = np.array([p[0] for p in lay])
-        out.append((j, np.array([p[1] for p in lay]), np.array([p[2] for p in lay]), homogeneous[j]))
-    return tuple(out)
-
-
 def _item_coordinates(
     model: BodyModel, names: tuple[str, ...], directions: tuple[tuple[str, tuple[float, ...]], ...]
 ) -> dict[str, NDArray]:
@@ -595,34 +522,38 @@ def _compile_chain(
     codes = [_entry_codes(op.op) for op in ops]
     dof_ops = [q for q, op in enumerate(ops) if op.dof is not None]
     length_ops = [q for q, op in enumerate(ops) if op.dof is None and op.length is not None]
-    const_ops = [q for q, op in enumerate(ops) if op.dof is None and op.length is None]
     col = {q: model.dof_index(str(ops[q].dof)) for q in dof_ops}
     col.update({q: n_dof + model.length_index(str(ops[q].length)) for q in length_ops})
     param_ops = np.array(sorted(col), dtype=int)
     slot = {int(q): i for i, q in enumerate(param_ops)}
     pairs = [(j, slot[q], col[q]) for j, bone in enumerate(item_bones) for q in chain_ops[bone] if q in slot]
     items = _item_coordinates(model, names, directions)
+    kind = [0 if op.dof is not None else (1 if op.length is not None else 2) for op in ops]
+    index = [col[q] if kind[q] == 0 else (col[q] - n_dof if kind[q] == 1 else 0) for q in range(n_ops)]
     return LandmarkChain(
         model=model,
         names=names,
         direction_bones=tuple(bone for bone, _ in directions),
-        prev=tuple(prev),
-        src_E=np.array([c[0].ravel() * n_ops + q for q, c in enumerate(codes)], dtype=int).reshape(-1),
-        src_dE=np.array([c[1].ravel() * n_ops + q for q, c in enumerate(codes)], dtype=int).reshape(-1),
-        sign=np.array([op.sign for op in ops], dtype=float),
-        sign16=np.repeat(np.array([op.sign for op in ops], dtype=float), 16),
-        dof_ops=np.array(dof_ops, dtype=int),
-        dof_of=np.array([col[q] for q in dof_ops], dtype=int),
-        length_ops=np.array(length_ops, dtype=int),
-        length_of=np.array([col[q] - n_dof for q in length_ops], dtype=int),
-        const_ops=np.array(const_ops, dtype=int),
-        const_value=np.array([ops[q].value for q in const_ops], dtype=float),
-        end=np.array([end[bone] for bone in item_bones], dtype=int),
-        param_ops=param_ops,
-        param_prev=np.array(prev, dtype=int)[param_ops],
-        pair_layers=_pair_layers(pairs, items["homogeneous"]),
+        ops=(
+            np.array([np.stack(c) for c in codes], dtype=np.int64).reshape(n_ops, 2, 4, 4),
+            np.array(kind, dtype=np.int64),
+            np.array(index, dtype=np.int64),
+            np.array([op.value if k == 2 else 0.0 for op, k in zip(ops, kind, strict=True)], dtype=float),
+            np.array([op.sign for op in ops], dtype=float),
+            np.array(prev, dtype=np.int64),
+            np.array(prev, dtype=np.int64)[param_ops],
+        ),
+        tables=(
+            np.array([end[bone] for bone in item_bones], dtype=np.int64),
+            items["local_value"],
+            items["local_sign"],
+            items["local_length"].astype(np.int64),
+            items["homogeneous"].reshape(-1),
+            items["dlocal"],
+            param_ops.astype(np.int64),
+            np.array(pairs, dtype=np.int64).reshape(-1, 3),
+        ),
         rigid=not any(op.op in _SCALED_AXES for op in ops),
-        **items,
     )
 
 

@@ -68,7 +68,7 @@ def test_equals_landmark_jacobian(model, batch):
         ref = landmark_jacobian(model, x, L, names)
         got = landmark_chain(model, names).jacobian(x, L)
         assert got.names == ref.names
-        np.testing.assert_array_equal(got.w, ref.w)  # the same products in the same order
+        np.testing.assert_allclose(got.w, ref.w, rtol=0, atol=1e-15)  # the same products, own sums
         np.testing.assert_allclose(got.dw_dx, ref.dw_dx, rtol=0, atol=1e-13)
         np.testing.assert_allclose(got.dw_dlengths, ref.dw_dlengths, rtol=0, atol=1e-13)
 
@@ -119,7 +119,10 @@ def test_bone_fixed_directions_are_the_rotation_part_of_bone_jacobians(model, ba
     dirs = _directions(model, rng)
     lm, dj = landmark_chain(model, names, dirs).jacobians(x, L)
     ref = landmark_jacobian(model, x, L, names)
-    np.testing.assert_array_equal(lm.w, ref.w)  # the landmarks as without directions
+    np.testing.assert_allclose(lm.w, ref.w, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(
+        lm.w, landmark_chain(model, names).jacobian(x, L).w
+    )  # as without directions
     np.testing.assert_array_equal(lm.dw_dx, landmark_chain(model, names).jacobian(x, L).dw_dx)
     np.testing.assert_array_equal(lm.dw_dlengths, landmark_chain(model, names).jacobian(x, L).dw_dlengths)
     assert dj.bones == tuple(b for b, _ in dirs)
