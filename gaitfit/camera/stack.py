@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from gaitfit.camera.model import _UNDISTORT_TOL, Camera
@@ -28,6 +29,66 @@ def _readonly(a: NDArray) -> NDArray:
     a = np.ascontiguousarray(a, dtype=float)
     a.setflags(write=False)
     return a
+
+
+@njit(cache=True, error_model="numpy")
+def _distort_point(u: float, v: float, k: NDArray) -> tuple[float, float, float, float, float]:
+    """(u_d, v_d) and ∂(u_d, v_d)/∂(u, v) = (D00, D01 = D10, D11) of one point.
+
+    The terms of :meth:`CameraStack._distorted` in the same order (its values bit for bit).
+    """
+    k1, k2, p1, p2, k3 = k[0], k[1], k[2], k[3], k[4]
+    uu, vv = u * u, v * v
+    r2 = uu + vv
+    radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    uu2, vv2 = uu + uu, vv + vv
+    p1u2, p2u2 = (2.0 * p1) * u, (2.0 * p2) * u
+    ud = u * radial + p1u2 * v + p2 * (r2 + uu2)
+    vd = v * radial + p1 * (r2 + vv2) + p2u2 * v
+    dradial = k1 + r2 * ((2.0 * k2) + (3.0 * k3) * r2)
+    d00 = radial + uu2 * dradial + (2.0 * p1) * v + (6.0 * p2) * u
+    d01 = (u + u) * v * dradial + p1u2 + (2.0 * p2) * v
+    d11 = radial + vv2 * dradial + (6.0 * p1) * v + p2u2
+    return ud, vd, d00, d01, d11
+
+
+@njit(cache=True, error_model="numpy")
+def _project_kernel(
+    l_cam: NDArray, c: NDArray, s_y: NDArray, h: NDArray, dist: NDArray, R: NDArray, jacobian: bool
+) -> tuple[NDArray, NDArray, NDArray]:
+    """Pixels (K, M, 2), ∂p/∂w (K, M, 2, 3) (M = 0 rows without ``jacobian``) and l_z (K, M).
+
+    The expressions of :meth:`~gaitfit.camera.model.Camera.project` (5.3) per point, and ∂p/∂w
+    = ∂p/∂l·R_cam_world in two rows: c/l_z·(D00·a + D01·b) and c·s_y/l_z·(D01·a + D11·b) with
+    a = R₀ + u·R₂, b = R₁ + v·R₂ the rows of R_cam_world and D the distortion's Jacobian (the
+    identity without ``dist``, shape (K, 0)).
+    """
+    K, M = l_cam.shape[0], l_cam.shape[1]
+    p, lz = np.empty((K, M, 2)), np.empty((K, M))
+    J = np.empty((K, M if jacobian else 0, 2, 3))
+    for k in range(K):
+        ck, cs = c[k], c[k] * s_y[k]
+        for m in range(M):
+            z = l_cam[k, m, 2]
+            u, v = -l_cam[k, m, 0] / z, -l_cam[k, m, 1] / z
+            d00, d01, d11 = 1.0, 0.0, 1.0
+            ud, vd = u, v
+            if dist.shape[1]:
+                ud, vd, d00, d01, d11 = _distort_point(u, v, dist[k])
+            p[k, m, 0], p[k, m, 1], lz[k, m] = h[k, 0] - ck * ud, h[k, 1] - cs * vd, z
+            if not jacobian:
+                continue
+            iz = 1.0 / z
+            for j in range(3):
+                a = R[k, 0, j] + u * R[k, 2, j]
+                b = R[k, 1, j] + v * R[k, 2, j]
+                if dist.shape[1]:
+                    J[k, m, 0, j] = (ck * iz) * (d00 * a + d01 * b)
+                    J[k, m, 1, j] = (cs * iz) * (d01 * a + d11 * b)
+                else:
+                    J[k, m, 0, j] = (ck * iz) * a
+                    J[k, m, 1, j] = (cs * iz) * b
+    return p, J, lz
 
 
 @dataclass(frozen=True, eq=False)
@@ -204,31 +265,18 @@ class CameraStack:
         """
         l_cam = self._each_to_camera(points_world) if each else self.world_to_camera(points_world)
         K, shape = len(self), l_cam.shape[:-1]
-        lx, ly, lz = (l_cam[..., i].reshape(K, -1) for i in range(3))
-        u, v = -lx / lz, -ly / lz  # as Camera._project_cam
-        ud, vd, D = self._distorted(u, v, jacobian)
-        C = self._repeated(u.shape[1])
-        c, cs = C["c"], C["cs"]
-        p = np.empty((K, u.shape[1], 2))
-        p[..., 0] = C["h0"] - c * ud
-        p[..., 1] = C["h1"] - cs * vd
+        dist = np.zeros((K, 0)) if self.distortion is None else self.distortion
+        p, J, lz = _project_kernel(
+            np.ascontiguousarray(l_cam).reshape(K, -1, 3),
+            self.c,
+            self.s_y,
+            self.h,
+            dist,
+            self.R_cam_world,
+            jacobian,
+        )
         if not jacobian:
             return p.reshape(shape + (2,)), None, lz.reshape(shape)
-        # ∂p/∂l = diag(c, c·s_y)/l_z · D · [[1, 0, u], [0, 1, v]] (5.10 with distortion), times
-        # R_cam_world (5.11): rows c/l_z·(D00·a + D01·b) and c·s_y/l_z·(D01·a + D11·b) with
-        # a = R₀ + u·R₂, b = R₁ + v·R₂ the rows of R_cam_world.
-        R = self.R_cam_world[:, None]  # (K, 1, 3, 3)
-        a = R[..., 0, :] + u[..., None] * R[..., 2, :]
-        b = R[..., 1, :] + v[..., None] * R[..., 2, :]
-        iz = 1.0 / lz
-        J = np.empty((K, u.shape[1], 2, 3))
-        if D is None:
-            J[..., 0, :] = (c * iz)[..., None] * a
-            J[..., 1, :] = (cs * iz)[..., None] * b
-        else:
-            d00, d01, d11 = (d[..., None] for d in D)
-            J[..., 0, :] = (c * iz)[..., None] * (d00 * a + d01 * b)
-            J[..., 1, :] = (cs * iz)[..., None] * (d01 * a + d11 * b)
         return p.reshape(shape + (2,)), J.reshape(shape + (2, 3)), lz.reshape(shape)
 
     def undistort(self, uv_distorted: NDArray, iterations: int = 20) -> NDArray:
