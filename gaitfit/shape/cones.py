@@ -22,6 +22,7 @@ are the leading term of these, and (4.26)–(4.29) are the radius columns of ``m
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numba import njit
@@ -163,35 +164,37 @@ def _axis_terms(
 def _ray_frame(v: NDArray, ah: NDArray, dah: NDArray, dwa: NDArray, out: tuple) -> tuple:
     """The ray's frame and its derivatives (into ``out``); returns (s, D).
 
-    s = v·â, v_⊥ = v − s·â, D = |v_⊥|, e_1 = −v_⊥/D, d_mn = â × v_⊥/D.
+    s = v·â, v_⊥ = v − s·â, D = |v_⊥|, e_1 = −v_⊥/D, d_mn = â × v_⊥/D. The frame does not depend
+    on the radii: only the derivatives' first 6 columns are written (``out``'s last two are 0).
     """
     ds, vp, dvp, dD, e1, de1, e2, de2 = out
     s = v[0] * ah[0] + v[1] * ah[1] + v[2] * ah[2]
-    for p in range(8):
+    for p in range(6):
         ds[p] = (ah[0] * dwa[0, p] + ah[1] * dwa[1, p] + ah[2] * dwa[2, p]) + (
             v[0] * dah[0, p] + v[1] * dah[1, p] + v[2] * dah[2, p]
         )
     for j in range(3):
         vp[j] = v[j] - s * ah[j]
-        for p in range(8):
+        for p in range(6):
             dvp[j, p] = dwa[j, p] - ah[j] * ds[p] - s * dah[j, p]
     D = np.sqrt(vp[0] * vp[0] + vp[1] * vp[1] + vp[2] * vp[2])
-    for p in range(8):
-        dD[p] = (vp[0] * dvp[0, p] + vp[1] * dvp[1, p] + vp[2] * dvp[2, p]) / D
+    iD = 1.0 / D
+    for p in range(6):
+        dD[p] = (vp[0] * dvp[0, p] + vp[1] * dvp[1, p] + vp[2] * dvp[2, p]) * iD
     for j in range(3):
-        e1[j] = -vp[j] / D
-        for p in range(8):
-            de1[j, p] = -dvp[j, p] / D + vp[j] * dD[p] / (D * D)
-    e2[0] = (ah[1] * vp[2] - ah[2] * vp[1]) / D
-    e2[1] = (ah[2] * vp[0] - ah[0] * vp[2]) / D
-    e2[2] = (ah[0] * vp[1] - ah[1] * vp[0]) / D
-    for p in range(8):
+        e1[j] = -vp[j] * iD
+        for p in range(6):
+            de1[j, p] = (vp[j] * dD[p] * iD - dvp[j, p]) * iD
+    e2[0] = (ah[1] * vp[2] - ah[2] * vp[1]) * iD
+    e2[1] = (ah[2] * vp[0] - ah[0] * vp[2]) * iD
+    e2[2] = (ah[0] * vp[1] - ah[1] * vp[0]) * iD
+    for p in range(6):
         d0 = (dah[1, p] * vp[2] - dah[2, p] * vp[1]) + (ah[1] * dvp[2, p] - ah[2] * dvp[1, p])
         d1 = (dah[2, p] * vp[0] - dah[0, p] * vp[2]) + (ah[2] * dvp[0, p] - ah[0] * dvp[2, p])
         d2 = (dah[0, p] * vp[1] - dah[1, p] * vp[0]) + (ah[0] * dvp[1, p] - ah[1] * dvp[0, p])
-        de2[0, p] = d0 / D - e2[0] * dD[p] / D
-        de2[1, p] = d1 / D - e2[1] * dD[p] / D
-        de2[2, p] = d2 / D - e2[2] * dD[p] / D
+        de2[0, p] = (d0 - e2[0] * dD[p]) * iD
+        de2[1, p] = (d1 - e2[1] * dD[p]) * iD
+        de2[2, p] = (d2 - e2[2] * dD[p]) * iD
     return s, D
 
 
@@ -208,34 +211,38 @@ def _tangent_angle(
         dq[:] = 0.0
         dsn[:] = 0.0
         return 0.0, 1.0
-    q = (r - k * s) / D
+    iD = 1.0 / D
+    q = (r - k * s) * iD
     for p in range(8):
-        dq[p] = (dr[p] - dk[p] * s - k * ds[p]) / D
-        dq[p] = dq[p] - q * dD[p] / D
+        dq[p] = ((dr[p] - dk[p] * s - k * ds[p]) - q * dD[p]) * iD
     sn = np.sqrt(1.0 - q * q)
+    isn = 1.0 / sn
     for p in range(8):
-        dsn[p] = -q * dq[p] / sn
+        dsn[p] = -q * dq[p] * isn
     return q, sn
 
 
 @njit(cache=True, error_model="numpy")
 def _silhouette_kernel(
-    wo: NDArray, wu: NDArray, ro: NDArray, ru: NDArray, c: NDArray, uu: NDArray, exact: bool
-) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray, NDArray]:
-    """(4.16)–(4.29) per cone b of B and axis parameter u_i, as :func:`silhouette_arrays` documents.
+    wo_all: NDArray, wu_all: NDArray, ro_all: NDArray, ru_all: NDArray, c_all: NDArray,
+    cone_of: NDArray, centre_of: NDArray, uu: NDArray, exact: bool,
+) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray, NDArray]:  # fmt: skip
+    """(4.16)–(4.29) per pair b of B and axis parameter u_i, as :func:`silhouette_arrays` documents.
 
-    ``wo``, ``wu``, ``c`` (B, 3), ``ro``, ``ru`` (B,), ``uu`` (n,). Returns the left and right
-    lines together, w (B, 2, n, 3) and dw (B, 2, n, 3, 8), then d_mn (B, n, 3) and the failure
-    flags (B,). Derivatives are with respect to p = [w_o, w_u, r_o, r_u] (8 columns):
+    Pair b is cone ``cone_of[b]`` of ``wo_all``, ``wu_all`` (·, 3), ``ro_all``, ``ru_all`` (·,)
+    seen from centre ``centre_of[b]`` of ``c_all`` (·, 3); ``uu`` (n,). Returns the left and
+    right lines together, w (B, 2, n, 3) and dw (B, 2, n, 3, 8), then d_mn (B, n, 3) and the
+    failure flags (B,). Derivatives are with respect to p = [w_o, w_u, r_o, r_u] (8 columns):
     ∂a/∂p = [−I, I, 0], ∂w_a/∂p = [(1−u)·I, u·I, 0], ∂r/∂p = [0, 0, 1−u, u].
     """
-    B, n = wo.shape[0], uu.size
+    wo, wu, ro, ru, c = wo_all[cone_of], wu_all[cone_of], ro_all[cone_of], ru_all[cone_of], c_all[centre_of]
+    B, n = cone_of.size, uu.size
     w, d_mn, dw = np.empty((B, 2, n, 3)), np.empty((B, n, 3)), np.empty((B, 2, n, 3, 8))
     zero_axis, on_axis, inside = np.zeros(B, np.bool_), np.zeros(B, np.bool_), np.zeros(B, np.bool_)
     ah, dL, dk, dah = np.empty(3), np.zeros(8), np.empty(8), np.empty((3, 8))
     v, dwa, dr, dq, dsn = np.empty(3), np.zeros((3, 8)), np.zeros(8), np.empty(8), np.empty(8)
-    frame = (np.empty(8), np.empty(3), np.empty((3, 8)), np.empty(8), np.empty(3), np.empty((3, 8)),
-             np.empty(3), np.empty((3, 8)))  # fmt: skip
+    frame = (np.zeros(8), np.empty(3), np.zeros((3, 8)), np.zeros(8), np.empty(3), np.zeros((3, 8)),
+             np.empty(3), np.zeros((3, 8)))  # fmt: skip
     ds, _, _, dD, e1, de1, e2, de2 = frame
     for b in range(B):
         L, k = _axis_terms(wu[b] - wo[b], ro[b], ru[b], ah, dL, dah, dk)
@@ -281,8 +288,9 @@ def silhouette_arrays(
         full = np.broadcast_to(np.asarray(arr, dtype=float), batch + tail)
         return np.ascontiguousarray(full).reshape((-1,) + tail)
 
+    every = np.arange(int(np.prod(batch)), dtype=np.int64)
     out = _silhouette_kernel(
-        flat(wo, (3,)), flat(wu, (3,)), flat(ro, ()), flat(ru, ()), flat(c, (3,)),
+        flat(wo, (3,)), flat(wu, (3,)), flat(ro, ()), flat(ru, ()), flat(c, (3,)), every, every,
         np.ascontiguousarray(uu, dtype=float), method == "exact",
     )  # fmt: skip
     w, dw, d_mn, zero_axis, on_axis, inside = out
@@ -291,6 +299,12 @@ def silhouette_arrays(
         w[..., 0, :, :], w[..., 1, :, :], dw[..., 0, :, :, :], dw[..., 1, :, :, :],
         d_mn.reshape(batch + (n, 3)), zero_axis.reshape(batch), on_axis.reshape(batch), inside.reshape(batch),
     )  # fmt: skip
+
+
+@lru_cache(maxsize=16)
+def _pairs(K: int, C: int) -> tuple[NDArray, NDArray]:
+    """Cone and centre index of the K·C pairs, centre by centre."""
+    return np.tile(np.arange(C, dtype=np.int64), K), np.repeat(np.arange(K, dtype=np.int64), C)
 
 
 def cone_silhouettes(
@@ -325,10 +339,10 @@ def cone_silhouettes(
         the points and derivatives there are meaningless.
     """
     K, C = centres.shape[0], w_o.shape[0]
+    cone_of, centre_of = _pairs(K, C)
     w, dw, _, zero_axis, on_axis, inside = _silhouette_kernel(
-        np.tile(w_o, (K, 1)), np.tile(w_u, (K, 1)), np.tile(r_o, K), np.tile(r_u, K),
-        np.repeat(np.asarray(centres, dtype=float), C, axis=0), uu, method == "exact",
-    )  # fmt: skip
+        w_o, w_u, r_o, r_u, centres, cone_of, centre_of, uu, method == "exact"
+    )
     n = uu.size
     bad = (zero_axis | on_axis | inside).reshape(K, C)
     return w.reshape(K, C, 2, n, 3), dw.reshape(K, C, 2, n, 3, 8), bad
