@@ -22,6 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import BSpline
 
@@ -392,9 +393,89 @@ class ContourTemplate:
         return np.stack([np.broadcast_to(uu * length, d.shape), d], axis=-1)
 
 
-def _norm(v: NDArray) -> NDArray:
-    """|v| over the last axis, the same sums as ``np.linalg.norm(v, axis=-1)``."""
-    return np.sqrt(np.add.reduce(v * v, axis=-1))
+@njit(cache=True, error_model="numpy")
+def _mat3(A: NDArray, B: NDArray, out: NDArray) -> None:
+    """The product A (3, 3) @ B (3, q) into out (3, q)."""
+    for i in range(3):
+        for j in range(B.shape[1]):
+            out[i, j] = (A[i, 0] * B[0, j] + A[i, 1] * B[1, j]) + A[i, 2] * B[2, j]
+
+
+@njit(cache=True, error_model="numpy")
+def _axis_normal(a: NDArray, s: NDArray, na: NDArray, dna_da: NDArray, dna_ds: NDArray) -> tuple:
+    """n_a of the axis a and side vector s with ∂n_a/∂a, ∂n_a/∂s (into the arrays); returns (|a|, â, status).
+
+    status 1: a = 0; 2: s parallel to a (the expressions of :meth:`ContourTemplate.evaluate`).
+    """
+    L = np.sqrt((a[0] * a[0] + a[1] * a[1]) + a[2] * a[2])
+    ah = np.empty(3)
+    for i in range(3):
+        ah[i] = a[i] / L
+    sa = (s[0] * ah[0] + s[1] * ah[1]) + s[2] * ah[2]
+    g = np.empty(3)
+    for i in range(3):
+        g[i] = s[i] - sa * ah[i]
+    gn = np.sqrt((g[0] * g[0] + g[1] * g[1]) + g[2] * g[2])
+    sn = np.sqrt((s[0] * s[0] + s[1] * s[1]) + s[2] * s[2])
+    status = 1 if L <= 0 else (2 if gn <= 1e-9 * sn else 0)  # nan: no status, as np.any(L <= 0)
+    P, Pn, dg, T = np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    for i in range(3):
+        na[i] = g[i] / gn
+    for i in range(3):
+        for j in range(3):
+            eye = 1.0 if i == j else 0.0
+            P[i, j] = eye - ah[i] * ah[j]
+            Pn[i, j] = (eye - na[i] * na[j]) / gn
+            dg[i, j] = -sa * eye - ah[i] * s[j]
+    _mat3(Pn, dg, T)  # ∂n_a/∂â, times ∂â/∂a = P/|a|
+    _mat3(Pn, P, dna_ds)
+    for i in range(3):
+        for j in range(3):
+            P[i, j] = P[i, j] / L
+    _mat3(T, P, dna_da)
+    return L, ah, status
+
+
+@njit(cache=True, error_model="numpy")
+def _plane_kernel(
+    uu: NDArray, d: NDArray, dd: NDArray, pk: NDArray, pf: NDArray, side: NDArray,
+    dpk: NDArray, dpf: NDArray, dside: NDArray,
+) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray]:  # fmt: skip
+    """:func:`chained_plane_contours` per template, and each template's status (:func:`_axis_normal`)."""
+    T, n, Q = d.shape[0], uu.size, dpk.shape[2]
+    points, normals = np.empty((T, 2, n, 3)), np.empty((T, 2, n, 3))
+    na, dp_dx, status = np.empty((T, 3)), np.empty((T, 2, n, 3, Q)), np.zeros(T, np.int64)
+    dna_da, dna_ds, da, dna_dx, ds_part = (
+        np.empty((3, 3)),
+        np.empty((3, 3)),
+        np.empty((3, Q)),
+        np.empty((3, Q)),
+        np.empty((3, Q)),
+    )
+    nrm = np.empty(3)
+    for t in range(T):
+        L, ah, status[t] = _axis_normal(pf[t] - pk[t], side[t], na[t], dna_da, dna_ds)
+        for i in range(3):
+            for q in range(Q):
+                da[i, q] = dpf[t, i, q] - dpk[t, i, q]
+        _mat3(dna_da, da, dna_dx)
+        _mat3(dna_ds, dside[t], ds_part)
+        dna_dx += ds_part
+        for c in range(2):
+            sigma = 1.0 if c == 0 else -1.0
+            for i in range(n):
+                u, sd = uu[i], d[t, c, i] * sigma
+                for j in range(3):
+                    pm = (1.0 - u) * pk[t, j] + u * pf[t, j]
+                    points[t, c, i, j] = pm + sd * na[t, j]
+                    nrm[j] = sigma * L * na[t, j] - dd[t, c, i] * ah[j]
+                    for q in range(Q):
+                        dm = (1.0 - u) * dpk[t, j, q] + u * dpf[t, j, q]
+                        dp_dx[t, c, i, j, q] = dm + sd * dna_dx[j, q]
+                nn = np.sqrt((nrm[0] * nrm[0] + nrm[1] * nrm[1]) + nrm[2] * nrm[2])
+                for j in range(3):
+                    normals[t, c, i, j] = nrm[j] / (nn if nn > 0 else 1.0)
+    return points, normals, na, dp_dx, status
 
 
 def chained_plane_contours(
@@ -440,31 +521,11 @@ def chained_plane_contours(
     ValueError
         For coincident end points or a side vector parallel to the axis.
     """
-    a = p_f - p_k
-    L = _norm(a)
-    if np.any(L <= 0):
+    points, normals, na, dp_dx, status = _plane_kernel(
+        *(np.ascontiguousarray(v, dtype=float) for v in (uu, d, dd, p_k, p_f, side, dpk_dx, dpf_dx, dside_dx))
+    )
+    if (status == 1).any():
         raise ValueError("p_k and p_f must differ")
-    ah = a / L[:, None]
-    eye = np.eye(3)
-    P = eye - ah[:, :, None] * ah[:, None, :]
-    sa = np.add.reduce(side * ah, axis=-1)
-    g = side - sa[:, None] * ah
-    gn = _norm(g)
-    if np.any(gn <= 1e-9 * _norm(side)):
+    if (status == 2).any():
         raise ValueError("side must not be parallel to the segment axis")
-    na = g / gn[:, None]
-    Pn = (eye - na[:, :, None] * na[:, None, :]) / gn[:, None, None]
-    dg_dah = -sa[:, None, None] * eye - ah[:, :, None] * side[:, None, :]
-    dna_da = Pn @ dg_dah @ (P / L[:, None, None])
-    dna_dx = dna_da @ (dpf_dx - dpk_dx) + (Pn @ P) @ dside_dx  # (T, 3, P)
-    sd = d * np.array([1.0, -1.0])[:, None]  # σ·d
-    one_u = (1.0 - uu)[:, None]
-    pm = one_u * p_k[:, None, :] + uu[:, None] * p_f[:, None, :]  # (T, n, 3)
-    points = pm[:, None] + sd[..., None] * na[:, None, None, :]
-    nrm = np.array([1.0, -1.0])[:, None, None] * L[:, None, None, None] * na[:, None, None, :]
-    nrm = nrm - dd[..., None] * ah[:, None, None, :]
-    nn = _norm(nrm)
-    normals = nrm / np.where(nn > 0, nn, 1.0)[..., None]
-    dp_dm = one_u[:, :, None] * dpk_dx[:, None, None] + uu[:, None, None] * dpf_dx[:, None, None]
-    dp_dx = dp_dm + sd[..., None, None] * dna_dx[:, None, None]  # (4.15): axis point, turning n_a
     return points, normals, na, dp_dx
