@@ -29,6 +29,7 @@ from gaitfit.body import BodyModel
 from gaitfit.body.kinematics import LandmarkChain, landmark_chain
 from gaitfit.camera import Camera
 from gaitfit.camera.stack import CameraStack, camera_stack
+from gaitfit.fit.contour_image import contour_image_terms
 from gaitfit.shape import Cone, TemplateAttachment
 from gaitfit.shape.cones import cone_silhouettes
 from gaitfit.shape.templates import ContourTemplate, chained_plane_contours
@@ -147,45 +148,6 @@ class ContourPoints:
 
     def __len__(self) -> int:
         return int(self.p.shape[0])
-
-
-def _image_normals(p: NDArray, hint: NDArray) -> tuple[NDArray, NDArray]:
-    """Unit normals of image polylines, signed towards ``hint``.
-
-    Parameters
-    ----------
-    p : ndarray, shape (..., n, 2)
-        Polylines of n image points each (any leading axes).
-    hint : ndarray, shape (..., n, 2)
-        Image directions of the outward 3D direction (∂p/∂w · o).
-
-    Returns
-    -------
-    normals : ndarray, shape (..., n, 2)
-    ok : ndarray of bool, shape (..., n)
-    """
-    shape, n = p.shape, p.shape[-2]
-    p, hint = p.reshape(-1, n, 2), hint.reshape(-1, n, 2)
-    q = np.empty_like(p)  # the polylines turned by 90°: their differences are the normals
-    np.negative(p[..., 1], out=q[..., 0])
-    q[..., 1] = p[..., 0]
-    nrm = np.zeros_like(p)
-    if n > 1:  # np.gradient's differences (central inside, one-sided at the ends)
-        np.subtract(q[:, 2:], q[:, :-2], out=nrm[:, 1:-1])
-        nrm[:, 1:-1] /= 2.0
-        np.subtract(q[:, 1], q[:, 0], out=nrm[:, 0])
-        np.subtract(q[:, -1], q[:, -2], out=nrm[:, -1])
-    sq = nrm * nrm
-    ln = np.sqrt(sq[..., 0] + sq[..., 1])
-    ok = ln > 1e-9
-    ok &= np.isfinite(ln)
-    nrm /= np.where(ok, ln, 1.0)[..., None]
-    nrm[~ok] = np.nan
-    dot = nrm * hint
-    sign = np.sign(dot[..., 0] + dot[..., 1])
-    sign[sign == 0] = 1.0
-    nrm *= sign[..., None]
-    return nrm.reshape(shape), ok.reshape(shape[:-1])
 
 
 @dataclass(frozen=True)
@@ -424,42 +386,6 @@ def _empty_contours(n_dof: int) -> ContourPoints:
     )  # fmt: skip
 
 
-@dataclass(frozen=True)
-class _ConeGenerators:
-    """The cones' silhouette generator lines seen from every camera (4.20, 4.21), with derivatives.
-
-    ``w`` (K, C, 2, n, 3): world points of the left and right line (nan where camera k sees no
-    outline of cone c, ``bad`` (K, C): on the axis or inside the cone); ``outward``: from the axis
-    to the generator (0 there); ``dw`` (K, C, 2, n, 3, 8): ∂w/∂(w_o, w_u, r_o, r_u) (0 there);
-    ``d_axis`` (C, 6, n_dof): ∂(w_o, w_u)/∂x, padded with zero columns for the radii.
-    """
-
-    w: NDArray
-    outward: NDArray
-    dw: NDArray
-    d_axis: NDArray
-    bad: NDArray
-
-
-def _cone_generators(
-    world: WorldShapes, plan: _ModelPlan, stack: CameraStack, uu: NDArray, method: str, n_dof: int
-) -> _ConeGenerators:
-    """The generator lines of all cones from all cameras at once (:func:`cone_silhouettes`)."""
-    C = plan.r_o.size
-    w_o, w_u = np.ascontiguousarray(world.w_o), np.ascontiguousarray(world.w_u)
-    w_cone, dw, bad = cone_silhouettes(w_o, w_u, plan.r_o, plan.r_u, stack.position, uu, method)
-    d_axis = np.concatenate([world.dwo_dx, world.dwu_dx], axis=1)  # (C, 6, n_world)
-    if d_axis.shape[-1] < n_dof:  # radius columns follow the world parameters
-        d_axis = np.concatenate([d_axis, np.zeros((C, 6, n_dof - d_axis.shape[-1]))], axis=-1)
-    wa = (1.0 - uu)[:, None] * w_o[:, None, :] + uu[:, None] * w_u[:, None, :]  # (C, n, 3)
-    out_cone = w_cone - wa[:, None]
-    if bad.any():  # camera on the axis or inside the cone: no outline
-        w_cone = np.where(bad[..., None, None, None], np.nan, w_cone)
-        out_cone = np.where(bad[..., None, None, None], 0.0, out_cone)
-        dw = np.where(bad[..., None, None, None, None], 0.0, dw)
-    return _ConeGenerators(w_cone, out_cone, dw, d_axis, bad)
-
-
 @lru_cache(maxsize=16)
 def _point_layout(S: int, n: int) -> tuple[NDArray, NDArray, NDArray, NDArray]:
     """Shape index, side and axis parameter of the 2·n·S contour points, and the n axis parameters.
@@ -473,46 +399,21 @@ def _point_layout(S: int, n: int) -> tuple[NDArray, NDArray, NDArray, NDArray]:
     return out
 
 
-def _jacobians(
-    dp_dw: NDArray,
-    world: WorldShapes,
-    g: _ConeGenerators | None,
-    n_dof: int,
-    radius_cols: Sequence[tuple[int, int]] | None,
-) -> NDArray:
-    """∂p/∂x (K, S, 2, n, 2, n_dof) = ∂p/∂w·∂w/∂x (5.13) of the cone and template points."""
-    K, S, _, n = dp_dw.shape[:4]
-    C = 0 if g is None else g.w.shape[1]
-    J = np.empty((K, S, 2, n, 2, n_dof))
-    if g is not None:
-        dpc = dp_dw[:, :C]
-        np.matmul(dpc @ g.dw[..., 0:6], g.d_axis[:, None, None], out=J[:, :C])
-        if radius_cols is not None:
-            dp_dr = dpc @ g.dw[..., 6:8]  # (K, C, 2, n, 2, 2)
-            for c, (i_o, i_u) in enumerate(radius_cols):
-                J[:, c, ..., i_o] += dp_dr[:, c, ..., 0]
-                J[:, c, ..., i_u] += dp_dr[:, c, ..., 1]
-    if S > C:
-        nt = world.template_dp_dx.shape[-1]
-        J[:, C:, ..., nt:] = 0.0
-        np.matmul(dp_dw[:, C:], world.template_dp_dx, out=J[:, C:, ..., :nt])
-    return J
+def _cone_terms(
+    world: WorldShapes, plan: _ModelPlan, stack: CameraStack, uu: NDArray, method: str, W: NDArray
+) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray, NDArray]:
+    """The cones' generator lines of all cameras into W[:, :C] (nan where a camera sees no outline).
 
-
-def _visible(
-    P: NDArray, H: NDArray, lz: NDArray, stack: CameraStack, C: int, min_foreshortening: float
-) -> tuple[NDArray, NDArray]:
-    """Image normals and validity (K, S, 2, n) of the points, as :func:`model_contours` documents."""
-    with np.errstate(invalid="ignore"):
-        nrm, ok = _image_normals(P, H)  # (K, S, 2, n, ·)
-        ok[:, :C] &= lz[:, :C] > 0.0
-        if P.shape[1] > C:
-            dt = lz[:, C:]
-            scale = np.abs(stack.c)[:, None, None, None] / np.where(dt > 0, dt, np.inf)
-            hn = np.sqrt(H[:, C:, ..., 0] ** 2 + H[:, C:, ..., 1] ** 2)
-            ok[:, C:] &= (hn >= min_foreshortening * scale) & (dt > 0)
-    ok &= np.isfinite(P[..., 0]) & np.isfinite(P[..., 1])
-    return nrm, ok
+    Returns what :func:`gaitfit.fit.contour_image.contour_image_terms` takes of the cones.
+    """
+    C = plan.r_o.size
+    w_o, w_u = np.ascontiguousarray(world.w_o), np.ascontiguousarray(world.w_u)
+    w_cone, dw, bad = cone_silhouettes(w_o, w_u, plan.r_o, plan.r_u, stack.position, uu, method)
+    W[:, :C] = w_cone
+    if bad.any():  # camera on the axis or inside the cone: no outline
+        W[:, :C][bad] = np.nan
+    d_axis = np.concatenate([world.dwo_dx, world.dwu_dx], axis=1)  # (C, 6, n_world)
+    return w_o, w_u, uu, dw, d_axis, bad
 
 
 def project_contours(
@@ -562,23 +463,19 @@ def project_contours(
     plan, stack = _model_plan(fitting), camera_stack(cameras)
     label, side, u_all, uu = _point_layout(S, n)
     W = np.empty((K, S, 2, n, 3))
-    D = np.empty((K, S, 2, n, 3))  # outward directions
-    g = _cone_generators(world, plan, stack, uu, method, n_dof) if C else None
-    if g is not None:
-        W[:, :C], D[:, :C] = g.w, g.outward
-    if T:
-        W[:, C:], D[:, C:] = world.template_points, world.template_normals
+    if C:
+        cones = _cone_terms(world, plan, stack, uu, method, W)
+    else:
+        e = np.zeros((0, 3))
+        cones = (e, e, uu, np.zeros((K, 0, 2, n, 3, 8)), np.zeros((0, 6, 0)), np.zeros((K, 0), bool))
+    W[:, C:] = world.template_points
     with np.errstate(invalid="ignore"):
         P, dp_dw, lz = stack.project_jacobian_each(W)  # (K, S, 2, n, 2), (…, 2, 3), (K, S, 2, n)
-    H = (dp_dw @ D[..., None])[..., 0]  # the image direction of the outward direction
-    J = _jacobians(dp_dw, world, g, n_dof, radius_cols)
-    nrm, ok = _visible(P, H, lz, stack, C, min_foreshortening)
-    if g is not None and g.bad.any():
-        b4 = g.bad[..., None, None]
-        ok[:, :C] &= ~b4
-        P[:, :C] = np.where(b4[..., None], np.nan, P[:, :C])
-        nrm[:, :C] = np.where(b4[..., None], np.nan, nrm[:, :C])
-        J[:, :C] = np.where(b4[..., None, None], 0.0, J[:, :C])
+    rc = np.zeros((0, 2), np.int64) if radius_cols is None else np.array(radius_cols, np.int64).reshape(C, 2)
+    J, nrm, ok = contour_image_terms(
+        P, dp_dw, lz, W, cones, (world.template_normals, world.template_dp_dx), rc, np.abs(stack.c),
+        min_foreshortening, n_dof,
+    )  # fmt: skip
     M = 2 * n * S
     p_k, n_k, J_k = P.reshape(K, M, 2), nrm.reshape(K, M, 2), J.reshape(K, M, 2, n_dof)
     w_k, ok_k = W.reshape(K, M, 3), ok.reshape(K, M)
