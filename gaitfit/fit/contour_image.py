@@ -20,28 +20,26 @@ __all__ = ["contour_image_terms"]
 
 
 @njit(cache=True, error_model="numpy")
-def _line_normals(p: NDArray, h: NDArray, nrm: NDArray, ok: NDArray) -> None:
-    """Unit normals (n, 2) of the polyline p (n, 2), signed like h (n, 2); ok: well defined.
+def _line_normals(P: NDArray, h: NDArray, nrm: NDArray, ok: NDArray, line: tuple) -> None:
+    """Unit normals of the polyline P[line] (n, 2) into nrm[line], signed like h (n, 2); ok: defined.
 
     The tangent is np.gradient's (central differences inside, one-sided at the ends), the normal
     (−t_y, t_x); undefined (nan, not ok) where its length is not finite or below 1e-9 px, and nan
     where its sign is (h nan).
     """
-    n = p.shape[0]
+    k, s, side = line
+    n = P.shape[3]
     for i in range(n):
-        if n < 2:
-            tx = ty = 0.0
-        elif i == 0:
-            tx, ty = p[1, 0] - p[0, 0], p[1, 1] - p[0, 1]
-        elif i == n - 1:
-            tx, ty = p[n - 1, 0] - p[n - 2, 0], p[n - 1, 1] - p[n - 2, 1]
-        else:
-            tx, ty = (p[i + 1, 0] - p[i - 1, 0]) / 2.0, (p[i + 1, 1] - p[i - 1, 1]) / 2.0
+        lo, hi = max(i - 1, 0), min(i + 1, n - 1)
+        tx, ty = P[k, s, side, hi, 0] - P[k, s, side, lo, 0], P[k, s, side, hi, 1] - P[k, s, side, lo, 1]
+        if hi - lo == 2:
+            tx, ty = tx / 2.0, ty / 2.0
         nx, ny = -ty, tx
         ln = np.sqrt(nx * nx + ny * ny)
-        ok[i] = ln > 1e-9 and np.isfinite(ln)
-        if not ok[i]:
-            nrm[i, 0] = nrm[i, 1] = np.nan
+        good = ln > 1e-9 and np.isfinite(ln)
+        ok[k, s, side, i] = good
+        if not good:
+            nrm[k, s, side, i, 0] = nrm[k, s, side, i, 1] = np.nan
             continue
         nx, ny = nx / ln, ny / ln
         dot = nx * h[i, 0] + ny * h[i, 1]
@@ -49,44 +47,59 @@ def _line_normals(p: NDArray, h: NDArray, nrm: NDArray, ok: NDArray) -> None:
             nx, ny = -nx, -ny
         elif dot != dot:  # nan: no sign
             nx = ny = np.nan
-        nrm[i, 0], nrm[i, 1] = nx, ny
-
-
-@njit(cache=True, error_model="numpy")
-def _times(a: NDArray, b: NDArray, out: NDArray, offset: int) -> None:
-    """out[:, offset + j] = (a @ b)[:, j] for a (r, m), b (m, q)."""
-    for r in range(a.shape[0]):
-        for j in range(b.shape[1]):
-            acc = 0.0
-            for m in range(a.shape[1]):
-                acc += a[r, m] * b[m, j]
-            out[r, offset + j] = acc
+        nrm[k, s, side, i, 0], nrm[k, s, side, i, 1] = nx, ny
 
 
 @njit(cache=True, error_model="numpy")
 def _cone_line(
-    dp_dw: NDArray, dw: NDArray, d_axis: NDArray, cols: NDArray, J: NDArray, A: NDArray, R: NDArray
+    dp_dw: NDArray, dw: NDArray, d_axis: NDArray, cols: NDArray, J: NDArray, A: NDArray, line: tuple
 ) -> None:
-    """∂p/∂x (n, 2, n_dof) of a generator line: (∂p/∂w·∂w/∂(w_o, w_u))·∂(w_o, w_u)/∂x (5.13).
+    """∂p/∂x of the generator line ``line``: (∂p/∂w·∂w/∂(w_o, w_u))·∂(w_o, w_u)/∂x (5.13), into J.
 
     With ``cols`` (2,) the radii's columns: ∂p/∂w·∂w/∂(r_o, r_u) added there (4.26–4.29).
     """
-    for i in range(dp_dw.shape[0]):
-        _times(dp_dw[i], dw[i, :, 0:6], A, 0)
-        _times(A, d_axis, J[i], 0)
+    k, s, side = line
+    for i in range(dp_dw.shape[3]):
+        for r in range(2):
+            d0, d1, d2 = dp_dw[k, s, side, i, r, 0], dp_dw[k, s, side, i, r, 1], dp_dw[k, s, side, i, r, 2]
+            for m in range(8):
+                A[r, m] = (d0 * dw[k, s, side, i, 0, m] + d1 * dw[k, s, side, i, 1, m]) + d2 * dw[
+                    k, s, side, i, 2, m
+                ]
+        for q in range(d_axis.shape[2]):
+            acc0 = acc1 = 0.0
+            for m in range(6):
+                acc0 += A[0, m] * d_axis[s, m, q]
+                acc1 += A[1, m] * d_axis[s, m, q]
+            J[k, s, side, i, 0, q], J[k, s, side, i, 1, q] = acc0, acc1
         if cols.size:
-            _times(dp_dw[i], dw[i, :, 6:8], R, 0)
             for r in range(2):
-                J[i, r, cols[0]] += R[r, 0]
-                J[i, r, cols[1]] += R[r, 1]
+                J[k, s, side, i, r, cols[0]] += A[r, 6]
+                J[k, s, side, i, r, cols[1]] += A[r, 7]
 
 
 @njit(cache=True, error_model="numpy")
-def _line_directions(dp_dw: NDArray, o: NDArray, h: NDArray) -> None:
-    """The image direction of the outward direction: h (n, 2) = ∂p/∂w (n, 2, 3) · o (n, 3)."""
-    for i in range(dp_dw.shape[0]):
+def _template_line(dp_dw: NDArray, t_dp: NDArray, J: NDArray, line: tuple, t: int) -> None:
+    """∂p/∂x = ∂p/∂w·∂w/∂x of the template contour ``line`` (template t), into J."""
+    k, s, side = line
+    for i in range(dp_dw.shape[3]):
         for r in range(2):
-            h[i, r] = dp_dw[i, r, 0] * o[i, 0] + dp_dw[i, r, 1] * o[i, 1] + dp_dw[i, r, 2] * o[i, 2]
+            d0, d1, d2 = dp_dw[k, s, side, i, r, 0], dp_dw[k, s, side, i, r, 1], dp_dw[k, s, side, i, r, 2]
+            for q in range(t_dp.shape[4]):
+                J[k, s, side, i, r, q] = (d0 * t_dp[t, side, i, 0, q] + d1 * t_dp[t, side, i, 1, q]) + (
+                    d2 * t_dp[t, side, i, 2, q]
+                )
+
+
+@njit(cache=True, error_model="numpy")
+def _line_directions(dp_dw: NDArray, o: NDArray, h: NDArray, line: tuple) -> None:
+    """The image direction of the outward direction: h (n, 2) = ∂p/∂w[line] (n, 2, 3) · o (n, 3)."""
+    k, s, side = line
+    for i in range(dp_dw.shape[3]):
+        for r in range(2):
+            h[i, r] = (dp_dw[k, s, side, i, r, 0] * o[i, 0] + dp_dw[k, s, side, i, r, 1] * o[i, 1]) + (
+                dp_dw[k, s, side, i, r, 2] * o[i, 2]
+            )
 
 
 @njit(cache=True, error_model="numpy")
@@ -100,7 +113,7 @@ def _kernel(
     C = dw_cone.shape[1]
     J, nrm = np.zeros((K, S, 2, n, 2, n_dof)), np.empty((K, S, 2, n, 2))
     ok = np.zeros((K, S, 2, n), np.bool_)
-    o, h, A, R = np.empty((n, 3)), np.empty((n, 2)), np.empty((2, 6)), np.empty((2, 2))
+    o, h, A = np.empty((n, 3)), np.empty((n, 2)), np.empty((2, 8))
     no_cols = np.zeros(0, np.int64)
     for k in range(K):
         for s in range(S):
@@ -108,18 +121,21 @@ def _kernel(
                 nrm[k, s] = np.nan
                 continue
             for side in range(2):
-                if s < C:  # from the axis point to the generator
-                    for i in range(n):
-                        for j in range(3):
-                            o[i, j] = W[k, s, side, i, j] - ((1.0 - uu[i]) * w_o[s, j] + uu[i] * w_u[s, j])
+                line = (k, s, side)
+                for i in range(n):
+                    for j in range(3):  # cones: from the axis point to the generator
+                        o[i, j] = (
+                            W[k, s, side, i, j] - ((1.0 - uu[i]) * w_o[s, j] + uu[i] * w_u[s, j])
+                            if s < C
+                            else t_normals[s - C, side, i, j]
+                        )
+                if s < C:
                     cols = radius_cols[s] if radius_cols.shape[0] else no_cols
-                    _cone_line(dp_dw[k, s, side], dw_cone[k, s, side], d_axis[s], cols, J[k, s, side], A, R)
+                    _cone_line(dp_dw, dw_cone, d_axis, cols, J, A, line)
                 else:
-                    o[:] = t_normals[s - C, side]
-                    for i in range(n):
-                        _times(dp_dw[k, s, side, i], t_dp[s - C, side, i], J[k, s, side, i], 0)
-                _line_directions(dp_dw[k, s, side], o, h)
-                _line_normals(P[k, s, side], h, nrm[k, s, side], ok[k, s, side])
+                    _template_line(dp_dw, t_dp, J, line, s - C)
+                _line_directions(dp_dw, o, h, line)
+                _line_normals(P, h, nrm, ok, line)
                 for i in range(n):
                     z = lz[k, s, side, i]
                     seen = (
