@@ -161,13 +161,15 @@ def _axis_terms(
 
 
 @njit(cache=True, error_model="numpy")
-def _ray_frame(v: NDArray, ah: NDArray, dah: NDArray, dwa: NDArray, out: tuple) -> tuple:
-    """The ray's frame and its derivatives (into ``out``); returns (s, D).
+def _ray_frame(
+    v: NDArray, ah: NDArray, dah: NDArray, dwa: NDArray,
+    ds: NDArray, vp: NDArray, dvp: NDArray, dD: NDArray, e1: NDArray, de1: NDArray, e2: NDArray, de2: NDArray,
+) -> tuple:  # fmt: skip
+    """The ray's frame and its derivatives (into ds … de2); returns (s, D).
 
     s = v·â, v_⊥ = v − s·â, D = |v_⊥|, e_1 = −v_⊥/D, d_mn = â × v_⊥/D. The frame does not depend
-    on the radii: only the derivatives' first 6 columns are written (``out``'s last two are 0).
+    on the radii: only the derivatives' first 6 columns are written (their last two are 0).
     """
-    ds, vp, dvp, dD, e1, de1, e2, de2 = out
     s = v[0] * ah[0] + v[1] * ah[1] + v[2] * ah[2]
     for p in range(6):
         ds[p] = (ah[0] * dwa[0, p] + ah[1] * dwa[1, p] + ah[2] * dwa[2, p]) + (
@@ -200,13 +202,13 @@ def _ray_frame(v: NDArray, ah: NDArray, dah: NDArray, dwa: NDArray, out: tuple) 
 
 @njit(cache=True, error_model="numpy")
 def _tangent_angle(
-    exact: bool, r: float, k: float, s: float, D: float, terms: tuple, dq: NDArray, dsn: NDArray
-) -> tuple:
+    exact: bool, r: float, k: float, s: float, D: float,
+    dr: NDArray, dk: NDArray, ds: NDArray, dD: NDArray, dq: NDArray, dsn: NDArray,
+) -> tuple:  # fmt: skip
     """The tangent angle: (cos θ, sin θ), cos θ = (r − k·s)/D, derivatives into dq, dsn.
 
     θ = 90° for the source's approximation (``exact`` False).
     """
-    dr, dk, ds, dD = terms
     if not exact:
         dq[:] = 0.0
         dsn[:] = 0.0
@@ -241,11 +243,12 @@ def _silhouette_kernel(
     zero_axis, on_axis, inside = np.zeros(B, np.bool_), np.zeros(B, np.bool_), np.zeros(B, np.bool_)
     ah, dL, dk, dah = np.empty(3), np.zeros(8), np.empty(8), np.empty((3, 8))
     v, dwa, dr, dq, dsn = np.empty(3), np.zeros((3, 8)), np.zeros(8), np.empty(8), np.empty(8)
-    frame = (np.zeros(8), np.empty(3), np.zeros((3, 8)), np.zeros(8), np.empty(3), np.zeros((3, 8)),
-             np.empty(3), np.zeros((3, 8)))  # fmt: skip
-    ds, _, _, dD, e1, de1, e2, de2 = frame
+    ds, vp, dvp, dD, e1 = np.zeros(8), np.empty(3), np.zeros((3, 8)), np.zeros(8), np.empty(3)
+    de1, e2, de2, a = np.zeros((3, 8)), np.empty(3), np.zeros((3, 8)), np.empty(3)
     for b in range(B):
-        L, k = _axis_terms(wu[b] - wo[b], ro[b], ru[b], ah, dL, dah, dk)
+        for j in range(3):
+            a[j] = wu[b, j] - wo[b, j]
+        L, k = _axis_terms(a, ro[b], ru[b], ah, dL, dah, dk)
         zero_axis[b] = L <= 0
         for i in range(n):
             u = uu[i]
@@ -254,9 +257,9 @@ def _silhouette_kernel(
             for j in range(3):
                 dwa[j, j], dwa[j, 3 + j] = 1.0 - u, u
                 v[j] = ((1.0 - u) * wo[b, j] + u * wu[b, j]) - c[b, j]
-            s, D = _ray_frame(v, ah, dah, dwa, frame)
+            s, D = _ray_frame(v, ah, dah, dwa, ds, vp, dvp, dD, e1, de1, e2, de2)
             on_axis[b] |= D <= 1e-12 * max(L, 1.0)
-            q, sn = _tangent_angle(exact, r, k, s, D, (dr, dk, ds, dD), dq, dsn)
+            q, sn = _tangent_angle(exact, r, k, s, D, dr, dk, ds, dD, dq, dsn)
             inside[b] |= exact and abs(q) >= 1.0
             for j in range(3):
                 wa = (1.0 - u) * wo[b, j] + u * wu[b, j]
