@@ -37,6 +37,9 @@ from gaitfit.shape.templates import ContourTemplate, chained_plane_contours
 if TYPE_CHECKING:
     from gaitfit.fit.contour_settings import ContourFitSettings
 
+#: A template point is seen where |∂p/∂w·o| ≥ this times the image scale |c|/l_z (model_contours).
+_MIN_FORESHORTENING = 0.25
+
 __all__ = [
     "ContourPoints",
     "FittingModel",
@@ -322,7 +325,7 @@ def model_contours(
     *,
     templates: Sequence[TemplateAttachment] = (),
     method: str = "exact",
-    min_foreshortening: float = 0.25,
+    min_foreshortening: float = _MIN_FORESHORTENING,
 ) -> ContourPoints:
     """Model contour points of one camera, their outward normals and ∂p/∂x (4.18–4.29, 5.13).
 
@@ -424,7 +427,7 @@ def project_contours(
     n: int,
     *,
     method: str = "exact",
-    min_foreshortening: float = 0.25,
+    min_foreshortening: float = _MIN_FORESHORTENING,
     radius_cols: Sequence[tuple[int, int]] | None = None,
 ) -> list[ContourPoints]:
     """The camera-dependent part of :func:`model_contours`, the cone silhouettes of all cameras at once.
@@ -454,10 +457,25 @@ def project_contours(
     list of ContourPoints
         One per camera.
     """
+    return _contours(world, fitting, cameras, n_dof, n, method, min_foreshortening, radius_cols, False)
+
+
+def _contours(
+    world: WorldShapes,
+    fitting: FittingModel,
+    cameras: Sequence[Camera],
+    n_dof: int,
+    n: int,
+    method: str,
+    min_foreshortening: float,
+    radius_cols: Sequence[tuple[int, int]] | None,
+    read_only: bool,
+) -> list[ContourPoints]:
+    """:func:`project_contours`, its arrays read-only if asked (the memo's)."""
     K, C, T = len(cameras), len(fitting.cones), len(fitting.templates)
     S = C + T
     if S == 0:
-        return [_empty_contours(n_dof) for _ in range(K)]
+        return [_read_only(_empty_contours(n_dof)) if read_only else _empty_contours(n_dof) for _ in range(K)]
     if K == 0:
         return []
     plan, stack = _model_plan(fitting), camera_stack(cameras)
@@ -469,13 +487,15 @@ def project_contours(
         e = np.zeros((0, 3))
         cones = (e, e, uu, np.zeros((K, 0, 2, n, 3, 8)), np.zeros((0, 6, 0)), np.zeros((K, 0), bool))
     W[:, C:] = world.template_points
-    with np.errstate(invalid="ignore"):
-        P, dp_dw, lz = stack.project_jacobian_each(W)  # (K, S, 2, n, 2), (…, 2, 3), (K, S, 2, n)
+    P, dp_dw, lz = stack.project_jacobian_each(W)  # (K, S, 2, n, 2), (…, 2, 3), (K, S, 2, n)
     rc = np.zeros((0, 2), np.int64) if radius_cols is None else np.array(radius_cols, np.int64).reshape(C, 2)
     J, nrm, ok = contour_image_terms(
         P, dp_dw, lz, W, cones, (world.template_normals, world.template_dp_dx), rc, np.abs(stack.c),
         min_foreshortening, n_dof,
     )  # fmt: skip
+    if read_only:  # the cameras' views inherit it
+        for a in (P, nrm, J, W, ok):
+            a.setflags(write=False)
     M = 2 * n * S
     p_k, n_k, J_k = P.reshape(K, M, 2), nrm.reshape(K, M, 2), J.reshape(K, M, 2, n_dof)
     w_k, ok_k = W.reshape(K, M, 3), ok.reshape(K, M)
@@ -548,7 +568,9 @@ def contours_in_cameras(
     n = settings.n_per_line
     world = world_shapes(fitting, x, n, with_lengths)
     n_cols = len(fitting.model.dofs) + (len(fitting.model.length_names) if with_lengths else 0)
-    projected = project_contours(world, fitting, cameras, n_cols, n, method=settings.method)
-    value = (_read_only(world), [_read_only(cp) for cp in projected])
+    projected = _contours(
+        world, fitting, cameras, n_cols, n, settings.method, _MIN_FORESHORTENING, None, True
+    )
+    value = (_read_only(world), projected)
     _MEMO.put(inputs, key, value)
     return value
