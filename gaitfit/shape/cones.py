@@ -449,21 +449,37 @@ def cone_surface_points(
     wo = np.asarray(w_o, dtype=float)
     wu = np.asarray(w_u, dtype=float)
     a = wu - wo
-    L = float(np.linalg.norm(a))
+    L = float(np.sqrt(a.dot(a)))  # np.linalg.norm's sum of a vector
     ah = a / L
-    helper = np.array([1.0, 0.0, 0.0]) if abs(ah[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    e1 = np.cross(ah, helper)
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(ah, e1)
-    u = np.linspace(0.0, 1.0, n_u)[:, None, None]
-    th = np.linspace(0.0, 2 * np.pi, n_theta, endpoint=False)[None, :, None]
-    rho = np.cos(th) * e1 + np.sin(th) * e2
-    r = (1 - u) * r_o + u * r_u
-    pts = (1 - u) * wo + u * wu + r * rho
+    helper = (1.0, 0.0, 0.0) if abs(ah[0]) < 0.9 else (0.0, 1.0, 0.0)
+    e1 = _cross(ah, helper)
+    e1 /= np.sqrt(e1.dot(e1))
+    e2 = _cross(ah, e1)
+    u, one_u, cos_th, sin_th = _surface_grid(n_u, n_theta)
+    rho = cos_th * e1 + sin_th * e2
+    r = one_u * r_o + u * r_u
+    pts = one_u * wo + u * wu + r * rho
     k = (r_u - r_o) / L
     nrm = rho - k * ah
-    nrm = nrm / np.linalg.norm(nrm, axis=-1, keepdims=True)
+    nrm = nrm / np.sqrt(np.add.reduce(nrm * nrm, axis=-1, keepdims=True))  # np.linalg.norm's
     return pts, np.broadcast_to(nrm, pts.shape).copy()
+
+
+def _cross(a: NDArray, b: NDArray | tuple[float, float, float]) -> NDArray:
+    """The cross product a × b of two 3-vectors (np.cross's products and differences)."""
+    b0, b1, b2 = b[0], b[1], b[2]
+    return np.array([a[1] * b2 - a[2] * b1, a[2] * b0 - a[0] * b2, a[0] * b1 - a[1] * b0])
+
+
+@lru_cache(maxsize=8)
+def _surface_grid(n_u: int, n_theta: int) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """The grid of :func:`cone_surface_points`: u (n_u, 1, 1), 1 − u, cos θ, sin θ (1, n_theta, 1)."""
+    u = np.linspace(0.0, 1.0, n_u)[:, None, None]
+    th = np.linspace(0.0, 2 * np.pi, n_theta, endpoint=False)[None, :, None]
+    out = (u, 1 - u, np.cos(th), np.sin(th))
+    for arr in out:
+        arr.setflags(write=False)
+    return out
 
 
 @dataclass(frozen=True)

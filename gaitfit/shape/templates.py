@@ -20,6 +20,7 @@ follow the shape and are not all parallel (ch. 4.2, fig. 4.5).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 from numba import njit
@@ -89,9 +90,28 @@ def bspline_basis(u: ArrayLike, knots: ArrayLike, degree: int) -> NDArray:
     return B[:, :n_basis]
 
 
+def _norm(v: NDArray) -> NDArray:
+    """|v| over the last axis: np.linalg.norm(v, axis=-1)'s sums, without its dispatch."""
+    return np.sqrt(np.add.reduce(v * v, axis=-1))
+
+
 def _normalise(v: NDArray) -> tuple[NDArray, NDArray]:
-    n = np.linalg.norm(v, axis=-1)
+    n = _norm(v)
     return v / np.where(n > 0, n, 1.0)[..., None], n
+
+
+_EYE = {2: np.eye(2), 3: np.eye(3)}
+_SIGMA = np.array([1.0, -1.0])  # left (+n_a), right (−n_a)
+for _a in (*_EYE.values(), _SIGMA):
+    _a.setflags(write=False)
+
+
+@lru_cache(maxsize=16)
+def _even_u(n: int) -> NDArray:
+    """The n axis parameters evenly spaced from 0 to 1 (read-only)."""
+    uu = np.linspace(0.0, 1.0, n)
+    uu.setflags(write=False)
+    return uu
 
 
 def search_normals(points: ArrayLike, outward: ArrayLike) -> NDArray:
@@ -281,7 +301,7 @@ class ContourTemplate:
         What :meth:`evaluate` uses for ``n`` points (read-only, computed once per n).
         """
         hit = self._grids.get(int(n))
-        return hit if hit is not None else self._on_grid(np.linspace(0.0, 1.0, int(n)))
+        return hit if hit is not None else self._on_grid(_even_u(int(n)))
 
     def evaluate(
         self,
@@ -322,15 +342,15 @@ class ContourTemplate:
         D = pk.shape[-1] if pk.ndim else 0
         if D not in (2, 3) or pf.shape[-1:] != (D,):
             raise ValueError(f"p_k and p_f must have shape (..., 2) or (..., 3), got {pk.shape}, {pf.shape}")
-        uu = np.linspace(0.0, 1.0, int(n)) if u is None else np.asarray(u, dtype=float).reshape(-1)
-        if np.any((uu < 0) | (uu > 1)):
+        uu = _even_u(int(n)) if u is None else np.asarray(u, dtype=float).reshape(-1)
+        if u is not None and ((uu < 0) | (uu > 1)).any():
             raise ValueError("u must lie in [0, 1]")
         batch = np.broadcast_shapes(pk.shape[:-1], pf.shape[:-1])
         a = pf - pk
         ah, L = _normalise(np.broadcast_to(a, batch + (D,)))
-        if np.any(L <= 0):
+        if (L <= 0).any():
             raise ValueError("p_k and p_f must differ")
-        eye = np.eye(D)
+        eye = _EYE[D]
         P = eye - ah[..., :, None] * ah[..., None, :]
         da_hat = P / L[..., None, None]  # ∂â/∂a
         dside = None
@@ -344,10 +364,10 @@ class ContourTemplate:
             if side is None:
                 raise ValueError("side is required for templates in 3D (the template plane)")
             s = np.broadcast_to(np.asarray(side, dtype=float), batch + (3,))
-            sa = np.sum(s * ah, axis=-1)
+            sa = np.add.reduce(s * ah, axis=-1)
             g = s - sa[..., None] * ah
             na, gn = _normalise(g)
-            if np.any(gn <= 1e-9 * np.linalg.norm(s, axis=-1)):
+            if (gn <= 1e-9 * _norm(s)).any():
                 raise ValueError("side must not be parallel to the segment axis")
             Pn = (eye - na[..., :, None] * na[..., None, :]) / gn[..., None, None]
             dg_dah = -sa[..., None, None] * eye - ah[..., :, None] * s[..., None, :]
@@ -357,7 +377,7 @@ class ContourTemplate:
         d, dd, B = (
             self._on_grid(uu) if u is None else (self.distance(uu), self.distance(uu, 1), self.basis(uu))
         )
-        sigma = np.array([1.0, -1.0])
+        sigma = _SIGMA
         one_u = (1.0 - uu)[:, None]
         pm = one_u * pk[..., None, :] + uu[:, None] * pf[..., None, :]  # (..., n, D)
         sd = sigma[:, None] * d  # (2, n)
@@ -372,7 +392,7 @@ class ContourTemplate:
         dp_dpf = uu[:, None, None] * eye + turn
         dp_dside = None if dside is None else sd[..., None, None] * dside[..., None, None, :, :]
         return TemplateContours(
-            u=uu,
+            u=uu.copy(),
             points=points,
             normals=normals,
             n_a=na,
