@@ -182,3 +182,24 @@ def test_cone_silhouettes_of_every_cone_from_every_centre(method):
             np.testing.assert_array_equal(w[k, i], np.stack([one.w_l, one.w_r]))
             np.testing.assert_array_equal(dw[k, i], np.stack([one.dw_l, one.dw_r]))
     assert bad[:, 2].all() and bad[2, 0] == (method == "exact") and not bad[:2, :2].any()
+
+
+def test_cone_surface_points_are_the_frame_formula():
+    """The mantle points and normals bit for bit as np.cross and np.linalg.norm give them."""
+    rng = np.random.default_rng(9)
+    for wo, wu in ((WO, WU), (WO, WO + [0.3, 0.0, 0.0]), (rng.normal(size=3), rng.normal(size=3))):
+        pts, nrm = cone_surface_points(wo, wu, 0.07, 0.04, n_u=5, n_theta=9)
+        a = wu - wo
+        ah = a / np.linalg.norm(a)
+        e1 = np.cross(ah, [1.0, 0.0, 0.0] if abs(ah[0]) < 0.9 else [0.0, 1.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(ah, e1)
+        u = np.linspace(0.0, 1.0, 5)[:, None, None]
+        th = np.linspace(0.0, 2 * np.pi, 9, endpoint=False)[None, :, None]
+        rho = np.cos(th) * e1 + np.sin(th) * e2
+        np.testing.assert_array_equal(pts, (1 - u) * wo + u * wu + ((1 - u) * 0.07 + u * 0.04) * rho)
+        ref = rho - (0.04 - 0.07) / np.linalg.norm(a) * ah
+        np.testing.assert_array_equal(
+            nrm, np.broadcast_to(ref / np.linalg.norm(ref, axis=-1, keepdims=True), pts.shape)
+        )
+        assert nrm.flags.writeable and pts.flags.writeable
