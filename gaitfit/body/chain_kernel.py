@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 __all__ = ["chain_items"]
 
@@ -138,6 +138,15 @@ def _kernel(
     return w, dw
 
 
+def _compiled_arg(a: ArrayLike) -> NDArray:
+    """``a`` as a writable C-contiguous float array: the one array type the kernel is compiled for.
+
+    (numba compiles a kernel once per combination of its arguments' layouts and read-only flags.)
+    """
+    a = np.asarray(a, dtype=float)
+    return a if a.flags.c_contiguous and a.flags.writeable else np.array(a, order="C")
+
+
 def chain_items(
     x: NDArray, L: NDArray, ops: tuple, tables: tuple, rigid: bool, n_par: int
 ) -> tuple[NDArray, NDArray]:
@@ -167,6 +176,4 @@ def chain_items(
     w : ndarray, shape (B, J + V, 3)
     dw : ndarray, shape (B, J + V, 3, n_par)
     """
-    return _kernel(
-        np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(L, dtype=float), ops, tables, rigid, n_par
-    )
+    return _kernel(_compiled_arg(x), _compiled_arg(L), ops, tables, rigid, n_par)

@@ -265,7 +265,10 @@ class CameraStack:
         """
         l_cam = self._each_to_camera(points_world) if each else self.world_to_camera(points_world)
         K, shape = len(self), l_cam.shape[:-1]
-        dist = np.zeros((K, 0)) if self.distortion is None else self.distortion
+        dist = self.distortion
+        if dist is None:  # read-only as the coefficients (one compiled signature)
+            dist = np.zeros((K, 0))
+            dist.setflags(write=False)
         p, J, lz = _project_kernel(
             np.ascontiguousarray(l_cam).reshape(K, -1, 3),
             self.c,

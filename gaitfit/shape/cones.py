@@ -289,12 +289,12 @@ def silhouette_arrays(
 
     def flat(arr: NDArray, tail: tuple[int, ...]) -> NDArray:
         full = np.broadcast_to(np.asarray(arr, dtype=float), batch + tail)
-        return np.ascontiguousarray(full).reshape((-1,) + tail)
+        return _compiled_arg(full).reshape((-1,) + tail)
 
     every = np.arange(int(np.prod(batch)), dtype=np.int64)
     out = _silhouette_kernel(
         flat(wo, (3,)), flat(wu, (3,)), flat(ro, ()), flat(ru, ()), flat(c, (3,)), every, every,
-        np.ascontiguousarray(uu, dtype=float), method == "exact",
+        _compiled_arg(uu), method == "exact",
     )  # fmt: skip
     w, dw, d_mn, zero_axis, on_axis, inside = out
     w, dw = w.reshape(batch + (2, n, 3)), dw.reshape(batch + (2, n, 3, 8))
@@ -302,6 +302,15 @@ def silhouette_arrays(
         w[..., 0, :, :], w[..., 1, :, :], dw[..., 0, :, :, :], dw[..., 1, :, :, :],
         d_mn.reshape(batch + (n, 3)), zero_axis.reshape(batch), on_axis.reshape(batch), inside.reshape(batch),
     )  # fmt: skip
+
+
+def _compiled_arg(a: ArrayLike) -> NDArray:
+    """``a`` as a writable C-contiguous float array: the one array type the kernel is compiled for.
+
+    (numba compiles a kernel once per combination of its arguments' layouts and read-only flags.)
+    """
+    a = np.asarray(a, dtype=float)
+    return a if a.flags.c_contiguous and a.flags.writeable else np.array(a, order="C")
 
 
 @lru_cache(maxsize=16)
@@ -343,8 +352,9 @@ def cone_silhouettes(
     """
     K, C = centres.shape[0], w_o.shape[0]
     cone_of, centre_of = _pairs(K, C)
+    c = _compiled_arg
     w, dw, _, zero_axis, on_axis, inside = _silhouette_kernel(
-        w_o, w_u, r_o, r_u, centres, cone_of, centre_of, uu, method == "exact"
+        c(w_o), c(w_u), c(r_o), c(r_u), c(centres), cone_of, centre_of, c(uu), method == "exact"
     )
     n = uu.size
     bad = (zero_axis | on_axis | inside).reshape(K, C)

@@ -498,6 +498,15 @@ def _plane_kernel(
     return points, normals, na, dp_dx, status
 
 
+def _compiled_arg(a: ArrayLike) -> NDArray:
+    """``a`` as a writable C-contiguous float array: the one array type the kernel is compiled for.
+
+    (numba compiles a kernel once per combination of its arguments' layouts and read-only flags.)
+    """
+    a = np.asarray(a, dtype=float)
+    return a if a.flags.c_contiguous and a.flags.writeable else np.array(a, order="C")
+
+
 def chained_plane_contours(
     uu: NDArray,
     d: NDArray,
@@ -542,7 +551,7 @@ def chained_plane_contours(
         For coincident end points or a side vector parallel to the axis.
     """
     points, normals, na, dp_dx, status = _plane_kernel(
-        *(np.ascontiguousarray(v, dtype=float) for v in (uu, d, dd, p_k, p_f, side, dpk_dx, dpf_dx, dside_dx))
+        *(_compiled_arg(v) for v in (uu, d, dd, p_k, p_f, side, dpk_dx, dpf_dx, dside_dx))
     )
     if (status == 1).any():
         raise ValueError("p_k and p_f must differ")
