@@ -8,6 +8,7 @@ swapped the subject's sides is corrected (:mod:`gaitfit.fit.left_right`).
 
 from __future__ import annotations
 
+import itertools
 import logging
 from collections.abc import Sequence
 
@@ -94,35 +95,51 @@ def _median(values: NDArray | Sequence[float]) -> float:
     return float(v[n // 2]) if n % 2 else float((v[n // 2 - 1] + v[n // 2]) / 2.0)
 
 
+#: Cameras' people combined at most this many ways when the cameras agree on a person (ch. 9.3).
+MAX_COMBINATIONS = 256
+
+
 def _cross_view_prediction(
     people: Sequence[NDArray], cameras: Sequence[Camera], min_confidence: float
 ) -> NDArray | None:
-    """Per camera, the projection of what the other cameras triangulate (K, J, 2).
+    """Per camera, the projection of the person the cameras agree on (K, J, 2); None with one each.
 
-    The most confident person of every *other* camera is triangulated; None when no camera shows
-    several people.
+    Every way of taking one person per camera (up to :data:`MAX_COMBINATIONS`) is triangulated;
+    the combinations whose median reprojection error is within twice the best one (or 5 px of
+    it) are consistent — one person seen by every camera —, and of those the most confident is
+    taken. A person listed in only some views, or an inconsistent mix of people, reprojects far
+    worse than the same person in all views. With more combinations the most confident person
+    of each camera is triangulated instead.
     """
     if all(c.shape[0] <= 1 for c in people):
         return None
     K = len(people)
     J = next(c.shape[1] for c in people if c.shape[0])
-    best = np.full((K, J, 3), np.nan)
-    for k, cand in enumerate(people):
-        if cand.shape[0]:
-            best[k] = cand[np.argmax(np.nansum(cand[:, :, 2], axis=1))]
-    weights = np.where(best[..., 2] >= min_confidence, np.sqrt(np.clip(best[..., 2], 0, None)), 0.0)
-    predicted = np.full((K, J, 2), np.nan)
-    for k in range(K):
-        others = [m for m in range(K) if m != k]
-        if len(others) < 2:
-            continue
-        pts = triangulate(
-            [cameras[m] for m in others],
-            np.swapaxes(best[others, :, :2], 0, 1),
-            np.swapaxes(weights[others], 0, 1),
-        ).points
-        predicted[k] = cameras[k].project(pts)
-    return predicted
+    options = [range(c.shape[0]) if c.shape[0] else range(-1, 0) for c in people]
+    if int(np.prod([len(o) for o in options])) > MAX_COMBINATIONS:
+        best = [int(np.argmax(np.nansum(c[:, :, 2], axis=1))) if c.shape[0] else -1 for c in people]
+        combos = [tuple(best)]
+    else:
+        combos = list(itertools.product(*options))
+    chosen = np.full((len(combos), K, J, 3), np.nan)
+    for n, combo in enumerate(combos):
+        for k, i in enumerate(combo):
+            if i >= 0:
+                chosen[n, k] = people[k][i]
+    conf = chosen[..., 2]
+    weights = np.where(conf >= min_confidence, np.sqrt(np.clip(np.nan_to_num(conf), 0, None)), 0.0)
+    tri = triangulate(list(cameras), np.swapaxes(chosen[..., :2], 1, 2), np.swapaxes(weights, 1, 2))
+    err = np.where(np.swapaxes(weights, 1, 2) > 0, tri.reprojection_px, np.nan)  # (C, J, K)
+    with np.errstate(all="ignore"):
+        score = np.array([np.nanmedian(e) if np.isfinite(e).any() else np.inf for e in err])
+    if not np.isfinite(score).any():
+        return None
+    top = float(np.min(score))
+    consistent = np.flatnonzero(score <= max(2.0 * top, top + 5.0))
+    total = np.nansum(np.where(weights > 0, conf, 0.0), axis=(1, 2))
+    pick = int(consistent[np.argmax(total[consistent])])
+    points = tri.points[pick]  # (J, 3)
+    return np.stack([cam.project(points) for cam in cameras])
 
 
 def frame_subject(

@@ -246,6 +246,28 @@ def test_first_frame_bystander_more_confident_in_one_view_is_not_taken():
     np.testing.assert_allclose(r.x, X, atol=1e-6)
 
 
+def test_first_frame_cameras_agree_on_the_person_seen_consistently():
+    """Before any fit, with a bystander more confident in every view but not one 3D person (shifted
+    150 px in each image), every camera takes the subject: the views agree on it; a second real
+    person, more confident and consistent across the views, is the one taken."""
+    from gaitfit.fit.keypoint_subject import choose_subject
+
+    x = true_pose()
+    subject = np.concatenate([project(x), np.full((4, 10, 1), 0.7)], axis=-1)
+    shifted = subject.copy()
+    shifted[..., 0] += 150.0
+    shifted[..., 2] = 1.0
+    people = [np.stack([shifted[k], subject[k]]) for k in range(4)]
+    xy, conf = choose_subject(people, None, CAMS, FIT_JOINTS, 0.3)
+    np.testing.assert_array_equal(xy, subject[..., :2])
+    other = x.copy()
+    other[LEGS.dof_index("pelvis_ty")] += 1.5  # someone else beside the walkway
+    person = np.concatenate([project(other), np.full((4, 10, 1), 0.9)], axis=-1)
+    people = [np.stack([subject[k], person[k]]) for k in range(4)]
+    xy, _ = choose_subject(people, None, CAMS, FIT_JOINTS, 0.3)
+    np.testing.assert_array_equal(xy, person[..., :2])
+
+
 def test_median_of_the_subject_choice_is_numpys():
     from gaitfit.fit.keypoint_subject import _median
 
