@@ -157,7 +157,7 @@ def analyze(
         ),
     ] = None,
     jobs: Annotated[
-        int, typer.Option(help="Worker processes for the per-frame fits (0 = one per core).")
+        int, typer.Option(help="Worker processes for the fits, cameras segmented at once (0 = one per core).")
     ] = 0,
     harmonics: Annotated[
         int | None, typer.Option(help="Fourier harmonics K per cyclic DOF (default: chosen by BIC).")
