@@ -81,11 +81,11 @@ def contour_blocks(
         ok = np.isfinite(pk).all(axis=1)
         if not ok.any():
             continue
-        idx = o.index if ok.all() else o.index[ok]
-        p.append(pk if ok.all() else pk[ok])
+        idx = o.index[ok]
+        p.append(pk[ok])
         J.append(cp.dp_dx[idx] if take is None else cp.dp_dx[idx][..., take])
-        targets.append(o.targets if ok.all() else o.targets[ok])
-        normals.append(o.normals if ok.all() else o.normals[ok])
+        targets.append(o.targets[ok])
+        normals.append(o.normals[ok])
         group.append(np.full(idx.size, k))
     if not p:
         return []
