@@ -90,6 +90,22 @@ def bspline_basis(u: ArrayLike, knots: ArrayLike, degree: int) -> NDArray:
     return B[:, :n_basis]
 
 
+@lru_cache(maxsize=64)
+def _grid_bases(n_control: int, degree: int, n: int) -> tuple[NDArray, NDArray, NDArray]:
+    """The B-spline basis on the even grid of n points: values, u-derivatives and :func:`bspline_basis`.
+
+    Each (n, N), for a clamped knot vector of N control points; the first two as scipy evaluates
+    d(u), d'(u). Read-only; ``c @ B.T`` is :meth:`ContourTemplate.distance` of control points c on the grid.
+    """
+    t = clamped_knots(n_control, degree)
+    uu = _even_u(n)
+    spl = BSpline(t, np.eye(n_control), degree, extrapolate=False)
+    out = (np.nan_to_num(spl(uu)), np.nan_to_num(spl.derivative(1)(uu)), bspline_basis(uu, t, degree))
+    for a in out:
+        a.setflags(write=False)
+    return out
+
+
 def _norm(v: NDArray) -> NDArray:
     """|v| over the last axis: np.linalg.norm(v, axis=-1)'s sums, without its dispatch."""
     return np.sqrt(np.add.reduce(v * v, axis=-1))
@@ -286,11 +302,18 @@ class ContourTemplate:
         return np.stack(out)
 
     def _on_grid(self, uu: NDArray) -> tuple[NDArray, NDArray, NDArray]:
-        """d(u) (2, n), d'(u) (2, n) and the basis (n, N) on the even grid of n points, cached."""
+        """d(u) (2, n), d'(u) (2, n) and the basis (n, N) on the even grid of n points, cached.
+
+        d and d' are linear in the control points (4.7): the grid's basis values and u-derivatives
+        are shared by every template of the same N and degree (:func:`_grid_bases`), so a template
+        with new control points (each step of the shape fit) costs two small products.
+        """
         hit = self._grids.get(uu.size)
         if hit is None:
-            hit = (self.distance(uu), self.distance(uu, derivative=1), self.basis(uu))
-            for a in hit:
+            B, dB, basis = _grid_bases(self.n_control, self.degree, uu.size)
+            c = np.stack([self.left, self.right])  # (2, N)
+            hit = (c @ B.T, c @ dB.T, basis)
+            for a in hit[:2]:
                 a.setflags(write=False)
             self._grids[uu.size] = hit
         return hit

@@ -123,6 +123,21 @@ def test_bad_template(tmp_path):
         templates_from_model(load_model(p), 1.7)
 
 
+def test_profiles_on_the_grid_equal_the_spline_evaluation():
+    """d, d' on the even grid as products with the shared grid bases = scipy's de Boor evaluation."""
+    rng = np.random.default_rng(3)
+    for n_control in (2, 3, 4, 6, 9):
+        for degree in (1, 2, 3):
+            tpl = ContourTemplate(rng.normal(size=n_control), rng.normal(size=n_control), degree)
+            for n in (2, 5, 12, 20):
+                uu = np.linspace(0.0, 1.0, n)
+                d, dd, basis = tpl.profiles(n)
+                np.testing.assert_allclose(d, tpl.distance(uu), rtol=0, atol=1e-14)
+                np.testing.assert_allclose(dd, tpl.distance(uu, derivative=1), rtol=0, atol=1e-13)
+                np.testing.assert_array_equal(basis, tpl.basis(uu))
+                assert not d.flags.writeable and not dd.flags.writeable
+
+
 def test_chained_plane_contours_equal_evaluate_chained():
     """All templates at once (different control points) with ∂/∂x chained, against evaluate's blocks."""
     rng = np.random.default_rng(7)
