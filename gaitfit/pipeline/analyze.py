@@ -115,7 +115,7 @@ def _fit_trial(
     given = ShapeStage(None, fitting, start.lengths_sd, start.lengths_source, {})
     context = FitContext(model, inputs.cameras, settings, inputs.shapes, obs.packed, obs.keypoints)
     pool_of = worker_pool(jobs, context, options.start_method)
-    with threadpool_limits(limits=1, user_api="blas"), pool_of as pool:
+    with pool_of as pool:
         t = time.perf_counter()
         shape = given
         if options.estimate_shape:
@@ -260,6 +260,19 @@ def run_analyze(
     MeasurementError
         No frame could be fitted.
     """
+    # One BLAS thread throughout: the work is parallel over cameras (threads) and frames (worker
+    # processes), and BLAS's own threads only spin against them — the illumination tracker's small
+    # least-squares fits in two camera threads took the segmentation from 2.0 to 3.4 s (100 frames).
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _run_analyze(trial_dir, out_dir, options, progress)
+
+
+def _run_analyze(
+    trial_dir: str | Path,
+    out_dir: str | Path,
+    options: AnalyzeOptions,
+    progress: Callable[[int, int], None] | None,
+) -> dict[str, Any]:
     t0 = time.perf_counter()
     trial, out = Path(trial_dir), Path(out_dir)
     refuse_existing_results(out, options.force)

@@ -7,6 +7,7 @@ import math
 from dataclasses import replace
 
 import numpy as np
+import pytest
 from conftest import copy_trial
 
 from gaitfit.body import load_model
@@ -115,3 +116,24 @@ def test_the_fit_record_is_fit_json_in_its_order():
     record = AnalysisRecord(**{n: n for n in names}).as_json()
     assert list(record)[:2] == ["software", "software_version"] and list(record)[2:] == names
     assert names[0] == "method" and names[-2:] == ["trial", "inputs"]
+
+
+def test_the_analysis_runs_blas_on_one_thread(walk36, tmp_path, monkeypatch):
+    """BLAS's threads only spin against the camera threads and workers: one thread throughout."""
+    from threadpoolctl import threadpool_info
+
+    from gaitfit.pipeline import analyze
+
+    seen: list[list[int]] = []
+
+    class Stop(Exception):
+        pass
+
+    def record(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+        seen.append([p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"])
+        raise Stop
+
+    monkeypatch.setattr(analyze, "read_inputs", record)
+    with pytest.raises(Stop):
+        analyze.run_analyze(walk36, tmp_path / "r", AnalyzeOptions(keypoints_dir=str(walk36 / "keypoints")))
+    assert seen and seen[0] and all(n == 1 for n in seen[0])
