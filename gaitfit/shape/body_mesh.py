@@ -27,7 +27,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.interpolate import PchipInterpolator
 
 from gaitfit.body import BodyModel, bone_transforms, landmark_positions
 from gaitfit.shape.mesh import SkinnedMesh
@@ -320,6 +319,8 @@ def _loft(part: _Part, rest: dict[str, NDArray]) -> dict[str, NDArray]:
     t_key = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(centres, axis=0), axis=1))])
     t = np.linspace(0.0, t_key[-1], part.rings)
     t = np.unique(np.concatenate([t, t_key]))  # keep the key sections themselves
+    from scipy.interpolate import PchipInterpolator  # 0.5 s to import; the analysis never needs it
+
     interp = PchipInterpolator(t_key, np.array([k.radii for k in keys]), axis=0)
     radii = interp(t)
     exps = np.array([np.interp(t, t_key, [k.exps[i] for k in keys]) for i in range(2)]).T

@@ -25,7 +25,6 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
-from scipy.interpolate import BSpline
 
 __all__ = [
     "ContourTemplate",
@@ -52,8 +51,8 @@ def clamped_knots(n_control: int, degree: int) -> NDArray:
     return np.concatenate([np.zeros(degree + 1), inner, np.ones(degree + 1)])
 
 
-def bspline_basis(u: ArrayLike, knots: ArrayLike, degree: int) -> NDArray:
-    """B-spline basis functions b_i(u) by the Cox–de Boor recursion, shape (n, N).
+def bspline_basis(u: ArrayLike, knots: ArrayLike, degree: int, derivative: int = 0) -> NDArray:
+    """B-spline basis functions b_i(u) (or their u-derivatives) by the Cox–de Boor recursion, shape (n, N).
 
     These are the derivatives ∂d/∂c_i of (4.7), used in (4.11). The last knot span is closed,
     so b_{N−1}(1) = 1 for a clamped knot vector.
@@ -66,15 +65,27 @@ def bspline_basis(u: ArrayLike, knots: ArrayLike, degree: int) -> NDArray:
         Non-decreasing knot vector.
     degree : int
         Polynomial degree k.
+    derivative : int, default 0
+        The order of the u-derivative: b'_i = k/(t_{i+k} − t_i)·b_{i,k−1} − k/(t_{i+k+1} −
+        t_{i+1})·b_{i+1,k−1}, recursively; zero beyond the degree.
 
     Returns
     -------
     ndarray, shape (n, N)
-        Rows sum to 1 inside the clamped range (partition of unity).
+        Rows sum to 1 inside the clamped range (partition of unity); the derivatives' rows to 0.
     """
     t = np.asarray(knots, dtype=float)
     uu = np.asarray(u, dtype=float).reshape(-1)
     n_basis = t.size - degree - 1
+    if derivative > 0:
+        if degree == 0:
+            return np.zeros((uu.size, n_basis))
+        lower = bspline_basis(uu, t, degree - 1, derivative - 1)  # (n, N + 1)
+        i = np.arange(n_basis)
+        with np.errstate(divide="ignore"):
+            a = np.where(t[i + degree] > t[i], degree / (t[i + degree] - t[i]), 0.0)
+            b = np.where(t[i + degree + 1] > t[i + 1], degree / (t[i + degree + 1] - t[i + 1]), 0.0)
+        return a * lower[:, :n_basis] - b * lower[:, 1 : n_basis + 1]
     # degree 0: indicator of [t_i, t_{i+1}); the last non-empty span also takes its right end
     B = ((t[None, :-1] <= uu[:, None]) & (uu[:, None] < t[None, 1:])).astype(float)
     last = np.nonzero(t[:-1] < t[1:])[0][-1]
@@ -91,16 +102,15 @@ def bspline_basis(u: ArrayLike, knots: ArrayLike, degree: int) -> NDArray:
 
 
 @lru_cache(maxsize=64)
-def _grid_bases(n_control: int, degree: int, n: int) -> tuple[NDArray, NDArray, NDArray]:
-    """The B-spline basis on the even grid of n points: values, u-derivatives and :func:`bspline_basis`.
+def _grid_bases(n_control: int, degree: int, n: int) -> tuple[NDArray, NDArray]:
+    """The B-spline basis (n, N) and its u-derivative (n, N) on the even grid of n points, read-only.
 
-    Each (n, N), for a clamped knot vector of N control points; the first two as scipy evaluates
-    d(u), d'(u). Read-only; ``c @ B.T`` is :meth:`ContourTemplate.distance` of control points c on the grid.
+    For the clamped knot vector of N control points; ``c @ B.T`` is :meth:`ContourTemplate.distance`
+    of control points c on the grid.
     """
     t = clamped_knots(n_control, degree)
     uu = _even_u(n)
-    spl = BSpline(t, np.eye(n_control), degree, extrapolate=False)
-    out = (np.nan_to_num(spl(uu)), np.nan_to_num(spl.derivative(1)(uu)), bspline_basis(uu, t, degree))
+    out = (bspline_basis(uu, t, degree), bspline_basis(uu, t, degree, derivative=1))
     for a in out:
         a.setflags(write=False)
     return out
@@ -291,15 +301,12 @@ class ContourTemplate:
         return bspline_basis(u, self.knots, self.degree)
 
     def distance(self, u: ArrayLike, derivative: int = 0) -> NDArray:
-        """d(u) (4.7) of both contours (or its ``derivative``-th u-derivative), shape (2, n)."""
-        uu = np.asarray(u, dtype=float).reshape(-1)
-        out = []
-        for c in (self.left, self.right):
-            spl = BSpline(self.knots, c, self.degree, extrapolate=False)
-            if derivative:
-                spl = spl.derivative(derivative)
-            out.append(np.nan_to_num(spl(np.clip(uu, 0.0, 1.0))))
-        return np.stack(out)
+        """d(u) (4.7) of both contours (or its ``derivative``-th u-derivative), shape (2, n).
+
+        u is clipped to [0, 1]: d is linear in the control points, d = B(u)·c (:func:`bspline_basis`).
+        """
+        uu = np.clip(np.asarray(u, dtype=float).reshape(-1), 0.0, 1.0)
+        return np.stack([self.left, self.right]) @ bspline_basis(uu, self.knots, self.degree, derivative).T
 
     def _on_grid(self, uu: NDArray) -> tuple[NDArray, NDArray, NDArray]:
         """d(u) (2, n), d'(u) (2, n) and the basis (n, N) on the even grid of n points, cached.
@@ -310,9 +317,9 @@ class ContourTemplate:
         """
         hit = self._grids.get(uu.size)
         if hit is None:
-            B, dB, basis = _grid_bases(self.n_control, self.degree, uu.size)
+            B, dB = _grid_bases(self.n_control, self.degree, uu.size)
             c = np.stack([self.left, self.right])  # (2, N)
-            hit = (c @ B.T, c @ dB.T, basis)
+            hit = (c @ B.T, c @ dB.T, B)
             for a in hit[:2]:
                 a.setflags(write=False)
             self._grids[uu.size] = hit

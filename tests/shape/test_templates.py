@@ -123,19 +123,27 @@ def test_bad_template(tmp_path):
         templates_from_model(load_model(p), 1.7)
 
 
-def test_profiles_on_the_grid_equal_the_spline_evaluation():
-    """d, d' on the even grid as products with the shared grid bases = scipy's de Boor evaluation."""
+def test_profiles_and_distance_equal_scipys_spline_evaluation():
+    """d, d' from the basis and its derivative recursion = scipy's de Boor evaluation, on and off the grid."""
+    from scipy.interpolate import BSpline
+
     rng = np.random.default_rng(3)
     for n_control in (2, 3, 4, 6, 9):
         for degree in (1, 2, 3):
             tpl = ContourTemplate(rng.normal(size=n_control), rng.normal(size=n_control), degree)
+            splines = [BSpline(tpl.knots, c, tpl.degree) for c in (tpl.left, tpl.right)]
             for n in (2, 5, 12, 20):
                 uu = np.linspace(0.0, 1.0, n)
                 d, dd, basis = tpl.profiles(n)
-                np.testing.assert_allclose(d, tpl.distance(uu), rtol=0, atol=1e-14)
-                np.testing.assert_allclose(dd, tpl.distance(uu, derivative=1), rtol=0, atol=1e-13)
+                np.testing.assert_allclose(d, [s(uu) for s in splines], rtol=0, atol=1e-14)
+                np.testing.assert_allclose(dd, [s.derivative(1)(uu) for s in splines], rtol=0, atol=1e-12)
                 np.testing.assert_array_equal(basis, tpl.basis(uu))
                 assert not d.flags.writeable and not dd.flags.writeable
+            u = rng.uniform(-0.2, 1.2, 40)  # clipped to [0, 1]
+            uc = np.clip(u, 0.0, 1.0)
+            for k in range(min(tpl.degree, 2) + 1):
+                ref = [s.derivative(k)(uc) if k else s(uc) for s in splines]
+                np.testing.assert_allclose(tpl.distance(u, k), ref, rtol=0, atol=1e-11)
 
 
 def test_chained_plane_contours_equal_evaluate_chained():
