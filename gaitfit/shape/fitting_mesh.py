@@ -135,11 +135,17 @@ def shape_meshes(
         offset += len(v)
     for t, tpl in enumerate(templates):
         side = T[tpl.bone][:3, :3] @ tpl.side  # the template plane turns with the bone
-        c = tpl.template.evaluate(at(tpl.start), at(tpl.end), 16, side=side)
-        outline = np.concatenate([c.points[0], c.points[1][::-1]])
-        heel_toe = c.points[0, -1] - c.points[0, 0]
-        axis = c.points[1, -1] - c.points[1, 0]
-        lateral = np.cross(axis, c.n_a)
+        points, n_a = tpl.template.plane_points(at(tpl.start), at(tpl.end), 16, side)
+        outline = np.concatenate([points[0], points[1][::-1]])
+        heel_toe = points[0, -1] - points[0, 0]
+        axis = points[1, -1] - points[1, 0]
+        lateral = np.array(
+            [  # np.cross(axis, n_a), without its dispatch
+                axis[1] * n_a[2] - axis[2] * n_a[1],
+                axis[2] * n_a[0] - axis[0] * n_a[2],
+                axis[0] * n_a[1] - axis[1] * n_a[0],
+            ]
+        )
         ln = np.linalg.norm(lateral)
         lateral = lateral / ln if ln > 0 else np.array([0.0, 1.0, 0.0])
         half = foot_half_width_rel * float(np.linalg.norm(axis if np.linalg.norm(axis) > 0 else heel_toe))

@@ -432,6 +432,26 @@ class ContourTemplate:
             dp_dside=dp_dside,
         )
 
+    def plane_points(self, p_k: NDArray, p_f: NDArray, n: int, side: NDArray) -> tuple[NDArray, NDArray]:
+        """The contour points (2, n, 3) and n_a (3,) of :meth:`evaluate` in 3D, without derivatives.
+
+        For one segment (end points and side vector of shape (3,)), the same expressions as
+        :meth:`evaluate` (so the same numbers), for what needs the outline only (the fitting
+        meshes of the visibility test). Raises ValueError where :meth:`evaluate` would.
+        """
+        pk, pf, s = (np.asarray(v, dtype=float) for v in (p_k, p_f, side))
+        ah, L = _normalise(pf - pk)
+        if L <= 0:
+            raise ValueError("p_k and p_f must differ")
+        sa = np.add.reduce(s * ah, axis=-1)
+        na, gn = _normalise(s - sa * ah)
+        if gn <= 1e-9 * _norm(s):
+            raise ValueError("side must not be parallel to the segment axis")
+        uu = _even_u(int(n))
+        d = self._on_grid(uu)[0]
+        pm = (1.0 - uu)[:, None] * pk[None, :] + uu[:, None] * pf[None, :]
+        return pm[None, :, :] + (_SIGMA[:, None] * d)[..., None] * na[None, None, :], na
+
     def local_points(self, length: float, n: int = 20) -> NDArray:
         """Contour points in the segment plane's own 2D frame, shape (2, n, 2).
 

@@ -146,6 +146,21 @@ def test_profiles_and_distance_equal_scipys_spline_evaluation():
                 np.testing.assert_allclose(tpl.distance(u, k), ref, rtol=0, atol=1e-11)
 
 
+def test_plane_points_are_evaluates_points_and_n_a():
+    rng = np.random.default_rng(11)
+    tpl = ContourTemplate([0.02, 0.05, 0.04, 0.01], [0.0, 0.01, 0.01, 0.0])
+    for _ in range(20):
+        pk, pf, side = rng.normal(size=(3, 3))
+        c = tpl.evaluate(pk, pf, 16, side=side)
+        points, n_a = tpl.plane_points(pk, pf, 16, side)
+        np.testing.assert_array_equal(points, c.points)  # the same expressions: the same numbers
+        np.testing.assert_array_equal(n_a, c.n_a)
+    with pytest.raises(ValueError, match="differ"):
+        tpl.plane_points(pk, pk, 16, side)
+    with pytest.raises(ValueError, match="parallel"):
+        tpl.plane_points(pk, pf, 16, pf - pk)
+
+
 def test_chained_plane_contours_equal_evaluate_chained():
     """All templates at once (different control points) with ∂/∂x chained, against evaluate's blocks."""
     rng = np.random.default_rng(7)
