@@ -75,12 +75,14 @@ class RowBlock:
         cols = np.asarray(self.cols)
         if cols.ndim != 1:
             raise InputError(f"RowBlock.cols must be 1-D, got shape {cols.shape}")
-        if cols.size and not np.issubdtype(cols.dtype, np.integer):
+        if cols.size and cols.dtype.kind not in "iu":
             raise InputError(f"RowBlock.cols must be integers, got dtype {cols.dtype}")
         cols = cols.astype(np.intp)
-        if np.any(cols < 0):
+        # array methods, not np.any/np.unique: a fit builds thousands of blocks; increasing cols
+        # (the usual) have no duplicates without sorting
+        if (cols < 0).any():
             raise InputError("RowBlock.cols must be non-negative")
-        if np.unique(cols).size != cols.size:
+        if cols.size > 1 and not (cols[1:] > cols[:-1]).all() and np.unique(cols).size != cols.size:
             raise InputError("RowBlock.cols must not contain duplicates")
         J = np.asarray(self.J, dtype=float)
         r = np.asarray(self.r, dtype=float)
@@ -92,14 +94,14 @@ class RowBlock:
             raise InputError(f"RowBlock.J must have shape (m, k) = ({m}, {k}), got {J.shape}")
         if sigma.shape != (m,):
             raise InputError(f"RowBlock.sigma must have shape ({m},), got {sigma.shape}")
-        if not np.all(np.isfinite(sigma) & (sigma > 0)):
+        if not (np.isfinite(sigma) & (sigma > 0)).all():
             raise InputError("RowBlock.sigma must be finite and > 0")
         if not isinstance(self.kind, str) or not self.kind:
             raise InputError("RowBlock.kind must be a non-empty string")
         group = None
         if self.group is not None:
             group = np.asarray(self.group)
-            if group.shape != (m,) or (m and not np.issubdtype(group.dtype, np.integer)):
+            if group.shape != (m,) or (m and group.dtype.kind not in "iu"):
                 raise InputError(f"RowBlock.group must be an int array of shape ({m},) or None")
             group = group.astype(np.int64)
         object.__setattr__(self, "cols", _readonly(cols))
@@ -294,17 +296,17 @@ def contour_rows(
     n_a = np.asarray(normals, dtype=float)
     if n_a.shape != p_a.shape:
         raise InputError(f"normals must have shape {p_a.shape}, got {n_a.shape}")
-    length = np.linalg.norm(n_a, axis=1)
-    if not np.all(np.isfinite(length) & (length > 0)):
+    length = np.sqrt(np.add.reduce(n_a * n_a, axis=1))  # np.linalg.norm's value, without its dispatch
+    if not (np.isfinite(length) & (length > 0)).all():
         raise InputError("normals must be finite and non-zero")
     n_a = n_a / length[:, None]
     M, _, k = d_a.shape
     c = _as_cols(cols, k)
     s = _per_point(sigma, M, "sigma", float)
     g = None if group is None else _per_point(group, M, "group", np.int64)
-    if np.any(np.isnan(s) | (s <= 0)):
+    if (np.isnan(s) | (s <= 0)).any():
         raise InputError("sigma must be > 0 (use inf to skip a point)")
-    keep = np.all(np.isfinite(t_a), axis=1) & np.isfinite(s)
+    keep = np.isfinite(t_a).all(axis=1) & np.isfinite(s)
     r = np.einsum("mi,mi->m", n_a[keep], t_a[keep] - p_a[keep])
     J = np.einsum("mi,mik->mk", n_a[keep], d_a[keep])
     return RowBlock(c, J, r, s[keep], "contour", None if g is None else g[keep])
