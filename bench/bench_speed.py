@@ -21,6 +21,10 @@ a 600-frame analysis. For each it measures, in one run:
   from ``$GAITFIT_SHARED_DATA/multicam/pose2sim_demo``) as a process, and Pose2Sim's own post-2D
   chain where Pose2Sim is installed (skipped with the reason otherwise).
 
+``reference_s`` before each trial is a fixed single-thread workload (small linear solves in a
+Python loop, the kind of work the fits do): this machine's speed drifts by 20–30 % from hour to
+hour, and the figures of two runs compare only with their reference times beside them.
+
 ``--profile`` also runs the first trial's analysis in this process with one job under cProfile and
 puts the top of the profile (by cumulative time) into the JSON (``profile``), to see where the time
 goes before optimising. Prints one JSON document.
@@ -237,6 +241,23 @@ def pose2sim_fit_keypoints(work: Path) -> dict:
     return doc
 
 
+def reference_seconds() -> float:
+    """The fastest of three runs of a fixed single-thread workload: 20 000 solves of a 12 × 12 system."""
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(12, 12))
+    A = A @ A.T + 12.0 * np.eye(12)
+    b = rng.normal(size=12)
+    best = float("inf")
+    for _ in range(3):
+        t = time.perf_counter()
+        for _ in range(20_000):
+            np.linalg.solve(A, b)
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
 def growth(trials: dict) -> dict:
     """Seconds per frame of each treadmill trial over the shortest one's (1 = no growth with length)."""
     tread = sorted((int(k[1:]), v["s_per_frame"]) for k, v in trials.items() if k.startswith("t"))
@@ -261,9 +282,11 @@ def main() -> None:
     doc: dict = {"machine": {"python": platform.python_version(), "cpus": os.cpu_count()}, "trials": {}}
     for name in args.trials:
         trial = synth(work, name)
+        ref = reference_seconds()
         dec = decode_seconds(trial)
         run = analyze(trial, work / f"{name}_results")
         run.update(decode_s=round(dec, 3), times_decode=round(run["wall_s"] / dec, 1))
+        run["reference_s"] = round(ref, 3)
         doc["trials"][name] = run
         print(json.dumps({name: run}), file=sys.stderr)
     doc["s_per_frame_growth"] = growth(doc["trials"])
