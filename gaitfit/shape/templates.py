@@ -437,7 +437,12 @@ class ContourTemplate:
 
         For one segment (end points and side vector of shape (3,)), the same expressions as
         :meth:`evaluate` (so the same numbers), for what needs the outline only (the fitting
-        meshes of the visibility test). Raises ValueError where :meth:`evaluate` would.
+        meshes of the visibility test).
+
+        Raises
+        ------
+        ValueError
+            Coincident end points, or a side vector parallel to the axis (as :meth:`evaluate`).
         """
         pk, pf, s = (np.asarray(v, dtype=float) for v in (p_k, p_f, side))
         ah, L = _normalise(pf - pk)
