@@ -35,9 +35,9 @@ __all__ = [
     "Rendering",
     "face_adjacency",
     "index_buffer",
-    "projected_mesh",
     "occlusion_edges",
     "pixel_points",
+    "projected_mesh",
     "render",
     "silhouette_contour",
 ]

@@ -126,6 +126,23 @@ def _normalise(v: NDArray) -> tuple[NDArray, NDArray]:
     return v / np.where(n > 0, n, 1.0)[..., None], n
 
 
+def _side_normal(s: NDArray, ah: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+    """n_a: the side vector s (..., 3) made perpendicular to the unit axis â and normalised.
+
+    Returns s·â, n_a and |s − (s·â)·â| (:meth:`ContourTemplate.evaluate`, (4.9)).
+
+    Raises
+    ------
+    ValueError
+        A side vector parallel to the axis.
+    """
+    sa = np.add.reduce(s * ah, axis=-1)
+    na, gn = _normalise(s - sa[..., None] * ah)
+    if (gn <= 1e-9 * _norm(s)).any():
+        raise ValueError("side must not be parallel to the segment axis")
+    return sa, na, gn
+
+
 _EYE = {2: np.eye(2), 3: np.eye(3)}
 _SIGMA = np.array([1.0, -1.0])  # left (+n_a), right (−n_a)
 for _a in (*_EYE.values(), _SIGMA):
@@ -394,11 +411,7 @@ class ContourTemplate:
             if side is None:
                 raise ValueError("side is required for templates in 3D (the template plane)")
             s = np.broadcast_to(np.asarray(side, dtype=float), batch + (3,))
-            sa = np.add.reduce(s * ah, axis=-1)
-            g = s - sa[..., None] * ah
-            na, gn = _normalise(g)
-            if (gn <= 1e-9 * _norm(s)).any():
-                raise ValueError("side must not be parallel to the segment axis")
+            sa, na, gn = _side_normal(s, ah)
             Pn = (eye - na[..., :, None] * na[..., None, :]) / gn[..., None, None]
             dg_dah = -sa[..., None, None] * eye - ah[..., :, None] * s[..., None, :]
             dna_da = Pn @ dg_dah @ da_hat
@@ -448,10 +461,7 @@ class ContourTemplate:
         ah, L = _normalise(pf - pk)
         if L <= 0:
             raise ValueError("p_k and p_f must differ")
-        sa = np.add.reduce(s * ah, axis=-1)
-        na, gn = _normalise(s - sa * ah)
-        if gn <= 1e-9 * _norm(s):
-            raise ValueError("side must not be parallel to the segment axis")
+        na = _side_normal(s, ah)[1]
         uu = _even_u(int(n))
         d = self._on_grid(uu)[0]
         pm = (1.0 - uu)[:, None] * pk[None, :] + uu[:, None] * pf[None, :]
