@@ -19,10 +19,12 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from gaitfit.camera import Camera
-from gaitfit.estimation import RowBlock, contour_rows
+from gaitfit.errors import InputError
+from gaitfit.estimation import RowBlock
 from gaitfit.fit.contour_model import (
     ContourPoints,
     FittingModel,
@@ -59,6 +61,43 @@ def floor_contact_rows(
     return RowBlock(np.asarray(cols), J[None, :], np.array([-soles[j, 2]]), np.array([sigma_m]), "floor")
 
 
+@njit(cache=True, nogil=True)
+def _camera_rows(p, dp_dx, index, targets, normals, take, group, J, r, g, start):  # noqa: D417
+    """Write one camera's (6.10) rows into J, r, g from row ``start``; (rows end, any finite, bad normal).
+
+    Row of correspondence j (point i = index[j], p_i finite, z_j finite): with n̂ = n_j/|n_j|,
+    r = n̂ᵀ(z_j − p_i) and J[c] = n̂ᵀ·∂p_i/∂x[take[c]]; the arithmetic of
+    :func:`gaitfit.estimation.contour_rows` (n̂ₓaₓ + n̂ᵧaᵧ), so the rows are bit-equal to it. A
+    normal of a finite point that is not finite and non-zero stops with the flag set.
+    """
+    m = start
+    finite = False
+    for j in range(index.shape[0]):
+        i = index[j]
+        px = p[i, 0]
+        py = p[i, 1]
+        if not (np.isfinite(px) and np.isfinite(py)):
+            continue
+        finite = True
+        nx = normals[j, 0]
+        ny = normals[j, 1]
+        length = np.sqrt(nx * nx + ny * ny)
+        if not (np.isfinite(length) and length > 0.0):
+            return m, finite, True
+        tx = targets[j, 0]
+        ty = targets[j, 1]
+        if not (np.isfinite(tx) and np.isfinite(ty)):
+            continue
+        nx = nx / length
+        ny = ny / length
+        r[m] = nx * (tx - px) + ny * (ty - py)
+        for c in range(take.shape[0]):
+            J[m, c] = nx * dp_dx[i, 0, take[c]] + ny * dp_dx[i, 1, take[c]]
+        g[m] = group
+        m += 1
+    return m, finite, False
+
+
 def contour_blocks(
     projected: Sequence[ContourPoints],
     obs: Sequence[ContourObservations],
@@ -69,30 +108,38 @@ def contour_blocks(
     """The (6.10) rows of every camera's fixed correspondences: one block, the camera as each row's group.
 
     Camera by camera in order, the points of a camera in the order of its correspondences (a
-    point whose model contour has no outline at this state is left out). ``take`` selects the
-    columns of ∂p/∂x that the state columns ``cols`` are (all by default). Empty when no camera
-    has a correspondence.
+    point whose model contour has no outline at this state is left out); the rows of
+    :func:`gaitfit.estimation.contour_rows` of those points, in one compiled pass (a frame's rows
+    are built some twenty times a fit). ``take`` selects the columns of ∂p/∂x that the state
+    columns ``cols`` are (all by default). Empty when no camera has a correspondence.
+
+    Raises
+    ------
+    InputError
+        ``sigma_px`` is not > 0, or a normal of a point with an outline is not finite and non-zero.
     """
-    p, J, targets, normals, group = [], [], [], [], []
+    if not sigma_px > 0:
+        raise InputError("sigma must be > 0 (use inf to skip a point)")
+    total = sum(o.index.size for o in obs)
+    if total == 0:
+        return []
+    n_par = projected[0].dp_dx.shape[-1]
+    cols_taken = np.arange(n_par) if take is None else np.asarray(take, dtype=np.intp)
+    J = np.empty((total, cols_taken.size))
+    r, g = np.empty(total), np.empty(total, np.int64)
+    m, finite = 0, False
     for k, (cp, o) in enumerate(zip(projected, obs, strict=True)):
         if o.index.size == 0:
             continue
-        pk = cp.p[o.index]
-        ok = np.isfinite(pk).all(axis=1)
-        if not ok.any():
-            continue
-        idx = o.index[ok]
-        p.append(pk[ok])
-        J.append(cp.dp_dx[idx] if take is None else cp.dp_dx[idx][..., take])
-        targets.append(o.targets[ok])
-        normals.append(o.normals[ok])
-        group.append(np.full(idx.size, k))
-    if not p:
+        m, seen, bad = _camera_rows(cp.p, cp.dp_dx, o.index, o.targets, o.normals, cols_taken, k, J, r, g, m)
+        if bad:
+            raise InputError("normals must be finite and non-zero")
+        finite |= seen
+    if not finite:
         return []
-    if len(p) == 1:
-        return [contour_rows(p[0], J[0], targets[0], normals[0], sigma_px, cols, group=group[0])]
-    cat = np.concatenate
-    return [contour_rows(cat(p), cat(J), cat(targets), cat(normals), sigma_px, cols, group=cat(group))]
+    if not np.isfinite(sigma_px):
+        m = 0  # σ = inf skips every point
+    return [RowBlock(np.asarray(cols), J[:m], r[:m], np.full(m, float(sigma_px)), "contour", g[:m])]
 
 
 def frame_rows(

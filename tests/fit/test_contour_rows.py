@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from gaitfit.body import lengths_from_height, load_model
+from gaitfit.errors import InputError
 from gaitfit.estimation import contour_rows
-from gaitfit.fit.contour_model import FittingModel, contours_in_cameras
+from gaitfit.fit.contour_model import ContourPoints, FittingModel, contours_in_cameras
 from gaitfit.fit.contour_rows import contour_blocks
 from gaitfit.fit.contour_settings import ContourFitSettings
 from gaitfit.fit.correspondences import ContourObservations, correspondences
@@ -43,3 +45,36 @@ def test_one_block_holds_every_cameras_rows_in_order() -> None:
     assert np.all(np.diff(block.group) >= 0)
     none = [ContourObservations(o.index[:0], o.targets[:0], o.normals[:0], o.n_points, 0) for o in obs]
     assert contour_blocks(projected, none, settings.sigma_px, cols) == []
+
+
+def test_blocks_take_columns_skip_points_without_outline_and_reject_bad_normals() -> None:
+    """The compiled rows against contour_rows on hand-made points: take, nan points, bad input."""
+    rng = np.random.default_rng(5)
+    M, n_par = 9, 7
+    p, dp = rng.normal(100.0, 20.0, (M, 2)), rng.normal(0.0, 50.0, (M, 2, n_par))
+    p[[1, 6]] = np.nan  # no outline at this state
+    cp = ContourPoints(("a",), p, np.zeros((M, 2)), dp, np.zeros((M, 3)), np.zeros(M, int),
+                       np.zeros(M, int), np.zeros(M), np.ones(M, bool))  # fmt: skip
+    index = np.array([0, 1, 2, 5, 6, 8])
+    targets, normals = p[index] + rng.normal(0.0, 2.0, (6, 2)), rng.normal(0.0, 3.0, (6, 2))
+    targets[3] = np.nan  # no edge found (contour_rows skips the row)
+    o = ContourObservations(index, targets, normals, M, 6)
+    take, cols = np.array([0, 2, 3, 6]), np.array([10, 11, 12, 13])
+    (block,) = contour_blocks([cp, cp], [o, o], 0.7, cols, take)
+    ok = np.isfinite(p[index]).all(axis=1)
+    own = contour_rows(p[index][ok], dp[index][ok][..., take], targets[ok], normals[ok], 0.7, cols)
+    assert own.n_rows == 3
+    np.testing.assert_array_equal(block.r, np.tile(own.r, 2))
+    np.testing.assert_array_equal(block.J, np.tile(own.J, (2, 1)))
+    np.testing.assert_array_equal(block.group, [0, 0, 0, 1, 1, 1])
+    np.testing.assert_array_equal(block.sigma, 0.7)
+    np.testing.assert_array_equal(block.cols, cols)
+    (skipped,) = contour_blocks([cp], [o], np.inf, cols, take)
+    assert skipped.n_rows == 0
+    bad = ContourObservations(index, targets, np.where(np.arange(6)[:, None] == 2, 0.0, normals), M, 6)
+    with pytest.raises(InputError, match="normals must be finite and non-zero"):
+        contour_blocks([cp], [bad], 0.7, cols, take)
+    with pytest.raises(InputError, match="sigma must be > 0"):
+        contour_blocks([cp], [o], 0.0, cols, take)
+    only_nan = ContourObservations(np.array([1, 6]), targets[:2], normals[:2], M, 2)
+    assert contour_blocks([cp], [only_nan], 0.7, cols, take) == []
