@@ -99,21 +99,25 @@ def assemble(blocks: object, u: int, sparse: bool) -> RowSystem:
     groups = np.concatenate(
         [b.group if b.group is not None else np.full(b.n_rows, -1, np.int64) for b in blocks]
     )
-    starts = np.concatenate([[0], np.cumsum(sizes)])
+    starts = [0]
+    for m in sizes[:-1]:
+        starts.append(starts[-1] + m)
     if sparse:
         ri = np.concatenate(
-            [
-                np.repeat(np.arange(s, s + b.n_rows), b.cols.size)
-                for s, b in zip(starts[:-1], blocks, strict=True)
-            ]
+            [np.repeat(np.arange(s, s + b.n_rows), b.cols.size) for s, b in zip(starts, blocks, strict=True)]
         )
         ci = np.concatenate([np.tile(b.cols, b.n_rows) for b in blocks])
         data = np.concatenate([b.J.ravel() for b in blocks])
         A: NDArray | sp.csr_matrix = sp.csr_matrix((data, (ri, ci)), shape=(n, u))
     else:
         A = np.zeros((n, u))
-        for s, b in zip(starts[:-1], blocks, strict=True):
-            A[np.ix_(np.arange(s, s + b.n_rows), b.cols)] = b.J
+        for s, b in zip(starts, blocks, strict=True):
+            # cols in increasing order without a gap (the usual): a slice, no index arrays
+            c0, k = (int(b.cols[0]), b.cols.size) if b.cols.size else (0, 0)
+            if k and int(b.cols[-1]) - c0 == k - 1 and (k == 1 or bool((b.cols[1:] > b.cols[:-1]).all())):
+                A[s : s + b.n_rows, c0 : c0 + k] = b.J
+            else:
+                A[s : s + b.n_rows, b.cols] = b.J
     return RowSystem(A, dy, sigma, kinds, groups)
 
 

@@ -454,3 +454,25 @@ def test_the_sparse_condition_number_is_reproducible_and_leaves_the_global_rando
     assert conditions[0] == conditions[1] == conditions[2]
     # the 1-norm condition (estimated) and the dense path's 2-norm one agree within a small factor
     assert 0.1 * dense.condition <= conditions[0] <= 10 * dense.condition
+
+
+def test_assembled_design_matrix_puts_every_block_in_its_columns():
+    """Dense A (slices for runs of columns, index arrays otherwise) equals the sparse A and a loop."""
+    from gaitfit.estimation.design import assemble
+
+    rng = np.random.default_rng(2)
+    col_sets = [np.arange(3, 8), np.array([0, 2, 9]), np.array([6, 1, 4]), np.array([5]), np.arange(10)]
+    blocks = [
+        RowBlock(c, rng.normal(size=(m, c.size)), rng.normal(size=m), np.ones(m), "k", None)
+        for c, m in zip(col_sets, (4, 3, 2, 1, 5), strict=True)
+    ]
+    dense, sparse = assemble(blocks, 10, False), assemble(blocks, 10, True)
+    want, row = np.zeros((15, 10)), 0
+    for b in blocks:
+        for i in range(b.n_rows):
+            for j, c in enumerate(b.cols):
+                want[row + i, c] = b.J[i, j]
+        row += b.n_rows
+    np.testing.assert_array_equal(dense.A, want)
+    np.testing.assert_array_equal(sparse.A.toarray(), want)
+    np.testing.assert_array_equal(dense.dy, np.concatenate([b.r for b in blocks]))
