@@ -14,8 +14,9 @@ a_i = n_iᵀ(z_i − p_i) are the observations of (6.8).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -24,7 +25,7 @@ from gaitfit.camera import Camera
 from gaitfit.fit.contour_model import ContourPoints, FittingModel, contours_in_cameras
 from gaitfit.fit.contour_settings import ContourFitSettings
 from gaitfit.image import search_edges
-from gaitfit.render.labels import sample_labels, shape_label_crop
+from gaitfit.render.labels import shape_labels_at
 from gaitfit.shape.fitting_mesh import shape_meshes
 
 __all__ = ["ContourObservations", "correspondences", "visible_contour_points"]
@@ -55,15 +56,13 @@ class ContourObservations:
 
 def visible_contour_points(
     contours: ContourPoints,
-    labels: NDArray,
+    labels_at: Callable[[NDArray], NDArray],
     *,
     inside_px: float = 1.5,
     outside_px: float = 1.5,
     require_background_outside: bool = True,
     hip_zone: float = 0.3,
     hip_zone_shapes: Sequence[str] = ("thigh_l", "thigh_r"),
-    origin: tuple[int, int] = (0, 0),
-    image: tuple[int, int] | None = None,
 ) -> NDArray:
     """Which contour points are silhouette edges of their own shape (R5.5, R7.6).
 
@@ -77,13 +76,13 @@ def visible_contour_points(
     Parameters
     ----------
     contours : ContourPoints
-    labels : ndarray of int, shape (H, W)
-        Shape label per pixel, −1 = background (the index buffer mapped to shapes).
+    labels_at : callable
+        ``labels_at(q)`` → the shape label (−1 background, −2 outside the image) at the nearest
+        pixel of each image point q (Q, 2), in one call: :func:`gaitfit.render.labels.
+        shape_labels_at` of the fitting model's meshes, or :func:`~gaitfit.render.labels.
+        sample_labels` of a label image.
     hip_zone_shapes : sequence of str
         Shapes whose proximal part is left out.
-    origin, image : optional
-        ``labels`` is a crop (:func:`gaitfit.render.labels.shape_label_crop`) at ``origin``
-        (x0, y0) of an image of size ``image`` (width, height).
 
     Returns
     -------
@@ -91,12 +90,16 @@ def visible_contour_points(
     """
     p, n = contours.p, contours.normals
     own = contours.label
-    inner = sample_labels(labels, p - inside_px * n, origin, image)
-    inner2 = sample_labels(labels, p - (inside_px + 1.0) * n, origin, image)
+    M = p.shape[0]
+    probes = [p - inside_px * n, p - (inside_px + 1.0) * n]
+    if require_background_outside:
+        probes.append(p + outside_px * n)
+    sampled = labels_at(np.concatenate(probes))
+    inner, inner2 = sampled[:M], sampled[M : 2 * M]
     inner = np.where(inner == -1, inner2, inner)
     keep = contours.valid & (inner == own)
     if require_background_outside:
-        keep &= sample_labels(labels, p + outside_px * n, origin, image) == -1
+        keep &= sampled[2 * M :] == -1
     if hip_zone > 0:
         hip = np.isin(np.asarray(contours.shapes, dtype=object)[own], list(hip_zone_shapes))
         keep &= ~(hip & (contours.u < hip_zone))
@@ -142,9 +145,8 @@ def correspondences(
     out = []
     for cam, mask, cp in zip(cameras, masks, projected, strict=True):
         if meshes is not None:
-            labels, origin = shape_label_crop(cam, meshes)
             keep = visible_contour_points(
-                cp, labels, hip_zone=settings.hip_zone, origin=origin, image=(cam.width, cam.height)
+                cp, partial(shape_labels_at, cam, meshes), hip_zone=settings.hip_zone
             )
         else:
             keep = cp.valid.copy()
@@ -169,4 +171,3 @@ def correspondences(
         targets = em.targets[found] if em is not None else np.zeros((0, 2))
         out.append(ContourObservations(sel, targets, cp.normals[sel], len(cp), int(idx.size)))
     return out
-

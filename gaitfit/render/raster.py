@@ -19,6 +19,7 @@ from numba import njit
 
 __all__ = [
     "occlusion_kernel",
+    "pixel_faces_kernel",
     "rasterize_kernel",
     "shade_kernel",
     "vertex_normals_kernel",
@@ -30,6 +31,80 @@ def _is_top_left(x0: float, y0: float, x1: float, y1: float) -> bool:
     # For a triangle that is clockwise on screen (y down), edge 0→1 is a top edge when it is
     # horizontal and runs to the right, a left edge when it runs upwards.
     return (y0 == y1 and x1 > x0) or (y1 < y0)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _face_setup(px, lz, faces, f, height, width):  # noqa: D417
+    """Screen set-up of face f: the triangle made clockwise, its clipped box, edge flags, 1/l_z.
+
+    Returns (drawn, sb, sc, x_lo, x_hi, y_lo, y_hi, ax, ay, bx, by, cx, cy, tl_a, tl_b, tl_c,
+    inv_area, iza, izb, izc); ``drawn`` is False for a degenerate face or one outside the image.
+    Vertices b and c are swapped for a counter-clockwise face; sb, sc are the buffer slots of
+    their weights, so that the weights keep the order of ``faces`` (no back-face culling).
+    """
+    ia = faces[f, 0]
+    ib = faces[f, 1]
+    ic = faces[f, 2]
+    ax = px[ia, 0]
+    ay = px[ia, 1]
+    bx = px[ib, 0]
+    by = px[ib, 1]
+    cx = px[ic, 0]
+    cy = px[ic, 1]
+    area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+    sb = 1
+    sc = 2
+    drawn = area != 0.0 and math.isfinite(area)
+    if area < 0.0:
+        ib, ic = ic, ib
+        bx, cx = cx, bx
+        by, cy = cy, by
+        sb = 2
+        sc = 1
+        area = -area
+    x_lo = 0
+    x_hi = -1
+    y_lo = 0
+    y_hi = -1
+    if drawn:
+        x_lo = max(0, int(math.ceil(min(ax, bx, cx))))
+        x_hi = min(width - 1, int(math.floor(max(ax, bx, cx))))
+        y_lo = max(0, int(math.ceil(min(ay, by, cy))))
+        y_hi = min(height - 1, int(math.floor(max(ay, by, cy))))
+        drawn = x_lo <= x_hi and y_lo <= y_hi
+    tl_a = _is_top_left(bx, by, cx, cy)  # edge b→c, opposite a
+    tl_b = _is_top_left(cx, cy, ax, ay)  # edge c→a, opposite b
+    tl_c = _is_top_left(ax, ay, bx, by)  # edge a→b, opposite c
+    inv_area = 1.0 / area if drawn else 0.0
+    iza = 1.0 / lz[ia] if drawn else 0.0
+    izb = 1.0 / lz[ib] if drawn else 0.0
+    izc = 1.0 / lz[ic] if drawn else 0.0
+    return (
+        drawn, sb, sc, x_lo, x_hi, y_lo, y_hi,
+        ax, ay, bx, by, cx, cy, tl_a, tl_b, tl_c, inv_area, iza, izb, izc,
+    )  # fmt: skip
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _pixel_weights(fx, fy, ax, ay, bx, by, cx, cy, tl_a, tl_b, tl_c, inv_area, iza, izb, izc):  # noqa: D417
+    """(inside, p_a, p_b, p_c, l_z) at the pixel centre (fx, fy): edge functions, fill rule, depth.
+
+    p_i = λ_i/l_z,i with the screen-space weights λ_i (edge function / doubled area) and
+    l_z = 1/Σp_i (see :func:`rasterize_kernel`); all zero when the centre is outside.
+    """
+    wa = (cx - bx) * (fy - by) - (cy - by) * (fx - bx)
+    if wa < 0.0 or (wa == 0.0 and not tl_a):
+        return False, 0.0, 0.0, 0.0, 0.0
+    wb = (ax - cx) * (fy - cy) - (ay - cy) * (fx - cx)
+    if wb < 0.0 or (wb == 0.0 and not tl_b):
+        return False, 0.0, 0.0, 0.0, 0.0
+    wc = (bx - ax) * (fy - ay) - (by - ay) * (fx - ax)
+    if wc < 0.0 or (wc == 0.0 and not tl_c):
+        return False, 0.0, 0.0, 0.0, 0.0
+    pa = wa * inv_area * iza
+    pb = wb * inv_area * izb
+    pc = wc * inv_area * izc
+    return True, pa, pb, pc, 1.0 / (pa + pb + pc)
 
 
 @njit(cache=True, nogil=True)
@@ -64,66 +139,74 @@ def rasterize_kernel(px, lz, faces, face_ok, index, bary, depth):  # noqa: D417
     for f in range(faces.shape[0]):
         if not face_ok[f]:
             continue
-        ia = faces[f, 0]
-        ib = faces[f, 1]
-        ic = faces[f, 2]
-        ax = px[ia, 0]
-        ay = px[ia, 1]
-        bx = px[ib, 0]
-        by = px[ib, 1]
-        cx = px[ic, 0]
-        cy = px[ic, 1]
-        area = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
-        if not (area != 0.0 and math.isfinite(area)):
+        (drawn, sb, sc, x_lo, x_hi, y_lo, y_hi,
+         ax, ay, bx, by, cx, cy, tl_a, tl_b, tl_c, inv_area, iza, izb, izc) = _face_setup(
+            px, lz, faces, f, height, width
+        )  # fmt: skip
+        if not drawn:
             continue
-        # Orient every triangle clockwise on screen; remember which buffer slot each vertex
-        # feeds so that the weights keep the order of ``faces`` (no back-face culling).
-        sb = 1
-        sc = 2
-        if area < 0.0:
-            ib, ic = ic, ib
-            bx, cx = cx, bx
-            by, cy = cy, by
-            sb = 2
-            sc = 1
-            area = -area
-        x_lo = max(0, int(math.ceil(min(ax, bx, cx))))
-        x_hi = min(width - 1, int(math.floor(max(ax, bx, cx))))
-        y_lo = max(0, int(math.ceil(min(ay, by, cy))))
-        y_hi = min(height - 1, int(math.floor(max(ay, by, cy))))
-        if x_lo > x_hi or y_lo > y_hi:
-            continue
-        tl_a = _is_top_left(bx, by, cx, cy)  # edge b→c, opposite a
-        tl_b = _is_top_left(cx, cy, ax, ay)  # edge c→a, opposite b
-        tl_c = _is_top_left(ax, ay, bx, by)  # edge a→b, opposite c
-        inv_area = 1.0 / area
-        iza = 1.0 / lz[ia]
-        izb = 1.0 / lz[ib]
-        izc = 1.0 / lz[ic]
         for y in range(y_lo, y_hi + 1):
             fy = float(y)
             for x in range(x_lo, x_hi + 1):
-                fx = float(x)
-                wa = (cx - bx) * (fy - by) - (cy - by) * (fx - bx)
-                if wa < 0.0 or (wa == 0.0 and not tl_a):
-                    continue
-                wb = (ax - cx) * (fy - cy) - (ay - cy) * (fx - cx)
-                if wb < 0.0 or (wb == 0.0 and not tl_b):
-                    continue
-                wc = (bx - ax) * (fy - ay) - (by - ay) * (fx - ax)
-                if wc < 0.0 or (wc == 0.0 and not tl_c):
-                    continue
-                pa = wa * inv_area * iza
-                pb = wb * inv_area * izb
-                pc = wc * inv_area * izc
-                inv_z = pa + pb + pc
-                z = 1.0 / inv_z
-                if z < depth[y, x]:
+                inside, pa, pb, pc, z = _pixel_weights(
+                    float(x), fy, ax, ay, bx, by, cx, cy, tl_a, tl_b, tl_c, inv_area, iza, izb, izc
+                )
+                if inside and z < depth[y, x]:
                     depth[y, x] = z
                     index[y, x] = f + 1
                     bary[y, x, 0] = pa * z
                     bary[y, x, sb] = pb * z
                     bary[y, x, sc] = pc * z
+
+
+@njit(cache=True, nogil=True)
+def pixel_faces_kernel(px, lz, faces, face_ok, height, width, row_start, qx, index, depth):  # noqa: D417
+    """:func:`rasterize_kernel`'s index buffer at a few pixels only: the face seen at each.
+
+    Parameters
+    ----------
+    px, lz, faces, face_ok
+        As :func:`rasterize_kernel`.
+    height, width : int
+        Size of the buffer the pixels lie in.
+    row_start : ndarray, shape (height + 1,), int64
+        The pixels of row y are ``row_start[y] ≤ j < row_start[y + 1]``.
+    qx : ndarray, shape (Q,), int64
+        Column of each pixel, increasing within a row, no pixel twice.
+    index : ndarray, shape (Q,), int32
+        Initialised to 0; receives face id + 1, as the index buffer at that pixel.
+    depth : ndarray, shape (Q,), float32
+        Initialised to +inf.
+
+    Notes
+    -----
+    The same face set-up, fill rule, depth arithmetic and float32 depth test as
+    :func:`rasterize_kernel`, so each value equals the full buffer's at that pixel; the cost is
+    per face and row of its box, not per pixel of the box.
+    """
+    for f in range(faces.shape[0]):
+        if not face_ok[f]:
+            continue
+        (drawn, _, _, x_lo, x_hi, y_lo, y_hi,
+         ax, ay, bx, by, cx, cy, tl_a, tl_b, tl_c, inv_area, iza, izb, izc) = _face_setup(
+            px, lz, faces, f, height, width
+        )  # fmt: skip
+        if not drawn:
+            continue
+        for y in range(y_lo, y_hi + 1):
+            fy = float(y)
+            for j in range(row_start[y], row_start[y + 1]):
+                x = qx[j]
+                if x < x_lo:
+                    continue
+                if x > x_hi:
+                    break
+                inside, _, _, _, z = _pixel_weights(
+                    float(x), fy, ax, ay, bx, by, cx, cy, tl_a, tl_b, tl_c, inv_area, iza, izb, izc
+                )
+                if inside and z < depth[j]:
+                    depth[j] = z
+                    index[j] = f + 1
 
 
 @njit(cache=True, nogil=True)

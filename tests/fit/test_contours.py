@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import cv2
@@ -17,7 +18,7 @@ from gaitfit.fit.contour_model import FittingModel, model_contours, project_cont
 from gaitfit.fit.contour_settings import ContourFitSettings
 from gaitfit.fit.correspondences import correspondences, visible_contour_points
 from gaitfit.render import render
-from gaitfit.render.labels import shape_label_image
+from gaitfit.render.labels import sample_labels, shape_label_image, shape_labels_at
 from gaitfit.shape import cones_from_model, templates_from_model
 from gaitfit.shape.fitting_mesh import shape_meshes
 from gaitfit.synth.trial import SynthOptions, synthesize
@@ -136,7 +137,10 @@ def test_visibility_drops_far_leg_behind_near_leg(trial: Trial) -> None:
     x[model.dof_index("knee_flex_r")] = np.radians(40)  # the right shank crosses the left one
     cp = model_contours(model, trial.cones, cam, x, trial.lengths, 24, templates=trial.templates)
     meshes = shape_meshes(model, trial.cones, x, trial.lengths, templates=trial.templates)
-    keep = visible_contour_points(cp, shape_label_image(cam, meshes), hip_zone=0.0)
+    image = shape_label_image(cam, meshes)
+    keep = visible_contour_points(cp, partial(shape_labels_at, cam, meshes), hip_zone=0.0)
+    # the labels rendered at the probed pixels only decide as the whole label image
+    assert np.array_equal(keep, visible_contour_points(cp, partial(sample_labels, image), hip_zone=0.0))
 
     # independent reference: the near (right) leg rendered alone
     names = np.array(cp.shapes)
@@ -155,7 +159,7 @@ def test_visibility_drops_far_leg_behind_near_leg(trial: Trial) -> None:
     near_pts = np.isin(names[cp.label], ["thigh_r", "shank_r"])
     assert keep[near_pts].mean() > 0.6
     # the thigh-top zone is dropped on request (ch. 10.2)
-    keep_hz = visible_contour_points(cp, shape_label_image(cam, meshes), hip_zone=0.3)
+    keep_hz = visible_contour_points(cp, partial(sample_labels, image), hip_zone=0.3)
     thighs = np.isin(names[cp.label], ["thigh_l", "thigh_r"]) & (cp.u < 0.3)
     assert not keep_hz[thighs].any()
 

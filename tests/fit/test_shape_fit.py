@@ -8,12 +8,13 @@ import numpy as np
 import pytest
 
 from gaitfit.body import landmark_positions, lengths_from_height, load_model
+from gaitfit.camera import Camera
 from gaitfit.estimation.numdiff import check_jacobian
 from gaitfit.fit.contour_model import FittingModel, project_contours, world_shapes
 from gaitfit.fit.contour_rows import floor_contact_rows
 from gaitfit.fit.contour_settings import ContourFitSettings
 from gaitfit.fit.shape_fit import contour_fit_shape
-from gaitfit.render.labels import shape_label_crop, shape_label_image
+from gaitfit.render.labels import sample_labels, shape_label_crop, shape_label_image, shape_labels_at
 from gaitfit.shape import cones_from_model, templates_from_model
 from gaitfit.shape.fitting_mesh import shape_meshes
 from gaitfit.synth import default_rig, mean_gait
@@ -163,6 +164,30 @@ def test_label_crop_is_the_full_index_buffer(scene) -> None:  # noqa: ANN001
         # the same pixels up to a rounding flip on a triangle edge (principal point shifted by whole px)
         assert np.sum(got != full) <= 3
         assert np.array_equal(got[y0 : y0 + crop.shape[0], x0 : x0 + crop.shape[1]], crop)
+
+
+def test_labels_at_pixels_are_the_label_crops(scene) -> None:  # noqa: ANN001
+    """shape_labels_at renders only the probed pixels and must read exactly what the crop holds."""
+    model, lengths, cams, x, cones, templates = scene
+    rng = np.random.default_rng(3)
+    for f in (0, 2):
+        meshes = shape_meshes(model, cones, x[f], lengths, templates=templates)
+        for cam in cams:
+            crop, origin = shape_label_crop(cam, meshes)
+            h, w = crop.shape
+            # points all over the crop (the silhouette and its edges), around it, outside the image
+            q = np.vstack([
+                origin + rng.uniform(-0.5, 1.0, (3000, 2)) * [w, h],
+                rng.uniform(-20.0, 1.0, (50, 2)) * [cam.width, cam.height] / 10.0,
+                [[np.nan, 10.0], [np.inf, 0.0], [cam.width + 0.4, 5.0], [-0.6, 5.0]],
+            ])  # fmt: skip
+            q = np.vstack([q, q[:200]])  # the same pixel probed twice
+            want = sample_labels(crop, q, origin, (cam.width, cam.height))
+            got = shape_labels_at(cam, meshes, q)
+            assert np.array_equal(got, want)
+            assert (want >= 0).sum() > 300 and (want == -1).sum() > 300 and (want == -2).sum() >= 3
+    far = Camera.looking_at("away", [0.0, -3.0, 1.0], [0.0, -6.0, 1.0], 300.0, 320, 240)  # sees nothing
+    assert np.array_equal(shape_labels_at(far, meshes, np.array([[10.0, 10.0], [np.nan, 0.0]])), [-1, -2])
 
 
 def test_control_point_columns_against_central_differences(scene) -> None:  # noqa: ANN001
