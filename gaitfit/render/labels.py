@@ -9,6 +9,8 @@ are built on them.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -24,12 +26,12 @@ __all__ = ["sample_labels", "shape_label_crop", "shape_label_image", "shape_labe
 def _crop_box(camera: Camera, projected: tuple[NDArray, ...]) -> tuple[int, int, int, int] | None:
     """The box (x0, y0, x1, y1) of the projected meshes in the image, 2 px around; None if empty."""
     _, px, lz, _ = projected
-    q = px[(lz > NEAR_M) & np.isfinite(px).all(axis=1)]
-    if q.size == 0:
+    use = (lz > NEAR_M) & np.isfinite(px[:, 0]) & np.isfinite(px[:, 1])
+    if not use.any():
         return None
-    x0, y0 = (max(int(v), 0) for v in np.floor(q.min(axis=0)) - 2)
-    x1, y1 = np.ceil(q.max(axis=0)).astype(int) + 3
-    x1, y1 = min(int(x1), camera.width), min(int(y1), camera.height)
+    qx, qy = px[use, 0], px[use, 1]  # by column: an axis-0 min of an (n, 2) array costs ~30 µs
+    x0, y0 = max(math.floor(qx.min()) - 2, 0), max(math.floor(qy.min()) - 2, 0)
+    x1, y1 = min(math.ceil(qx.max()) + 3, camera.width), min(math.ceil(qy.max()) + 3, camera.height)
     if x1 <= x0 or y1 <= y0:
         return None
     return x0, y0, x1, y1
@@ -124,7 +126,7 @@ def _nearest_pixels(q: NDArray, image: tuple[int, int]) -> tuple[NDArray, NDArra
     """(labels −2 outside / −1 inside the image, the nearest pixels (M, 2), inside the image)."""
     iw, ih = image
     out = np.full(q.shape[0], -2, dtype=np.int64)
-    ok = np.all(np.isfinite(q), axis=1)
+    ok = np.isfinite(q[:, 0]) & np.isfinite(q[:, 1])
     c = np.rint(np.where(ok[:, None], q, -10)).astype(np.int64)
     ok &= (c[:, 0] >= 0) & (c[:, 0] < iw) & (c[:, 1] >= 0) & (c[:, 1] < ih)
     out[ok] = -1

@@ -183,8 +183,9 @@ def _projected(camera: Camera, v: NDArray, f: NDArray) -> tuple[NDArray, NDArray
         with np.errstate(divide="ignore", invalid="ignore"):
             r2 = (l_cam[:, 0] ** 2 + l_cam[:, 1] ** 2) / lz**2
         ok_v &= r2 < r2_max
-    ok_v &= np.isfinite(px).all(axis=1)
-    face_ok = ok_v[f].all(axis=1) if f.size else np.zeros(0, dtype=bool)
+    # column by column: numpy's reductions over an axis of length 2 or 3 cost ~20 µs here
+    ok_v &= np.isfinite(px[:, 0]) & np.isfinite(px[:, 1])
+    face_ok = ok_v[f[:, 0]] & ok_v[f[:, 1]] & ok_v[f[:, 2]] if f.size else np.zeros(0, dtype=bool)
     return px, lz, face_ok
 
 
