@@ -27,7 +27,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg as sla
+import scipy.linalg.lapack as lapack
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
@@ -219,10 +219,17 @@ def _solve(Ns: NDArray | sp.csc_matrix, bs: NDArray, mu: float, rank_tol: float)
             M = (Ns + sp.identity(u, format="csc") * (0.01 * rank_tol)).tocsc()
             return spla.splu(M).solve(bs)
     if mu > 0:
-        try:
-            return sla.cho_solve(sla.cho_factor(Ns + mu * np.eye(u)), bs)
-        except np.linalg.LinAlgError:
-            pass
+        M = np.array(Ns, dtype=float)
+        M.flat[:: u + 1] += mu
+        if not np.isfinite(M).all():
+            raise ValueError("the normal equations contain infs or NaNs")
+        # LAPACK's Cholesky directly (what cho_factor / cho_solve call, without their ~40 µs of
+        # argument handling: a per-frame fit solves some thirty 12×12 systems)
+        c, info = lapack.dpotrf(M, lower=0, clean=0, overwrite_a=1)
+        if info == 0:
+            y, info = lapack.dpotrs(c, bs, lower=0)
+            if info == 0:
+                return y
     return _pinv_solve(Ns, bs, rank_tol)
 
 

@@ -476,3 +476,18 @@ def test_assembled_design_matrix_puts_every_block_in_its_columns():
     np.testing.assert_array_equal(dense.A, want)
     np.testing.assert_array_equal(sparse.A.toarray(), want)
     np.testing.assert_array_equal(dense.dy, np.concatenate([b.r for b in blocks]))
+
+
+def test_damped_step_solves_the_marquardt_system_and_falls_back_when_not_positive_definite():
+    from gaitfit.estimation.design import _solve
+
+    rng = np.random.default_rng(4)
+    A = rng.normal(size=(30, 6))
+    Ns, bs = A.T @ A, rng.normal(size=6)
+    np.testing.assert_allclose(
+        _solve(Ns, bs, 0.1, 1e-10), np.linalg.solve(Ns + 0.1 * np.eye(6), bs), rtol=1e-12
+    )
+    indefinite = np.diag([1.0, 2.0, -3.0])  # + μI is not positive definite: the pseudo-inverse step
+    np.testing.assert_allclose(_solve(indefinite, np.ones(3), 0.5, 1e-10), [1.0, 0.5, -1 / 3], rtol=1e-12)
+    with pytest.raises(ValueError, match="infs or NaNs"):
+        _solve(np.full((2, 2), np.nan), np.ones(2), 0.1, 1e-10)
