@@ -112,12 +112,8 @@ def assemble(blocks: object, u: int, sparse: bool) -> RowSystem:
     else:
         A = np.zeros((n, u))
         for s, b in zip(starts, blocks, strict=True):
-            # cols in increasing order without a gap (the usual): a slice, no index arrays
-            c0, k = (int(b.cols[0]), b.cols.size) if b.cols.size else (0, 0)
-            if k and int(b.cols[-1]) - c0 == k - 1 and (k == 1 or bool((b.cols[1:] > b.cols[:-1]).all())):
-                A[s : s + b.n_rows, c0 : c0 + k] = b.J
-            else:
-                A[s : s + b.n_rows, b.cols] = b.J
+            run = b.col_run
+            A[s : s + b.n_rows, b.cols if run is None else run] = b.J
     return RowSystem(A, dy, sigma, kinds, groups)
 
 

@@ -128,6 +128,14 @@ def robust_scale(blocks: Sequence[RowBlock], kinds: Sequence[str]) -> float:
     return s if s > 0 else 1.0
 
 
+def _group_rows(group: NDArray) -> list[tuple[int, slice | NDArray]]:
+    """(label, rows) of each group in increasing order: slices when the labels are sorted (the usual)."""
+    if group.size > 1 and bool((group[1:] >= group[:-1]).all()):
+        cut = [0, *(np.flatnonzero(group[1:] != group[:-1]) + 1).tolist(), group.size]
+        return [(int(group[a]), slice(a, z)) for a, z in zip(cut[:-1], cut[1:], strict=True)]
+    return [(int(g), group == g) for g in np.unique(group)]
+
+
 def normal_block(
     blocks: Sequence[RowBlock],
     u: int,
@@ -182,22 +190,23 @@ def normal_block(
         n_rows += int(np.count_nonzero(w > 0))
         Aw = blk.J * (np.sqrt(w) / blk.sigma)[:, None]
         we = np.sqrt(w) * e
-        ix = np.ix_(blk.cols, blk.cols)
+        run = blk.col_run
+        ix, cb = (np.ix_(blk.cols, blk.cols), blk.cols) if run is None else ((run, run), run)
         if blk.group is None:
             N[ix] += Aw.T @ Aw
-            b[blk.cols] += Aw.T @ we
-        else:  # N and b as the sums of the groups' shares: no product computed twice
-            for g in np.unique(blk.group):
-                m = blk.group == g
-                Ng_part, bg_part = Aw[m].T @ Aw[m], Aw[m].T @ we[m]
-                N[ix] += Ng_part
-                b[blk.cols] += bg_part
-                Ng, bg = groups.setdefault(int(g), (np.zeros((u, u)), np.zeros(u)))
-                Ng[ix] += Ng_part
-                bg[blk.cols] += bg_part
-        if blk.kind == kind_for_groups and blk.group is not None:
-            for g in np.unique(blk.group):
-                m = blk.group == g
-                ss, c = group_ss.get(int(g), (0.0, 0))
-                group_ss[int(g)] = (ss + float(np.sum(blk.r[m] ** 2)), c + int(m.sum()))
+            b[cb] += Aw.T @ we
+            continue
+        parts = _group_rows(blk.group)
+        for g, m in parts:  # N and b as the sums of the groups' shares: no product computed twice
+            Ng_part, bg_part = Aw[m].T @ Aw[m], Aw[m].T @ we[m]
+            N[ix] += Ng_part
+            b[cb] += bg_part
+            Ng, bg = groups.setdefault(g, (np.zeros((u, u)), np.zeros(u)))
+            Ng[ix] += Ng_part
+            bg[cb] += bg_part
+        if blk.kind == kind_for_groups:
+            for g, m in parts:
+                r = blk.r[m]
+                ss, c = group_ss.get(g, (0.0, 0))
+                group_ss[g] = (ss + float(np.sum(r**2)), c + r.size)
     return NormalBlock(N, b, cost, wss, n_rows, group_ss, groups)

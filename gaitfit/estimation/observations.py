@@ -115,6 +115,21 @@ class RowBlock:
         """Number of rows m."""
         return int(self.r.shape[0])
 
+    @property
+    def col_run(self) -> slice | None:
+        """``slice(c0, c0 + k)`` when ``cols`` are c0, c0 + 1, …, c0 + k − 1 (the usual), else None.
+
+        Adding the block into a matrix by slices avoids index arrays (``np.ix_``), the larger
+        cost of a small block.
+        """
+        c = self.cols
+        if c.size == 0:
+            return None
+        c0, k = int(c[0]), c.size
+        if int(c[-1]) - c0 != k - 1 or (k > 1 and not bool((c[1:] > c[:-1]).all())):
+            return None
+        return slice(c0, c0 + k)
+
 
 # ---------------------------------------------------------------------------------------------
 # helpers

@@ -310,3 +310,30 @@ def test_a_group_that_alone_determines_an_unknown_well_is_left_out():
     nb = _block(A, C, y, np.zeros(3), np.zeros(0))
     assert 0 not in leave_one_group_out(nb, 3)
     assert 0 in leave_one_group_out(nb, 3, max_sd_growth=1e6)
+
+
+def test_groups_sorted_or_not_give_the_same_shares():
+    """Rows of a camera in one run (slices) or scattered (masks): the same N, b and group shares."""
+    rng = np.random.default_rng(8)
+    group = np.repeat([0, 1, 3], [6, 4, 5])
+    blk = RowBlock(np.arange(1, 5), rng.normal(size=(15, 4)), rng.normal(size=15), np.ones(15), "contour",
+                   group)  # fmt: skip
+    order = rng.permutation(15)
+    mixed = RowBlock(blk.cols, blk.J[order], blk.r[order], blk.sigma, "contour", group[order])
+    a, b = (normal_block([x], U, scale=0.8, robust_kinds=("contour",)) for x in (blk, mixed))
+    np.testing.assert_allclose(a.N, b.N, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(a.b, b.b, rtol=1e-12, atol=1e-12)
+    assert a.groups.keys() == b.groups.keys() == {0, 1, 3}
+    for g in a.groups:
+        np.testing.assert_allclose(a.groups[g][0], b.groups[g][0], rtol=1e-12, atol=1e-12)
+        assert a.group_ss[g][1] == b.group_ss[g][1] == int((group == g).sum())
+    np.testing.assert_allclose(sum(v[0] for v in a.groups.values()), a.N, rtol=1e-12, atol=1e-12)
+
+
+def test_column_run_of_a_block():
+    def block(cols):
+        return RowBlock(np.array(cols, dtype=int), np.ones((1, len(cols))), np.ones(1), np.ones(1), "k")
+
+    assert block([2, 3, 4]).col_run == slice(2, 5)
+    assert block([7]).col_run == slice(7, 8)
+    assert block([2, 4, 3]).col_run is None and block([0, 2]).col_run is None and block([]).col_run is None
