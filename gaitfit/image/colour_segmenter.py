@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 
 from gaitfit.errors import InputError
 from gaitfit.image.background import _CroppedBackground
+from gaitfit.image.channels import channel_max, channel_min, channel_sum
 from gaitfit.image.segmentation import Segmenter, _kernel
 
 _numba: ModuleType | None
@@ -241,13 +242,15 @@ class ColourSegmenter(Segmenter):
         if self.refine_alpha_min_chromatic < self.refine_alpha_min:
             # on a coloured floor a shadow keeps the floor's hue, which a dark shoe does not share:
             # there band pixels may be explained as shadowed background (saturation 0.25 → 0.5)
-            top = e.max(1)
-            sat = (top - e.min(1)) / np.maximum(top, 1.0)
+            top = channel_max(e)
+            sat = (top - channel_min(e)) / np.maximum(top, 1.0)
             w = np.clip((sat - _GREY_SATURATION) / _GREY_SATURATION, 0.0, 1.0)
             lo = self.refine_alpha_min + w * (self.refine_alpha_min_chromatic - self.refine_alpha_min)
-        alpha = np.clip((ii * e).sum(1) / np.maximum((e * e).sum(1), 1e-6), lo, self.highlight_alpha_max)
-        d_bg = ((ii - alpha[:, None] * e) ** 2).sum(1)
-        d_fg = ((ii - fg) ** 2).sum(1)
+        alpha = np.clip(
+            channel_sum(ii * e) / np.maximum(channel_sum(e * e), 1e-6), lo, self.highlight_alpha_max
+        )
+        d_bg = channel_sum((ii - alpha[:, None] * e) ** 2)
+        d_fg = channel_sum((ii - fg) ** 2)
         out = sub.astype(bool)
         out[ok] = d_fg < d_bg
         # reassignment can cut a thin part (a chair leg, a finger) off: keep only the pieces that

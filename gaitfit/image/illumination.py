@@ -10,6 +10,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from gaitfit.errors import InputError
 from gaitfit.image.background import _MAD_TO_SIGMA, BackgroundModel, _as_image, _check_roi
+from gaitfit.image.channels import channel_all, channel_min
 
 __all__ = ["IlluminationTracker"]
 
@@ -129,7 +130,7 @@ class IlluminationTracker:
         step = 4  # every 4th pixel in each direction: 1/16 of the image is plenty for a median
         e = self.empty.mean[::step, ::step]
         i = img[::step, ::step].astype(np.float32)  # only the pixels sampled
-        ok = free[::step, ::step] & (e.reshape(e.shape[0], e.shape[1], -1).min(axis=2) >= 16.0)
+        ok = free[::step, ::step] & (channel_min(e.reshape(e.shape[0], e.shape[1], -1)) >= 16.0)
         if ok.sum() < 200:  # the subject fills the picture: nothing to measure against
             return self.model
         ratio = (i / np.maximum(e, 1.0)).reshape(ok.shape[0], ok.shape[1], -1)
@@ -169,7 +170,7 @@ class IlluminationTracker:
         coef = np.linalg.lstsq(A, r, rcond=None)[0]
         res = r - A @ coef
         mad = np.median(np.abs(res - np.median(res, axis=0)), axis=0)
-        keep = np.all(np.abs(res) <= 3.0 * _MAD_TO_SIGMA * np.maximum(mad, 1e-3), axis=1)
+        keep = channel_all(np.abs(res) <= 3.0 * _MAD_TO_SIGMA * np.maximum(mad, 1e-3))
         if keep.sum() >= 6 * A.shape[1]:
             coef = np.linalg.lstsq(A[keep], r[keep], rcond=None)[0]
         cols, rows = self.grid
