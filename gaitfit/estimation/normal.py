@@ -198,7 +198,10 @@ def normal_block(
             continue
         parts = _group_rows(blk.group)
         for g, m in parts:  # N and b as the sums of the groups' shares: no product computed twice
-            Ng_part, bg_part = Aw[m].T @ Aw[m], Aw[m].T @ we[m]
+            Ag = Aw[m]
+            # the general product (gemm) as always, not the symmetric one numpy picks for Aᵀ·A of one
+            # array (syrk, which rounds differently): the same normal equations as before
+            Ng_part, bg_part = Ag.T @ Aw[m].copy(), Ag.T @ we[m]
             N[ix] += Ng_part
             b[cb] += bg_part
             Ng, bg = groups.setdefault(g, (np.zeros((u, u)), np.zeros(u)))
