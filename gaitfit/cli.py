@@ -6,6 +6,7 @@ A user error never ends in a traceback: :func:`main` turns gaitfit's errors into
 
 from __future__ import annotations
 
+import gc
 import logging
 import math
 import sys
@@ -497,6 +498,16 @@ app.add_typer(db_app, name="db")
 
 def main() -> None:
     """Entry point of the ``gaitfit`` console script."""
+    try:
+        _main()
+    finally:
+        # The work is done: nothing more needs collecting. Without this the interpreter's teardown
+        # traverses every object left (numba's compiled code, the models, the arrays) again and
+        # again, 0.2–0.4 s after an analysis; frozen, they are freed by their reference counts.
+        gc.freeze()
+
+
+def _main() -> None:
     from gaitfit.errors import GaitfitError
 
     try:

@@ -72,8 +72,10 @@ def test_a_bad_background_image(trial, tmp_path, damage):
     ("text", "why"),
     [
         ("trial = 5\n", "[trial] must be a table"),
-        ("[trial]\nfps = 'fast'\ncameras = ['cam0', 'cam1']\n",
-         "[trial] fps must be a number > 0, got 'fast'"),  # fmt: skip
+        (
+            "[trial]\nfps = 'fast'\ncameras = ['cam0', 'cam1']\n",
+            "[trial] fps must be a number > 0, got 'fast'",
+        ),  # fmt: skip
     ],
 )
 def test_a_bad_trial_toml(trial, tmp_path, text, why):
@@ -136,3 +138,20 @@ def test_videos_of_another_size_than_calibrated(trial, tmp_path):
     video = next((bad / "video").glob("cam1*"))
     expected = f"{video} (camera cam1): frames are {w}×{h}, {calib} says {w + 4}×{h}"
     _analyze_refuses(bad, tmp_path / "r", expected)
+
+
+def test_the_exit_code_and_output_survive_the_frozen_collector(tmp_path):
+    """main() freezes the garbage collector as it ends (a fast teardown): codes and output unchanged."""
+    import subprocess
+    import sys
+
+    argv = ["gaitfit", "analyze", str(tmp_path / "missing"), "--out", str(tmp_path / "o")]
+    code = (
+        "import atexit, gc, sys\nimport gaitfit.cli as cli\n"
+        "atexit.register(lambda: print('frozen', gc.get_freeze_count() > 0))\n"
+        f"sys.argv = {argv!r}\ncli.main()\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stdout.strip().splitlines()[-1] == "frozen True"
+    assert proc.stderr.strip().splitlines()[-1].startswith("gaitfit: error: ")
