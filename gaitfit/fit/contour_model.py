@@ -167,6 +167,10 @@ class WorldShapes:
         World points (m) and outward unit normals of each template's upper contour and sole.
     template_dp_dx : ndarray, shape (T, 2, n, 3, n_par)
         Derivatives of the template points.
+    template_ends : ndarray, shape (T, 2, 3)
+        The templates' start and end landmarks (m).
+    template_sides : ndarray, shape (T, 3)
+        The templates' side vectors, turned with their bones.
     """
 
     w_o: NDArray
@@ -176,6 +180,8 @@ class WorldShapes:
     template_points: NDArray
     template_normals: NDArray
     template_dp_dx: NDArray
+    template_ends: NDArray
+    template_sides: NDArray
 
 
 @dataclass(frozen=True, eq=False)
@@ -287,7 +293,8 @@ def world_shapes(
     w_o, w_u, dwo, dwu = lm.w[0 : 2 * C : 2], lm.w[1 : 2 * C : 2], dw[0 : 2 * C : 2], dw[1 : 2 * C : 2]
     if not T:
         empty = np.zeros((0, 2, n, 3))
-        return WorldShapes(w_o, w_u, dwo, dwu, empty, empty, np.zeros((0, 2, n, 3, n_cols)))
+        none = np.zeros((0, 2, 3)), np.zeros((0, 3))
+        return WorldShapes(w_o, w_u, dwo, dwu, empty, empty, np.zeros((0, 2, n, 3, n_cols)), *none)
     uu = _point_layout(C + T, n)[3]
     d, dd = plan.template_profiles(n)
     ds = _columns(dirs.ds_dx, dirs.ds_dlengths if with_lengths else None, extra)
@@ -302,7 +309,8 @@ def world_shapes(
             dp_dc = (sigma * na[t][None, None, :, None]) * plan.templates[t].profiles(n)[2][None, :, None, :]
             for side_i in (0, 1):
                 tj[t, side_i][..., base + np.asarray(cc[side_i])] += dp_dc[side_i]
-    return WorldShapes(w_o, w_u, dwo, dwu, tp, tn, tj)
+    ends = np.stack([lm.w[2 * C :: 2], lm.w[2 * C + 1 :: 2]], axis=1)
+    return WorldShapes(w_o, w_u, dwo, dwu, tp, tn, tj, ends, np.asarray(dirs.s))
 
 
 def _columns(d_x: NDArray, d_lengths: NDArray | None, extra: int) -> NDArray:

@@ -140,8 +140,11 @@ def correspondences(
     """
     x = np.asarray(x, dtype=float)
     model, cones, templates, lengths = fitting.model, fitting.cones, fitting.templates, fitting.lengths
-    _, projected = contours_in_cameras(fitting, cameras, x, settings)
-    meshes = shape_meshes(model, cones, x, lengths, templates=templates) if settings.visibility else None
+    world, projected = contours_in_cameras(fitting, cameras, x, settings)
+    meshes = None
+    if settings.visibility:  # the landmarks as the contours have them: no second pass down the skeleton
+        ends = (np.stack([world.w_o, world.w_u], axis=1), world.template_ends, world.template_sides)
+        meshes = shape_meshes(model, cones, x, lengths, templates=templates, ends=ends)
     out = []
     for cam, mask, cp in zip(cameras, masks, projected, strict=True):
         if meshes is not None:

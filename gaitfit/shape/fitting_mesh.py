@@ -86,6 +86,28 @@ def _foot_mesh(outline: NDArray, half_width: float, lateral: NDArray) -> tuple[N
     return verts, _foot_faces(outline.shape[0])
 
 
+def _ends(
+    model: BodyModel,
+    cones: Sequence[Cone],
+    templates: Sequence[TemplateAttachment],
+    x: ArrayLike,
+    lengths: ArrayLike,
+) -> tuple[NDArray, NDArray, NDArray]:
+    """The cones' end landmarks (C, 2, 3), the templates' (T, 2, 3) and side vectors (T, 3) at x."""
+    L = np.asarray(lengths, dtype=float)
+    T = bone_transforms(model, np.asarray(x, dtype=float), L)  # one pass down the skeleton for every shape
+
+    def at(name: str) -> NDArray:
+        bone, local, _ = landmark_local(model, name, L)
+        return T[bone][:3, :3] @ local + T[bone][:3, 3]
+
+    cone_ends = np.array([(at(c.top), at(c.bottom)) for c in cones], dtype=float).reshape(-1, 2, 3)
+    template_ends = np.array([(at(t.start), at(t.end)) for t in templates], dtype=float).reshape(-1, 2, 3)
+    # the template plane turns with the bone
+    sides = np.array([T[t.bone][:3, :3] @ t.side for t in templates], dtype=float).reshape(-1, 3)
+    return cone_ends, template_ends, sides
+
+
 def shape_meshes(
     model: BodyModel,
     cones: Sequence[Cone],
@@ -96,6 +118,7 @@ def shape_meshes(
     foot_half_width_rel: float = 0.19,
     n_u: int = 8,
     n_theta: int = 24,
+    ends: tuple[NDArray, NDArray, NDArray] | None = None,
 ) -> ShapeMeshes:
     """Triangle meshes of the fitting model's cones and feet at state x (for :func:`gaitfit.render.render`).
 
@@ -110,32 +133,28 @@ def shape_meshes(
     lengths : array_like, shape (n_lengths,)
     n_u, n_theta : int
         Cone tessellation along and around the axis.
+    ends : (cone_ends (C, 2, 3), template_ends (T, 2, 3), template_sides (T, 3)), optional
+        The cones' top and bottom landmarks, the templates' start and end landmarks and their
+        side vectors turned with their bones, at x, when the caller has them (the contour model,
+        :class:`gaitfit.fit.contour_model.WorldShapes`); from the kinematic chain otherwise.
 
     Returns
     -------
     ShapeMeshes
     """
-    x = np.asarray(x, dtype=float)
-    L = np.asarray(lengths, dtype=float)
-    T = bone_transforms(model, x, L)  # one pass down the skeleton for every shape
-
-    def at(name: str) -> NDArray:
-        bone, local, _ = landmark_local(model, name, L)
-        return T[bone][:3, :3] @ local + T[bone][:3, 3]
-
+    cone_ends, template_ends, sides = _ends(model, cones, templates, x, lengths) if ends is None else ends
     verts: list[NDArray] = []
     faces: list[NDArray] = []
     labels: list[NDArray] = []
     offset = 0
     for s, cone in enumerate(cones):
-        v, f = _cone_mesh(at(cone.top), at(cone.bottom), cone.r_o, cone.r_u, n_u, n_theta)
+        v, f = _cone_mesh(cone_ends[s][0], cone_ends[s][1], cone.r_o, cone.r_u, n_u, n_theta)
         verts.append(v)
         faces.append(f + offset)
         labels.append(np.full(len(f), s))
         offset += len(v)
     for t, tpl in enumerate(templates):
-        side = T[tpl.bone][:3, :3] @ tpl.side  # the template plane turns with the bone
-        points, n_a = tpl.template.plane_points(at(tpl.start), at(tpl.end), 16, side)
+        points, n_a = tpl.template.plane_points(template_ends[t][0], template_ends[t][1], 16, sides[t])
         outline = np.concatenate([points[0], points[1][::-1]])
         heel_toe = points[0, -1] - points[0, 0]
         axis = points[1, -1] - points[1, 0]

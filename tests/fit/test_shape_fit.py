@@ -166,6 +166,20 @@ def test_label_crop_is_the_full_index_buffer(scene) -> None:  # noqa: ANN001
         assert np.array_equal(got[y0 : y0 + crop.shape[0], x0 : x0 + crop.shape[1]], crop)
 
 
+def test_meshes_from_the_contour_models_landmarks_are_the_chains(scene) -> None:  # noqa: ANN001
+    """shape_meshes given the landmarks world_shapes found (the visibility test) = from the chain."""
+    model, lengths, cams, x, cones, templates = scene
+    fitting = FittingModel(model, cones, templates, lengths)
+    for f in range(len(x)):
+        world = world_shapes(fitting, x[f], 12)
+        ends = (np.stack([world.w_o, world.w_u], axis=1), world.template_ends, world.template_sides)
+        given = shape_meshes(model, cones, x[f], lengths, templates=templates, ends=ends)
+        own = shape_meshes(model, cones, x[f], lengths, templates=templates)
+        np.testing.assert_allclose(given.vertices, own.vertices, rtol=0, atol=1e-12)
+        assert np.array_equal(given.faces, own.faces) and np.array_equal(given.face_label, own.face_label)
+        assert len(set(given.face_label.tolist())) == len(cones) + len(templates) == 6
+
+
 def test_labels_at_pixels_are_the_label_crops(scene) -> None:  # noqa: ANN001
     """shape_labels_at renders only the probed pixels and must read exactly what the crop holds."""
     model, lengths, cams, x, cones, templates = scene
