@@ -617,5 +617,8 @@ def _fit_lengths(
             robust=settings.robust,
             robust_kinds=("point2d",),  # the length priors are not outlier candidates
             update=guard,
+            # σ̂ of every unknown, the covariance block of the lengths only: the full one solves the
+            # LU for all G·n + L columns a second time (a fifth of the keypoint start) and nobody reads it
+            covariance_cols=list(range(G * n, G * n + len(li))),
         )
     return result, guard.last_violations
