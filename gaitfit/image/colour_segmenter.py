@@ -235,9 +235,15 @@ class ColourSegmenter(Segmenter):
         wsum = cv2.boxFilter(inner.astype(np.float32), -1, win, normalize=False)
         fsum = cv2.boxFilter(i * inner[..., None], -1, win, normalize=False)
         ok = band & (wsum > 0.5)
-        fg = fsum[ok] / wsum[ok][:, None]
-        e = background.mean[y0:y1, x0:x1][ok]
-        ii = i[ok]
+        # the band's pixels by index (np.take): a boolean mask over a colour image costs ~10× more
+        at = np.flatnonzero(ok)
+        C = i.shape[2]
+        fg = np.take(fsum.reshape(-1, C), at, axis=0) / np.take(wsum.reshape(-1), at)[:, None]
+        ii = np.take(i.reshape(-1, C), at, axis=0)
+        # background.mean is the model's mean cut to the ROI: the pixels by their place in the model
+        full, (rx, ry) = background.model.mean, background.roi[:2]
+        rows, cols = np.divmod(at, x1 - x0)
+        e = np.take(full.reshape(-1, C), (rows + y0 + ry) * full.shape[1] + cols + x0 + rx, axis=0)
         lo: float | NDArray = self.refine_alpha_min
         if self.refine_alpha_min_chromatic < self.refine_alpha_min:
             # on a coloured floor a shadow keeps the floor's hue, which a dark shoe does not share:
@@ -258,7 +264,7 @@ class ColourSegmenter(Segmenter):
         n, lab = cv2.connectedComponents(out.view(np.uint8), connectivity=8)
         if n > 2:
             held = np.zeros(n, bool)
-            held[np.unique(lab[inner > 0])] = True
+            held[lab[inner > 0]] = True
             held[0] = False
             if held.any():
                 out = held[lab]  # type: ignore[index]  # cv2 stubs: int32 labels typed as an int or float MatLike
