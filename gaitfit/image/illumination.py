@@ -163,16 +163,21 @@ class IlluminationTracker:
         hides a different part of a tile.
         """
         h, w = ok.shape
-        yy, xx = np.nonzero(ok)
+        at = np.flatnonzero(ok)
+        yy, xx = np.divmod(at, w)
         u, v = 2.0 * xx / max(1, w - 1) - 1.0, 2.0 * yy / max(1, h - 1) - 1.0
         A = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=1)
-        r = ratio[ok]  # (n, channels)
+        # rows by index (np.take), medians along contiguous rows: numpy's boolean row masks and
+        # its partition down a column of an (n, 3) array cost several times more
+        r = np.take(ratio.reshape(-1, ratio.shape[2]), at, axis=0)  # (n, channels)
         coef = np.linalg.lstsq(A, r, rcond=None)[0]
-        res = r - A @ coef
-        mad = np.median(np.abs(res - np.median(res, axis=0)), axis=0)
-        keep = channel_all(np.abs(res) <= 3.0 * _MAD_TO_SIGMA * np.maximum(mad, 1e-3))
-        if keep.sum() >= 6 * A.shape[1]:
-            coef = np.linalg.lstsq(A[keep], r[keep], rcond=None)[0]
+        res_t = np.ascontiguousarray((r - A @ coef).T)  # (channels, n)
+        mad = np.median(np.abs(res_t - np.median(res_t, axis=1)[:, None]), axis=1)
+        keep = np.flatnonzero(
+            channel_all((np.abs(res_t) <= 3.0 * _MAD_TO_SIGMA * np.maximum(mad, 1e-3)[:, None]).T)
+        )
+        if keep.size >= 6 * A.shape[1]:
+            coef = np.linalg.lstsq(np.take(A, keep, axis=0), np.take(r, keep, axis=0), rcond=None)[0]
         cols, rows = self.grid
         gu, gv = np.meshgrid((2 * np.arange(cols) + 1) / cols - 1.0, (2 * np.arange(rows) + 1) / rows - 1.0)
         G = np.stack([np.ones_like(gu), gu, gv, gu * gu, gu * gv, gv * gv], axis=-1)
