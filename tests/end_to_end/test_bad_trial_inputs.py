@@ -108,19 +108,25 @@ def test_an_output_folder_that_cannot_be_created(trial, tmp_path, command):
     ), proc.stderr[-2000:]
 
 
-def test_an_unforeseen_error_is_one_line_and_v_shows_the_traceback(tmp_path):
-    """A bug (here: the renderer raising something no code expects) is not a wall of traceback."""
+def _main_in_python(setup: str, argv: list[str]):  # noqa: ANN202
+    """``gaitfit.cli.main()`` with ``argv`` in a Python of its own, after the statements ``setup``."""
     import subprocess
     import sys
 
+    code = f"import sys\nimport gaitfit.cli as cli\n{setup}\nsys.argv = {argv!r}\ncli.main()\n"
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+
+
+def test_an_unforeseen_error_is_one_line_and_v_shows_the_traceback(tmp_path):
+    """A bug (here: the renderer raising something no code expects) is not a wall of traceback."""
     for verbose in (False, True):
         argv = ["gaitfit", *(["-v"] if verbose else []), "demo", "--out", str(tmp_path / "demo")]
-        code = (
-            "import sys\nimport gaitfit.cli as cli\nimport gaitfit.synth.trial as t\n"
+        setup = (
+            "import gaitfit.synth.trial as t\n"
             "def boom(*a, **k):\n    raise RuntimeError('an unforeseen   problem\\n on two lines')\n"
-            f"t.synthesize = boom\nsys.argv = {argv!r}\ncli.main()\n"
+            "t.synthesize = boom"
         )
-        proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+        proc = _main_in_python(setup, argv)
         assert proc.returncode == 1, proc.stderr
         last = proc.stderr.strip().splitlines()[-1]
         assert last.startswith("gaitfit: internal error: RuntimeError: an unforeseen problem on two lines")
@@ -142,16 +148,9 @@ def test_videos_of_another_size_than_calibrated(trial, tmp_path):
 
 def test_the_exit_code_and_output_survive_the_frozen_collector(tmp_path):
     """main() freezes the garbage collector as it ends (a fast teardown): codes and output unchanged."""
-    import subprocess
-    import sys
-
     argv = ["gaitfit", "analyze", str(tmp_path / "missing"), "--out", str(tmp_path / "o")]
-    code = (
-        "import atexit, gc, sys\nimport gaitfit.cli as cli\n"
-        "atexit.register(lambda: print('frozen', gc.get_freeze_count() > 0))\n"
-        f"sys.argv = {argv!r}\ncli.main()\n"
-    )
-    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    setup = "import atexit, gc\natexit.register(lambda: print('frozen', gc.get_freeze_count() > 0))"
+    proc = _main_in_python(setup, argv)
     assert proc.returncode == 2, proc.stderr
     assert proc.stdout.strip().splitlines()[-1] == "frozen True"
     assert proc.stderr.strip().splitlines()[-1].startswith("gaitfit: error: ")
