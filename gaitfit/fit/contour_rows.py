@@ -61,19 +61,29 @@ def floor_contact_rows(
     return RowBlock(np.asarray(cols), J[None, :], np.array([-soles[j, 2]]), np.array([sigma_m]), "floor")
 
 
+_BAD_NORMAL, _BAD_INDEX = 1, 2  # what _camera_rows stopped at
+
+
 @njit(cache=True, nogil=True)
 def _camera_rows(p, dp_dx, index, targets, normals, take, group, J, r, g, start):  # noqa: D417
-    """Write one camera's (6.10) rows into J, r, g from row ``start``; (rows end, any finite, bad normal).
+    """Write one camera's (6.10) rows into J, r, g from row ``start``; (rows end, any finite, stop).
 
     Row of correspondence j (point i = index[j], p_i finite, z_j finite): with n̂ = n_j/|n_j|,
-    r = n̂ᵀ(z_j − p_i) and J[c] = n̂ᵀ·∂p_i/∂x[take[c]]; the arithmetic of
-    :func:`gaitfit.estimation.contour_rows` (n̂ₓaₓ + n̂ᵧaᵧ), so the rows are bit-equal to it. A
-    normal of a finite point that is not finite and non-zero stops with the flag set.
+    r = n̂ᵀ(z_j − p_i) and J[c] = n̂ᵀ·∂p_i/∂x[take[c]], summed as
+    :func:`gaitfit.estimation.contour_rows`'s einsum does (0 + n̂ₓaₓ + n̂ᵧaᵧ, so a zero is +0), so
+    the rows are bit-equal to it. ``stop`` is 0, or ``_BAD_NORMAL`` when a normal of a finite point
+    is not finite and non-zero, ``_BAD_INDEX`` when an index lies outside the points (negative
+    ones count from the end, as numpy's).
     """
     m = start
     finite = False
+    n_points = p.shape[0]
     for j in range(index.shape[0]):
         i = index[j]
+        if i < 0:
+            i += n_points
+        if i < 0 or i >= n_points:
+            return m, finite, _BAD_INDEX
         px = p[i, 0]
         py = p[i, 1]
         if not (np.isfinite(px) and np.isfinite(py)):
@@ -83,19 +93,19 @@ def _camera_rows(p, dp_dx, index, targets, normals, take, group, J, r, g, start)
         ny = normals[j, 1]
         length = np.sqrt(nx * nx + ny * ny)
         if not (np.isfinite(length) and length > 0.0):
-            return m, finite, True
+            return m, finite, _BAD_NORMAL
         tx = targets[j, 0]
         ty = targets[j, 1]
         if not (np.isfinite(tx) and np.isfinite(ty)):
             continue
         nx = nx / length
         ny = ny / length
-        r[m] = nx * (tx - px) + ny * (ty - py)
+        r[m] = (0.0 + nx * (tx - px)) + ny * (ty - py)
         for c in range(take.shape[0]):
-            J[m, c] = nx * dp_dx[i, 0, take[c]] + ny * dp_dx[i, 1, take[c]]
+            J[m, c] = (0.0 + nx * dp_dx[i, 0, take[c]]) + ny * dp_dx[i, 1, take[c]]
         g[m] = group
         m += 1
-    return m, finite, False
+    return m, finite, 0
 
 
 def contour_blocks(
@@ -116,27 +126,42 @@ def contour_blocks(
     Raises
     ------
     InputError
-        ``sigma_px`` is not > 0, or a normal of a point with an outline is not finite and non-zero.
+        A normal of a point with an outline is not finite and non-zero, or ``sigma_px`` is not
+        > 0 (both only when there are such points, as :func:`~gaitfit.estimation.contour_rows`).
+    IndexError
+        A correspondence or ``take`` names a point or column that is not there.
+    ValueError
+        Not one set of correspondences per camera.
     """
-    if not sigma_px > 0:
-        raise InputError("sigma must be > 0 (use inf to skip a point)")
+    pairs = list(zip(projected, obs, strict=True))
     total = sum(o.index.size for o in obs)
     if total == 0:
         return []
     n_par = projected[0].dp_dx.shape[-1]
     cols_taken = np.arange(n_par) if take is None else np.asarray(take, dtype=np.intp)
+    if cols_taken.size and (cols_taken.min() < -n_par or cols_taken.max() >= n_par):
+        raise IndexError(f"take: a column outside the {n_par} of the derivatives")
+    cols_taken = cols_taken % n_par if cols_taken.size else cols_taken
     J = np.empty((total, cols_taken.size))
     r, g = np.empty(total), np.empty(total, np.int64)
     m, finite = 0, False
-    for k, (cp, o) in enumerate(zip(projected, obs, strict=True)):
+    as_float = np.ascontiguousarray  # the float64 arithmetic of contour_rows, whatever came in
+    for k, (cp, o) in enumerate(pairs):
         if o.index.size == 0:
             continue
-        m, seen, bad = _camera_rows(cp.p, cp.dp_dx, o.index, o.targets, o.normals, cols_taken, k, J, r, g, m)
-        if bad:
+        m, seen, stop = _camera_rows(
+            as_float(cp.p, float), as_float(cp.dp_dx, float), o.index, as_float(o.targets, float),
+            as_float(o.normals, float), cols_taken, k, J, r, g, m,
+        )  # fmt: skip
+        if stop == _BAD_NORMAL:
             raise InputError("normals must be finite and non-zero")
+        if stop == _BAD_INDEX:
+            raise IndexError(f"camera {k}: a correspondence index outside its {len(cp)} contour points")
         finite |= seen
     if not finite:
         return []
+    if not sigma_px > 0:
+        raise InputError("sigma must be > 0 (use inf to skip a point)")
     if not np.isfinite(sigma_px):
         m = 0  # σ = inf skips every point
     return [RowBlock(np.asarray(cols), J[:m], r[:m], np.full(m, float(sigma_px)), "contour", g[:m])]

@@ -58,14 +58,16 @@ def test_blocks_take_columns_skip_points_without_outline_and_reject_bad_normals(
     index = np.array([0, 1, 2, 5, 6, 8])
     targets, normals = p[index] + rng.normal(0.0, 2.0, (6, 2)), rng.normal(0.0, 3.0, (6, 2))
     targets[3] = np.nan  # no edge found (contour_rows skips the row)
+    targets[0], normals[0], dp[:, :, 3] = p[0], [-0.6, -0.8], 0.0  # zero rows: +0 as the einsum's
     o = ContourObservations(index, targets, normals, M, 6)
     take, cols = np.array([0, 2, 3, 6]), np.array([10, 11, 12, 13])
     (block,) = contour_blocks([cp, cp], [o, o], 0.7, cols, take)
     ok = np.isfinite(p[index]).all(axis=1)
     own = contour_rows(p[index][ok], dp[index][ok][..., take], targets[ok], normals[ok], 0.7, cols)
     assert own.n_rows == 3
-    np.testing.assert_array_equal(block.r, np.tile(own.r, 2))
-    np.testing.assert_array_equal(block.J, np.tile(own.J, (2, 1)))
+    for got, want in ((block.r, np.tile(own.r, 2)), (block.J, np.tile(own.J, (2, 1)))):
+        assert got.tobytes() == want.tobytes()  # bit for bit, the signs of zeros too
+    assert block.r[0] == 0.0 and not np.signbit(block.r[0])
     np.testing.assert_array_equal(block.group, [0, 0, 0, 1, 1, 1])
     np.testing.assert_array_equal(block.sigma, 0.7)
     np.testing.assert_array_equal(block.cols, cols)
@@ -78,3 +80,9 @@ def test_blocks_take_columns_skip_points_without_outline_and_reject_bad_normals(
         contour_blocks([cp], [o], 0.0, cols, take)
     only_nan = ContourObservations(np.array([1, 6]), targets[:2], normals[:2], M, 2)
     assert contour_blocks([cp], [only_nan], 0.7, cols, take) == []
+    assert contour_blocks([cp], [only_nan], 0.0, cols, take) == []  # no row, so no σ to check
+    outside = ContourObservations(np.array([0, M]), targets[:2], normals[:2], M, 2)
+    with pytest.raises(IndexError, match="camera 0: a correspondence index outside its 9"):
+        contour_blocks([cp], [outside], 0.7, cols, take)
+    with pytest.raises(ValueError, match="zip"):  # one set of correspondences per camera
+        contour_blocks([cp, cp], [o], 0.7, cols, take)
