@@ -214,10 +214,10 @@ def _solve(Ns: NDArray | sp.csc_matrix, bs: NDArray, mu: float, rank_tol: float)
         except RuntimeError:  # exactly singular: regularise far below the rank tolerance
             M = (Ns + sp.identity(u, format="csc") * (0.01 * rank_tol)).tocsc()
             return spla.splu(M).solve(bs)
-    if mu > 0:
+    if mu > 0 and u:
         M = np.array(Ns, dtype=float)
         M.flat[:: u + 1] += mu
-        if not np.isfinite(M).all():
+        if not (np.isfinite(M).all() and np.isfinite(bs).all()):  # as cho_factor/cho_solve check
             raise ValueError("the normal equations contain infs or NaNs")
         # LAPACK's Cholesky directly (what cho_factor / cho_solve call, without their ~40 µs of
         # argument handling: a per-frame fit solves some thirty 12×12 systems)

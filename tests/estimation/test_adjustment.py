@@ -484,10 +484,15 @@ def test_damped_step_solves_the_marquardt_system_and_falls_back_when_not_positiv
     rng = np.random.default_rng(4)
     A = rng.normal(size=(30, 6))
     Ns, bs = A.T @ A, rng.normal(size=6)
-    np.testing.assert_allclose(
-        _solve(Ns, bs, 0.1, 1e-10), np.linalg.solve(Ns + 0.1 * np.eye(6), bs), rtol=1e-12
-    )
+    import scipy.linalg as sla
+
+    want = sla.cho_solve(sla.cho_factor(Ns + 0.1 * np.eye(6)), bs)  # what it calls LAPACK in place of
+    assert _solve(Ns, bs, 0.1, 1e-10).tobytes() == want.tobytes()
+    np.testing.assert_allclose(want, np.linalg.solve(Ns + 0.1 * np.eye(6), bs), rtol=1e-12)
     indefinite = np.diag([1.0, 2.0, -3.0])  # + μI is not positive definite: the pseudo-inverse step
     np.testing.assert_allclose(_solve(indefinite, np.ones(3), 0.5, 1e-10), [1.0, 0.5, -1 / 3], rtol=1e-12)
     with pytest.raises(ValueError, match="infs or NaNs"):
         _solve(np.full((2, 2), np.nan), np.ones(2), 0.1, 1e-10)
+    with pytest.raises(ValueError, match="infs or NaNs"):  # a non-finite right-hand side as well
+        _solve(np.eye(2), np.array([1.0, np.inf]), 0.1, 1e-10)
+    assert _solve(np.zeros((0, 0)), np.zeros(0), 0.1, 1e-10).shape == (0,)
