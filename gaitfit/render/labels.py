@@ -56,7 +56,7 @@ def shape_label_crop(camera: Camera, meshes: ShapeMeshes) -> tuple[NDArray, tupl
 
 
 def shape_labels_at(camera: Camera, meshes: ShapeMeshes, q: NDArray) -> NDArray:
-    """``sample_labels(*shape_label_crop(camera, meshes), q)`` rendered at the sampled pixels only.
+    """``sample_labels(crop, q, origin, (width, height))`` of :func:`shape_label_crop`, rendered at q only.
 
     The visibility test of a fit reads the labels at a few hundred pixels of a box of tens of
     thousands: :func:`~gaitfit.render.raster.pixel_faces_kernel` decides those pixels alone, with
@@ -66,7 +66,7 @@ def shape_labels_at(camera: Camera, meshes: ShapeMeshes, q: NDArray) -> NDArray:
     projected = projected_mesh(camera, meshes.vertices, meshes.faces)
     box = _crop_box(camera, projected)
     out, c, ok = _nearest_pixels(q, (camera.width, camera.height))
-    if box is None:
+    if box is None or meshes.faces.shape[0] == 0:
         return out
     x0, y0, x1, y1 = box
     h, w = y1 - y0, x1 - x0

@@ -16,7 +16,7 @@ from gaitfit.fit.contour_settings import ContourFitSettings
 from gaitfit.fit.shape_fit import contour_fit_shape
 from gaitfit.render.labels import sample_labels, shape_label_crop, shape_label_image, shape_labels_at
 from gaitfit.shape import cones_from_model, templates_from_model
-from gaitfit.shape.fitting_mesh import shape_meshes
+from gaitfit.shape.fitting_mesh import ShapeMeshes, shape_meshes
 from gaitfit.synth import default_rig, mean_gait
 
 HEIGHT = 1.75
@@ -202,6 +202,10 @@ def test_labels_at_pixels_are_the_label_crops(scene) -> None:  # noqa: ANN001
             assert (want >= 0).sum() > 300 and (want == -1).sum() > 300 and (want == -2).sum() >= 3
     far = Camera.looking_at("away", [0.0, -3.0, 1.0], [0.0, -6.0, 1.0], 300.0, 320, 240)  # sees nothing
     assert np.array_equal(shape_labels_at(far, meshes, np.array([[10.0, 10.0], [np.nan, 0.0]])), [-1, -2])
+    no_faces = ShapeMeshes(meshes.vertices, np.zeros((0, 3), int), np.zeros(0, int))  # a box, no faces
+    crop, origin = shape_label_crop(cam, no_faces)
+    want = sample_labels(crop, q, origin, (cam.width, cam.height))
+    assert np.array_equal(shape_labels_at(cam, no_faces, q), want) and (want == -1).any()
 
 
 def test_control_point_columns_against_central_differences(scene) -> None:  # noqa: ANN001
