@@ -4,7 +4,8 @@ numpy reduces over a short last axis (three colours, two or three coordinates) w
 loop of that length per pixel: 10–20× slower than combining the channel planes (numpy 2.4 here:
 the minimum over the colours of a 120×160 grid 870 µs against 65 µs; the sum over the colours of
 3000 pixels 63 µs against 10 µs). The values are the same: minimum, maximum and "all" are exact,
-and the sum adds the channels in their order, as numpy's reduction does.
+and the sum adds the channels in their order, as numpy's reduction does up to 8 channels (beyond,
+numpy sums pairwise); for float arrays (an integer sum is not widened).
 """
 
 from __future__ import annotations
@@ -39,7 +40,15 @@ def channel_max(a: NDArray) -> NDArray:
 
 
 def channel_sum(a: NDArray) -> NDArray:
-    """``a.sum(axis=-1)`` of a float array, the channels added in order (integers are not widened)."""
+    """``a.sum(axis=-1)`` of a float array of up to 8 channels, the channels added in order.
+
+    Raises
+    ------
+    ValueError
+        An integer array (numpy's sum would widen it) or more than 8 channels (summed pairwise).
+    """
+    if a.dtype.kind not in "fc" or a.shape[-1] > 8:
+        raise ValueError(f"channel_sum: a float array of at most 8 channels, got {a.dtype} {a.shape}")
     return _combine(np.add, a)
 
 

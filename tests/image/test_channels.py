@@ -27,3 +27,10 @@ def test_channel_reductions_are_numpys(shape: tuple[int, ...], dtype: type) -> N
 def test_no_channel_is_an_error() -> None:
     with pytest.raises(ValueError, match="at least one channel"):
         channel_sum(np.zeros((4, 0)))
+
+
+def test_a_sum_numpy_would_compute_otherwise_is_refused() -> None:
+    with pytest.raises(ValueError, match="at most 8 channels"):
+        channel_sum(np.zeros((4, 9)))
+    with pytest.raises(ValueError, match="float array"):
+        channel_sum(np.zeros((4, 3), np.uint8))
