@@ -416,6 +416,7 @@ def _outcome_lines(results: Path) -> list[str]:
 
     lines = []
     st_path, sc_path = results / "spatiotemporal.json", results / "scores.json"
+
     def f(doc: dict, key: str, fmt: str) -> str:
         v = doc.get(key)
         return format(v, fmt) if isinstance(v, (int, float)) and math.isfinite(v) else "–"
@@ -501,9 +502,12 @@ def main() -> None:
     try:
         _main()
     finally:
-        # The work is done: nothing more needs collecting. Without this the interpreter's teardown
-        # traverses every object left (numba's compiled code, the models, the arrays) again and
-        # again, 0.2–0.4 s after an analysis; frozen, they are freed by their reference counts.
+        # The work is done: collect once (the garbage there is finalised as before), then freeze
+        # what is left. Without this the interpreter's teardown traverses every object left
+        # (numba's compiled code, the models, the arrays) again and again, 0.25–0.33 s after an
+        # analysis; frozen, they are freed by their reference counts (files and temporary
+        # folders are closed by their context managers and atexit, as before).
+        gc.collect()
         gc.freeze()
 
 
