@@ -264,7 +264,7 @@ class ColourSegmenter(Segmenter):
         n, lab = cv2.connectedComponents(out.view(np.uint8), connectivity=8)
         if n > 2:
             held = np.zeros(n, bool)
-            held[lab[inner > 0]] = True
+            held[lab[inner > 0]] = True  # type: ignore[index]  # cv2 stubs: int32 labels typed as an int or float MatLike
             held[0] = False
             if held.any():
                 out = held[lab]  # type: ignore[index]  # cv2 stubs: int32 labels typed as an int or float MatLike
