@@ -337,3 +337,18 @@ def test_column_run_of_a_block():
     assert block([2, 3, 4]).col_run == slice(2, 5)
     assert block([7]).col_run == slice(7, 8)
     assert block([2, 4, 3]).col_run is None and block([0, 2]).col_run is None and block([]).col_run is None
+
+
+def test_group_shares_are_general_products_bit_for_bit():
+    """Each camera's share is Aᵀ·A as the general product (gemm), as before the slices: numpy's
+    symmetric product (syrk), which it picks for Aᵀ·A of one array, rounds differently."""
+    rng = np.random.default_rng(11)
+    m, k = 600, 12
+    group = np.repeat([0, 1], 300)  # at 300 rows the two products differ here (OpenBLAS's kernels)
+    blk = RowBlock(np.arange(k), rng.normal(size=(m, k)) * 50, rng.normal(size=m), rng.uniform(0.5, 2, m),
+                   "contour", group)  # fmt: skip
+    nb = normal_block([blk], k)
+    Aw = blk.J * (np.sqrt(np.ones(m)) / blk.sigma)[:, None]
+    for g in range(2):
+        Ag = Aw[group == g]
+        assert nb.groups[g][0].tobytes() == (Ag.T @ Ag.copy()).tobytes()
