@@ -205,7 +205,14 @@ def _pinv_solve(Ns: NDArray, bs: NDArray, rank_tol: float) -> NDArray:
 
 
 def _solve(Ns: NDArray | sp.csc_matrix, bs: NDArray, mu: float, rank_tol: float) -> NDArray:
-    """Scaled step y of (N_s + μI)·y = b_s; μ = 0 is plain Gauss–Newton (pseudo-inverse)."""
+    """Scaled step y of (N_s + μI)·y = b_s; μ = 0 is plain Gauss–Newton (pseudo-inverse).
+
+    Raises
+    ------
+    ValueError
+        The damped equations hold an inf or a NaN (as ``cho_factor``/``cho_solve``: the rows
+        that gave them are wrong).
+    """
     u = bs.shape[0]
     if sp.issparse(Ns):
         M = (Ns + sp.identity(u, format="csc") * max(mu, 0.0)).tocsc()

@@ -19,6 +19,13 @@ __all__ = ["channel_all", "channel_max", "channel_min", "channel_sum"]
 
 
 def _planes(a: NDArray) -> list[NDArray]:
+    """The channel planes ``a[..., c]`` (views).
+
+    Raises
+    ------
+    ValueError
+        No last axis, or an empty one (a programming error).
+    """
     if a.ndim == 0 or a.shape[-1] == 0:
         raise ValueError(f"need at least one channel in the last axis, got shape {a.shape}")
     return [a[..., c] for c in range(a.shape[-1])]
