@@ -201,7 +201,7 @@ def normal_block(
             Ag = Aw[m]
             # the general product (gemm) as always, not the symmetric one numpy picks for Aᵀ·A of one
             # array (syrk, which rounds differently): the same normal equations as before
-            Ng_part, bg_part = Ag.T @ Aw[m].copy(), Ag.T @ we[m]
+            Ng_part, bg_part = Ag.T @ Ag.copy(), Ag.T @ we[m]
             N[ix] += Ng_part
             b[cb] += bg_part
             Ng, bg = groups.setdefault(g, (np.zeros((u, u)), np.zeros(u)))

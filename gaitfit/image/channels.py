@@ -3,7 +3,7 @@
 numpy reduces over a short last axis (three colours, two or three coordinates) with an inner
 loop of that length per pixel: 10–20× slower than combining the channel planes (numpy 2.4 here:
 the minimum over the colours of a 120×160 grid 870 µs against 65 µs; the sum over the colours of
-3000 pixels 63 µs against 10 µs). The values are the same: minimum, maximum and "all" are exact,
+3000 pixels 63 µs against 10 µs). The values are the same: minimum and maximum are exact,
 and the sum adds the channels in their order, as numpy's reduction does up to 8 channels (beyond,
 numpy sums pairwise); for float arrays (an integer sum is not widened).
 """
@@ -15,7 +15,7 @@ from functools import reduce
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["channel_all", "channel_max", "channel_min", "channel_sum"]
+__all__ = ["channel_max", "channel_min", "channel_sum"]
 
 
 def _planes(a: NDArray) -> list[NDArray]:
@@ -57,8 +57,3 @@ def channel_sum(a: NDArray) -> NDArray:
     if a.dtype.kind not in "fc" or a.shape[-1] > 8:
         raise ValueError(f"channel_sum: a float array of at most 8 channels, got {a.dtype} {a.shape}")
     return _combine(np.add, a)
-
-
-def channel_all(a: NDArray) -> NDArray:
-    """``a.all(axis=-1)`` of a boolean array."""
-    return _combine(np.logical_and, a)

@@ -10,7 +10,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from gaitfit.errors import InputError
 from gaitfit.image.background import _MAD_TO_SIGMA, BackgroundModel, _as_image, _check_roi
-from gaitfit.image.channels import channel_all, channel_min
+from gaitfit.image.channels import channel_min
 
 __all__ = ["IlluminationTracker"]
 
@@ -173,9 +173,8 @@ class IlluminationTracker:
         coef = np.linalg.lstsq(A, r, rcond=None)[0]
         res_t = np.ascontiguousarray((r - A @ coef).T)  # (channels, n)
         mad = np.median(np.abs(res_t - np.median(res_t, axis=1)[:, None]), axis=1)
-        keep = np.flatnonzero(
-            channel_all((np.abs(res_t) <= 3.0 * _MAD_TO_SIGMA * np.maximum(mad, 1e-3)[:, None]).T)
-        )
+        limit = 3.0 * _MAD_TO_SIGMA * np.maximum(mad, 1e-3)[:, None]
+        keep = np.flatnonzero((np.abs(res_t) <= limit).all(axis=0))
         if keep.size >= 6 * A.shape[1]:
             coef = np.linalg.lstsq(np.take(A, keep, axis=0), np.take(r, keep, axis=0), rcond=None)[0]
         cols, rows = self.grid

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gaitfit.image.channels import channel_all, channel_max, channel_min, channel_sum
+from gaitfit.image.channels import channel_max, channel_min, channel_sum
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
@@ -18,7 +18,6 @@ def test_channel_reductions_are_numpys(shape: tuple[int, ...], dtype: type) -> N
         got, want = ours(a), theirs(a, axis=-1)
         assert got.dtype == want.dtype and got.shape == want.shape
         assert np.array_equal(got, want)
-    assert np.array_equal(channel_all(a > 0), np.all(a > 0, axis=-1))
     got = channel_min(a)
     got[...] = 0  # a new array, never a view of the input
     assert np.array_equal(channel_max(a), np.max(a, axis=-1))
