@@ -4,6 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 DEVSTAMP := $(VENV)/.installed-dev
+BYTECODE := $(VENV)/.bytecode
 PYTEST_WORKERS ?= 2
 
 .PHONY: install demo test lint bench clean
@@ -25,9 +26,16 @@ $(DEVSTAMP): pyproject.toml $(STAMP)
 		"opencv-python-headless==$$($(BIN)/python -c 'import importlib.metadata as m; print(m.version("opencv-python-headless"))')"
 	touch $@
 
-install: $(STAMP)
+# The package's bytecode, written ahead: an editable install leaves it to the first import, and
+# where PYTHONDONTWRITEBYTECODE is set (as in many containers) every process compiled all ~110
+# modules again (0.3–0.45 s a run). Stale files are rewritten whenever a source changes.
+$(BYTECODE): $(STAMP) $(shell find gaitfit -name '*.py')
+	$(BIN)/python -m compileall -q gaitfit
+	touch $@
 
-demo: $(STAMP)
+install: $(STAMP) $(BYTECODE)
+
+demo: $(STAMP) $(BYTECODE)
 	$(BIN)/gaitfit demo --out demo-results --force
 
 test: $(DEVSTAMP)
@@ -38,7 +46,7 @@ test: $(DEVSTAMP)
 lint: $(DEVSTAMP)
 	$(BIN)/python -m ruff check gaitfit tests bench tools
 
-bench: $(STAMP)
+bench: $(STAMP) $(BYTECODE)
 	$(BIN)/python bench/bench_keypoint_fit.py
 	$(BIN)/python bench/bench_pose2sim_accuracy.py
 	$(BIN)/python bench/bench_render.py

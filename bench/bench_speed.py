@@ -28,11 +28,16 @@ hour, and the figures of two runs compare only with their reference times beside
 ``--profile`` also runs the first trial's analysis in this process with one job under cProfile and
 puts the top of the profile (by cumulative time) into the JSON (``profile``), to see where the time
 goes before optimising. Prints one JSON document.
+
+The package is byte-compiled first (``compileall``, as ``pip install`` and ``make install`` do):
+an edited source's stale bytecode would otherwise be compiled again by every process where
+``PYTHONDONTWRITEBYTECODE`` is set (0.3–0.45 s a run here).
 """
 
 from __future__ import annotations
 
 import argparse
+import compileall
 import cProfile
 import importlib.util
 import io
@@ -279,6 +284,7 @@ def main() -> None:
     args = ap.parse_args()
     work = args.work.resolve()
     work.mkdir(parents=True, exist_ok=True)
+    compileall.compile_dir(REPO / "gaitfit", quiet=1)  # as installed: no process compiles the sources
     doc: dict = {"machine": {"python": platform.python_version(), "cpus": os.cpu_count()}, "trials": {}}
     for name in args.trials:
         trial = synth(work, name)
