@@ -433,6 +433,7 @@ def fit_trial(
     lengths: NDArray,
     settings: KeypointFitSettings,
     progress: Callable[[int], None] | None = None,
+    on_frame: Callable[[int, NDArray, NDArray], None] | None = None,
 ) -> TrialFit:
     """Fit every frame, then (optionally) the lengths and all frames together.
 
@@ -445,6 +446,9 @@ def fit_trial(
     its labels exchanged before the fit (:func:`gaitfit.fit.left_right.find_left_right_swaps`;
     the reference is the previous frame's fit when that frame was fitted, else the other
     cameras); ``swapped`` records them and ``observations`` holds the corrected keypoints.
+
+    ``on_frame(f, x, lengths)`` is called as every frame is fitted, with its state as tracked (nan
+    where it failed) and the lengths of the per-frame fits — before the joint adjustment moves it.
 
     Raises
     ------
@@ -499,6 +503,8 @@ def fit_trial(
                 previous, previous_index = res.x, f
         if frame in failed:
             log.warning("frame %d not fitted: %s", frame, failed[frame])
+        if on_frame is not None:
+            on_frame(f, x_all[f].copy(), lengths)
         if progress is not None:
             progress(f)
     obs = KeypointObservations(cand.cameras, cand.joints, cand.frames, xy_all, conf_all)

@@ -52,7 +52,7 @@ from gaitfit.pipeline.options import AnalyzeOptions
 from gaitfit.pipeline.outcomes import Outcomes, compute_outcomes, write_outcomes
 from gaitfit.pipeline.overlays import contour_overlays
 from gaitfit.pipeline.shape_stage import ShapeStage, fit_shape
-from gaitfit.pipeline.start_values import StartValues, start_values
+from gaitfit.pipeline.start_values import StartValues, pending_start
 from gaitfit.pipeline.uncertainty import reported_lengths, uncertainty_warnings
 from gaitfit.pipeline.views import view_coverage
 from gaitfit.pipeline.workers import (
@@ -286,12 +286,18 @@ def _run_analyze(
     timings: dict[str, float] = {"read_s": time.perf_counter() - t0}
     F = inputs.n_frames
     overlay_at = set(np.linspace(0, F - 1, min(options.overlay_frames, F)).astype(int).tolist())
-    start = start_values(inputs, options, overlay_at, progress)
-    timings.update(start.timings)
     settings = ContourFitSettings(floor_sd_m=options.floor_sd_m)
     kp_confidence = settings.keypoints.min_confidence if "keypoints" in options.observations else None
     threads = min(options.jobs or (os.cpu_count() or 1), MAX_JOBS)
-    obs = frame_observations(inputs, start, overlay_at, kp_confidence, progress, threads)
+    # the keypoint start in a child process while the images are segmented here (same results)
+    fork = threads > 1 and options.start_method == "fork"
+    pending = pending_start(inputs, options, overlay_at, progress, fork)
+    try:
+        obs = frame_observations(inputs, pending, overlay_at, kp_confidence, progress, threads)
+        start = pending.result()
+    finally:
+        pending.close()
+    timings.update(start.timings)
     if obs.seconds is not None:
         timings["segmentation_s"] = obs.seconds
 

@@ -226,8 +226,11 @@ def fit_keypoints(
     cameras_path: str | Path,
     options: FitKeypointsOptions = FitKeypointsOptions(),
     progress: Callable[[int, int], None] | None = None,
+    on_frame: Callable[[int, np.ndarray, np.ndarray], None] | None = None,
 ) -> KeypointFitRun:
     """Fit the leg model to a folder of per-camera OpenPose JSON folders; nothing is written.
+
+    ``on_frame`` sees every frame's state as the fit tracks it (:func:`gaitfit.fit.keypoints.fit_trial`).
 
     Raises
     ------
@@ -282,6 +285,7 @@ def fit_keypoints(
         lengths0,
         settings,
         progress=(lambda f: progress(f + 1, len(cand.frames))) if progress else None,
+        on_frame=on_frame,
     )
     timings["fit_s"] = time.perf_counter() - t1
     fitted = np.all(np.isfinite(result.x), axis=1)

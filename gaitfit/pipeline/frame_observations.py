@@ -15,6 +15,7 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -24,14 +25,18 @@ from gaitfit.errors import InputError
 from gaitfit.fit.keypoints import frame_subject
 from gaitfit.image import ColourSegmenter, IlluminationTracker
 from gaitfit.pipeline.analyze_inputs import AnalyzeInputs
-from gaitfit.pipeline.start_values import StartValues
 
-__all__ = ["FrameObservations", "frame_observations", "subject_boxes", "subject_keypoints"]
+if TYPE_CHECKING:
+    from gaitfit.pipeline.start_process import PendingStart
+
+__all__ = ["FrameObservations", "frame_observations", "subject_boxes", "subject_keypoints", "tracking_boxes"]
 
 log = logging.getLogger(__name__)
 
 #: One frame's keypoints of the subject: xy (K, J, 2) px and confidence (K, J), or None.
 FrameKeypoints = tuple[np.ndarray, np.ndarray] | None
+#: A segmentation box (x0, y0, x1, y1) px, or None: the whole image.
+Box = tuple[int, int, int, int] | None
 
 
 @dataclass(frozen=True)
@@ -52,7 +57,7 @@ class FrameObservations:
 
 def subject_boxes(
     model: BodyModel, cameras: Sequence[Camera], x: np.ndarray, lengths: np.ndarray, height_m: float
-) -> list[tuple[int, int, int, int] | None]:
+) -> list[Box]:
     """Image boxes (x0, y0, x1, y1) px that hold the whole subject at state x, one per camera.
 
     The projection of a body-sized box around the pelvis: ±0.8 m horizontally (arms swinging,
@@ -64,7 +69,7 @@ def subject_boxes(
     corners = np.array(
         [[p[0] + a, p[1] + b, z] for a in dx for b in dx for z in (-0.1, 1.2 * height_m)], dtype=float
     )
-    out: list[tuple[int, int, int, int] | None] = []
+    out: list[Box] = []
     for cam in cameras:
         if np.any(cam.world_to_camera(corners)[:, 2] <= 0.05):
             out.append(None)
@@ -75,6 +80,22 @@ def subject_boxes(
         x0, y0, x1, y1 = max(x0, 0), max(y0, 0), min(x1, cam.width), min(y1, cam.height)
         out.append((int(x0), int(y0), int(x1), int(y1)) if x1 > x0 and y1 > y0 else None)
     return out
+
+
+def tracking_boxes(
+    cameras: Sequence[Camera], height_m: float
+) -> Callable[[np.ndarray, np.ndarray], list[Box]]:
+    """``boxes(x, lengths)``: a frame's segmentation boxes (:func:`subject_boxes`) at state x.
+
+    All None where x is not finite (no state: segment the whole image).
+    """
+    legs = load_model("legs")
+    none: list[Box] = [None] * len(cameras)
+
+    def boxes(x: np.ndarray, lengths: np.ndarray) -> list[Box]:
+        return subject_boxes(legs, cameras, x, lengths, height_m) if np.isfinite(x).all() else none
+
+    return boxes
 
 
 def subject_keypoints(
@@ -120,14 +141,14 @@ def subject_keypoints(
 def _segment_camera(
     inputs: AnalyzeInputs,
     k: int,
-    boxes: list[list[tuple[int, int, int, int] | None]],
+    boxes: Callable[[int], list[Box]],
     overlay_at: set[int],
     done: Callable[[], None],
 ) -> tuple[list[np.ndarray], dict[int, np.ndarray]]:
     """One camera's images segmented in order (its illumination tracker follows the recording).
 
-    Returns every frame's bit-packed mask and the images of the overlay frames; ``done`` is
-    called after every frame.
+    ``boxes(f)`` gives frame f's boxes (one per camera). Returns every frame's bit-packed mask and
+    the images of the overlay frames; ``done`` is called after every frame.
     """
     name = inputs.streams.cameras[k]
     packed, overlay_images = [], {}
@@ -139,8 +160,9 @@ def _segment_camera(
             if inputs.given is not None:
                 mask = inputs.given.mask(f, k)
             else:
-                mask = segmenter.segment(image, light.model, roi=boxes[f][k]).mask_
-                light.update(image, mask, boxes[f][k])
+                box = boxes(f)[k]
+                mask = segmenter.segment(image, light.model, roi=box).mask_
+                light.update(image, mask, box)
             packed.append(np.packbits(mask))
             if f in overlay_at:
                 overlay_images[f] = image
@@ -152,25 +174,18 @@ def _segment_camera(
 
 def _segment_in_boxes(
     inputs: AnalyzeInputs,
-    start: StartValues,
+    boxes: Callable[[int], list[Box]],
     overlay_at: set[int],
     progress: Callable[[int, int], None] | None,
     threads: int = 1,
 ) -> tuple[list[list[np.ndarray]], dict[int, dict[str, np.ndarray]]]:
-    """Every camera image segmented inside the subject's box (or its given mask), bit-packed.
+    """Every camera image segmented inside the subject's box ``boxes(f)[k]`` (or its given mask), bit-packed.
 
     The cameras are independent (each its own video and illumination tracker), so ``threads``
     of them are decoded and segmented at the same time (decoding, OpenCV and the segmenter's
     compiled kernel run without the interpreter lock); the masks do not depend on it.
     """
-    legs = load_model("legs")
     F, K, names = inputs.n_frames, len(inputs.cameras), inputs.streams.cameras
-    Box = tuple[int, int, int, int] | None
-    none: list[Box] = [None] * K
-    L, height = start.lengths, start.height_m
-    boxes: list[list[Box]] = [
-        subject_boxes(legs, inputs.cameras, x, L, height) if np.isfinite(x).all() else none for x in start.x
-    ]
     lock = threading.Lock()
     count = [0]
 
@@ -189,7 +204,7 @@ def _segment_in_boxes(
 
 def frame_observations(
     inputs: AnalyzeInputs,
-    start: StartValues,
+    pending: PendingStart,
     overlay_at: set[int],
     keypoints_min_confidence: float | None,
     progress: Callable[[int, int], None] | None = None,
@@ -197,18 +212,33 @@ def frame_observations(
 ) -> FrameObservations:
     """The silhouettes (and with ``keypoints_min_confidence``, the keypoints) of every frame.
 
-    The segmentation pass is the first half of ``progress`` (skipped where the automatic start
-    segmented every image already); ``threads`` cameras are segmented at a time.
+    The segmentation boxes are the ones the start tracked the subject in where it gives them
+    (the keypoint start: ``pending.boxes``, possibly while it still runs), else those of the
+    start values. The segmentation pass is the first half of ``progress`` (skipped where the
+    automatic start segmented every image already); ``threads`` cameras are segmented at a time.
     """
     F = inputs.n_frames
+    none: list[Box] = [None] * len(inputs.cameras)
+    seconds = None
+    if pending.tracked:
+        t = time.perf_counter()
+        packed, overlay_images = _segment_in_boxes(
+            inputs, lambda f: pending.boxes(f) or none, overlay_at, progress, threads
+        )
+        seconds = time.perf_counter() - t
+    start = pending.result()
+    if not pending.tracked and start.segmented is not None:
+        packed, overlay_images = start.segmented.packed, start.segmented.overlay_images
+    elif not pending.tracked:
+        t = time.perf_counter()
+        at = tracking_boxes(inputs.cameras, start.height_m)
+        boxes = [at(x, start.lengths) for x in start.x]
+        packed, overlay_images = _segment_in_boxes(inputs, boxes.__getitem__, overlay_at, progress, threads)
+        seconds = time.perf_counter() - t
     keypoints: list[FrameKeypoints] = [None] * F
     if keypoints_min_confidence is not None:
         legs = load_model("legs")
         keypoints = subject_keypoints(
             inputs.keypoints_dir, inputs.cameras, F, legs, start.x, start.lengths, keypoints_min_confidence
         )
-    if start.segmented is not None:
-        return FrameObservations(start.segmented.packed, start.segmented.overlay_images, keypoints, None)
-    t = time.perf_counter()
-    packed, overlay_images = _segment_in_boxes(inputs, start, overlay_at, progress, threads)
-    return FrameObservations(packed, overlay_images, keypoints, time.perf_counter() - t)
+    return FrameObservations(packed, overlay_images, keypoints, seconds)

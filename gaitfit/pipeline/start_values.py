@@ -17,15 +17,18 @@ import numpy as np
 
 from gaitfit.body import landmark_positions, lengths_from_height, load_model
 from gaitfit.camera.checks import check_cameras_clear_of_path
+from gaitfit.camera.stack import camera_stack
 from gaitfit.errors import InputError
 from gaitfit.init.auto import AutoStart
 from gaitfit.io.results import read_angles_csv
 from gaitfit.pipeline.analyze_inputs import AnalyzeInputs
 from gaitfit.pipeline.auto_stage import SegmentedTrial, run_automatic_start, segment_whole
 from gaitfit.pipeline.fit_keypoints import FitKeypointsOptions, fit_keypoints
+from gaitfit.pipeline.frame_observations import tracking_boxes
 from gaitfit.pipeline.options import AnalyzeOptions
+from gaitfit.pipeline.start_process import OnBoxes, PendingStart, ReadyStart, StartProcess
 
-__all__ = ["StartValues", "start_values"]
+__all__ = ["StartValues", "pending_start", "start_values"]
 
 
 @dataclass(frozen=True)
@@ -70,8 +73,14 @@ def _from_images(
     return StartValues(auto.x, auto.lengths, sd, lengths_source, auto.height_m, auto, seg, timings)
 
 
-def _from_keypoints_or_file(inputs: AnalyzeInputs, init: str | Path | None) -> StartValues:
-    """The keypoint fit's states and lengths, or an ``angles.csv`` (with the keypoint fit's lengths)."""
+def _from_keypoints_or_file(
+    inputs: AnalyzeInputs, init: str | Path | None, on_boxes: OnBoxes | None = None
+) -> StartValues:
+    """The keypoint fit's states and lengths, or an ``angles.csv`` (with the keypoint fit's lengths).
+
+    ``on_boxes(f, boxes)`` gets every frame's segmentation boxes as the keypoint fit tracks the
+    subject (:func:`~gaitfit.pipeline.frame_observations.tracking_boxes`; keypoint start only).
+    """
     t1 = time.perf_counter()
     legs = load_model("legs")
     height = float(inputs.meta.subject_height_m or 1.75)
@@ -79,7 +88,11 @@ def _from_keypoints_or_file(inputs: AnalyzeInputs, init: str | Path | None) -> S
     kp_run = None
     if inputs.start == "keypoints" or kp_dir.is_dir():
         kp_options = FitKeypointsOptions(fps=inputs.fps, height_m=height)
-        kp_run = fit_keypoints(kp_dir, inputs.cameras_path, kp_options)
+        on_frame = None
+        if on_boxes is not None and inputs.start == "keypoints":
+            boxes_at = tracking_boxes(inputs.cameras, height)
+            on_frame = lambda f, x, lengths: on_boxes(f, boxes_at(x, lengths))  # noqa: E731
+        kp_run = fit_keypoints(kp_dir, inputs.cameras_path, kp_options, on_frame=on_frame)
         x0 = kp_run.result.x
         lengths, lengths_sd, lengths_source = kp_run.lengths_start()
     if inputs.start == "file":
@@ -98,11 +111,13 @@ def start_values(
     options: AnalyzeOptions,
     overlay_at: set[int],
     progress: Callable[[int, int], None] | None = None,
+    on_boxes: OnBoxes | None = None,
 ) -> StartValues:
     """The starting state of every frame (``inputs.start``) and the segment lengths.
 
     The frames of the images alone are segmented whole on the way (the first half of
-    ``progress``); the overlay frames' images are kept (``overlay_at``).
+    ``progress``); the overlay frames' images are kept (``overlay_at``). ``on_boxes`` as
+    :func:`_from_keypoints_or_file`'s.
 
     Raises
     ------
@@ -115,7 +130,7 @@ def start_values(
     if inputs.images_only:
         start = _from_images(inputs, overlay_at, progress)
     else:
-        start = _from_keypoints_or_file(inputs, options.init)
+        start = _from_keypoints_or_file(inputs, options.init, on_boxes)
     if start.x.shape[0] != inputs.n_frames:
         source = options.init or inputs.keypoints_dir
         raise InputError(
@@ -127,3 +142,38 @@ def start_values(
     ]  # nan where no start
     check_cameras_clear_of_path(list(inputs.cameras), pelvis, str(inputs.cameras_path))
     return start
+
+
+def _load_kernels(inputs: AnalyzeInputs) -> None:
+    """The compiled kernels the keypoint fit starts with, loaded here before the child is forked.
+
+    Loading numba's first kernel of a process costs 0.3–0.4 s: the child inherits them instead of
+    loading them while the segmentation waits for its first boxes, and this process needs numba
+    for the segmentation anyway.
+    """
+    legs = load_model("legs")
+    w = landmark_positions(legs, legs.default_state(), lengths_from_height(legs, 1.75), ("pelvis", "knee_l"))
+    camera_stack(inputs.cameras).project(w)
+
+
+def pending_start(
+    inputs: AnalyzeInputs,
+    options: AnalyzeOptions,
+    overlay_at: set[int],
+    progress: Callable[[int, int], None] | None = None,
+    fork: bool = False,
+) -> PendingStart:
+    """:func:`start_values`, with the keypoint start's tracked segmentation boxes.
+
+    With ``fork`` the keypoint start runs in a child process while the caller segments
+    (:class:`~gaitfit.pipeline.start_process.StartProcess`); otherwise, and for the other starts,
+    it is computed here first. The boxes and the start values are the same either way.
+    """
+    if inputs.images_only or inputs.start != "keypoints":
+        return ReadyStart(start_values(inputs, options, overlay_at, progress), None)
+    if fork:
+        _load_kernels(inputs)
+        return StartProcess(lambda on_boxes: start_values(inputs, options, overlay_at, None, on_boxes))
+    boxes: dict[int, list] = {}
+    start = start_values(inputs, options, overlay_at, progress, boxes.__setitem__)
+    return ReadyStart(start, boxes)

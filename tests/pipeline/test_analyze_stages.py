@@ -42,12 +42,12 @@ def test_the_keypoint_fit_in_memory_is_what_fit_keypoints_writes(walk36, tmp_pat
 
 def test_the_cameras_segmented_at_once_give_the_same_masks(walk36):
     from gaitfit.pipeline.frame_observations import frame_observations
-    from gaitfit.pipeline.start_values import start_values
+    from gaitfit.pipeline.start_values import pending_start
 
     options = AnalyzeOptions(keypoints_dir=str(walk36 / "keypoints"))
     inputs = read_inputs(walk36, options)
     overlay_at = {0, 7}
-    start = start_values(inputs, options, overlay_at, None)
+    start = pending_start(inputs, options, overlay_at, None)
     calls: list[tuple[int, int]] = []
     one = frame_observations(inputs, start, overlay_at, None, threads=1)
     three = frame_observations(inputs, start, overlay_at, None, lambda d, t: calls.append((d, t)), threads=3)
@@ -63,6 +63,45 @@ def test_the_cameras_segmented_at_once_give_the_same_masks(walk36):
     # the first half of the progress: every frame once all cameras have it, in order
     assert calls == [(f, 2 * F) for f in range(1, F + 1)]
     assert all(np.unpackbits(m).any() for m in three.packed[F // 2])  # the subject is segmented
+
+
+def test_the_keypoint_start_in_a_child_gives_the_same_boxes_start_and_masks(walk36):
+    """Forked while this process segments, or computed first: the same boxes, states and masks."""
+    from gaitfit.pipeline.frame_observations import frame_observations, tracking_boxes
+    from gaitfit.pipeline.start_process import StartProcess
+    from gaitfit.pipeline.start_values import pending_start
+
+    options = AnalyzeOptions(keypoints_dir=str(walk36 / "keypoints"))
+    inputs = read_inputs(walk36, options)
+    here = pending_start(inputs, options, set(), None, fork=False)
+    child = pending_start(inputs, options, set(), None, fork=True)
+    assert isinstance(child, StartProcess)
+    try:
+        F = inputs.n_frames
+        # the boxes come as the child tracks the subject; frames it could not fit have none
+        assert [child.boxes(f) for f in range(F)] == [here.boxes(f) for f in range(F)]
+        a, b = here.result(), child.result()
+        obs_child = frame_observations(inputs, child, set(), None, threads=2)
+    finally:
+        child.close()
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.lengths, b.lengths)
+    assert a.lengths_source == b.lengths_source
+    obs_here = frame_observations(inputs, here, set(), None, threads=2)
+    for p, q in zip(obs_here.packed, obs_child.packed, strict=True):
+        assert all(np.array_equal(x, y) for x, y in zip(p, q, strict=True))
+    # the boxes are those of the per-frame fits' states, before the joint adjustment moved them
+    from gaitfit.body import lengths_from_height
+
+    kp_options = FitKeypointsOptions(fps=25.0, height_m=a.height_m)
+    run = fit_keypoints(walk36 / "keypoints", walk36 / "cameras.toml", kp_options)
+    at = tracking_boxes(inputs.cameras, a.height_m)
+    L0 = lengths_from_height(load_model("legs"), a.height_m)
+    results = run.result.frame_results
+    fitted = [f for f, r in enumerate(results) if r is not None and f not in run.result.failed]
+    assert len(fitted) >= F - 2
+    assert all(here.boxes(f) == at(np.asarray(results[f].x), L0) for f in fitted)
+    assert not np.array_equal(run.result.x[fitted], np.array([run.result.frame_results[f].x for f in fitted]))
 
 
 def _frame(x: float, s0: float, rms: float) -> FrameResult:
