@@ -285,12 +285,12 @@ def shape_frame_search(task: tuple) -> list[ContourObservations]:
 def shape_frame_rows(task: tuple) -> list[RowBlock]:
     """One frame's rows of the joint system: (6.10) and the floor at the unknowns ``v``.
 
-    ``task`` is (u, cameras, obs, settings, v, f): the unknowns' layout, the cameras, the frame's
-    correspondences, the settings, all unknowns and the frame's index — picklable, so that the
+    ``task`` is (u, cameras, obs, settings, v, f, fitting): the unknowns' layout, the cameras, the
+    frame's correspondences, the settings, all unknowns, the frame's index and the fitting model
+    with the shape of ``v`` (``u.unpack(v)``, the same for every frame) — picklable, so that the
     frames can be evaluated in worker processes.
     """
-    u, cameras, obs, settings, v, f = task
-    fitting = u.unpack(v)
+    u, cameras, obs, settings, v, f, fitting = task
     n_dof = u.n_dof
     cols = np.concatenate([f * n_dof + np.arange(n_dof), u.shape_cols])
     world = world_shapes(
@@ -316,7 +316,8 @@ def _shape_rows(
     v: NDArray,
 ) -> list[RowBlock]:
     """The joint system's rows at the unknowns ``v``: every frame's (:func:`shape_frame_rows`), the priors."""
-    tasks = [(u, tuple(cameras), obs[f], settings, v, f) for f in range(u.F)]
+    fitting = u.unpack(v)  # once: the frames share the shape
+    tasks = [(u, tuple(cameras), obs[f], settings, v, f, fitting) for f in range(u.F)]
     blocks = [b for frame in task_map(shape_frame_rows, tasks) for b in frame]
     blocks.append(prior_rows(v, u.prior, u.prior_sd, u.shape_cols))
     return blocks

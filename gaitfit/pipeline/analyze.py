@@ -120,7 +120,7 @@ def _fit_trial(
         shape = given
         if options.estimate_shape:
             n_shape = options.shape_frames
-            shape = fit_shape(pool, inputs.cameras, obs.packed, start.x, given, settings, n_shape, jobs)
+            shape = fit_shape(pool, inputs.cameras, obs.packed, start.x, given, settings, n_shape)
         timings["shape_s"] = time.perf_counter() - t
         fitting = shape.fitting  # the fits from here on: the shape fit's lengths and radii
 

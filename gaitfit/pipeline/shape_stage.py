@@ -18,7 +18,7 @@ import numpy as np
 from gaitfit.camera import Camera
 from gaitfit.fit.contour_model import FittingModel
 from gaitfit.fit.contour_settings import ContourFitSettings
-from gaitfit.fit.shape_fit import TaskMap, contour_fit_shape
+from gaitfit.fit.shape_fit import contour_fit_shape
 from gaitfit.pipeline.workers import fit_frames, poor_fits, unpack_masks
 
 __all__ = ["ShapeStage", "fit_shape"]
@@ -49,13 +49,6 @@ class ShapeStage:
     length_shifts: dict[int, np.ndarray]
 
 
-def _task_map(pool: Any, jobs: int) -> TaskMap:
-    """``map`` here, or the pool's in ``jobs`` chunks of tasks."""
-    if pool is None:
-        return map
-    return lambda fn, tasks: pool.map(fn, tasks, chunksize=max(1, -(-len(tasks) // max(jobs, 1))))
-
-
 def _shape(
     given: ShapeStage,
     cameras: Sequence[Camera],
@@ -63,14 +56,13 @@ def _shape(
     frames: list[int],
     xs: np.ndarray,
     settings: ContourFitSettings,
-    pool: Any = None,
-    jobs: int = 1,
 ) -> ShapeStage:
     """The shape fit (4.12) over ``frames`` (states ``xs``), starting from ``given``.
 
-    The frames' rows are evaluated in ``pool`` (the per-frame fits' ``jobs`` workers) where there
-    is one: the frames in ``jobs`` chunks, so that each worker gets the shared layout and
-    settings once per evaluation (pickle keeps one copy of what a chunk's tasks share).
+    In this process: the frames' rows evaluated in the worker processes took longer (f100's
+    shape fit 1.48–1.51 s against 0.97–1.03 s here) — each of its ~50 evaluations sent the
+    unknowns' layout, cameras and correspondences to the workers, which rebuilt the fitting model
+    for them.
 
     Lengths the frames leave undetermined (named by the rank check) are dropped from the unknowns
     and kept as given; ``lengths_source`` names the shape fit for those estimated.
@@ -80,7 +72,7 @@ def _shape(
     while True:
         sf = contour_fit_shape(
             given.fitting, cameras, masks, xs, settings, free=free, radius_groups=RADIUS_GROUPS,
-            template_groups=TEMPLATE_GROUPS, task_map=_task_map(pool, jobs),
+            template_groups=TEMPLATE_GROUPS,
         )  # fmt: skip
         drop = [nm for nm in free if nm in sf.result.undetermined]
         if not sf.result.rank_defect or not drop:
@@ -118,12 +110,11 @@ def fit_shape(
     given: ShapeStage,
     settings: ContourFitSettings,
     n_frames: int,
-    jobs: int = 1,
 ) -> ShapeStage:
     """The shape fit over up to ``n_frames`` frames with a start spread over the trial.
 
-    ``pool`` the worker pool of the per-frame fits (:func:`gaitfit.pipeline.workers.worker_pool`)
-    with its ``jobs`` workers.
+    ``pool`` the worker pool of the per-frame fits (:func:`gaitfit.pipeline.workers.worker_pool`),
+    which fits the chosen frames each on its own first.
     ``given`` is returned unchanged where fewer than three frames have a start or a good fit.
     """
     starts_ok = np.flatnonzero(np.all(np.isfinite(x0), axis=1))
@@ -143,4 +134,4 @@ def fit_shape(
     shapes = [(cam.height, cam.width) for cam in cameras]
     xs = np.array([fits[f].x for f in used])
     masks = [unpack_masks(packed[f], shapes) for f in used]
-    return _shape(given, cameras, masks, used, xs, settings, pool, jobs)
+    return _shape(given, cameras, masks, used, xs, settings)
