@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from gaitfit.camera import Camera
@@ -63,26 +64,76 @@ def shape_labels_at(camera: Camera, meshes: ShapeMeshes, q: NDArray) -> NDArray:
     the rasteriser's arithmetic in the same box coordinates, so every label equals the crop's.
     Returns −2 outside the image or for a non-finite point, −1 on background, else the shape.
     """
-    projected = projected_mesh(camera, meshes.vertices, meshes.faces)
-    box = _crop_box(camera, projected)
-    out, c, ok = _nearest_pixels(q, (camera.width, camera.height))
-    if box is None or meshes.faces.shape[0] == 0:
+    f, px, lz, face_ok = projected_mesh(camera, meshes.vertices, meshes.faces)
+    q = np.ascontiguousarray(q, dtype=float)
+    label = np.ascontiguousarray(meshes.face_label, dtype=np.int64)
+    return _labels_at_kernel(px, lz, f, face_ok, label, q, camera.width, camera.height, NEAR_M)
+
+
+@njit(cache=True, nogil=True)
+def _labels_at_kernel(px, lz, faces, face_ok, face_label, q, width, height, near):  # noqa: D417
+    """:func:`shape_labels_at` after the projection, in one compiled pass.
+
+    The nearest pixels of q (:func:`_nearest_pixels`), the box of the projected meshes
+    (:func:`_crop_box`), the probed pixels of the box once each, sorted by row and column, and
+    :func:`~gaitfit.render.raster.pixel_faces_kernel` on them — the numpy steps they replace, with
+    the same arithmetic.
+    """
+    M = q.shape[0]
+    out = np.full(M, -2, np.int64)
+    cx = np.zeros(M, np.int64)
+    cy = np.zeros(M, np.int64)
+    ok = np.zeros(M, np.bool_)
+    for i in range(M):
+        rx, ry = np.rint(q[i, 0]), np.rint(q[i, 1])  # nan and ±inf fail the range tests
+        if rx >= 0.0 and rx < width and ry >= 0.0 and ry < height:
+            cx[i], cy[i], ok[i] = int(rx), int(ry), True
+            out[i] = -1
+    if faces.shape[0] == 0:
         return out
-    x0, y0, x1, y1 = box
+    lo_x, lo_y, hi_x, hi_y = np.inf, np.inf, -np.inf, -np.inf
+    for v in range(px.shape[0]):
+        if lz[v] > near and np.isfinite(px[v, 0]) and np.isfinite(px[v, 1]):
+            lo_x, hi_x = min(lo_x, px[v, 0]), max(hi_x, px[v, 0])
+            lo_y, hi_y = min(lo_y, px[v, 1]), max(hi_y, px[v, 1])
+    if not lo_x <= hi_x:
+        return out
+    x0, y0 = max(int(np.floor(lo_x)) - 2, 0), max(int(np.floor(lo_y)) - 2, 0)
+    x1, y1 = min(int(np.ceil(hi_x)) + 3, width), min(int(np.ceil(hi_y)) + 3, height)
+    if x1 <= x0 or y1 <= y0:
+        return out
     h, w = y1 - y0, x1 - x0
-    cx, cy = c[:, 0] - x0, c[:, 1] - y0
-    inside = ok & (cx >= 0) & (cx < w) & (cy >= 0) & (cy < h)
-    if not inside.any():
+    n = 0
+    at = np.empty(M, np.int64)
+    key = np.empty(M, np.int64)
+    for i in range(M):
+        bx, by = cx[i] - x0, cy[i] - y0
+        if ok[i] and bx >= 0 and bx < w and by >= 0 and by < h:
+            at[n], key[n] = i, by * w + bx
+            n += 1
+    if n == 0:
         return out
-    pixels, where = np.unique(cy[inside] * w + cx[inside], return_inverse=True)  # sorted by row, then column
+    order = np.argsort(key[:n], kind="mergesort")
+    pixels = np.empty(n, np.int64)
+    where = np.empty(n, np.int64)
+    m = 0
+    for j in range(n):
+        k = key[order[j]]
+        if m == 0 or pixels[m - 1] != k:
+            pixels[m] = k
+            m += 1
+        where[order[j]] = m - 1
+    pixels = pixels[:m]
     row_start = np.searchsorted(pixels, np.arange(h + 1) * w)
-    f, px, lz, face_ok = projected
-    px = np.ascontiguousarray(px - np.array([x0, y0], dtype=float))  # as index_buffer's box
-    index = np.zeros(pixels.size, np.int32)
-    depth = np.full(pixels.size, np.inf, np.float32)
-    pixel_faces_kernel(px, lz, f, face_ok, h, w, row_start, pixels % w, index, depth)
-    labels = np.where(index > 0, meshes.face_label[np.maximum(index, 1) - 1], -1)
-    out[inside] = labels[where]
+    box_px = np.empty_like(px)
+    for v in range(px.shape[0]):
+        box_px[v, 0], box_px[v, 1] = px[v, 0] - x0, px[v, 1] - y0
+    index = np.zeros(m, np.int32)
+    depth = np.full(m, np.inf, np.float32)
+    pixel_faces_kernel(box_px, lz, faces, face_ok, h, w, row_start, pixels % w, index, depth)
+    for j in range(n):
+        i = index[where[j]]
+        out[at[j]] = face_label[i - 1] if i > 0 else -1
     return out
 
 
@@ -126,8 +177,9 @@ def _nearest_pixels(q: NDArray, image: tuple[int, int]) -> tuple[NDArray, NDArra
     """(labels −2 outside / −1 inside the image, the nearest pixels (M, 2), inside the image)."""
     iw, ih = image
     out = np.full(q.shape[0], -2, dtype=np.int64)
-    ok = np.isfinite(q[:, 0]) & np.isfinite(q[:, 1])
-    c = np.rint(np.where(ok[:, None], q, -10)).astype(np.int64)
-    ok &= (c[:, 0] >= 0) & (c[:, 0] < iw) & (c[:, 1] >= 0) & (c[:, 1] < ih)
+    r = np.rint(q)  # compared before the cast: nan, ±inf and huge values are outside
+    with np.errstate(invalid="ignore"):
+        ok = (r[:, 0] >= 0) & (r[:, 0] < iw) & (r[:, 1] >= 0) & (r[:, 1] < ih)
+    c = np.where(ok[:, None], r, 0).astype(np.int64)
     out[ok] = -1
     return out, c, ok

@@ -193,7 +193,8 @@ def test_labels_at_pixels_are_the_label_crops(scene) -> None:  # noqa: ANN001
             q = np.vstack([
                 origin + rng.uniform(-0.5, 1.0, (3000, 2)) * [w, h],
                 rng.uniform(-20.0, 1.0, (50, 2)) * [cam.width, cam.height] / 10.0,
-                [[np.nan, 10.0], [np.inf, 0.0], [cam.width + 0.4, 5.0], [-0.6, 5.0]],
+                [[np.nan, 10.0], [np.inf, 0.0], [cam.width + 0.4, 5.0], [-0.6, 5.0], [-0.4, 5.0]],
+                [[1e30, 5.0], [-1e30, 5.0], [5.0, 1e300], [-np.inf, 3.0]],
             ])  # fmt: skip
             q = np.vstack([q, q[:200]])  # the same pixel probed twice
             want = sample_labels(crop, q, origin, (cam.width, cam.height))
