@@ -45,6 +45,7 @@ from gaitfit.io.trial import read_trial
 from gaitfit.pipeline.analyze_inputs import AnalyzeInputs, read_inputs
 from gaitfit.pipeline.fit_keypoints import FitKeypointsOptions, refuse_existing_results, run_fit_keypoints
 from gaitfit.pipeline.fit_record import AnalysisRecord, input_checksums
+from gaitfit.pipeline.forked import run_here_or_forked
 from gaitfit.pipeline.frame_observations import FrameObservations, frame_observations
 from gaitfit.pipeline.measurement import Measurement, measurement, per_frame_serial_factor
 from gaitfit.pipeline.motion_stage import MotionResult, run_motion_model
@@ -307,11 +308,42 @@ def _run_analyze(
     lengths = (shape.fitting.lengths, shape.lengths_sd, shape.lengths_source)
     m = measurement(model, fits.results, (F, len(inputs.cameras)), lengths, fits.frame_jk, fits.seq)
     fitted_model = shape.fitting.replace(lengths=m.lengths)  # the sequence may have estimated lengths
-    overlays = contour_overlays(fitted_model, inputs.cameras, obs.overlay_images, obs.packed, m.x, settings)
+    # the overlay images drawn in a child while this process computes the outcomes (the same images)
+    cams, images = inputs.cameras, obs.overlay_images
+    draw = lambda _: contour_overlays(fitted_model, cams, images, obs.packed, m.x, settings)  # noqa: E731
+    overlay_job = run_here_or_forked(draw, "the overlay images", fork)
+    try:
+        stages = (model, start, fits, m)
+        record, joints, outcomes = _outcomes_and_record(trial, inputs, options, *stages, timings)
+        overlays = overlay_job.result()
+    finally:
+        overlay_job.close()
+    refuse_existing_results(out, options.force)  # again: another run may have written there since
+    _write_results(out, inputs, model, m, joints, outcomes, record, overlays)
+    return record
+
+
+def _outcomes_and_record(
+    trial: Path,
+    inputs: AnalyzeInputs,
+    options: AnalyzeOptions,
+    model: BodyModel,
+    start: StartValues,
+    fits: TrialFits,
+    m: Measurement,
+    timings: dict[str, float],
+) -> tuple[dict[str, Any], np.ndarray, Outcomes]:
+    """``fit.json``, the joint centres and the outcomes of the measurement (warnings logged).
+
+    Raises
+    ------
+    MeasurementError
+        No frame could be fitted.
+    """
+    F = inputs.n_frames
     if not np.all(np.isfinite(m.x), axis=1).any():
         reasons = "; ".join(sorted(set(m.failed.values()))[:3])
         raise MeasurementError(f"{trial}: no frame could be fitted ({reasons})")
-
     joints = landmark_positions(model, m.x, m.lengths, JOINT_NAMES)
     views = view_coverage(model, inputs.cameras, m.x, m.lengths, start.height_m)
     warnings = uncertainty_warnings(fits.seq, len(inputs.cameras), bool(fits.frame_jk)) + views.warnings(
@@ -332,6 +364,4 @@ def _run_analyze(
     record = _record(
         inputs, options, model, start, fits, m, views.summary(), warnings, timings, cadence
     ).as_json()
-    refuse_existing_results(out, options.force)  # again: another run may have written there since
-    _write_results(out, inputs, model, m, joints, outcomes, record, overlays)
-    return record
+    return record, joints, outcomes

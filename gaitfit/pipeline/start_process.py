@@ -10,18 +10,16 @@ runs in a forked child that sends every frame's boxes as it fits them and then t
 frame's boxes as they come. In one job (or where processes are not forked) the same start is
 computed first, with the same boxes: the results never depend on it.
 
-The child's log records are sent along and emitted here; an error in it (a bad keypoint file, no
-frame fitted) is raised here as the same error; a child that dies is reported with its exit code.
+The child's log records and errors reach this process as
+:class:`~gaitfit.pipeline.forked.ForkedCall` forwards them.
 """
 
 from __future__ import annotations
 
-import logging
-import multiprocessing
-import threading
 from collections.abc import Callable
-from multiprocessing.connection import Connection
 from typing import Any, Protocol
+
+from gaitfit.pipeline.forked import ForkedCall
 
 __all__ = ["PendingStart", "ReadyStart", "StartProcess"]
 
@@ -68,100 +66,36 @@ class ReadyStart:
         """Nothing runs."""
 
 
-class _ForwardLogs(logging.Handler):
-    """In the child: every log record sent to the parent, its message formatted."""
-
-    def __init__(self, conn: Connection) -> None:
-        super().__init__()
-        self.conn = conn
-
-    def emit(self, record: logging.LogRecord) -> None:
-        record.msg, record.args, record.exc_info, record.exc_text = record.getMessage(), None, None, None
-        self.conn.send(("log", record))
-
-
-def _child(conn: Connection, compute: Callable[[OnBoxes], Any]) -> None:
-    """The child's work: the start values, every frame's boxes sent as they are known."""
-    root = logging.getLogger()
-    for h in list(root.handlers):  # the parent's handlers write to its console
-        root.removeHandler(h)
-    root.addHandler(_ForwardLogs(conn))
-    try:
-        start = compute(lambda f, b: conn.send(("boxes", f, b)))
-    except BaseException as exc:  # noqa: BLE001 — every error goes to the parent, which raises it
-        try:
-            conn.send(("error", exc))
-        except Exception:  # noqa: BLE001 — an error that does not pickle
-            conn.send(("error", RuntimeError(f"the keypoint start failed: {exc!r}")))
-    else:
-        conn.send(("done", start))
-    finally:
-        conn.close()
-
-
 class StartProcess:
-    """``compute(on_boxes)`` in a forked child; its boxes and result read here as they come.
+    """``compute(on_boxes)`` in a forked child, its boxes and result read here as they come.
 
-    ``boxes`` may be called from several threads (the segmentation's cameras).
+    The child is a :class:`~gaitfit.pipeline.forked.ForkedCall`; ``boxes`` may be called from
+    several threads (the segmentation's cameras).
     """
 
     tracked = True
 
     def __init__(self, compute: Callable[[OnBoxes], Any]) -> None:
-        ctx = multiprocessing.get_context("fork")
-        self._conn, child_end = ctx.Pipe(duplex=False)
-        self._proc = ctx.Process(target=_child, args=(child_end, compute), name="gaitfit-start", daemon=True)
-        self._proc.start()
-        child_end.close()
-        self._lock = threading.Lock()
         self._boxes: dict[int, Boxes] = {}
-        self._done: Any = None
-        self._error: BaseException | None = None
+        self._call = ForkedCall(
+            lambda emit: compute(lambda f, b: emit((f, b))), "the keypoint start", self._take
+        )
 
-    def _receive(self) -> None:
-        """One message from the child (called with the lock held)."""
-        try:
-            msg = self._conn.recv()
-        except (EOFError, OSError):
-            self._proc.join(5)
-            self._error = RuntimeError(
-                f"the keypoint start's process ended without a result (exit code {self._proc.exitcode})"
-            )
-            return
-        if msg[0] == "boxes":
-            self._boxes[msg[1]] = msg[2]
-        elif msg[0] == "log":
-            record = msg[1]
-            logging.getLogger(record.name).handle(record)
-        elif msg[0] == "error":
-            self._error = msg[1]
-        else:
-            self._done = msg[1]
-
-    def _wait(self, until: Callable[[], bool]) -> None:
-        with self._lock:
-            while not until() and self._done is None and self._error is None:
-                self._receive()
-            if self._error is not None:
-                raise self._error
+    def _take(self, item: tuple[int, Boxes]) -> None:
+        self._boxes[item[0]] = item[1]
 
     def boxes(self, f: int) -> Boxes | None:
         """Frame ``f``'s boxes, waiting for them; None where the child finished without them.
 
         Raises the child's error (or RuntimeError where it died) once it has come.
         """
-        self._wait(lambda: f in self._boxes)
+        self._call.wait(lambda: f in self._boxes)
         return self._boxes.get(f)
 
     def result(self) -> Any:
         """The child's result, waiting for it; raises its error (RuntimeError where it died)."""
-        self._wait(lambda: False)
-        self._proc.join()
-        return self._done
+        return self._call.result()
 
     def close(self) -> None:
         """The child stopped (where it still runs) and joined."""
-        if self._proc.is_alive():
-            self._proc.terminate()
-        self._proc.join()
-        self._conn.close()
+        self._call.close()

@@ -69,7 +69,8 @@ def _dies(on_boxes):
 def test_a_child_that_dies_is_reported_with_its_exit_code():
     p = StartProcess(_dies)
     try:
-        with pytest.raises(RuntimeError, match=r"ended without a result \(exit code 7\)"):
+        died = r"^the keypoint start: its process ended without a result \(exit code 7\)$"
+        with pytest.raises(RuntimeError, match=died):
             p.result()
     finally:
         p.close()
