@@ -177,7 +177,10 @@ class _RowProblem:
         k = self.robust_k if self.phase == self.robust else ROBUST_K["huber"]
         if self.robust_kinds is None:
             return k, np.ones(system.n, bool)
-        return k, np.isin(system.kinds, list(self.robust_kinds))
+        robust = np.zeros(system.n, bool)
+        for kind in self.robust_kinds:  # as np.isin, a third of its time for two kinds
+            robust |= system.kinds == kind
+        return k, robust
 
     def weights(self, system: RowSystem) -> NDArray:
         """IRLS weights of the current phase at ``system`` (all 1 without robust weighting)."""

@@ -54,6 +54,11 @@ class ContourObservations:
     n_visible: int
 
 
+def _of_shapes(shapes: Sequence[str], names: Sequence[str]) -> NDArray:
+    """Per shape index, whether the shape is one of ``names`` (a per-point lookup by label)."""
+    return np.array([s in names for s in shapes], dtype=bool)
+
+
 def visible_contour_points(
     contours: ContourPoints,
     labels_at: Callable[[NDArray], NDArray],
@@ -101,7 +106,7 @@ def visible_contour_points(
     if require_background_outside:
         keep &= sampled[2 * M :] == -1
     if hip_zone > 0:
-        hip = np.isin(np.asarray(contours.shapes, dtype=object)[own], list(hip_zone_shapes))
+        hip = _of_shapes(contours.shapes, hip_zone_shapes)[own]
         keep &= ~(hip & (contours.u < hip_zone))
     return keep
 
@@ -154,7 +159,7 @@ def correspondences(
         else:
             keep = cp.valid.copy()
             if settings.hip_zone > 0:
-                hip = np.isin(np.asarray(cp.shapes, dtype=object)[cp.label], ["thigh_l", "thigh_r"])
+                hip = _of_shapes(cp.shapes, ("thigh_l", "thigh_r"))[cp.label]
                 keep &= ~(hip & (cp.u < settings.hip_zone))
         idx = np.flatnonzero(keep)
         if idx.size:
