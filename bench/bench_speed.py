@@ -1,6 +1,7 @@
 """Throughput of ``gaitfit analyze`` and ``gaitfit fit-keypoints`` (issue 20): camera images per second.
 
 Usage: python bench/bench_speed.py [WORK_DIR] [--trials f100 t100 t300 t600] [--profile] [--top 25]
+       [--pose2sim-python PYTHON]
 
 Synthesises (unless already there) the trials in WORK_DIR, all on the default 4-camera 640×480
 rig: ``f<N>`` N frames of the mean gait walked over ground at 25 Hz (``gaitfit synth --frames
@@ -18,8 +19,11 @@ a 600-frame analysis. For each it measures, in one run:
   the cost grows with the length), the stages' seconds from ``fit.json`` ``timings_s``, and the
   peak resident memory of its largest process (``wait4``: the command or one of its workers);
 - ``gaitfit fit-keypoints`` on the Pose2Sim demo's OpenPose keypoints (4 cameras × 100 frames,
-  from ``$GAITFIT_SHARED_DATA/multicam/pose2sim_demo``) as a process, and Pose2Sim's own post-2D
-  chain where Pose2Sim is installed (skipped with the reason otherwise).
+  from ``$GAITFIT_SHARED_DATA/multicam/pose2sim_demo``) as a process, and side by side with
+  Pose2Sim's own post-2D chain (person association, triangulation, filtering, OpenSim scaling and
+  inverse kinematics, in a project set up from Pose2Sim's demo configuration) where an interpreter
+  with Pose2Sim is given (``--pose2sim-python``, ``$GAITFIT_POSE2SIM_PYTHON``) or this one has it
+  (skipped with the reason otherwise).
 
 ``reference_s`` before each trial is a fixed single-thread workload (small linear solves in a
 Python loop, the kind of work the fits do): this machine's speed drifts by 20–30 % from hour to
@@ -45,6 +49,7 @@ import json
 import os
 import platform
 import pstats
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -211,7 +216,73 @@ def profile(trial: Path, out: Path, top: int) -> dict:
     }
 
 
-def pose2sim_fit_keypoints(work: Path) -> dict:
+_POSE2SIM_CHAIN = (
+    "# Pose2Sim's post-2D chain in this folder, as one process (written by bench_speed.py)\n"
+    "from Pose2Sim import Pose2Sim\n"
+    "for step in ('personAssociation', 'triangulation', 'filtering', 'kinematics'):\n"
+    "    getattr(Pose2Sim, step)()\n"
+)
+
+
+def _pose2sim_python(given: str | None) -> str | None:
+    """An interpreter with Pose2Sim: ``given`` (``--pose2sim-python``), else this one if it has it."""
+    if given:
+        return given
+    return sys.executable if importlib.util.find_spec("Pose2Sim") is not None else None
+
+
+def _pose2sim_project(python: str, demo: Path, project: Path) -> None:
+    """A Pose2Sim project of the demo's OpenPose keypoints: its own demo's Config.toml, patched.
+
+    60 Hz and all 100 frames, the BODY_25B layout of these keypoints, no figures, no C3D, no
+    marker augmentation (an LSTM the post-2D chain of the issue did not run); its calibration in
+    Pose2Sim's TOML.
+    """
+    import re
+    import shutil
+
+    pkg = subprocess.run(
+        [python, "-c", "import Pose2Sim, os; print(os.path.dirname(Pose2Sim.__file__))"],
+        check=True, capture_output=True, text=True,
+    ).stdout.strip()  # fmt: skip
+    shutil.rmtree(project, ignore_errors=True)
+    (project / "calibration").mkdir(parents=True)
+    shutil.copy(demo / "repo_a948c20" / "Calib_qualisys.toml", project / "calibration")
+    shutil.copytree(demo / "repo_a948c20" / "S00_P00_T01_BalancingTrial" / "pose", project / "pose")
+    config = (Path(pkg) / "Demo_SinglePerson" / "Config.toml").read_text()
+    for key, value in (
+        ("frame_rate", "60"), ("frame_range", "'all'"), ("pose_model", "'BODY_25B'"),
+        ("use_augmentation", "false"), ("display_figures", "false"), ("save_filt_plots", "false"),
+        ("save_sync_plots", "false"), ("make_c3d", "false"),
+    ):  # fmt: skip
+        config, n = re.subn(rf"(?m)^{key}\s*=\s*[^#\n]*", f"{key} = {value} ", config)
+        if not n:
+            raise SystemExit(f"Pose2Sim's demo Config.toml has no {key!r}: another Pose2Sim version?")
+    (project / "Config.toml").write_text(config)
+    (project / "run_chain.py").write_text(_POSE2SIM_CHAIN)
+
+
+def _pose2sim_seconds(python: str, project: Path) -> float:
+    """Wall time of Pose2Sim's post-2D chain as a process, from a project without its outputs."""
+    import shutil
+
+    for out in ("pose-associated", "pose-3d", "kinematics"):
+        shutil.rmtree(project / out, ignore_errors=True)
+    t0 = time.perf_counter()
+    done = subprocess.run([python, "run_chain.py"], cwd=project, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if done.returncode != 0:
+        raise SystemExit(f"Pose2Sim's chain failed: {done.stderr.strip().splitlines()[-1:]}")
+    return wall
+
+
+def pose2sim_fit_keypoints(work: Path, pose2sim_python: str | None = None, turns: int = 3) -> dict:
+    """fit-keypoints on the Pose2Sim demo as a process, and side by side with Pose2Sim's chain.
+
+    Pose2Sim (with OpenSim) is best installed in an interpreter of its own (``pip install
+    pose2sim opensim``: it brings the GUI build of OpenCV); ``pose2sim_python`` names it. The two
+    commands run in turn ``turns`` times; the ratio is of the medians.
+    """
     root = SHARED / "multicam" / "pose2sim_demo"
     if not root.is_dir():
         return {"skipped": f"{root} not found"}
@@ -225,9 +296,8 @@ def pose2sim_fit_keypoints(work: Path) -> dict:
     pose = root / "repo_a948c20" / "S00_P00_T01_BalancingTrial" / "pose"
     out = work / "pose2sim_fit"
     cams = str(trial / "cameras.toml")  # the demo films at 60 Hz; its pose/ folder has no trial.toml
-    wall, _, _ = _run(
-        "fit-keypoints", str(pose), "--cameras", cams, "--fps", "60", "--out", str(out), "--force"
-    )
+    args = ("fit-keypoints", str(pose), "--cameras", cams, "--fps", "60", "--out", str(out), "--force")
+    wall, _, _ = _run(*args)
     fit = json.loads((out / "fit.json").read_text())
     doc: dict = {
         "frames": fit["frames"]["total"],
@@ -235,14 +305,30 @@ def pose2sim_fit_keypoints(work: Path) -> dict:
         "wall_s_process": round(wall, 2),
         "stages_s": {k: round(v, 2) for k, v in fit["timings_s"].items()},
     }
-    if importlib.util.find_spec("Pose2Sim") is None:
+    python = _pose2sim_python(pose2sim_python)
+    if python is None:
         doc["pose2sim"] = {
-            "skipped": "Pose2Sim is not installed (pip install pose2sim) — no side-by-side run"
+            "skipped": "Pose2Sim is not installed (pip install pose2sim opensim; --pose2sim-python) "
+            "— no side-by-side run"
         }
-    else:
-        doc["pose2sim"] = {
-            "skipped": "Pose2Sim is installed, but its project set-up is not scripted here yet"
-        }
+        return doc
+    project = work / "pose2sim_project"
+    _pose2sim_project(python, root, project)
+    ours, theirs = [], []
+    for _ in range(turns):
+        theirs.append(_pose2sim_seconds(python, project))
+        ours.append(_run(*args)[0])
+    version = subprocess.run(
+        [python, "-c", "import importlib.metadata as m; print(m.version('pose2sim'), m.version('opensim'))"],
+        capture_output=True, text=True,
+    ).stdout.split()  # fmt: skip
+    doc["pose2sim"] = {
+        "versions": {"pose2sim": version[0], "opensim": version[1]} if len(version) == 2 else None,
+        "chain": "personAssociation, triangulation, filtering (Butterworth), kinematics (scaling, IK)",
+        "wall_s_process": [round(t, 2) for t in theirs],
+        "fit_keypoints_wall_s_process": [round(t, 2) for t in ours],
+        "speed_up_of_medians": round(float(statistics.median(theirs) / statistics.median(ours)), 1),
+    }
     return doc
 
 
@@ -281,6 +367,10 @@ def main() -> None:
     )  # fmt: skip
     ap.add_argument("--profile", action="store_true", help="also profile the first trial's analysis")
     ap.add_argument("--top", type=int, default=25, help="functions listed from the profile")
+    ap.add_argument(
+        "--pose2sim-python", default=os.environ.get("GAITFIT_POSE2SIM_PYTHON"),
+        help="an interpreter with Pose2Sim and OpenSim for the side-by-side run ($GAITFIT_POSE2SIM_PYTHON)",
+    )  # fmt: skip
     args = ap.parse_args()
     work = args.work.resolve()
     work.mkdir(parents=True, exist_ok=True)
@@ -296,7 +386,7 @@ def main() -> None:
         doc["trials"][name] = run
         print(json.dumps({name: run}), file=sys.stderr)
     doc["s_per_frame_growth"] = growth(doc["trials"])
-    doc["fit_keypoints_pose2sim_demo"] = pose2sim_fit_keypoints(work)
+    doc["fit_keypoints_pose2sim_demo"] = pose2sim_fit_keypoints(work, args.pose2sim_python)
     if args.profile:
         first = synth(work, args.trials[0])
         doc["profile"] = profile(first, work / f"{args.trials[0]}_profiled", args.top)
