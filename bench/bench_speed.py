@@ -227,7 +227,7 @@ _POSE2SIM_CHAIN = (
 def _pose2sim_python(given: str | None) -> str | None:
     """An interpreter with Pose2Sim: ``given`` (``--pose2sim-python``), else this one if it has it."""
     if given:
-        return given
+        return os.path.abspath(given)  # the chain runs in the project folder
     return sys.executable if importlib.util.find_spec("Pose2Sim") is not None else None
 
 

@@ -6,7 +6,7 @@ and the overlay images are drawn in one while this process computes the outcomes
 forked, so it inherits everything it needs and nothing is pickled on the way in.
 
 The child's log records are sent along and emitted here; an error in it is raised here as the same
-error (one that does not pickle as a RuntimeError with its text); a child that dies is reported
+error (one that does not pickle and unpickle as a RuntimeError with its text); a child that dies is reported
 with its exit code. :func:`run_here_or_forked` computes the same in this process where processes
 are not forked: the results never depend on it.
 """
@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
+import pickle
+import sys
 import threading
 from collections.abc import Callable
 from multiprocessing.connection import Connection
@@ -60,11 +62,28 @@ class _ForwardLogs(logging.Handler):
         self.conn = conn
 
     def emit(self, record: logging.LogRecord) -> None:
-        record.msg, record.args, record.exc_info, record.exc_text = record.getMessage(), None, None, None
-        self.conn.send(("log", record))
+        try:  # the message and traceback as text: arguments and exceptions need not pickle
+            if record.exc_info and not record.exc_text:
+                record.exc_text = logging.Formatter().formatException(record.exc_info)
+            record.msg, record.args, record.exc_info = record.getMessage(), None, None
+            record.__dict__ = {k: v for k, v in record.__dict__.items() if _pickles(v)}
+            self.conn.send(("log", record))
+        except Exception:  # noqa: BLE001 — as any handler: a bad record is reported, the work goes on
+            self.handleError(record)
+
+
+def _pickles(value: object) -> bool:
+    try:
+        pickle.dumps(value)
+    except Exception:  # noqa: BLE001 — whatever pickling raises
+        return False
+    return True
 
 
 def _child(conn: Connection, compute: Compute, what: str) -> None:
+    # the parent's progress bar may have wrapped stdout/stderr, and its refresh thread did not
+    # come along: write to the real streams
+    sys.stdout, sys.stderr = sys.__stdout__, sys.__stderr__
     root = logging.getLogger()
     for h in list(root.handlers):  # the parent's handlers write to its console
         root.removeHandler(h)
@@ -73,8 +92,9 @@ def _child(conn: Connection, compute: Compute, what: str) -> None:
         value = compute(lambda item: conn.send(("item", item)))
     except BaseException as exc:  # noqa: BLE001 — every error goes to the parent, which raises it
         try:
+            pickle.loads(pickle.dumps(exc))  # it must come back as itself, or as its text
             conn.send(("error", exc))
-        except Exception:  # noqa: BLE001 — an error that does not pickle
+        except Exception:  # noqa: BLE001 — an error that does not pickle, or not back
             conn.send(("error", RuntimeError(f"{what} failed: {exc!r}")))
     else:
         conn.send(("done", value))
@@ -109,6 +129,9 @@ class ForkedCall:
             self._proc.join(5)
             code = self._proc.exitcode
             self._error = RuntimeError(f"{self._what}: its process ended without a result (exit code {code})")
+            return
+        except Exception as exc:  # noqa: BLE001 — a message that does not unpickle (an odd exception)
+            self._error = RuntimeError(f"{self._what}: a message of its process could not be read ({exc!r})")
             return
         if msg[0] == "item":
             if self._on_item is not None:

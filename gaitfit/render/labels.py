@@ -98,6 +98,10 @@ def _labels_at_kernel(px, lz, faces, face_ok, face_label, q, width, height, near
             lo_y, hi_y = min(lo_y, px[v, 1]), max(hi_y, px[v, 1])
     if not lo_x <= hi_x:
         return out
+    # clipped far outside the image before the integer cast (|px| > 2⁶³ would overflow it); the
+    # box then comes out as _crop_box's Python integers give it
+    lo_x, hi_x = min(max(lo_x, -1e15), 1e15), min(max(hi_x, -1e15), 1e15)
+    lo_y, hi_y = min(max(lo_y, -1e15), 1e15), min(max(hi_y, -1e15), 1e15)
     x0, y0 = max(int(np.floor(lo_x)) - 2, 0), max(int(np.floor(lo_y)) - 2, 0)
     x1, y1 = min(int(np.ceil(hi_x)) + 3, width), min(int(np.ceil(hi_y)) + 3, height)
     if x1 <= x0 or y1 <= y0:

@@ -203,6 +203,16 @@ def test_labels_at_pixels_are_the_label_crops(scene) -> None:  # noqa: ANN001
             assert (want >= 0).sum() > 300 and (want == -1).sum() > 300 and (want == -2).sum() >= 3
     far = Camera.looking_at("away", [0.0, -3.0, 1.0], [0.0, -6.0, 1.0], 300.0, 320, 240)  # sees nothing
     assert np.array_equal(shape_labels_at(far, meshes, np.array([[10.0, 10.0], [np.nan, 0.0]])), [-1, -2])
+    # a vertex far to the side of a long lens: it projects beyond 2⁶³ px, the box stays the image's
+    tele = Camera.looking_at("tele", [0.0, -300.0, 1.0], [0.0, 0.0, 1.0], 30000.0, 320, 240)
+    for wx in (1e19, -1e19, 1e21):
+        v = meshes.vertices.copy()
+        v[0] = [wx, 5.0, 1.0]
+        far_vertex = ShapeMeshes(v, meshes.faces, meshes.face_label)
+        crop, origin = shape_label_crop(tele, far_vertex)
+        q = origin + rng.uniform(0.0, 1.0, (2000, 2)) * crop.shape[::-1]
+        want = sample_labels(crop, q, origin, (tele.width, tele.height))
+        assert np.array_equal(shape_labels_at(tele, far_vertex, q), want) and (want >= 0).sum() > 100
     no_faces = ShapeMeshes(meshes.vertices, np.zeros((0, 3), int), np.zeros(0, int))  # a box, no faces
     crop, origin = shape_label_crop(cam, no_faces)
     want = sample_labels(crop, q, origin, (cam.width, cam.height))

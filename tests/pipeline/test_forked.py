@@ -57,3 +57,48 @@ def test_the_childs_error_is_raised_here_as_here():
     job.close()
     with pytest.raises(MeasurementError):  # here, the same error at once
         run_here_or_forked(_fails, "the test", False)
+
+
+class _TwoArgError(Exception):
+    """Pickles, but does not unpickle (its __init__ takes two arguments, its args hold one)."""
+
+    def __init__(self, path, why):
+        super().__init__(f"{path}: {why}")
+
+
+def _odd_error(emit):
+    raise _TwoArgError("trial", "bad")
+
+
+def test_an_error_that_does_not_come_back_arrives_as_its_text():
+    job = run_here_or_forked(_odd_error, "the test", True)
+    try:
+        with pytest.raises(RuntimeError, match=r"^the test failed: _TwoArgError\('trial: bad'\)$"):
+            job.result()
+    finally:
+        job.close()
+
+
+def _logs_badly(emit):
+    import logging
+
+    log = logging.getLogger("gaitfit.test_forked")
+    log.warning("%d frames", "x")  # a bad format: reported by the handler, the work goes on
+    try:
+        raise ZeroDivisionError("division by zero")
+    except ZeroDivisionError:
+        log.exception("failed here")
+    return "done"
+
+
+def test_a_bad_log_record_in_the_child_does_not_stop_it_and_tracebacks_arrive(caplog):
+    import logging
+
+    caplog.set_level(logging.WARNING, logger="gaitfit.test_forked")
+    job = run_here_or_forked(_logs_badly, "the test", True)
+    try:
+        assert job.result() == "done"
+    finally:
+        job.close()
+    failed = [r for r in caplog.records if r.getMessage() == "failed here"]
+    assert len(failed) == 1 and "ZeroDivisionError: division by zero" in (failed[0].exc_text or "")
