@@ -11,6 +11,7 @@ frames are the tasks; results never depend on the number of workers.
 from __future__ import annotations
 
 import multiprocessing
+import sys
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import AbstractContextManager, nullcontext
@@ -115,6 +116,9 @@ def _fitting(
 def _init_worker(context: FitContext) -> None:
     global _CONTEXT
     _CONTEXT = context
+    # a forked worker inherits the parent's progress-bar proxies of stdout/stderr, not the thread
+    # that draws them: what a worker writes goes to the real streams
+    sys.stdout, sys.stderr = sys.__stdout__, sys.__stderr__
     # One thread per worker. The fits' normal matrices are small (12–150 unknowns), so BLAS threads
     # only contend for the cores; OpenCV runs without its thread pool, whose threads a forked child
     # does not inherit (a precaution). The workers never decode video: PyAV's frame conversion hung

@@ -110,3 +110,23 @@ def test_spawned_workers_give_the_forked_workers_results(walk36, tmp_path):
     assert texts["spawn"] == texts["fork"]
     with pytest.raises(InputError, match="start method: expected fork, spawn or forkserver, got 'thread'"):
         AnalyzeOptions(start_method="thread")
+
+
+def _real_streams(_: int) -> bool:
+    import sys
+
+    return sys.stdout is sys.__stdout__ and sys.stderr is sys.__stderr__
+
+
+def test_forked_workers_write_to_the_real_streams_not_the_parents_proxies(monkeypatch):
+    """A progress bar wraps stdout/stderr in the parent; its drawing thread does not come along."""
+    import io
+    import sys
+
+    from gaitfit.pipeline.workers import FitContext, worker_pool
+
+    monkeypatch.setattr(sys, "stdout", io.StringIO())
+    monkeypatch.setattr(sys, "stderr", io.StringIO())
+    context = FitContext(load_model("legs_cones"), (), ContourFitSettings(), [], [], [])
+    with worker_pool(2, context, "fork") as pool:
+        assert pool is not None and all(pool.map(_real_streams, range(4)))
