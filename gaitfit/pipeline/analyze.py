@@ -313,8 +313,9 @@ def _run_analyze(
     draw = lambda _: contour_overlays(fitted_model, cams, images, obs.packed, m.x, settings)  # noqa: E731
     overlay_job = run_here_or_forked(draw, "the overlay images", fork)
     try:
-        stages = (model, start, fits, m)
-        record, joints, outcomes = _outcomes_and_record(trial, inputs, options, *stages, timings)
+        record, joints, outcomes = _outcomes_and_record(
+            trial, inputs, options, model, start, fits, m, timings
+        )
         overlays = overlay_job.result()
     finally:
         overlay_job.close()
