@@ -11,10 +11,11 @@ import logging
 import math
 import sys
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Literal
 
 import typer
 
+from gaitfit import cli_options as opt
 from gaitfit.cli_progress import progress_bar
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="Markerless multi-camera gait analysis.")
@@ -129,12 +130,8 @@ def fit_keypoints(
 def analyze(
     trial: Annotated[Path, typer.Argument(help="Trial folder (DESIGN §4).")],
     out: Annotated[Path, typer.Option("--out", help="Results folder.")],
-    motion_model: Annotated[
-        str, typer.Option(help="fourier (all frames with the gait-cycle model, ch. 8) or none (per frame).")
-    ] = "fourier",
-    observations: Annotated[
-        str, typer.Option(help="contours, keypoints or contours+keypoints.")
-    ] = "contours",
+    motion_model: opt.MotionModel = "fourier",
+    observations: opt.Observations = "contours",
     keypoints: Annotated[
         Path | None, typer.Option(help="Keypoint folders (default TRIAL/keypoints).")
     ] = None,
@@ -145,73 +142,36 @@ def analyze(
             "with marked heel strikes (docs/initialisation.md), or an angles.csv."
         ),
     ] = None,
-    estimate_shape: Annotated[
-        bool, typer.Option(help="First estimate hip width, thigh, shank, cone radii, foot outline (4.12).")
-    ] = True,
-    floor_sd: Annotated[
-        float | None, typer.Option(help="σ (m) of 'the lowest sole point is on the floor'; 0 = off.")
-    ] = 0.003,
+    estimate_shape: opt.EstimateShape = True,
+    floor_sd: opt.FloorSd = 0.003,
     masks: Annotated[
         Path | None,
         typer.Option(
             help="Silhouettes to use instead of segmenting: DIR/<camera>/<frame:06d>.png, non-zero = subject."
         ),
     ] = None,
-    jobs: Annotated[
-        int, typer.Option(help="Worker processes for the fits, cameras segmented at once (0 = one per core).")
-    ] = 0,
-    harmonics: Annotated[
-        int | None, typer.Option(help="Fourier harmonics K per cyclic DOF (default: chosen by BIC).")
-    ] = None,
-    timing: Annotated[
-        str, typer.Option(help="phase (θ per frame, 8.25), period (one T, 8.16) or fixed (θ = t/T).")
-    ] = "phase",
-    phase_smoothness: Annotated[
-        float, typer.Option(help="σ of θ's second difference (cycles/s², 8.28); smaller = steadier cadence.")
-    ] = 0.05,
-    symmetric: Annotated[
-        bool, typer.Option(help="Left and right flexion share one curve, half a cycle apart (R8.3).")
-    ] = False,
-    period_multiple: Annotated[
-        int, typer.Option(help="Fourier series over this many strides (8.22), for stride-to-stride change.")
-    ] = 1,
-    cyclic: Annotated[
-        str | None,
-        typer.Option(
-            help="Comma-separated DOFs that are Fourier series (default: pelvis_tz and the flexions)."
-        ),
-    ] = None,
-    window_strides: Annotated[
-        int, typer.Option(help="Long trials in overlapping windows of this many strides (8.2.2); 0 = off.")
-    ] = 5,
-    sequence_lengths: Annotated[
-        str | None,
-        typer.Option(
-            help="Comma-separated segment lengths the motion model estimates (e.g. thigh,shank); none = "
-            "hold the shape fit's. Default: see MotionModelOptions.estimate_lengths."
-        ),
-    ] = None,
+    jobs: opt.Jobs = 0,
+    harmonics: opt.Harmonics = None,
+    timing: opt.Timing = "phase",
+    phase_smoothness: opt.PhaseSmoothness = 0.05,
+    symmetric: opt.Symmetric = False,
+    period_multiple: opt.PeriodMultiple = 1,
+    cyclic: opt.Cyclic = None,
+    window_strides: opt.WindowStrides = 5,
+    sequence_lengths: opt.SequenceLengths = None,
     force: Annotated[bool, typer.Option(help="Overwrite existing results.")] = False,
 ) -> None:
     """Measure a trial from its images: segmentation, search rays, contour fit (6.13), motion model (8.14).
 
     Example: gaitfit analyze trials/walk01 --out results-walk01
     """
-    from gaitfit.pipeline.options import AnalyzeOptions, MotionModelOptions  # light: checked first
-
-    given: dict[str, Any] = {}  # the lists given; the others keep MotionModelOptions' defaults
-    if cyclic:
-        given["cyclic"] = tuple(c.strip() for c in cyclic.split(",") if c.strip())
-    if sequence_lengths is not None:
-        given["estimate_lengths"] = tuple(
-            c.strip() for c in sequence_lengths.split(",") if c.strip() not in ("", "none")
-        )
-    motion = MotionModelOptions(harmonics=harmonics, timing=timing, phase_sd=phase_smoothness,
-                                symmetric=symmetric, period_multiple=period_multiple,
-                                window_strides=window_strides or None, **given)  # fmt: skip
-    options = AnalyzeOptions(motion_model=motion_model, observations=observations, keypoints_dir=keypoints,
-                             init=init, estimate_shape=estimate_shape, floor_sd_m=floor_sd or None,
-                             masks_dir=masks, jobs=jobs, motion=motion, force=force)  # fmt: skip
+    options = opt.analyze_options(
+        harmonics=harmonics, timing=timing, phase_smoothness=phase_smoothness, symmetric=symmetric,
+        period_multiple=period_multiple, cyclic=cyclic, window_strides=window_strides,
+        sequence_lengths=sequence_lengths, floor_sd=floor_sd, motion_model=motion_model,
+        observations=observations, keypoints_dir=keypoints, init=init, estimate_shape=estimate_shape,
+        masks_dir=masks, jobs=jobs, force=force,
+    )  # fmt: skip
     from gaitfit.pipeline.analyze import run_analyze
 
     with progress_bar("analysing frames") as bar:
@@ -486,12 +446,14 @@ def demo(
     typer.echo(f"report: {done.report.resolve()}")
 
 
+from gaitfit.cli_batch import batch  # noqa: E402 - light (typer only); dask is imported per call
 from gaitfit.cli_calibrate import calibrate  # noqa: E402 - light (typer only); the calibration is imported per call
 from gaitfit.cli_db import db_app  # noqa: E402 - light (typer only); the archive is imported per command
 from gaitfit.cli_report import report  # noqa: E402 - light (typer only); plotly is imported per call
 from gaitfit.cli_synth_calibration import synth_calibration  # noqa: E402 - light (typer only)
 
 app.command("report")(report)
+app.command("batch")(batch)
 app.command("synth-calibration")(synth_calibration)
 app.command("calibrate")(calibrate)
 app.add_typer(db_app, name="db")

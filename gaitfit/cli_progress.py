@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["progress_bar"]
+__all__ = ["batch_progress", "progress_bar"]
 
 
 def progress_bar(total_label: str):  # noqa: ANN201 - rich types imported lazily
@@ -21,3 +21,37 @@ def progress_bar(total_label: str):  # noqa: ANN201 - rich types imported lazily
         console=Console(stderr=True),
         transient=True,
     )
+
+
+class _BatchBar:
+    """``progress(done, failed, running, total)`` of :func:`gaitfit.pipeline.batch.run_batch` as a bar."""
+
+    def __init__(self) -> None:
+        from rich.console import Console
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+        self.bar = Progress(
+            TextColumn("trials {task.fields[state]}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeRemainingColumn(),
+            console=Console(stderr=True),
+            transient=True,
+        )
+        self.task = self.bar.add_task("batch", total=None, state="")
+
+    def __call__(self, done: int, failed: int, running: int, total: int) -> None:
+        state = f"done {done} · failed {failed} · running {running}"
+        self.bar.update(self.task, completed=done + failed, total=total, state=state)
+
+    def __enter__(self) -> _BatchBar:
+        self.bar.__enter__()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.bar.__exit__(*exc)
+
+
+def batch_progress() -> _BatchBar:
+    """The batch's bar on stderr: trials done, failed, running, and the time left."""
+    return _BatchBar()
