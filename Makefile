@@ -62,7 +62,8 @@ bench: $(STAMP) $(BYTECODE)
 	$(BIN)/python bench/bench_fuzz.py bench-fuzz
 	$(BIN)/python bench/bench_rigs.py bench-rigs
 	$(BIN)/python bench/bench_real_video.py bench-real-video
+	$(BIN)/python bench/bench_batch.py bench-batch
 	$(BIN)/python bench/bench_speed.py bench-speed --profile
 
 clean:
-	rm -rf $(VENV) demo-results bench-analyze bench-motion bench-outcomes bench-init bench-calibration bench-fuzz bench-rigs bench-real-video bench-speed .pytest_cache .mypy_cache
+	rm -rf $(VENV) demo-results bench-analyze bench-motion bench-outcomes bench-init bench-calibration bench-fuzz bench-rigs bench-real-video bench-batch bench-speed .pytest_cache .mypy_cache

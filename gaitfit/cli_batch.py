@@ -60,6 +60,8 @@ def batch(
     """
     import logging
 
+    import distributed  # noqa: F401 - imported first: its import sets its loggers' levels
+
     from gaitfit.errors import InputError
 
     if logging.getLogger().getEffectiveLevel() > logging.DEBUG:  # the cluster's chatter only with -v

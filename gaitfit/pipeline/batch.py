@@ -30,6 +30,8 @@ __all__ = ["BatchPlan", "BatchResult", "plan_batch", "run_batch"]
 
 log = logging.getLogger(__name__)
 
+#: A trial's status: analysed, up to date with its report written now, up to date, failed or refused.
+STATUSES = ("done", "reported", "skipped", "failed")
 #: A trial whose worker dies is run once more (the LocalCluster's ``allowed-failures``).
 ALLOWED_FAILURES = 1
 
@@ -61,6 +63,11 @@ class BatchResult:
     def failed(self) -> list[TrialOutcome]:
         """The trials that failed (or were refused)."""
         return [o for o in self.outcomes if o.status == "failed"]
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Trials per status: done, reported (up to date, report written now), skipped, failed."""
+        return {s: sum(o.status == s for o in self.outcomes) for s in STATUSES}
 
     @property
     def exit_code(self) -> int:
@@ -124,8 +131,11 @@ def _archive(archive: Any, entry: BatchEntry) -> str | None:
 
     try:
         archive.add(entry.out, subject=entry.subject, session=entry.session, tags=entry.tags)
-    except DuplicateTrialError:
-        return None  # the same analysis is archived already (a resumed batch)
+    except DuplicateTrialError as exc:
+        there = archive.show(exc.existing_id)["results_path"]
+        if Path(there).resolve() == entry.out.resolve():
+            return None  # this analysis, archived by an earlier run (a resumed batch)
+        return str(exc)  # another trial's results with the same angles and joints
     except GaitfitError as exc:
         return str(exc)
     return None
@@ -147,41 +157,46 @@ def _start_cluster(scheduler: str | None, workers: int | None, memory_limit: str
     try:
         import bokeh  # noqa: F401 - the dashboard needs it
 
-        dashboard: str | None = "127.0.0.1:0"
+        has_dashboard = True
     except ImportError:
-        dashboard = None
+        has_dashboard = False
     with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
+        # a free port for the scheduler's web server, which runs without bokeh too: two batches
+        # at once do not compete for dask's default 8787
         cluster = LocalCluster(
             n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-            memory_limit=memory_limit or "auto", dashboard_address=dashboard,
+            memory_limit=memory_limit or "auto", dashboard_address="127.0.0.1:0",
         )  # fmt: skip
     client = Client(cluster)
-    where = cluster.dashboard_link if dashboard else "none (pip install bokeh for it)"
+    where = cluster.dashboard_link if has_dashboard else "none (pip install bokeh for it)"
     log.info("LocalCluster of %d workers (%s each); dashboard %s", n, memory_limit or "auto", where)
     return client, cluster
 
 
-def _attempts(client: Any, key: str) -> int:
-    """How often the scheduler started the task: 1 + the times its worker died under it."""
+def _deaths(client: Any, key: str) -> int:
+    """How often the task's worker died under it (the scheduler's count); 0 where it cannot say."""
 
     def suspicious(dask_scheduler: Any, key: str = key) -> int:
         ts = dask_scheduler.tasks.get(key)
         return int(ts.suspicious) if ts is not None else 0
 
     try:
-        return 1 + int(client.run_on_scheduler(suspicious))
+        return int(client.run_on_scheduler(suspicious))
     except Exception:  # noqa: BLE001 - a scheduler that does not allow it: count unknown
-        return 1
+        return 0
 
 
-def _died(entry: BatchEntry, exc: BaseException, attempts: int) -> TrialOutcome:
-    text = " ".join(str(exc).split())[:300]
+def _died(entry: BatchEntry, exc: BaseException, deaths: int) -> TrialOutcome:
+    """The outcome of a task that returned none: its worker died too often, or it did not run."""
     from distributed import KilledWorker
 
+    text = " ".join(str(exc).split())[:300]
     if isinstance(exc, KilledWorker):
-        why = f"its worker died {attempts} times (killed, or beyond its memory limit)"
+        times = {1: "once", 2: "twice"}.get(deaths, f"{deaths} times")
+        why = f"its worker died {times} (killed, or beyond its memory limit)"
     else:
         why = f"the task failed: {type(exc).__name__}: {text}"
+    attempts = max(deaths, 1)
     return TrialOutcome(
         entry.name, str(entry.trial), str(entry.out), "failed", error=why, exit_code=1, attempts=attempts
     )
@@ -209,22 +224,24 @@ def _run_tasks(
         progress(0, 0, min(n_workers, len(futures)), len(futures))
     for fut in as_completed(list(futures)):
         p = futures[fut]
-        attempts = _attempts(client, fut.key)
+        deaths = _deaths(client, fut.key)
         try:
-            outcome = replace(fut.result(), attempts=attempts)
+            outcome = replace(fut.result(), attempts=deaths + 1)
+            if p.work == "report" and outcome.status == "done":
+                outcome = replace(outcome, status="reported")
         except Exception as exc:  # noqa: BLE001 - the worker died twice, or the task did not run
-            outcome = _died(p.entry, exc, attempts)
+            outcome = _died(p.entry, exc, deaths)
         for line in outcome.warnings:
             log.warning("%s: %s", p.entry.name, line)
-        if outcome.status == "done":
+        if outcome.status in ("done", "reported"):
             problem = _archive(archive, p.entry)
             if problem is not None:
                 log.warning("%s: not archived: %s", p.entry.name, problem)
         else:
             failed += 1
             log.error("%s: %s", p.entry.name, outcome.error)
-        if attempts > 1:
-            log.warning("%s: run %d times (its worker died)", p.entry.name, attempts)
+        if deaths:
+            log.warning("%s: its worker died %d times during it", p.entry.name, deaths)
         out[p.entry.name] = outcome
         fut.release()
         if progress is not None:
@@ -237,7 +254,7 @@ def _write_summary(
     out_dir: Path, outcomes: list[TrialOutcome], seconds: float, where: str
 ) -> tuple[Path, Path]:
     rows = [o.row() for o in outcomes]
-    counts = {s: sum(o.status == s for o in outcomes) for s in ("done", "skipped", "failed")}
+    counts = {s: sum(o.status == s for o in outcomes) for s in STATUSES}
     doc = {"software": "gaitfit", "cluster": where, "seconds": seconds, "counts": counts, "trials": rows}
     js = atomic_write_text(out_dir / "batch.json", json.dumps(doc, indent=2, ensure_ascii=False) + "\n")
     buf = io.StringIO()

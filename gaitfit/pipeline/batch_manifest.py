@@ -71,7 +71,8 @@ def _from_manifest(path: Path, out_dir: Path) -> list[BatchEntry]:
         raise InputError(f"{path}: no 'trial' column (the columns are {', '.join(columns)})")
     reader.fieldnames = columns
     entries = []
-    for line, row in enumerate(reader, start=2):
+    for row in reader:
+        line = reader.line_num  # the file's line (the reader skips blank ones; a cell may span lines)
         if None in row:  # more cells than columns
             raise InputError(f"{path}, line {line}: more values than the header has columns")
         given = _cell(row, "trial")
@@ -109,7 +110,8 @@ def read_batch_input(source: str | Path, out_dir: str | Path) -> list[BatchEntry
         The input does not exist, has no trials, an unknown or missing column, a trial folder that
         does not exist or is not one, or two trials with the same results folder.
     """
-    source, out_dir = Path(source), Path(out_dir)
+    # absolute: a worker of a cluster elsewhere resolves them the same (not in its own working folder)
+    source, out_dir = Path(source).absolute(), Path(out_dir).absolute()
     if source.is_dir():
         entries = _from_folder(source, out_dir)
     elif source.is_file():

@@ -30,7 +30,7 @@ _STAGING = ".gaitfit-new-*"  # io/publish's staging folders
 
 @dataclass(frozen=True)
 class TrialOutcome:
-    """What became of one trial: ``status`` "done", "skipped" (up to date) or "failed".
+    """What became of one trial: ``status`` "done", "reported", "skipped" (up to date) or "failed".
 
     ``exit_code`` is what ``gaitfit analyze`` would have exited with (0, 1 or 2); ``warnings`` the
     analysis's logged warnings; ``attempts`` how often the cluster ran the task (a worker that
