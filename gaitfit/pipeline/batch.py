@@ -10,6 +10,7 @@ to the archive here in the client (the archive's only writer), and writes ``batc
 from __future__ import annotations
 
 import csv
+import importlib.util
 import io
 import json
 import logging
@@ -154,12 +155,7 @@ def _start_cluster(scheduler: str | None, workers: int | None, memory_limit: str
         log.info("scheduler %s: %d workers", scheduler, len(client.scheduler_info()["workers"]))
         return client, None
     n = workers or os.cpu_count() or 1
-    try:
-        import bokeh  # noqa: F401 - the dashboard needs it
-
-        has_dashboard = True
-    except ImportError:
-        has_dashboard = False
+    has_dashboard = importlib.util.find_spec("bokeh") is not None  # the dashboard needs it
     with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
         # a free port for the scheduler's web server, which runs without bokeh too: two batches
         # at once do not compete for dask's default 8787
