@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copyreg
 import os
 
 import pytest
@@ -70,7 +71,10 @@ def _odd_error(emit):
     raise _TwoArgError("trial", "bad")
 
 
-def test_an_error_that_does_not_come_back_arrives_as_its_text():
+def test_an_error_that_does_not_come_back_arrives_as_its_text(monkeypatch):
+    # dask.distributed, imported by other tests in this process, registers every exception class
+    # with tblib's pickling, which brings this one back whole: not the case this test is about
+    monkeypatch.delitem(copyreg.dispatch_table, _TwoArgError, raising=False)
     job = run_here_or_forked(_odd_error, "the test", True)
     try:
         with pytest.raises(RuntimeError, match=r"^the test failed: _TwoArgError\('trial: bad'\)$"):
