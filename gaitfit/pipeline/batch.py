@@ -17,6 +17,7 @@ import logging
 import os
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -33,6 +34,8 @@ log = logging.getLogger(__name__)
 
 #: A trial's status: analysed, up to date with its report written now, up to date, failed or refused.
 STATUSES = ("done", "reported", "skipped", "failed")
+#: Threads that hash the trials' files for the resume check.
+PLAN_THREADS = 8
 #: A trial whose worker dies is run once more (the LocalCluster's ``allowed-failures``).
 ALLOWED_FAILURES = 1
 
@@ -114,7 +117,10 @@ def plan_batch(
         raise InputError(
             "gaitfit batch: each trial's keypoints/ is used; --keypoints and --masks are per trial"
         )
-    return [_plan_one(e, options, report, force) for e in entries]
+    # the trials' files hashed in threads (hashlib and the file reads release the GIL): hundreds
+    # of trials on a shared file system would otherwise wait for each other's I/O
+    with ThreadPoolExecutor(max_workers=PLAN_THREADS) as threads:
+        return list(threads.map(lambda e: _plan_one(e, options, report, force), entries))
 
 
 def _skipped(entry: BatchEntry) -> TrialOutcome:
