@@ -485,6 +485,9 @@ def _main() -> None:
         print("gaitfit: interrupted", file=sys.stderr)
         sys.exit(130)
     except Exception as exc:  # noqa: BLE001 - a case nobody foresaw: one line; -v shows the traceback
+        if isinstance(exc.__cause__, KeyboardInterrupt):  # Ctrl-C inside a compiled (numba) kernel
+            print("gaitfit: interrupted", file=sys.stderr)  # arrives as a SystemError caused by it
+            sys.exit(130)
         verbose = logging.getLogger().getEffectiveLevel() <= logging.DEBUG
         if verbose:
             import traceback

@@ -134,6 +134,21 @@ def test_an_unforeseen_error_is_one_line_and_v_shows_the_traceback(tmp_path):
         assert last.endswith("(run with -v for the traceback)") is not verbose
 
 
+def test_ctrl_c_inside_a_compiled_kernel_is_an_interruption(tmp_path):
+    """SIGINT while numba code runs surfaces as a SystemError caused by the KeyboardInterrupt."""
+    setup = (
+        "import gaitfit.synth.trial as t\n"
+        "def boom(*a, **k):\n"
+        "    try:\n        raise KeyboardInterrupt\n"
+        "    except KeyboardInterrupt as exc:\n"
+        "        raise SystemError('CPUDispatcher returned a result with an exception set') from exc\n"
+        "t.synthesize = boom"
+    )
+    proc = _main_in_python(setup, ["gaitfit", "demo", "--out", str(tmp_path / "demo")])
+    assert proc.returncode == 130, proc.stderr
+    assert proc.stderr.strip().splitlines()[-1] == "gaitfit: interrupted"
+
+
 def test_videos_of_another_size_than_calibrated(trial, tmp_path):
     bad = shutil.copytree(trial, tmp_path / "t")
     calib = bad / "cameras.toml"
