@@ -208,8 +208,14 @@ Progress = Callable[[int, int, int, int], None]  # (done, failed, running, total
 
 
 def _run_tasks(
-    client: Any, plans: list[BatchPlan], report: bool, archive: Any, progress: Progress | None
-) -> dict[str, TrialOutcome]:
+    client: Any,
+    plans: list[BatchPlan],
+    report: bool,
+    archive: Any,
+    progress: Progress | None,
+    out: dict[str, TrialOutcome],
+) -> None:
+    """Submit the plans' tasks, and put each outcome into ``out`` (by trial name) as it comes."""
     from distributed import as_completed
 
     n_workers = max(1, len(client.scheduler_info()["workers"]))
@@ -220,7 +226,6 @@ def _run_tasks(
             analyze_trial, p.entry, p.options, report, p.work == "analyze", key=key, pure=False
         )
         futures[fut] = p
-    out: dict[str, TrialOutcome] = {}
     failed = 0
     if progress is not None:
         progress(0, 0, min(n_workers, len(futures)), len(futures))
@@ -249,7 +254,6 @@ def _run_tasks(
         if progress is not None:
             left = len(futures) - len(out)
             progress(len(out) - failed, failed, min(n_workers, left), len(futures))
-    return out
 
 
 def _write_summary(
@@ -281,6 +285,11 @@ def run_batch(
 
     ``db`` the archive (default ``out_dir/archive.sqlite``); ``scheduler`` an existing cluster's
     address, else a ``LocalCluster`` of ``workers`` processes of ``memory_limit`` each.
+
+    Raises
+    ------
+    KeyboardInterrupt
+        Interrupted: after the summary is written, the trials not finished in it as interrupted.
     """
     from gaitfit.store import Archive
 
@@ -289,7 +298,7 @@ def run_batch(
     out_dir.mkdir(parents=True, exist_ok=True)
     todo = [p for p in plans if p.work in ("analyze", "report")]
     results: dict[str, TrialOutcome] = {}
-    where = "none"
+    where, interrupted = "none", False
     with Archive(db or out_dir / "archive.sqlite") as archive:
         for p in plans:
             if p.work == "skip":  # up to date: archived if an earlier run did not get to it
@@ -306,7 +315,9 @@ def run_batch(
             client, cluster = _start_cluster(scheduler, workers, memory_limit)
             where = scheduler or f"LocalCluster of {len(client.scheduler_info()['workers'])} workers"
             try:
-                results = _run_tasks(client, todo, report, archive, progress)
+                _run_tasks(client, todo, report, archive, progress, results)
+            except KeyboardInterrupt:  # the summary still says what finished; then the interrupt
+                interrupted = True
             finally:
                 client.close()
                 if cluster is not None:
@@ -319,10 +330,21 @@ def run_batch(
         elif p.work == "skip":
             outcomes.append(_skipped(p.entry))
         else:
-            outcomes.append(results[p.entry.name])
+            outcomes.append(results.get(p.entry.name) or _interrupted(p.entry))
     seconds = time.perf_counter() - t0
     js, cs = _write_summary(out_dir, outcomes, seconds, where)
+    if interrupted:
+        log.warning("interrupted: %d of %d trials finished; summary in %s", len(results), len(todo), js)
+        raise KeyboardInterrupt
     return BatchResult(outcomes, seconds, js, cs)
+
+
+def _interrupted(entry: BatchEntry) -> TrialOutcome:
+    """A trial the batch was interrupted before (its results untouched: a re-run analyses it)."""
+    return TrialOutcome(
+        entry.name, str(entry.trial), str(entry.out), "failed",
+        error="interrupted before it finished (a re-run analyses it)", exit_code=130, attempts=0,
+    )  # fmt: skip
 
 
 def _n_refused(plans: Sequence[BatchPlan]) -> int:

@@ -364,3 +364,39 @@ def test_archive_duplicate_of_this_trial_is_quiet_of_another_is_reported(tmp_pat
     assert batch._archive(_FakeArchive(tmp_path / "out" / "walk01"), entry) is None  # a resumed batch
     other = batch._archive(_FakeArchive(tmp_path / "out" / "walk02"), entry)
     assert other == f"{entry.out}: already archived as trial 7"
+
+
+class _FakeClient:
+    """What run_batch asks of a client outside _run_tasks."""
+
+    def scheduler_info(self) -> dict:
+        return {"workers": {"w1": {}, "w2": {}}}
+
+    def close(self) -> None:
+        self.closed = True
+
+
+def test_an_interrupted_batch_writes_its_summary_then_is_interrupted(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from gaitfit.pipeline.batch_task import TrialOutcome
+
+    a, b = (BatchEntry(n, tmp_path / n, tmp_path / "out" / n) for n in ("walk01", "walk02"))
+    client = _FakeClient()
+    monkeypatch.setattr(batch, "_start_cluster", lambda *args: (client, None))
+
+    def one_then_ctrl_c(client, plans, report, archive, progress, out) -> None:  # noqa: ANN001
+        out["walk01"] = TrialOutcome(
+            "walk01", str(a.trial), str(a.out), "failed", 1.0, error="x", exit_code=1
+        )
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(batch, "_run_tasks", one_then_ctrl_c)
+    plans = [batch.BatchPlan(e, "analyze", AnalyzeOptions(jobs=1)) for e in (a, b)]
+    with pytest.raises(KeyboardInterrupt):
+        run_batch(plans, tmp_path / "out")
+    assert client.closed
+    rows = json.loads((tmp_path / "out" / "batch.json").read_text())["trials"]
+    assert [(r["trial"], r["exit_code"]) for r in rows] == [("walk01", 1), ("walk02", 130)]
+    assert rows[1]["error"] == "interrupted before it finished (a re-run analyses it)"
+    assert len((tmp_path / "out" / "batch.csv").read_text().splitlines()) == 3
