@@ -473,6 +473,23 @@ def main() -> None:
         gc.freeze()
 
 
+def _caused_by_interrupt(exc: BaseException) -> bool:
+    """Whether a KeyboardInterrupt is among the causes of ``exc``.
+
+    A SIGINT that lands while numba boxes a kernel's results comes out as ``SystemError:
+    CPUDispatcher(...) returned a result with an exception set``, caused by a SystemError of
+    ``_numba_unpickle``, caused by the KeyboardInterrupt.
+    """
+    seen: set[int] = set()
+    e: BaseException | None = exc
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
+
+
 def _main() -> None:
     from gaitfit.errors import GaitfitError
 
@@ -485,8 +502,8 @@ def _main() -> None:
         print("gaitfit: interrupted", file=sys.stderr)
         sys.exit(130)
     except Exception as exc:  # noqa: BLE001 - a case nobody foresaw: one line; -v shows the traceback
-        if isinstance(exc.__cause__, KeyboardInterrupt):  # Ctrl-C inside a compiled (numba) kernel
-            print("gaitfit: interrupted", file=sys.stderr)  # arrives as a SystemError caused by it
+        if _caused_by_interrupt(exc):  # Ctrl-C inside a compiled (numba) kernel
+            print("gaitfit: interrupted", file=sys.stderr)
             sys.exit(130)
         verbose = logging.getLogger().getEffectiveLevel() <= logging.DEBUG
         if verbose:

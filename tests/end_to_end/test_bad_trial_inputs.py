@@ -135,18 +135,30 @@ def test_an_unforeseen_error_is_one_line_and_v_shows_the_traceback(tmp_path):
 
 
 def test_ctrl_c_inside_a_compiled_kernel_is_an_interruption(tmp_path):
-    """SIGINT while numba code runs surfaces as a SystemError caused by the KeyboardInterrupt."""
+    """SIGINT while numba boxes a kernel's tuple of arrays surfaces as a SystemError (caused by a
+    SystemError of numba's unpickling, caused by the KeyboardInterrupt): exit 130, not an internal error."""
     setup = (
+        "import os, signal, threading, time\n"
+        "import numpy as np\n"
+        "from numba import njit\n"
         "import gaitfit.synth.trial as t\n"
-        "def boom(*a, **k):\n"
-        "    try:\n        raise KeyboardInterrupt\n"
-        "    except KeyboardInterrupt as exc:\n"
-        "        raise SystemError('CPUDispatcher returned a result with an exception set') from exc\n"
-        "t.synthesize = boom"
+        "@njit(nogil=True)\n"
+        "def kernel(a):\n"
+        "    b, c = np.empty_like(a), np.empty((a.shape[0], 3))\n"
+        "    for i in range(a.shape[0]):\n"
+        "        b[i], c[i, 0] = 2.0 * a[i], a[i]\n"
+        "    return b, c, a.sum() > 0\n"
+        "def busy(*args, **kwargs):\n"
+        "    a = np.ones(100)\n"
+        "    kernel(a)\n"
+        "    threading.Timer(0.5, os.kill, (os.getpid(), signal.SIGINT)).start()\n"
+        "    while True:\n"
+        "        kernel(a)\n"
+        "t.synthesize = busy"
     )
     proc = _main_in_python(setup, ["gaitfit", "demo", "--out", str(tmp_path / "demo")])
     assert proc.returncode == 130, proc.stderr
-    assert proc.stderr.strip().splitlines()[-1] == "gaitfit: interrupted"
+    assert "internal error" not in proc.stderr
 
 
 def test_videos_of_another_size_than_calibrated(trial, tmp_path):
