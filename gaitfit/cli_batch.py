@@ -111,11 +111,16 @@ def _print_table(result: BatchResult) -> None:
             o.error or "",
         )
     Console(highlight=False, markup=False, soft_wrap=False, width=160).print(table)
-    counts = {s: sum(o.status == s for o in result.outcomes) for s in ("done", "skipped", "failed")}
-    if counts["done"] == counts["failed"] == 0:
+    counts = result.counts
+    if counts["done"] == counts["reported"] == counts["failed"] == 0:
         typer.echo(
             f"nothing to do: all {counts['skipped']} trials up to date (--force to analyse them again)"
         )
     else:
-        typer.echo(f"{counts['done']} analysed, {counts['skipped']} up to date, {counts['failed']} failed")
+        n = counts["reported"]
+        reported = f", {n} of them with their report written now" if n else ""
+        typer.echo(
+            f"{counts['done']} analysed, {counts['skipped'] + counts['reported']} up to date{reported}, "
+            f"{counts['failed']} failed"
+        )
     typer.echo(f"summary: {result.summary_json.resolve()} and {result.summary_csv.name}")

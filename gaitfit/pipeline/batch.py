@@ -40,6 +40,11 @@ PLAN_THREADS = 8
 ALLOWED_FAILURES = 1
 
 
+def status_counts(outcomes: Sequence[TrialOutcome]) -> dict[str, int]:
+    """Trials per status: done, reported (up to date, report written now), skipped, failed."""
+    return {s: sum(o.status == s for o in outcomes) for s in STATUSES}
+
+
 @dataclass(frozen=True)
 class BatchPlan:
     """What a trial needs, and the options of its task.
@@ -70,8 +75,8 @@ class BatchResult:
 
     @property
     def counts(self) -> dict[str, int]:
-        """Trials per status: done, reported (up to date, report written now), skipped, failed."""
-        return {s: sum(o.status == s for o in self.outcomes) for s in STATUSES}
+        """Trials per status (:func:`status_counts`)."""
+        return status_counts(self.outcomes)
 
     @property
     def exit_code(self) -> int:
@@ -260,7 +265,7 @@ def _write_summary(
     out_dir: Path, outcomes: list[TrialOutcome], seconds: float, where: str
 ) -> tuple[Path, Path]:
     rows = [o.row() for o in outcomes]
-    counts = {s: sum(o.status == s for o in outcomes) for s in STATUSES}
+    counts = status_counts(outcomes)
     doc = {"software": "gaitfit", "cluster": where, "seconds": seconds, "counts": counts, "trials": rows}
     js = atomic_write_text(out_dir / "batch.json", json.dumps(doc, indent=2, ensure_ascii=False) + "\n")
     buf = io.StringIO()

@@ -400,3 +400,23 @@ def test_an_interrupted_batch_writes_its_summary_then_is_interrupted(
     assert [(r["trial"], r["exit_code"]) for r in rows] == [("walk01", 1), ("walk02", 130)]
     assert rows[1]["error"] == "interrupted before it finished (a re-run analyses it)"
     assert len((tmp_path / "out" / "batch.csv").read_text().splitlines()) == 3
+
+
+def test_the_closing_line_counts_reported_trials_as_up_to_date(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from gaitfit.cli_batch import _print_table
+    from gaitfit.pipeline.batch_task import TrialOutcome
+
+    def outcome(name: str, status: str) -> TrialOutcome:
+        return TrialOutcome(name, str(tmp_path / name), str(tmp_path / "out" / name), status, 1.0)
+
+    outcomes = [outcome("walk01", "reported"), outcome("walk02", "skipped"), outcome("walk03", "done")]
+    _print_table(batch.BatchResult(outcomes, 3.0, tmp_path / "batch.json", tmp_path / "batch.csv"))
+    lines = capsys.readouterr().out.splitlines()
+    assert "0 analysed" not in lines[-2]
+    assert lines[-2] == "1 analysed, 2 up to date, 1 of them with their report written now, 0 failed"
+    _print_table(batch.BatchResult(outcomes[:1], 3.0, tmp_path / "batch.json", tmp_path / "batch.csv"))
+    assert capsys.readouterr().out.splitlines()[-2] == (
+        "0 analysed, 1 up to date, 1 of them with their report written now, 0 failed"
+    )
