@@ -6,12 +6,14 @@ A user error never ends in a traceback: :func:`main` turns gaitfit's errors into
 
 from __future__ import annotations
 
-import gc
+import atexit
 import logging
 import math
+import os
 import sys
+import threading
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Literal, NoReturn
 
 import typer
 
@@ -463,14 +465,38 @@ def main() -> None:
     """Entry point of the ``gaitfit`` console script."""
     try:
         _main()
-    finally:
-        # The work is done: collect once (the garbage there is finalised as before), then freeze
-        # what is left. Without this the interpreter's teardown traverses every object left
-        # (numba's compiled code, the models, the arrays) again and again, 0.25–0.33 s after an
-        # analysis; frozen, they are freed by their reference counts (files and temporary
-        # folders are closed by their context managers and atexit, as before).
-        gc.collect()
-        gc.freeze()
+    except SystemExit as exc:
+        _exit(exc.code)
+    _exit(0)
+
+
+def _exit(code: str | int | None) -> NoReturn:
+    """End the process with ``code``, as ``sys.exit(code)`` does, but without the interpreter's teardown.
+
+    The work is done and every file written is closed and in place: the exit handlers are run
+    (logging, multiprocessing's children, weakref finalizers; :mod:`atexit`), the standard streams
+    flushed, and the process ends. The interpreter's teardown would only free what is left —
+    numba's compiled code, the models, the arrays — object by object, 0.15–0.2 s after an
+    analysis (its garbage collection alone 0.06–0.11 s). Where another thread still runs, the
+    normal exit waits for it.
+    """
+    main_thread = threading.main_thread()
+    if any(t.is_alive() and not t.daemon for t in threading.enumerate() if t is not main_thread):
+        sys.exit(code)
+    if code is None:
+        status = 0
+    elif isinstance(code, int):
+        status = code
+    else:  # sys.exit("message"): the message on stderr, status 1
+        print(code, file=sys.stderr)
+        status = 1
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed pipe (`gaitfit … | head`): as Python's own exit, 120
+            status = status or 120
+    os._exit(status)
 
 
 def _caused_by_interrupt(exc: BaseException) -> bool:

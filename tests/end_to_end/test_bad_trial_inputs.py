@@ -173,11 +173,32 @@ def test_videos_of_another_size_than_calibrated(trial, tmp_path):
     _analyze_refuses(bad, tmp_path / "r", expected)
 
 
-def test_the_exit_code_and_output_survive_the_frozen_collector(tmp_path):
-    """main() freezes the garbage collector as it ends (a fast teardown): codes and output unchanged."""
+def test_main_ends_without_the_teardown_and_keeps_codes_output_and_exit_handlers(tmp_path):
+    """main() ends the process by os._exit after the exit handlers: codes and output unchanged."""
     argv = ["gaitfit", "analyze", str(tmp_path / "missing"), "--out", str(tmp_path / "o")]
-    setup = "import atexit, gc\natexit.register(lambda: print('frozen', gc.get_freeze_count() > 0))"
+    setup = (
+        "import atexit, os\n"
+        "real_exit = os._exit\n"
+        "def fast_exit(code):\n    print(f'; os._exit({code})', flush=True)\n    real_exit(code)\n"
+        "os._exit = fast_exit\n"
+        "print('buffered', end='')\n"  # a pipe's stdout is block-buffered: flushed before the end
+        "atexit.register(lambda: print(' and the exit handler ran', end=''))"
+    )
     proc = _main_in_python(setup, argv)
     assert proc.returncode == 2, proc.stderr
-    assert proc.stdout.strip().splitlines()[-1] == "frozen True"
+    assert proc.stdout.splitlines() == ["buffered and the exit handler ran; os._exit(2)"]
     assert proc.stderr.strip().splitlines()[-1].startswith("gaitfit: error: ")
+
+
+def test_main_waits_for_a_thread_still_running(tmp_path):
+    """Where another (non-daemon) thread still runs, main() ends the normal way, which joins it."""
+    argv = ["gaitfit", "analyze", str(tmp_path / "missing"), "--out", str(tmp_path / "o")]
+    setup = (
+        "import threading, time\n"
+        "threading.Thread(target=lambda: (time.sleep(2), print('the thread finished'))).start()\n"
+        "os_exit = __import__('os')._exit\n"
+        "__import__('os')._exit = lambda code: (print('os._exit'), os_exit(code))"
+    )
+    proc = _main_in_python(setup, argv)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stdout.splitlines() == ["the thread finished"]
