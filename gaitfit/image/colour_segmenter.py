@@ -152,10 +152,10 @@ class ColourSegmenter(Segmenter):
         ] = {}
 
     def _weights(self, bg: _CroppedBackground) -> tuple[NDArray, NDArray, NDArray]:
-        """Per-pixel E/s² (h, w, 3), 1/s² (h, w, 3) and ||E/s||² (h, w) in the ROI.
+        """Per-pixel E/s² (H, W, 3), 1/s² (H, W, 3) and ||E/s||² (H, W) of the whole image.
 
-        Computed once per background model for the whole image (one entry per camera) and cut
-        to the ROI, which changes from frame to frame.
+        Computed once per background model (one entry per camera); the kernel reads them at the
+        ROI's pixels, which change from frame to frame.
         """
         key = (self.spread_floor_dn, self.spread_max_dn, self.edge_spread_px)
         hit = self._cache.get(id(bg.model))
@@ -177,13 +177,7 @@ class ColourSegmenter(Segmenter):
             if id(m) not in self._cache:  # the entry goes with its model (an IlluminationTracker makes many)
                 weakref.finalize(m, self._cache.pop, id(m), None)
             self._cache[id(m)] = hit
-        x0, y0, x1, y1 = bg.roi
-        ew, w, d = hit[2]
-        return (
-            np.ascontiguousarray(ew[y0:y1, x0:x1]),
-            np.ascontiguousarray(w[y0:y1, x0:x1]),
-            np.ascontiguousarray(d[y0:y1, x0:x1]),
-        )
+        return hit[2]
 
     def _raw(self, image: NDArray, background: _CroppedBackground | None) -> tuple[NDArray, NDArray]:
         if background is None:  # segment() checks this; kept for direct callers
@@ -200,6 +194,8 @@ class ColourSegmenter(Segmenter):
             ew,
             w,
             d,
+            background.roi[0],
+            background.roi[1],
             score,
             1.0 / self.chroma_threshold,
             self.brightness_threshold,
@@ -277,14 +273,16 @@ if _numba is not None:
     # serial on purpose: faster than numba's thread pool on the subject's crops (3.7 vs 4.9 ms per
     # 640×480 image), and no thread pool in a process that forks workers (gaitfit analyze)
     @_numba.njit(cache=True, fastmath=True, nogil=True)
-    def _horprasert(img, ew, w, d, score, inv_cd, bd_thr, a_min, a_max):  # noqa: ANN001, ANN202
+    def _horprasert(img, ew, w, d, x0, y0, score, inv_cd, bd_thr, a_min, a_max):  # noqa: ANN001, ANN202
+        """The score of the crop ``img`` whose pixel (0, 0) is (x0, y0) of the full-image weights."""
         H, W = score.shape
         for y in range(H):
             for x in range(W):
                 i0, i1, i2 = np.float32(img[y, x, 0]), np.float32(img[y, x, 1]), np.float32(img[y, x, 2])
-                num = i0 * ew[y, x, 0] + i1 * ew[y, x, 1] + i2 * ew[y, x, 2]
-                q = i0 * i0 * w[y, x, 0] + i1 * i1 * w[y, x, 1] + i2 * i2 * w[y, x, 2]
-                dd = d[y, x]
+                u, v = x + x0, y + y0
+                num = i0 * ew[v, u, 0] + i1 * ew[v, u, 1] + i2 * ew[v, u, 2]
+                q = i0 * i0 * w[v, u, 0] + i1 * i1 * w[v, u, 1] + i2 * i2 * w[v, u, 2]
+                dd = d[v, u]
                 alpha = num / dd
                 c2 = q - alpha * num
                 sc = np.float32(np.sqrt(c2 if c2 > 0 else 0.0) * inv_cd)
@@ -295,7 +293,9 @@ if _numba is not None:
 
 else:  # pragma: no cover - numba is a dependency; this keeps the module importable without it
 
-    def _horprasert(img, ew, w, d, score, inv_cd, bd_thr, a_min, a_max):  # noqa: ANN001, ANN202
+    def _horprasert(img, ew, w, d, x0, y0, score, inv_cd, bd_thr, a_min, a_max):  # noqa: ANN001, ANN202
+        h, w_ = score.shape
+        ew, w, d = ew[y0 : y0 + h, x0 : x0 + w_], w[y0 : y0 + h, x0 : x0 + w_], d[y0 : y0 + h, x0 : x0 + w_]
         i = img.astype(np.float32)
         num = (i * ew).sum(axis=2)
         q = (i * i * w).sum(axis=2)
