@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import cv2
 import numpy as np
 
 from gaitfit.body import BodyModel, landmark_positions, load_model
@@ -195,8 +196,17 @@ def _segment_in_boxes(
             if progress is not None and count[0] % K == 0:
                 progress(count[0] // K, 2 * F)
 
-    with ThreadPoolExecutor(max(1, min(threads, K))) as pool:
-        cams = list(pool.map(lambda k: _segment_camera(inputs, k, boxes, overlay_at, done), range(K)))
+    n_threads = max(1, min(threads, K))
+    # the cameras are the parallel work: OpenCV's own thread pool in every camera thread only
+    # contends for the cores (the same masks; f100's segmentation 5–10 % less CPU without it)
+    opencv_threads = cv2.getNumThreads()
+    if n_threads > 1:
+        cv2.setNumThreads(0)
+    try:
+        with ThreadPoolExecutor(n_threads) as pool:
+            cams = list(pool.map(lambda k: _segment_camera(inputs, k, boxes, overlay_at, done), range(K)))
+    finally:
+        cv2.setNumThreads(opencv_threads)
     packed = [[cams[k][0][f] for k in range(K)] for f in range(F)]
     overlay_images = {f: {names[k]: cams[k][1][f] for k in range(K)} for f in sorted(cams[0][1])}
     return packed, overlay_images
