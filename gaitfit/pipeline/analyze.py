@@ -45,7 +45,7 @@ from gaitfit.io.trial import read_trial
 from gaitfit.pipeline.analyze_inputs import AnalyzeInputs, read_inputs
 from gaitfit.pipeline.fit_keypoints import FitKeypointsOptions, refuse_existing_results, run_fit_keypoints
 from gaitfit.pipeline.fit_record import AnalysisRecord, input_checksums
-from gaitfit.pipeline.forked import run_here_or_forked
+from gaitfit.pipeline.forked import frozen_collector, run_here_or_forked
 from gaitfit.pipeline.frame_observations import FrameObservations, frame_observations
 from gaitfit.pipeline.measurement import Measurement, measurement, per_frame_serial_factor
 from gaitfit.pipeline.motion_stage import MotionResult, run_motion_model
@@ -261,11 +261,12 @@ def run_analyze(
     MeasurementError
         No frame could be fitted.
     """
-    # One BLAS thread throughout: the work is parallel over cameras (threads) and frames (worker
-    # processes), and BLAS's own threads only spin against them — the illumination tracker's small
-    # least-squares fits in two camera threads took the segmentation from 2.0 to 3.4 s (100 frames).
-    with threadpool_limits(limits=1, user_api="blas"):
-        return _run_analyze(trial_dir, out_dir, options, progress)
+    with frozen_collector():
+        # One BLAS thread throughout: the work is parallel over cameras (threads) and frames (worker
+        # processes), and BLAS's own threads only spin against them — the illumination tracker's
+        # small least-squares fits in two camera threads took the segmentation from 2.0 to 3.4 s.
+        with threadpool_limits(limits=1, user_api="blas"):
+            return _run_analyze(trial_dir, out_dir, options, progress)
 
 
 def _run_analyze(

@@ -29,6 +29,7 @@ from gaitfit.io.keypoints import KeypointSequence, layout_indices, match_cameras
 from gaitfit.io.publish import publish, staging
 from gaitfit.io.results import JOINT_NAMES, write_angles_csv, write_joints_csv, write_json
 from gaitfit.io.trial import TRIAL_FILE, read_trial
+from gaitfit.pipeline.forked import frozen_collector
 
 __all__ = [
     "FitKeypointsOptions",
@@ -363,7 +364,8 @@ def run_fit_keypoints(
     """
     out = Path(out_dir)
     refuse_existing_results(out, options.force)
-    run = fit_keypoints(keypoints_dir, cameras_path, options, progress)
+    with frozen_collector():
+        run = fit_keypoints(keypoints_dir, cameras_path, options, progress)
     r, timings = run.result, run.summary["timings_s"]
     t2 = time.perf_counter()
     refuse_existing_results(out, options.force)  # again: another run may have written there since

@@ -13,16 +13,39 @@ are not forked: the results never depend on it.
 
 from __future__ import annotations
 
+import gc
 import logging
 import multiprocessing
 import pickle
 import sys
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from multiprocessing.connection import Connection
 from typing import Any, Protocol
 
-__all__ = ["Computed", "ForkedCall", "Pending", "run_here_or_forked"]
+__all__ = ["Computed", "ForkedCall", "Pending", "frozen_collector", "run_here_or_forked"]
+
+
+@contextmanager
+def frozen_collector() -> Iterator[None]:
+    """The objects alive now set aside from the garbage collector while the block runs (``gc.freeze``).
+
+    A command's modules, numba's compiled code and the models stay alive to its end: without this
+    every full collection of the block traverses them again (f100's last one 92 → 20 ms, 0.2 →
+    0.11 s of collecting in all), and a forked child copies their pages by collecting them.
+    Afterwards they are collected as before (a process that goes on: a batch worker, a test).
+    Within an outer block it does nothing.
+    """
+    if gc.get_freeze_count():
+        yield
+        return
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+
 
 #: ``compute(emit)``: the child's work; ``emit(item)`` sends an item to the parent on the way.
 Compute = Callable[[Callable[[Any], None]], Any]

@@ -176,3 +176,39 @@ def test_the_analysis_runs_blas_on_one_thread(walk36, tmp_path, monkeypatch):
     with pytest.raises(Stop):
         analyze.run_analyze(walk36, tmp_path / "r", AnalyzeOptions(keypoints_dir=str(walk36 / "keypoints")))
     assert seen and seen[0] and all(n == 1 for n in seen[0])
+
+
+def test_the_analysis_freezes_the_collector_while_it_runs(walk36, tmp_path, monkeypatch):
+    """While it runs, what was alive before is frozen (gc.freeze); after it, even on an error, nothing is."""
+    import gc
+
+    from gaitfit.pipeline import analyze
+
+    frozen: list[int] = []
+
+    class Stop(Exception):
+        pass
+
+    def record(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+        frozen.append(gc.get_freeze_count())
+        raise Stop
+
+    monkeypatch.setattr(analyze, "read_inputs", record)
+    assert gc.get_freeze_count() == 0
+    with pytest.raises(Stop):
+        analyze.run_analyze(walk36, tmp_path / "r", AnalyzeOptions(keypoints_dir=str(walk36 / "keypoints")))
+    assert frozen and frozen[0] > 1000
+    assert gc.get_freeze_count() == 0
+
+
+def test_a_frozen_collector_within_another_leaves_it_to_the_outer_one():
+    import gc
+
+    from gaitfit.pipeline.forked import frozen_collector
+
+    with frozen_collector():
+        outer = gc.get_freeze_count()
+        with frozen_collector():
+            pass
+        assert outer > 0 and gc.get_freeze_count() == outer  # the inner block did not unfreeze
+    assert gc.get_freeze_count() == 0
