@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from gaitfit.errors import InputError
 from gaitfit.estimation.observations import RowBlock
+from gaitfit.estimation.robust import median
 
 __all__ = ["NormalBlock", "jackknife_sd", "leave_one_group_out", "normal_block", "robust_scale"]
 
@@ -124,7 +125,7 @@ def robust_scale(blocks: Sequence[RowBlock], kinds: Sequence[str]) -> float:
     e = [b.r / b.sigma for b in blocks if b.kind in kinds]
     if not e or sum(x.size for x in e) == 0:
         return 1.0
-    s = 1.4826 * float(np.median(np.abs(np.concatenate(e))))
+    s = 1.4826 * median(np.abs(np.concatenate(e)))
     return s if s > 0 else 1.0
 
 

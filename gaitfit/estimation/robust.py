@@ -13,10 +13,27 @@ from numpy.typing import NDArray
 
 from gaitfit.estimation.design import RowSystem
 
-__all__ = ["ROBUST_K", "robust_variance_factor", "robust_weights"]
+__all__ = ["ROBUST_K", "median", "robust_variance_factor", "robust_weights"]
 
 #: Default tuning constants in robust-scale units.
 ROBUST_K = {"huber": 1.345, "tukey": 4.685}
+
+
+def median(a: NDArray) -> float:
+    """``np.median`` of a 1-D float array, the same value (nan with a nan) for a quarter of its time.
+
+    The middle value, or (a + b)/2 of the two middle ones as numpy's mean of them gives it, found by
+    ``np.partition``: numpy's median spends 15–30 µs of a call on handling its arguments, and the
+    robust scales of the per-frame fits take some forty medians a frame.
+    """
+    n = a.size
+    if n == 0 or np.isnan(a).any():
+        return float("nan")
+    h = n // 2
+    if n % 2:
+        return float(np.partition(a, h)[h])
+    p = np.partition(a, (h - 1, h))
+    return float((p[h - 1] + p[h]) / 2.0)
 
 
 def _scaled_residuals(system: RowSystem, mask: NDArray) -> NDArray | None:
@@ -24,7 +41,7 @@ def _scaled_residuals(system: RowSystem, mask: NDArray) -> NDArray | None:
     e = system.dy[mask] / system.sigma[mask]
     if e.size == 0:
         return None
-    scale = 1.4826 * float(np.median(np.abs(e)))
+    scale = 1.4826 * median(np.abs(e))
     emax = float(np.max(np.abs(e)))
     if emax == 0.0:
         return None

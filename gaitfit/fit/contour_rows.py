@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 from gaitfit.camera import Camera
 from gaitfit.errors import InputError
 from gaitfit.estimation import RowBlock
+from gaitfit.estimation.robust import median
 from gaitfit.fit.contour_model import (
     ContourPoints,
     FittingModel,
@@ -248,7 +249,7 @@ def contour_serial_sums(
     if not idx:
         return 0.0, 0.0, 0
     i, e = np.concatenate(idx), np.concatenate(res)
-    mad = 1.4826 * float(np.median(np.abs(e)))
+    mad = 1.4826 * median(np.abs(e))
     if mad > 0:
         e = np.clip(e, -3.0 * mad, 3.0 * mad)
     pair = (np.diff(i) == 1) & (i[:-1] // settings.n_per_line == i[1:] // settings.n_per_line)

@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 from gaitfit.body import BodyModel, landmark_positions
 from gaitfit.errors import MeasurementError
 from gaitfit.estimation.normal import NormalBlock
+from gaitfit.estimation.robust import median
 from gaitfit.motion import SequenceLayout, SequenceResult, basis, choose_harmonics, fit_series, period_search
 from gaitfit.motion.sequence import camera_jackknife, sequence_adjust
 from gaitfit.pipeline.options import CYCLIC, SYMMETRIC_PAIRS, MotionModelOptions
@@ -238,7 +239,7 @@ def outlier_frames(theta: NDArray, x: NDArray, K: int, floor: NDArray, max_round
                 keep = fitted
                 break
             r = x[:, j] - B @ fit_series(theta[keep], x[keep, j], K).coefficients[0]
-            s = max(1.4826 * float(np.median(np.abs(r[keep]))), float(floor[j]))
+            s = max(1.4826 * median(np.abs(r[keep])), float(floor[j]))
             new = fitted & (np.abs(r) <= OUTLIER_SD * s)
             if np.array_equal(new, keep):
                 break
