@@ -224,9 +224,13 @@ def _write_results(
     joints: np.ndarray,
     outcomes: Outcomes,
     record: dict[str, Any],
-    overlays: dict[str, bytes],
+    overlays: Callable[[], dict[str, bytes]],
 ) -> None:
-    """The results folder, written into a staging folder and published as one unit."""
+    """The results folder, written into a staging folder and published as one unit.
+
+    ``overlays()`` gives the overlay images (name → PNG), waiting for them: they are drawn while
+    the other files are written.
+    """
     frames, fps = np.arange(inputs.n_frames), inputs.fps
     with staging(out) as staged:
         # the complete set (files and overlays/) first, then swapped in for the earlier one
@@ -239,9 +243,10 @@ def _write_results(
         )  # fmt: skip
         shutil.copyfile(inputs.cameras_path, staged / "cameras.toml")
         write_json(staged / "fit.json", record)
-        if overlays:
+        images = overlays()
+        if images:
             (staged / "overlays").mkdir()
-            for name, png in overlays.items():
+            for name, png in images.items():
                 (staged / "overlays" / name).write_bytes(png)
         publish(staged, out, RESULTS_FOLDER_ENTRIES)
 
@@ -317,11 +322,10 @@ def _run_analyze(
         record, joints, outcomes = _outcomes_and_record(
             trial, inputs, options, model, start, fits, m, timings
         )
-        overlays = overlay_job.result()
+        refuse_existing_results(out, options.force)  # again: another run may have written there since
+        _write_results(out, inputs, model, m, joints, outcomes, record, overlay_job.result)
     finally:
         overlay_job.close()
-    refuse_existing_results(out, options.force)  # again: another run may have written there since
-    _write_results(out, inputs, model, m, joints, outcomes, record, overlays)
     return record
 
 
