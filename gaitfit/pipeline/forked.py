@@ -19,12 +19,12 @@ import multiprocessing
 import pickle
 import sys
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from multiprocessing.connection import Connection
 from typing import Any, Protocol
 
-__all__ = ["Computed", "ForkedCall", "Pending", "frozen_collector", "run_here_or_forked"]
+__all__ = ["Computed", "ForkedCall", "Pending", "frozen_collector", "run_here_or_forked", "run_in_processes"]
 
 
 @contextmanager
@@ -193,3 +193,39 @@ def run_here_or_forked(compute: Compute, what: str, fork: bool) -> Pending:
     if fork:
         return ForkedCall(compute, what)
     return Computed(compute(lambda item: None))
+
+
+#: ``task(tick)``: one of :func:`run_in_processes`'s computations; it calls ``tick()`` as it goes.
+Task = Callable[[Callable[[], None] | None], Any]
+
+
+def run_in_processes(
+    tasks: Sequence[Task], tick: Callable[[], None] | None, jobs: int, what: str
+) -> list[Any]:
+    """Every ``task(tick)`` computed, ``jobs`` processes at a time; the results in the tasks' order.
+
+    The tasks are cut into ``jobs`` runs of neighbours: the last run is computed here, each other
+    one in a forked child (:class:`ForkedCall`, started first), whose ``tick()`` calls reach
+    ``tick`` here when its result is read. In one job, or where processes are not forked, all
+    are computed here one after the other: the results never depend on it. A child's error is
+    raised here, after every child is stopped.
+    """
+    n = min(jobs, len(tasks))
+    if n <= 1 or "fork" not in multiprocessing.get_all_start_methods():
+        return [task(tick) for task in tasks]
+    cut = [round(i * len(tasks) / n) for i in range(n + 1)]
+    runs = [list(tasks[a:b]) for a, b in zip(cut[:-1], cut[1:], strict=True)]
+
+    def compute(run: list[Task]) -> Compute:
+        return lambda emit: [task(lambda: emit(None)) for task in run]
+
+    on_item = None if tick is None else (lambda _: tick())
+    children: list[ForkedCall] = []
+    try:
+        for i, run in enumerate(runs[:-1]):
+            children.append(ForkedCall(compute(run), f"{what} ({i + 1} of {n})", on_item))
+        here = [task(tick) for task in runs[-1]]
+        return [value for child in children for value in child.result()] + here
+    finally:
+        for child in children:
+            child.close()

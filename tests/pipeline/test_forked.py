@@ -8,7 +8,7 @@ import os
 import pytest
 
 from gaitfit.errors import MeasurementError
-from gaitfit.pipeline.forked import Computed, ForkedCall, run_here_or_forked
+from gaitfit.pipeline.forked import Computed, ForkedCall, run_here_or_forked, run_in_processes
 
 
 def _work(emit):
@@ -106,3 +106,30 @@ def test_a_bad_log_record_in_the_child_does_not_stop_it_and_tracebacks_arrive(ca
         job.close()
     failed = [r for r in caplog.records if r.getMessage() == "failed here"]
     assert len(failed) == 1 and "ZeroDivisionError: division by zero" in (failed[0].exc_text or "")
+
+
+def _task(i: int, ticks: int):
+    def task(tick):
+        for _ in range(ticks):
+            tick()
+        return (i, os.getpid())
+
+    return task
+
+
+@pytest.mark.parametrize("jobs", [1, 2, 3, 8])
+def test_run_in_processes_keeps_the_order_and_counts_every_tick(jobs):
+    ticks: list[None] = []
+    out = run_in_processes([_task(i, i + 1) for i in range(5)], lambda: ticks.append(None), jobs, "the test")
+    assert [i for i, _ in out] == list(range(5))
+    assert len(ticks) == 1 + 2 + 3 + 4 + 5
+    pids = {pid for _, pid in out}
+    assert len(pids) == min(jobs, 5) and out[-1][1] == os.getpid()  # the last run is computed here
+
+
+def test_run_in_processes_raises_a_childs_error_and_stops_the_others():
+    def bad(tick):
+        raise MeasurementError("frame 3: no fit")
+
+    with pytest.raises(MeasurementError, match="frame 3: no fit"):
+        run_in_processes([bad, _task(1, 0), _task(2, 0)], None, 3, "the test")
