@@ -100,6 +100,9 @@ def fit_keypoints(
     max_condition: Annotated[
         float, typer.Option(help="Condition number above which a frame counts as rank deficient.")
     ] = 1e3,
+    jobs: Annotated[
+        int, typer.Option(help="Processes fitting the frames' chunks at once (0 = one per core).")
+    ] = 0,
     force: Annotated[bool, typer.Option(help="Overwrite existing results.")] = False,
 ) -> None:
     """Fit the leg model to 2D keypoints of several cameras; write angles.csv, joints.csv, fit.json.
@@ -124,6 +127,7 @@ def fit_keypoints(
         model=model,
         static_keypoints_dir=static,
         max_condition=max_condition,
+        jobs=jobs,
     )
     _report(out, _fit(keypoints_dir, cameras, out, options))
 

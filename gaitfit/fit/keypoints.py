@@ -3,9 +3,10 @@
 Each detected joint j in camera k gives two observation equations
 ∂p^k/∂x · Δx = z_j^k − p^k(w_j(x)) (6.7) with ∂p/∂x = ∂p/∂w · ∂w/∂x (5.13); the detector's
 confidence c becomes the weight p = c (σ = σ_px / √c). A joint seen by one camera still
-contributes. Frames are fitted one by one (each starting from the previous result); the
-segment lengths (thigh, shank, foot, hip width …) can then be estimated as unknowns common to
-all frames in one sparse adjustment of the whole trial. The rows come from the model's compiled
+contributes. Here one frame is fitted (:func:`fit_frame`); :mod:`gaitfit.fit.keypoint_trial`
+fits a trial frame by frame (each starting from the previous result) and can then estimate the
+segment lengths (thigh, shank, foot, hip width …) as unknowns common to all frames in one sparse
+adjustment of the whole trial. The rows come from the model's compiled
 kinematic chain (:class:`gaitfit.body.kinematics.LandmarkChain`) and all cameras at once
 (:class:`gaitfit.camera.stack.CameraStack`); the trial adjustment's rows of all frames in one pass.
 """
@@ -13,20 +14,18 @@ kinematic chain (:class:`gaitfit.body.kinematics.LandmarkChain`) and all cameras
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from threadpoolctl import threadpool_limits
 
 from gaitfit.body import BodyModel, clamp_to_limits, landmark_positions, limit_violations
 from gaitfit.body.kinematics import landmark_chain
 from gaitfit.camera import Camera, triangulate
 from gaitfit.camera.stack import camera_stack
-from gaitfit.errors import MeasurementError
-from gaitfit.estimation import AdjustmentResult, RowBlock, adjust, point2d_rows, prior_rows
+from gaitfit.estimation import AdjustmentResult, RowBlock, adjust, point2d_rows
 from gaitfit.fit.keypoint_subject import choose_subject, frame_subject
 from gaitfit.io.results import JOINT_NAMES
 
@@ -36,9 +35,7 @@ __all__ = [
     "KeypointFitSettings",
     "choose_subject",
     "KeypointObservations",
-    "TrialFit",
     "fit_frame",
-    "fit_trial",
     "frame_subject",
     "initial_state",
     "keypoint_rows",
@@ -369,47 +366,6 @@ def fit_frame(
     return result, guard.last_violations
 
 
-@dataclass(frozen=True)
-class TrialFit:
-    """Result of fitting a whole trial.
-
-    Attributes
-    ----------
-    frames : ndarray, shape (F,)
-    x : ndarray, shape (F, n_dof)
-        States (nan for frames that could not be fitted).
-    sd : ndarray, shape (F, n_dof)
-        σ̂ of every DOF (nan where undetermined or not fitted).
-    lengths : ndarray, shape (n_lengths,)
-    lengths_sd : ndarray, shape (n_lengths,)
-        σ̂ of the estimated lengths (0 for lengths held fixed).
-    reprojection_px : ndarray, shape (F, K, J)
-        Distance between fitted model joints and keypoints (nan where not observed).
-    frame_results : tuple
-        The per-frame adjustment results.
-    trial_result : AdjustmentResult or None
-        The joint adjustment of all frames and the lengths, when lengths were estimated.
-    observations : KeypointObservations
-        The keypoints the fit used: the chosen person per camera, left/right labels corrected.
-    failed : dict of int to str
-        Frame number → reason, for frames not fitted.
-    swapped : dict of int to tuple of str
-        Frame number → the cameras whose left/right labels were exchanged in that frame.
-    """
-
-    frames: NDArray
-    x: NDArray
-    sd: NDArray
-    lengths: NDArray
-    lengths_sd: NDArray
-    reprojection_px: NDArray
-    frame_results: tuple[AdjustmentResult | None, ...]
-    trial_result: AdjustmentResult | None
-    observations: KeypointObservations
-    failed: dict[int, str] = field(default_factory=dict)
-    swapped: dict[int, tuple[str, ...]] = field(default_factory=dict)
-
-
 def reprojection_errors(
     model: BodyModel,
     cameras: Sequence[Camera],
@@ -424,207 +380,3 @@ def reprojection_errors(
     for k, cam in enumerate(cameras):
         out[:, k] = np.linalg.norm(cam.project(w) - xy[:, k], axis=-1)
     return out
-
-
-def fit_trial(
-    model: BodyModel,
-    cameras: Sequence[Camera],
-    candidates: KeypointCandidates | KeypointObservations,
-    lengths: NDArray,
-    settings: KeypointFitSettings,
-    progress: Callable[[int], None] | None = None,
-    on_frame: Callable[[int, NDArray, NDArray], None] | None = None,
-) -> TrialFit:
-    """Fit every frame, then (optionally) the lengths and all frames together.
-
-    In frames with several detected people, each camera takes the person nearest the projection
-    of the previous frame's fit (the most confident one before the first fit). Frames whose fit
-    fails (hips not seen by two cameras, rank defect, a joint limit still violated at
-    convergence) are reported in ``failed`` with the reason and left out of the joint
-    adjustment — never returned as numbers without warning. With
-    ``settings.check_left_right`` a camera whose detector swapped left and right in a frame has
-    its labels exchanged before the fit (:func:`gaitfit.fit.left_right.find_left_right_swaps`;
-    the reference is the previous frame's fit when that frame was fitted, else the other
-    cameras); ``swapped`` records them and ``observations`` holds the corrected keypoints.
-
-    ``on_frame(f, x, lengths)`` is called as every frame is fitted, with its state as tracked (nan
-    where it failed) and the lengths of the per-frame fits — before the joint adjustment moves it.
-
-    Raises
-    ------
-    ValueError
-        If ``candidates`` and ``cameras`` differ in their number of cameras (a programming error).
-    """
-    if isinstance(candidates, KeypointObservations):
-        candidates = KeypointCandidates.from_observations(candidates)
-    cand = candidates
-    F, n, K, J = len(cand.frames), len(model.dofs), len(cand.cameras), len(cand.joints)
-    if K != len(cameras):
-        raise ValueError(f"candidates have {K} cameras, cameras {len(cameras)}")
-    xy_all = np.full((F, K, J, 2), np.nan)
-    conf_all = np.zeros((F, K, J))
-    x_all = np.full((F, n), np.nan)
-    sd_all = np.full((F, n), np.nan)
-    results: list[AdjustmentResult | None] = [None] * F
-    failed: dict[int, str] = {}
-    swapped: dict[int, tuple[str, ...]] = {}
-    previous: NDArray | None = None
-    previous_index = -1
-    translation = np.isin(np.arange(n), [model.dof_index(d) for d in ("pelvis_tx", "pelvis_ty", "pelvis_tz")])
-    for f in range(F):
-        frame = int(cand.frames[f])
-        predicted = None
-        if previous is not None:
-            w = landmark_positions(model, previous, lengths, cand.joints)
-            predicted = camera_stack(cameras).project(w)  # (K, J, 2)
-        reference = predicted if previous_index == f - 1 else None
-        xy, conf, flip = frame_subject(
-            cand.people[f], predicted, reference, cameras, cand.joints, settings.min_confidence,
-            settings.check_left_right,
-        )  # fmt: skip
-        if flip.any():
-            swapped[frame] = tuple(cand.cameras[k] for k in np.flatnonzero(flip))
-            log.debug("frame %d: left/right labels exchanged in %s", frame, ", ".join(swapped[frame]))
-        xy_all[f], conf_all[f] = xy, conf
-        start = initial_state(model, cameras, lengths, xy, conf, settings, cand.joints)
-        if start is None:
-            failed[frame] = "hips not seen by two cameras"
-        else:
-            if previous is not None:
-                start = np.where(translation, start, previous)
-            res, violations = fit_frame(model, cameras, lengths, xy, conf, start, settings, cand.joints)
-            results[f] = res
-            if not res.success:
-                failed[frame] = res.message
-            elif violations:
-                failed[frame] = "joint limit at convergence: " + "; ".join(str(v) for v in violations)
-            else:
-                x_all[f], sd_all[f] = res.x, res.sd
-                previous, previous_index = res.x, f
-        if frame in failed:
-            log.warning("frame %d not fitted: %s", frame, failed[frame])
-        if on_frame is not None:
-            on_frame(f, x_all[f].copy(), lengths)
-        if progress is not None:
-            progress(f)
-    obs = KeypointObservations(cand.cameras, cand.joints, cand.frames, xy_all, conf_all)
-    _log_swaps(cand.cameras, swapped, F)
-    good = np.flatnonzero(np.all(np.isfinite(x_all), axis=1))
-    lengths_sd = np.zeros(len(lengths))
-    trial_result = None
-    if settings.estimate_lengths and good.size:
-        trial_result, lengths, lengths_sd = _trial_adjustment(
-            model, cameras, obs, x_all, sd_all, lengths, good, settings, failed
-        )
-    reproj = np.full(obs.confidence.shape, np.nan)
-    if good.size:
-        errs = reprojection_errors(model, cameras, x_all[good], lengths, obs.xy[good], obs.joints)
-        mask = _observation_mask(obs.confidence[good], obs.xy[good], settings)
-        reproj[good] = np.where(mask, errs, np.nan)
-    return TrialFit(
-        cand.frames, x_all, sd_all, lengths, lengths_sd, reproj, tuple(results), trial_result, obs, failed,
-        swapped,
-    )  # fmt: skip
-
-
-def _trial_adjustment(
-    model: BodyModel,
-    cameras: Sequence[Camera],
-    obs: KeypointObservations,
-    x_all: NDArray,
-    sd_all: NDArray,
-    lengths: NDArray,
-    good: NDArray,
-    settings: KeypointFitSettings,
-    failed: dict[int, str],
-) -> tuple[AdjustmentResult, NDArray, NDArray]:
-    """The joint adjustment of the good frames and the lengths; returns it, lengths and their σ̂.
-
-    Writes the frames' new states and σ̂ into ``x_all`` and ``sd_all`` (F, n_dof) and the frames
-    the trial fit pushed against a joint limit into ``failed`` (their rows become nan).
-    """
-    n = len(model.dofs)
-    trial_result, violations = _fit_lengths(model, cameras, obs, x_all, lengths, good, settings)
-    if not trial_result.success:
-        raise MeasurementError(f"trial fit with estimated lengths failed: {trial_result.message}")
-    for v in violations:  # a frame pushed against a joint limit in the trial fit fails too
-        frame = int(obs.frames[good[v.frame if v.frame is not None else 0]])
-        failed[frame] = f"joint limit at convergence of the trial fit: {v}"
-        log.warning("frame %d not fitted: %s", frame, failed[frame])
-    li = [model.length_index(name) for name in settings.estimate_lengths]
-    z, zsd = trial_result.x, trial_result.sd
-    x_all[good] = z[: good.size * n].reshape(-1, n)
-    sd_all[good] = zsd[: good.size * n].reshape(-1, n)
-    bad = [i for i, f in enumerate(obs.frames) if int(f) in failed]
-    x_all[bad], sd_all[bad] = np.nan, np.nan
-    lengths, lengths_sd = lengths.copy(), np.zeros(len(lengths))
-    lengths[li] = z[good.size * n :]
-    lengths_sd[li] = zsd[good.size * n :]
-    return trial_result, lengths, lengths_sd
-
-
-def _log_swaps(camera_names: Sequence[str], swapped: Mapping[int, tuple[str, ...]], n_frames: int) -> None:
-    """One INFO line per camera with exchanged labels: in how many (and which first) frames."""
-    for name in camera_names:
-        frames = [f for f, names in sorted(swapped.items()) if name in names]
-        if not frames:
-            continue
-        shown = ", ".join(str(f) for f in frames[:10]) + (" …" if len(frames) > 10 else "")
-        what = "camera %s: left/right labels exchanged in %d of %d frames (%s)"
-        log.info(what, name, len(frames), n_frames, shown)
-
-
-def _fit_lengths(
-    model: BodyModel,
-    cameras: Sequence[Camera],
-    obs: KeypointObservations,
-    x_all: NDArray,
-    lengths: NDArray,
-    good: NDArray,
-    settings: KeypointFitSettings,
-) -> tuple[AdjustmentResult, list]:
-    """One adjustment of all good frames' DOFs and the chosen lengths (sparse normal system).
-
-    Returns the result and the joint-limit violations left at convergence.
-    """
-    n, G = len(model.dofs), good.size
-    li = [model.length_index(name) for name in settings.estimate_lengths]
-    length_cols = {i: G * n + k for k, i in enumerate(li)}
-    prior_sigma = settings.length_prior_rel * lengths[li]
-    names = tuple(f"{d}[{int(obs.frames[f])}]" for f in good for d in model.dof_names) + tuple(
-        settings.estimate_lengths
-    )
-
-    xy, confidence = obs.xy[good], obs.confidence[good]
-
-    def evaluate(z: NDArray) -> list[RowBlock]:
-        L = lengths.copy()
-        L[li] = z[G * n :]
-        blocks = trial_keypoint_rows(
-            model, cameras, z[: G * n].reshape(G, n), L, xy, confidence, settings, joints=obs.joints,
-            length_cols=length_cols,
-        )  # fmt: skip
-        blocks.append(
-            prior_rows(z, lengths[li], prior_sigma, np.arange(G * n, G * n + len(li)), kind="length_prior")
-        )
-        return blocks
-
-    z0 = np.concatenate([x_all[good].ravel(), lengths[li]])
-    guard = _LimitGuard(model, G)
-    # σ̂ of every unknown solves the sparse LU for all of them: BLAS threads gain nothing there
-    # (0.15 s for 100 frames either way) and spin when another process holds a core (7 s).
-    with threadpool_limits(limits=1, user_api="blas"):
-        result = adjust(
-            evaluate,
-            z0,
-            names,
-            max_iterations=settings.max_iterations,
-            tol=settings.tol,
-            robust=settings.robust,
-            robust_kinds=("point2d",),  # the length priors are not outlier candidates
-            update=guard,
-            # σ̂ of every unknown, the covariance block of the lengths only: the full one solves the
-            # LU for all G·n + L columns a second time (a fifth of the keypoint start) and nobody reads it
-            covariance_cols=list(range(G * n, G * n + len(li))),
-        )
-    return result, guard.last_violations

@@ -287,7 +287,9 @@ def _run_analyze(
         meta = read_trial(trial)
         load_normative()  # a bad $GAITFIT_NORMATIVE fails now, as in the full analysis
         kp = Path(options.keypoints_dir) if options.keypoints_dir else trial / "keypoints"
-        kp_options = FitKeypointsOptions(fps=meta.fps, height_m=meta.subject_height_m, force=options.force)
+        kp_options = FitKeypointsOptions(
+            fps=meta.fps, height_m=meta.subject_height_m, force=options.force, jobs=options.jobs
+        )
         return run_fit_keypoints(kp, trial / "cameras.toml", out, kp_options)
     inputs = read_inputs(trial, options)
     timings: dict[str, float] = {"read_s": time.perf_counter() - t0}

@@ -1,13 +1,14 @@
 """``gaitfit fit-keypoints``: 2D keypoint folders + calibration → results folder (R6.2, R10.2).
 
 Wires the readers, the per-frame and trial adjustments and the writers together; the
-measurement itself lives in :mod:`gaitfit.fit.keypoints`.
+measurement itself lives in :mod:`gaitfit.fit.keypoints` and :mod:`gaitfit.fit.keypoint_trial`.
 """
 
 from __future__ import annotations
 
 import logging
 import math
+import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, replace
@@ -22,14 +23,15 @@ from gaitfit.camera import Camera, read_cameras
 from gaitfit.camera.checks import check_upright
 from gaitfit.camera.triangulate import triangulate_frames
 from gaitfit.errors import InputError, MeasurementError
-from gaitfit.fit.keypoints import FIT_JOINTS, KeypointCandidates, KeypointFitSettings, TrialFit, fit_trial
+from gaitfit.fit.keypoint_trial import WARM_UP_FRAMES, TrialFit, fit_trial
+from gaitfit.fit.keypoints import FIT_JOINTS, KeypointCandidates, KeypointFitSettings
 from gaitfit.io.atomic import RESULTS_FOLDER_ENTRIES, refuse_existing_outputs
 from gaitfit.io.checksums import files_sha256, folder_sha256
 from gaitfit.io.keypoints import KeypointSequence, layout_indices, match_cameras, read_keypoints_dir
 from gaitfit.io.publish import publish, staging
 from gaitfit.io.results import JOINT_NAMES, write_angles_csv, write_joints_csv, write_json
 from gaitfit.io.trial import TRIAL_FILE, read_trial
-from gaitfit.pipeline.forked import frozen_collector
+from gaitfit.pipeline.forked import frozen_collector, run_in_processes
 
 __all__ = [
     "FitKeypointsOptions",
@@ -46,6 +48,11 @@ log = logging.getLogger(__name__)
 #: (heel and toe keypoints lie on the sole; a wrong ankle height would bias the shank).
 DEFAULT_ESTIMATED_LENGTHS = ("hip_half_width", "thigh", "shank", "ankle_height", "foot")
 
+#: Frames per chunk of the per-frame chain (:mod:`gaitfit.fit.keypoint_trial`): a trial of a few
+#: seconds (100 frames at 60 Hz) still goes to two cores, the warm-up costs 6 % more frames,
+#: and a lab's 10 s at 100 Hz is 20 chunks for up to 20 cores.
+CHUNK_FRAMES = 50
+
 
 @dataclass(frozen=True)
 class FitKeypointsOptions:
@@ -54,6 +61,10 @@ class FitKeypointsOptions:
     ``static_keypoints_dir``: keypoint folders of a static trial of the same subject and rig;
     the segment lengths are then estimated there (all its frames together) and held fixed in
     the trial, instead of being estimated in the trial itself.
+
+    ``chunk_frames``: the per-frame chain in chunks of that many frames, fitted by ``jobs``
+    processes at once (0: one per core; :mod:`gaitfit.fit.keypoint_trial`); None: one chain (the
+    analysis's keypoint start, which runs beside the segmentation and streams its frames).
     """
 
     fps: float | None = None
@@ -67,6 +78,8 @@ class FitKeypointsOptions:
     model: str = "legs"
     static_keypoints_dir: str | Path | None = None
     max_condition: float = 1e3
+    jobs: int = 0
+    chunk_frames: int | None = CHUNK_FRAMES
 
     def __post_init__(self) -> None:
         def positive(name: str, value: float | None) -> None:
@@ -84,6 +97,10 @@ class FitKeypointsOptions:
             raise InputError(f"--max-condition: must be a finite number > 1, got {self.max_condition}")
         if self.layout not in ("auto", "BODY_25", "BODY_25B"):
             raise InputError(f"--layout: expected auto, BODY_25 or BODY_25B, got {self.layout!r}")
+        if self.jobs < 0:
+            raise InputError(f"--jobs: must be 0 (one per core) or more, got {self.jobs}")
+        if self.chunk_frames is not None and self.chunk_frames <= WARM_UP_FRAMES:
+            raise InputError(f"chunk_frames: must be above {WARM_UP_FRAMES} frames, got {self.chunk_frames}")
 
 
 def _trial_meta(keypoints_dir: Path) -> dict[str, Any]:
@@ -231,7 +248,7 @@ def fit_keypoints(
 ) -> KeypointFitRun:
     """Fit the leg model to a folder of per-camera OpenPose JSON folders; nothing is written.
 
-    ``on_frame`` sees every frame's state as the fit tracks it (:func:`gaitfit.fit.keypoints.fit_trial`).
+    ``on_frame`` sees every frame's state as the fit tracks it (:func:`gaitfit.fit.keypoint_trial.fit_trial`).
 
     Raises
     ------
@@ -279,6 +296,7 @@ def fit_keypoints(
         settings = replace(settings, estimate_lengths=())
         timings["static_fit_s"] = time.perf_counter() - t_static
     t1 = time.perf_counter()
+    jobs = options.jobs or os.cpu_count() or 1
     result = fit_trial(
         model,
         cams,
@@ -287,6 +305,8 @@ def fit_keypoints(
         settings,
         progress=(lambda f: progress(f + 1, len(cand.frames))) if progress else None,
         on_frame=on_frame,
+        chunk_frames=options.chunk_frames,
+        run_chunks=lambda chunks, tick: run_in_processes(chunks, tick, jobs, "the keypoint fit's chunks"),
     )
     timings["fit_s"] = time.perf_counter() - t1
     fitted = np.all(np.isfinite(result.x), axis=1)
@@ -310,6 +330,8 @@ def fit_keypoints(
         cam_path,
     )
     summary["timings_s"] = timings
+    chunks = 1 if options.chunk_frames is None else -(-len(cand.frames) // options.chunk_frames)
+    summary["chunk_frames"], summary["jobs"] = options.chunk_frames, min(jobs, chunks)
     if static_summary is not None:
         summary["static_trial"] = static_summary
         for n, v in static_summary["segment_lengths_m"].items():

@@ -87,7 +87,8 @@ def _from_keypoints_or_file(
     kp_dir = inputs.keypoints_dir
     kp_run = None
     if inputs.start == "keypoints" or kp_dir.is_dir():
-        kp_options = FitKeypointsOptions(fps=inputs.fps, height_m=height)
+        # one chain: it runs beside the segmentation, which takes every frame's boxes as it comes
+        kp_options = FitKeypointsOptions(fps=inputs.fps, height_m=height, chunk_frames=None)
         on_frame = None
         if on_boxes is not None and inputs.start == "keypoints":
             boxes_at = tracking_boxes(inputs.cameras, height)

@@ -216,6 +216,7 @@ def test_segment_lengths_from_a_static_trial(trial, tmp_path):
         (("--model", "full_body"), "moves none of the fitted leg joints"),
         (("--model", "robot"), "no built-in model 'robot'"),
         (("--robust", "cauchy"), "--robust"),
+        (("--jobs", "-1"), "--jobs"),
     ],
 )
 def test_bad_options_exit_2_and_write_nothing(trial, tmp_path, extra, fragment):
@@ -265,3 +266,21 @@ def test_a_failed_forced_run_keeps_the_earlier_results(trial, tmp_path):
     assert_one_line_error(proc, str(victim))
     assert {n: (out / n).read_bytes() for n in before} == before
     assert sorted(p.name for p in out.iterdir()) == ["angles.csv", "fit.json", "joints.csv"]
+
+
+def test_a_trial_longer_than_a_chunk_gives_the_same_files_in_one_or_two_processes(tmp_path):
+    """61 frames: two chunks of the per-frame chain (and one frame), fitted here or in a child."""
+    from gaitfit.pipeline.fit_keypoints import CHUNK_FRAMES
+
+    long = write_keypoint_trial(tmp_path / "long", n_frames=CHUNK_FRAMES + 11, noise_px=0.5, seed=5)
+    outs = {}
+    for jobs in ("1", "2"):
+        outs[jobs] = tmp_path / f"r{jobs}"
+        proc = gaitfit(*fit_args(long, outs[jobs], "--jobs", jobs))
+        assert proc.returncode == 0, proc.stderr
+    for name in ("angles.csv", "joints.csv"):
+        assert (outs["1"] / name).read_bytes() == (outs["2"] / name).read_bytes(), name
+    fits = {j: json.loads((o / "fit.json").read_text()) for j, o in outs.items()}
+    assert (fits["1"]["jobs"], fits["2"]["jobs"]) == (1, 2)
+    assert fits["1"]["chunk_frames"] == fits["2"]["chunk_frames"] == CHUNK_FRAMES
+    assert fits["1"]["frames"] == fits["2"]["frames"] and fits["2"]["frames"]["fitted"] == CHUNK_FRAMES + 11

@@ -6,12 +6,12 @@ from conftest import compact_rig
 
 from gaitfit.body import landmark_positions, lengths_from_height, load_model
 from gaitfit.estimation.numdiff import check_jacobian
+from gaitfit.fit.keypoint_trial import fit_trial
 from gaitfit.fit.keypoints import (
     FIT_JOINTS,
     KeypointFitSettings,
     KeypointObservations,
     fit_frame,
-    fit_trial,
     keypoint_rows,
     trial_keypoint_rows,
 )

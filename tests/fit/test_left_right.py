@@ -10,11 +10,11 @@ from conftest import compact_rig
 
 from gaitfit.body import landmark_positions, lengths_from_height, load_model
 from gaitfit.errors import InputError
+from gaitfit.fit.keypoint_trial import fit_trial
 from gaitfit.fit.keypoints import (
     FIT_JOINTS,
     KeypointFitSettings,
     KeypointObservations,
-    fit_trial,
     frame_subject,
 )
 from gaitfit.fit.left_right import (
@@ -82,7 +82,7 @@ def test_a_swapped_camera_is_found_exactly_and_the_fit_is_the_unswapped_one(capl
         LEGS, CAMS, KeypointObservations(NAMES, FIT_JOINTS, np.arange(F), xy, conf), L, SETTINGS
     )
     swapped_obs = KeypointObservations(NAMES, FIT_JOINTS, np.arange(F), bad, conf)
-    with caplog.at_level(logging.INFO, logger="gaitfit.fit.keypoints"):
+    with caplog.at_level(logging.INFO, logger="gaitfit.fit.keypoint_trial"):
         fixed = fit_trial(LEGS, CAMS, swapped_obs, L, SETTINGS)
     assert clean.swapped == {}
     assert fixed.swapped == {f: ("cam1",) for f in frames}
