@@ -22,6 +22,7 @@ __all__ = [
     "contour_rows",
     "distance_rows",
     "linear_rows",
+    "point2d_row_blocks",
     "point2d_rows",
     "point3d_rows",
     "prior_rows",
@@ -72,18 +73,7 @@ class RowBlock:
     group: NDArray | None = None
 
     def __post_init__(self) -> None:
-        cols = np.asarray(self.cols)
-        if cols.ndim != 1:
-            raise InputError(f"RowBlock.cols must be 1-D, got shape {cols.shape}")
-        if cols.size and cols.dtype.kind not in "iu":
-            raise InputError(f"RowBlock.cols must be integers, got dtype {cols.dtype}")
-        cols = cols.astype(np.intp)
-        # array methods, not np.any/np.unique: a fit builds thousands of blocks; increasing cols
-        # (the usual) have no duplicates without sorting
-        if (cols < 0).any():
-            raise InputError("RowBlock.cols must be non-negative")
-        if cols.size > 1 and not (cols[1:] > cols[:-1]).all() and np.unique(cols).size != cols.size:
-            raise InputError("RowBlock.cols must not contain duplicates")
+        cols = _block_cols(self.cols)
         J = np.asarray(self.J, dtype=float)
         r = np.asarray(self.r, dtype=float)
         sigma = np.asarray(self.sigma, dtype=float)
@@ -110,6 +100,23 @@ class RowBlock:
         object.__setattr__(self, "sigma", _readonly(sigma))
         object.__setattr__(self, "group", None if group is None else _readonly(group))
 
+    @classmethod
+    def _of_own_arrays(
+        cls, cols: NDArray, J: NDArray, r: NDArray, sigma: NDArray, kind: str, group: NDArray | None
+    ) -> RowBlock:
+        """A block of arrays its builder made, checked and owns alone: made read-only, not copied.
+
+        ``cols`` (k,) intp from :func:`_block_cols`, J (m, k), r and sigma (m,) float with σ finite
+        and > 0, group (m,) int64 or None: what ``__post_init__`` would make of them.
+        """
+        block = object.__new__(cls)
+        for name, value in (("cols", cols), ("J", J), ("r", r), ("sigma", sigma), ("group", group)):
+            if value is not None:
+                value.flags.writeable = False
+            object.__setattr__(block, name, value)
+        object.__setattr__(block, "kind", kind)
+        return block
+
     @property
     def n_rows(self) -> int:
         """Number of rows m."""
@@ -133,6 +140,23 @@ class RowBlock:
 
 # ---------------------------------------------------------------------------------------------
 # helpers
+
+
+def _block_cols(cols: ArrayLike) -> NDArray:
+    """A block's columns as a new intp array, checked: 1-D integers, non-negative, no duplicates."""
+    c = np.asarray(cols)
+    if c.ndim != 1:
+        raise InputError(f"RowBlock.cols must be 1-D, got shape {c.shape}")
+    if c.size and c.dtype.kind not in "iu":
+        raise InputError(f"RowBlock.cols must be integers, got dtype {c.dtype}")
+    c = c.astype(np.intp)
+    # array methods, not np.any/np.unique: a fit builds thousands of blocks; increasing cols
+    # (the usual) have no duplicates without sorting
+    if (c < 0).any():
+        raise InputError("RowBlock.cols must be non-negative")
+    if c.size > 1 and not (c[1:] > c[:-1]).all() and np.unique(c).size != c.size:
+        raise InputError("RowBlock.cols must not contain duplicates")
+    return c
 
 
 def _as_cols(cols: ArrayLike, k: int | None, name: str = "cols") -> NDArray:
@@ -269,6 +293,67 @@ def point2d_rows(
     """
     p_a, d_a, t_a = _check_points(p, dp_dx, targets, 2, ("p", "dp_dx", "targets"))
     return _point_rows(p_a, d_a, t_a, sigma, cols, group, "point2d")
+
+
+def point2d_row_blocks(
+    p: ArrayLike,
+    dp_dx: ArrayLike,
+    targets: ArrayLike,
+    sigma: ArrayLike,
+    cols: ArrayLike,
+    bounds: ArrayLike,
+    group: ArrayLike | None = None,
+) -> list[RowBlock]:
+    """:func:`point2d_rows` of runs of consecutive points, each run over parameters of its own.
+
+    Run i is the points ``bounds[i]`` … ``bounds[i + 1] − 1`` with the parameter indices
+    ``cols[i]``; the blocks are those :func:`point2d_rows` gives run by run, the same numbers, for
+    the cost of one call's checks (the keypoint trial adjustment builds one block per frame, at
+    every evaluation).
+
+    Parameters
+    ----------
+    p, dp_dx, targets, sigma, group
+        As :func:`point2d_rows`, for all M points.
+    cols : ndarray of int, shape (R, k)
+        Parameter indices of the last axis of ``dp_dx``, per run.
+    bounds : ndarray of int, shape (R + 1,)
+        Where the runs begin and end: non-decreasing, from 0 to M.
+
+    Returns
+    -------
+    list of RowBlock
+        One ``kind="point2d"`` block per run (2·M' rows of its M' points kept).
+    """
+    p_a, d_a, t_a = _check_points(p, dp_dx, targets, 2, ("p", "dp_dx", "targets"))
+    M, dim, k = d_a.shape
+    c = np.asarray(cols)
+    b = np.asarray(bounds)
+    if c.ndim != 2 or c.shape[1] != k:
+        raise InputError(f"cols must have shape (runs, {k}), got {c.shape}")
+    if b.shape != (c.shape[0] + 1,) or b[0] != 0 or b[-1] != M or bool((np.diff(b) < 0).any()):
+        raise InputError(f"bounds must rise from 0 to {M} in {c.shape[0] + 1} values, got {b.tolist()}")
+    s = _per_point(sigma, M, "sigma", float)
+    g = None if group is None else _per_point(group, M, "group", np.int64)
+    if np.any(np.isnan(s) | (s <= 0)):
+        raise InputError("sigma must be > 0 (use inf to skip a point)")
+    keep = np.all(np.isfinite(t_a), axis=1) & np.isfinite(s)
+    if not keep.all():
+        t_a, p_a, d_a, s = t_a[keep], p_a[keep], d_a[keep], s[keep]
+        g = None if g is None else g[keep]
+        b = np.concatenate([[0], np.cumsum(keep)])[b]
+    r = (t_a - p_a).reshape(-1)
+    J = np.array(d_a.reshape(-1, k))  # the blocks' own copy
+    sig = np.repeat(s, dim)
+    grp = None if g is None else np.repeat(g, dim)
+    blocks = []
+    for i in range(c.shape[0]):
+        lo, hi = dim * int(b[i]), dim * int(b[i + 1])
+        run_group = None if grp is None else grp[lo:hi]
+        blocks.append(
+            RowBlock._of_own_arrays(_block_cols(c[i]), J[lo:hi], r[lo:hi], sig[lo:hi], "point2d", run_group)
+        )
+    return blocks
 
 
 def contour_rows(

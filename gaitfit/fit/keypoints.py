@@ -25,7 +25,7 @@ from gaitfit.body import BodyModel, clamp_to_limits, landmark_positions, limit_v
 from gaitfit.body.kinematics import landmark_chain
 from gaitfit.camera import Camera, triangulate
 from gaitfit.camera.stack import camera_stack
-from gaitfit.estimation import AdjustmentResult, RowBlock, adjust, point2d_rows
+from gaitfit.estimation import AdjustmentResult, RowBlock, adjust, point2d_row_blocks
 from gaitfit.fit.keypoint_subject import choose_subject, frame_subject
 from gaitfit.io.results import JOINT_NAMES
 
@@ -261,11 +261,8 @@ def _rows(
     p_m, xy_m = p[k, f, j], xy[f, k, j]
     bounds = np.searchsorted(f, np.arange(len(x) + 1))
     cols = np.concatenate([x_cols, np.broadcast_to(lcols, (len(x), lcols.size))], axis=1)
-    return [
-        point2d_rows(p_m[a:b], J[a:b], xy_m[a:b], sigma[a:b], cols[g], group=k[a:b])
-        for g, (a, b) in enumerate(zip(bounds[:-1], bounds[1:], strict=True))
-        if b > a
-    ]
+    seen = np.flatnonzero(bounds[1:] > bounds[:-1])  # the frames with points: one block each
+    return point2d_row_blocks(p_m, J, xy_m, sigma, cols[seen], np.append(bounds[seen], f.size), group=k)
 
 
 def initial_state(

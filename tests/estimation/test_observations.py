@@ -1,3 +1,5 @@
+import re
+
 import numpy as np
 import pytest
 
@@ -9,6 +11,7 @@ from gaitfit.estimation import (
     contour_rows,
     distance_rows,
     linear_rows,
+    point2d_row_blocks,
     point2d_rows,
     point3d_rows,
     prior_rows,
@@ -185,3 +188,53 @@ def test_central_difference_of_builder_consistency():
     Jn = -central_difference(r_of, X)
     untouched = np.setdiff1d(np.arange(U), COLS)
     assert np.allclose(Jn[:, untouched], 0.0)
+
+
+def _fields(block):
+    return (block.cols, block.J, block.r, block.sigma, block.kind, block.group)
+
+
+@pytest.mark.parametrize("grouped", [True, False])
+def test_point2d_row_blocks_are_point2d_rows_run_by_run(grouped):
+    """The same blocks, bit for bit, with skipped points (nan target, inf σ) and a run left empty."""
+    rng = np.random.default_rng(7)
+    M, k = 23, 5
+    p, dp, t = rng.normal(size=(M, 2)), rng.normal(size=(M, 2, k)), rng.normal(size=(M, 2))
+    sigma = rng.uniform(0.5, 2.0, M)
+    t[3, 1] = np.nan
+    sigma[[10, 11]] = np.inf  # run 2 is points 10–11: no rows left
+    group = rng.integers(0, 4, M) if grouped else None
+    bounds = np.array([0, 4, 10, 12, 12, 23])  # run 3 has no points
+    cols = np.array([[0, 1, 2, 3, 4], [5, 6, 7, 8, 20], [9, 3, 1, 0, 2], [4, 5, 6, 7, 8], [1, 11, 2, 3, 9]])
+    blocks = point2d_row_blocks(p, dp, t, sigma, cols, bounds, group=group)
+    assert len(blocks) == 5
+    for i, block in enumerate(blocks):
+        a, b = bounds[i], bounds[i + 1]
+        g = None if group is None else group[a:b]
+        one = point2d_rows(p[a:b], dp[a:b], t[a:b], sigma[a:b], cols[i], group=g)
+        for mine, theirs in zip(_fields(block), _fields(one), strict=True):
+            if isinstance(theirs, np.ndarray):
+                assert mine.dtype == theirs.dtype and np.array_equal(mine, theirs)
+                assert not mine.flags.writeable
+            else:
+                assert mine == theirs
+    assert [b.n_rows for b in blocks] == [6, 12, 0, 0, 22]
+    dp[0, 0, 0] = 99.0  # the blocks own their arrays
+    assert blocks[0].J[0, 0] != 99.0
+
+
+@pytest.mark.parametrize(
+    ("cols", "bounds", "fragment"),
+    [
+        (np.zeros((2, 3), int), [0, 2, 4], "cols must have shape (runs, 2)"),
+        (np.zeros((2, 2), int), [0, 4], "bounds must rise from 0 to 4 in 3 values"),
+        (np.zeros((2, 2), int), [0, 3, 2], "bounds must rise"),
+        (np.zeros((2, 2), int), [1, 2, 4], "bounds must rise"),
+        (np.array([[0, 1], [2, 2]]), [0, 2, 4], "must not contain duplicates"),
+        (np.array([[0, 1], [-1, 2]]), [0, 2, 4], "must be non-negative"),
+    ],
+)
+def test_point2d_row_blocks_refuse_bad_runs(cols, bounds, fragment):
+    p, dp, t = np.zeros((4, 2)), np.ones((4, 2, 2)), np.ones((4, 2))
+    with pytest.raises(InputError, match=re.escape(fragment)):
+        point2d_row_blocks(p, dp, t, 1.0, cols, bounds)
