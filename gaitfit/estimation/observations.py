@@ -202,8 +202,23 @@ def _point_rows(
     group: ArrayLike | None,
     kind: str,
 ) -> RowBlock:
-    M, dim, k = dp_dx.shape
+    M, _, k = dp_dx.shape
     c = _as_cols(cols, k)
+    return _point_row_blocks(p, dp_dx, targets, sigma, c[None], np.array([0, M]), group, kind)[0]
+
+
+def _point_row_blocks(
+    p: NDArray,
+    dp_dx: NDArray,
+    targets: NDArray,
+    sigma: ArrayLike,
+    cols: NDArray,
+    bounds: NDArray,
+    group: ArrayLike | None,
+    kind: str,
+) -> list[RowBlock]:
+    """One block per run of points (``bounds``, ``cols`` (R, k)): dim rows per point kept."""
+    M, dim, k = dp_dx.shape
     s = _per_point(sigma, M, "sigma", float)
     g = None if group is None else _per_point(group, M, "group", np.int64)
     if np.any(np.isnan(s) | (s <= 0)):
@@ -212,11 +227,19 @@ def _point_rows(
     if not keep.all():
         targets, p, dp_dx, s = targets[keep], p[keep], dp_dx[keep], s[keep]
         g = None if g is None else g[keep]
+        bounds = np.concatenate([[0], np.cumsum(keep)])[bounds]
     r = (targets - p).reshape(-1)
-    J = dp_dx.reshape(-1, k)
+    J = np.array(dp_dx.reshape(-1, k))  # the blocks' own copy
     sig = np.repeat(s, dim)
     grp = None if g is None else np.repeat(g, dim)
-    return RowBlock(c, J, r, sig, kind, grp)
+    blocks = []
+    for i in range(cols.shape[0]):
+        lo, hi = dim * int(bounds[i]), dim * int(bounds[i + 1])
+        run_group = None if grp is None else grp[lo:hi]
+        blocks.append(
+            RowBlock._of_own_arrays(_block_cols(cols[i]), J[lo:hi], r[lo:hi], sig[lo:hi], kind, run_group)
+        )
+    return blocks
 
 
 # ---------------------------------------------------------------------------------------------
@@ -326,34 +349,14 @@ def point2d_row_blocks(
         One ``kind="point2d"`` block per run (2·M' rows of its M' points kept).
     """
     p_a, d_a, t_a = _check_points(p, dp_dx, targets, 2, ("p", "dp_dx", "targets"))
-    M, dim, k = d_a.shape
+    M, _, k = d_a.shape
     c = np.asarray(cols)
     b = np.asarray(bounds)
     if c.ndim != 2 or c.shape[1] != k:
         raise InputError(f"cols must have shape (runs, {k}), got {c.shape}")
     if b.shape != (c.shape[0] + 1,) or b[0] != 0 or b[-1] != M or bool((np.diff(b) < 0).any()):
         raise InputError(f"bounds must rise from 0 to {M} in {c.shape[0] + 1} values, got {b.tolist()}")
-    s = _per_point(sigma, M, "sigma", float)
-    g = None if group is None else _per_point(group, M, "group", np.int64)
-    if np.any(np.isnan(s) | (s <= 0)):
-        raise InputError("sigma must be > 0 (use inf to skip a point)")
-    keep = np.all(np.isfinite(t_a), axis=1) & np.isfinite(s)
-    if not keep.all():
-        t_a, p_a, d_a, s = t_a[keep], p_a[keep], d_a[keep], s[keep]
-        g = None if g is None else g[keep]
-        b = np.concatenate([[0], np.cumsum(keep)])[b]
-    r = (t_a - p_a).reshape(-1)
-    J = np.array(d_a.reshape(-1, k))  # the blocks' own copy
-    sig = np.repeat(s, dim)
-    grp = None if g is None else np.repeat(g, dim)
-    blocks = []
-    for i in range(c.shape[0]):
-        lo, hi = dim * int(b[i]), dim * int(b[i + 1])
-        run_group = None if grp is None else grp[lo:hi]
-        blocks.append(
-            RowBlock._of_own_arrays(_block_cols(c[i]), J[lo:hi], r[lo:hi], sig[lo:hi], "point2d", run_group)
-        )
-    return blocks
+    return _point_row_blocks(p_a, d_a, t_a, sigma, c, b, group, "point2d")
 
 
 def contour_rows(
