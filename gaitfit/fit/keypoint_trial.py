@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
 from gaitfit.body import BodyModel, landmark_positions
+from gaitfit.body.kinematics import landmark_chain
 from gaitfit.camera import Camera
 from gaitfit.camera.stack import camera_stack
 from gaitfit.errors import MeasurementError
@@ -239,8 +240,8 @@ def _track(
     for f in range(a, b):
         i = f - a
         predicted = None
-        if previous is not None:
-            w = landmark_positions(model, previous, lengths, cand.joints)
+        if previous is not None:  # the joints from the compiled chain (within 1e-16 m of landmark_positions)
+            w = landmark_chain(model, cand.joints).jacobian(previous, lengths).w
             predicted = camera_stack(cameras).project(w)  # (K, J, 2)
         reference = predicted if previous_index == f - 1 else None
         xy, conf, flip = frame_subject(

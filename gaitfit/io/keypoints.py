@@ -618,6 +618,9 @@ def choose_person(
         pred = np.asarray(predicted, dtype=np.float64)
         if pred.shape != (idx.size, 2):
             raise InputError(f"predicted: expected shape ({idx.size}, 2), got {pred.shape}")
+    if arr.shape[0] == 1:  # the one person, nearest or most confident
+        return 0
+    if predicted is not None:
         common = present & np.isfinite(pred).all(axis=-1)
         if common.any():
             dist = np.linalg.norm(sel[..., :2] - pred, axis=-1)
