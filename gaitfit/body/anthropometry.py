@@ -60,14 +60,12 @@ def limit_violations(model: BodyModel, x: ArrayLike, tol: float = 1e-9) -> list[
     """All DOFs of x (shape (n_dof,) or (F, n_dof)) outside the model's joint limits (R3.7)."""
     x = np.asarray(x, dtype=float)
     frames = x.reshape(-1, len(model.dofs))
+    bad = (frames < model.lower - tol) | (frames > model.upper + tol)  # all frames at once
     out = []
-    for f, row in enumerate(frames):
-        bad = (row < model.lower - tol) | (row > model.upper + tol)
-        for i in np.flatnonzero(bad):
-            d = model.dofs[i]
-            out.append(
-                LimitViolation(d.name, float(row[i]), d.lower, d.upper, f if x.ndim > 1 else None, d.kind)
-            )
+    for f, i in np.argwhere(bad):  # frame by frame, DOFs in order
+        d = model.dofs[i]
+        frame = int(f) if x.ndim > 1 else None
+        out.append(LimitViolation(d.name, float(frames[f, i]), d.lower, d.upper, frame, d.kind))
     return out
 
 
