@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copyreg
+import multiprocessing
 import os
 
 import pytest
@@ -133,3 +134,4 @@ def test_run_in_processes_raises_a_childs_error_and_stops_the_others():
 
     with pytest.raises(MeasurementError, match="frame 3: no fit"):
         run_in_processes([bad, _task(1, 0), _task(2, 0)], None, 3, "the test")
+    assert not multiprocessing.active_children()  # every child joined, none left running
