@@ -18,6 +18,8 @@ no θ column (the fixed frame) keeps a dummy slot: unit diagonal, no coupling, z
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,7 +28,7 @@ from numpy.typing import NDArray
 
 from gaitfit.estimation.engine import column_scales
 
-__all__ = ["ArrowCovariance", "ArrowSystem", "band_inverse_blocks"]
+__all__ = ["ArrowCovariance", "ArrowNormal", "ArrowSystem", "band_inverse_blocks"]
 
 
 @dataclass
@@ -55,13 +57,18 @@ class ArrowSystem:
     dummy: NDArray
 
     @classmethod
-    def zeros(cls, g: int, F: int, L: int, dummy: NDArray) -> ArrowSystem:
-        """An empty system of g global unknowns and F frames of L unknowns."""
+    def zeros(cls, g: int, F: int, L: int, dummy: NDArray, bandwidth: int | None = None) -> ArrowSystem:
+        """An empty system of g global unknowns and F frames of L unknowns.
+
+        ``bandwidth``: the lower bandwidth of D, 2L by default (frames coupled up to two away);
+        L − 1 holds frames that share nothing but the global unknowns.
+        """
         nl = F * L
+        w = 2 * L if bandwidth is None else bandwidth
         return cls(
             np.zeros((g, g)),
             np.zeros((g, nl)),
-            np.zeros((2 * L + 1, nl)),
+            np.zeros((w + 1, nl)),
             np.zeros(g),
             np.zeros(nl),
             L,
@@ -133,17 +140,21 @@ class ArrowSystem:
 
     def solve(self, mu: float) -> tuple[NDArray, NDArray]:
         """Step (Δ_g, Δ_l) of (N_s + μI)·y = n_s, Δ = y/s (B.12); raises LinAlgError if not SPD."""
-        As, Bs, Dbs, sg, sl = self.scaled(mu)
-        if sl.size == 0:
-            return sla.cho_solve(sla.cho_factor(As), self.bg / sg) / sg, np.zeros(0)
-        c = sla.cholesky_banded(Dbs, lower=True)
-        W = sla.cho_solve_banded((c, True), Bs.T)  # D⁻¹Bᵀ
-        z = sla.cho_solve_banded((c, True), self.bl / sl)
-        S = As - Bs @ W
-        yg = sla.cho_solve(sla.cho_factor(S), self.bg / sg - Bs @ z)
-        yl = z - W @ yg
-        yl[self.dummy] = 0.0
+        sg, sl = self.scales()
+        yg, yl = self.factor(mu).solve(self.bg / sg, self.bl / sl)
         return yg / sg, yl / sl
+
+    def factor(self, mu: float) -> ArrowFactor:
+        """The factors of the scaled N_s + μI (raises LinAlgError if not SPD)."""
+        As, Bs, Dbs, _, sl = self.scaled(mu)
+        if sl.size == 0:
+            return ArrowFactor(None, np.zeros((0, As.shape[0])), Bs, sla.cho_factor(As), self.dummy)
+        c = sla.cholesky_banded(Dbs, lower=True)
+        if As.shape[0] == 0:
+            return ArrowFactor(c, np.zeros((sl.size, 0)), Bs, None, self.dummy)
+        W = sla.cho_solve_banded((c, True), Bs.T)  # D⁻¹Bᵀ
+        S = As - Bs @ W
+        return ArrowFactor(c, W, Bs, sla.cho_factor(S), self.dummy)
 
     def covariance(self, rank_tol: float, n_frames: int) -> ArrowCovariance:
         """Rank, null space and the cofactor blocks of the undamped system at a solution.
@@ -189,6 +200,34 @@ class ArrowSystem:
             Qlg / (slt[:, :, None] * sg[None, None, :]),
             Qll / (slt[:, :, None] * slt[:, None, :]),
         )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class ArrowFactor:
+    """The factors of a scaled arrow system N_s + μI (:meth:`ArrowSystem.factor`).
+
+    D's band Cholesky factor ``c``, W = D⁻¹B_sᵀ, B_s and the Schur complement's Cholesky factor
+    ``S`` (None where there are no local or no global unknowns).
+    """
+
+    c: NDArray | None
+    W: NDArray
+    Bs: NDArray
+    S: tuple[NDArray, bool] | None
+    dummy: NDArray
+
+    def solve(self, rg: NDArray, rl: NDArray) -> tuple[NDArray, NDArray]:
+        """(y_g, y_l) of (N_s + μI)·y = (r_g, r_l), r of shape (g,), (F·L,) or (g, m), (F·L, m)."""
+        if self.c is None:
+            return sla.cho_solve(self.S, rg), np.zeros_like(rl)
+        z = sla.cho_solve_banded((self.c, True), rl)
+        if self.S is None:
+            z[self.dummy] = 0.0
+            return np.zeros_like(rg), z
+        yg = sla.cho_solve(self.S, rg - self.Bs @ z)
+        yl = z - self.W @ yg
+        yl[self.dummy] = 0.0
+        return yg, yl
 
 
 @dataclass(frozen=True)
@@ -238,6 +277,15 @@ class ArrowCovariance:
         """
         return self.null_g / self.sg[:, None], -(self.W @ self.null_g) / self.sl[:, None]
 
+    def solve_scaled(self, rg: NDArray, rl: NDArray) -> tuple[NDArray, NDArray]:
+        """(y_g, y_l) = N_s⁺·(r_g, r_l) in scaled units, r of shape (g,) and (F·L,) or (g, m) and (F·L, m).
+
+        By the blocks: z = D⁻¹r_l, y_g = Q_gg·(r_g − Wᵀr_l), y_l = z − W·y_g (B_s·D⁻¹ = Wᵀ).
+        """
+        z = sla.cho_solve_banded((self.c, True), rl) if self.sl.size else np.zeros_like(rl)
+        yg = self.Qgg @ (rg - self.W.T @ rl)
+        return yg, z - self.W @ yg
+
     def local_variance(self, h: NDArray) -> float:
         """hᵀ·Q_ll·h of a linear function h (F·L,) of the local unknowns (their units; dummies ignored)."""
         hs = h / self.sl
@@ -246,13 +294,42 @@ class ArrowCovariance:
         return float(hs @ sla.cho_solve_banded((self.c, True), hs) + Wh @ self.Qgg @ Wh)
 
 
+@dataclass(frozen=True)
+class ArrowNormal:
+    """An :class:`ArrowSystem` at one point as the engine's NormalEquations.
+
+    ``order(Δ_g, Δ_l)`` puts a step into the problem's order of unknowns.
+    """
+
+    system: ArrowSystem
+    cost: float
+    rank_tol: float
+    order: Callable[[NDArray, NDArray], NDArray]
+
+    def step(self, mu: float) -> NDArray:
+        """Δ of (N_s + μI)·y = n_s in the problem's order (B.12)."""
+        return self.order(*self.system.solve(mu))
+
+    def predicted_decrease(self) -> float:
+        """nᵀΔ of the Gauss–Newton step (regularised far below the rank tolerance if singular)."""
+        for mu in (0.0, 0.01 * self.rank_tol):
+            try:
+                dg, dl = self.system.solve(mu)
+            except (np.linalg.LinAlgError, ValueError):
+                continue
+            return float(dg @ self.system.bg + dl @ self.system.bl)
+        return math.nan
+
+
 def band_inverse_blocks(c: NDArray, L: int) -> NDArray:
     """Diagonal L × L blocks of (C·Cᵀ)⁻¹ from a lower band Cholesky factor (Takahashi recursion).
 
-    ``c`` is :func:`scipy.linalg.cholesky_banded` output (lower form, bandwidth w = rows − 1 ≥
-    L − 1). Z = (CCᵀ)⁻¹ satisfies, for j from the last index down,
+    ``c`` is :func:`scipy.linalg.cholesky_banded` output (lower form, bandwidth w = rows − 1; a
+    band narrower than L − 1 is widened by zero diagonals). Z = (CCᵀ)⁻¹ satisfies, for j from the
+    last index down,
     Z_ij = −(1/C_jj)·Σ_k C_kj·Z_ik (i > j) and Z_jj = 1/C_jj² − (1/C_jj)·Σ_k C_kj·Z_kj,
-    k over the band below j; only a w × w window of Z is ever needed. O(n·w²).
+    k over the band below j; only a w × w window of Z is ever needed. O(n·w²). A factor with no
+    entry across blocks (w < L) is block-diagonal: Z_t = C_t⁻ᵀ·C_t⁻¹ of each block at once.
 
     Returns
     -------
@@ -262,6 +339,16 @@ def band_inverse_blocks(c: NDArray, L: int) -> NDArray:
     n = c.shape[1]
     if n == 0:
         return np.zeros((0 if L == 0 else n // L, L, L))
+    if w < L and not _couples_blocks(c, L):  # block-diagonal: each block's inverse on its own
+        Ct = np.zeros((n // L, L, L))
+        for k in range(w + 1):
+            i = np.arange(L - k)
+            Ct[:, i + k, i] = c[k].reshape(-1, L)[:, i]
+        Ci = np.linalg.inv(Ct)
+        return Ci.transpose(0, 2, 1) @ Ci
+    if w < L - 1:  # the recursion's window holds a block: widen the band by zero diagonals
+        c = np.concatenate([c, np.zeros((L - 1 - w, n))])
+        w = L - 1
     Z = np.zeros((w + 1, w + 1))  # window Z[j : j + w + 1, j : j + w + 1], shifted each step
     out = np.zeros((n // L, L, L))
     for j in range(n - 1, -1, -1):
@@ -281,3 +368,9 @@ def band_inverse_blocks(c: NDArray, L: int) -> NDArray:
         if j % L == 0:
             out[j // L] = Z[:L, :L]
     return out
+
+
+def _couples_blocks(c: NDArray, L: int) -> bool:
+    """Whether a band factor (bandwidth w < L) has an entry C[i + k, i] across two L × L blocks."""
+    i = np.arange(c.shape[1]) % L
+    return any(bool(np.any(c[k, i + k >= L])) for k in range(1, c.shape[0]))

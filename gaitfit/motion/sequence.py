@@ -24,12 +24,13 @@ import logging
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gaitfit.errors import InputError
-from gaitfit.estimation.arrow import ArrowCovariance, ArrowSystem
+from gaitfit.estimation.arrow import ArrowCovariance, ArrowNormal, ArrowSystem
 from gaitfit.estimation.engine import EstimationResult, Run, conclusion, gauss_newton, undetermined_mask
 from gaitfit.estimation.normal import NormalBlock, jackknife_sd
 from gaitfit.motion.layout import SequenceLayout
@@ -164,29 +165,6 @@ class _Point:
     rows: int
 
 
-@dataclass(frozen=True)
-class _ArrowNormal:
-    """The arrowhead normal equations as the engine's NormalEquations (steps in the order of v)."""
-
-    layout: SequenceLayout
-    system: ArrowSystem
-    cost: float
-    rank_tol: float
-
-    def step(self, mu: float) -> NDArray:
-        return _to_v(self.layout, *self.system.solve(mu))
-
-    def predicted_decrease(self) -> float:
-        """nᵀΔv of the Gauss–Newton step (regularised far below the rank tolerance if singular)."""
-        for mu in (0.0, 0.01 * self.rank_tol):
-            try:
-                dg, dl = self.system.solve(mu)
-            except (np.linalg.LinAlgError, ValueError):
-                continue
-            return float(dg @ self.system.bg + dl @ self.system.bl)
-        return math.nan
-
-
 class _SequenceProblem:
     """The frames and conditions of :func:`sequence_adjust` as a problem of the engine."""
 
@@ -211,10 +189,10 @@ class _SequenceProblem:
     def linearise(self, v: NDArray) -> _Point:
         return self.point(v, list(self.evaluate(self.layout.frame_states(v))))
 
-    def normal_equations(self, point: _Point) -> _ArrowNormal:
-        return _ArrowNormal(self.layout, point.system, point.cost, self.rank_tol)
+    def normal_equations(self, point: _Point) -> ArrowNormal:
+        return ArrowNormal(point.system, point.cost, self.rank_tol, partial(_to_v, self.layout))
 
-    def trial_cost(self, point: _Point, normal: _ArrowNormal) -> float:
+    def trial_cost(self, point: _Point, normal: ArrowNormal) -> float:
         return point.cost  # robust weights at a fixed scale: one cost function
 
     def apply(self, v: NDArray, dv: NDArray) -> NDArray:

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
+from gaitfit.estimation import arrow as arrow_module
 from gaitfit.estimation.arrow import ArrowSystem, band_inverse_blocks
 
 # --- helpers -------------------------------------------------------------------------------------
@@ -95,6 +96,55 @@ def test_band_inverse_blocks_wider_band_than_needed():
 
 def test_band_inverse_blocks_empty():
     assert band_inverse_blocks(np.zeros((3, 0)), 1).shape == (0, 1, 1)
+
+
+# --- band_inverse_blocks: the block-diagonal fast path -------------------------------------------
+
+
+def random_block_diagonal_spd(F, L, rng):
+    blocks = []
+    for _ in range(F):
+        M = rng.normal(size=(L, L))
+        s = 10.0 ** rng.uniform(-1.0, 1.0, L)
+        blocks.append((M @ M.T + L * np.eye(L)) * np.outer(s, s))
+    return sla.block_diag(*blocks)
+
+
+def assert_diagonal_blocks(Z, D, L):
+    Q = np.linalg.inv(D)
+    F = D.shape[0] // L
+    assert Z.shape == (F, L, L)
+    for t in range(F):
+        blk = Q[t * L : (t + 1) * L, t * L : (t + 1) * L]
+        np.testing.assert_allclose(Z[t], blk, rtol=1e-10, atol=1e-10 * np.abs(blk).max())
+
+
+@pytest.mark.parametrize(("F", "L"), [(7, 1), (6, 2), (5, 3), (4, 4), (1, 3)])
+def test_band_inverse_blocks_of_a_block_diagonal_matrix_equal_the_dense_inverse(F, L):
+    D = random_block_diagonal_spd(F, L, np.random.default_rng(10 * F + L))
+    c = sla.cholesky_banded(to_lower_band(D, L - 1), lower=True)
+    assert not arrow_module._couples_blocks(c, L)  # the fast path
+    assert_diagonal_blocks(band_inverse_blocks(c, L), D, L)
+
+
+@pytest.mark.parametrize(("F", "L", "w"), [(6, 2, 1), (5, 3, 2), (4, 4, 3), (3, 3, 1), (3, 4, 1)])
+def test_band_inverse_blocks_of_a_narrow_band_coupling_frames_take_the_recursion(F, L, w, monkeypatch):
+    """w < L but D[i + k, i] crosses block borders: not block-diagonal, however narrow the band
+    (below L − 1 the band is widened by zero diagonals for the recursion)."""
+    rng = np.random.default_rng(20 * F + L + w)
+    D = np.zeros((F * L, F * L))
+    for k in range(1, w + 1):
+        d = rng.uniform(0.3, 0.9, F * L - k) * rng.choice([-1.0, 1.0], F * L - k)
+        D += np.diag(d, -k) + np.diag(d, k)
+    D += np.diag(np.abs(D).sum(axis=1) + rng.uniform(0.5, 2.0, F * L))
+    c = sla.cholesky_banded(to_lower_band(D, w), lower=True)
+    assert arrow_module._couples_blocks(c, L)
+    Z = band_inverse_blocks(c, L)
+    assert_diagonal_blocks(Z, D, L)
+    # the routing matters: the block-diagonal formula would be wrong here
+    monkeypatch.setattr(arrow_module, "_couples_blocks", lambda c, L: False)
+    wrong = band_inverse_blocks(c, L)
+    assert not np.allclose(wrong, Z, rtol=1e-6, atol=0.0)
 
 
 # --- ArrowSystem ---------------------------------------------------------------------------------
