@@ -22,6 +22,10 @@ of :mod:`~gaitfit.estimation.robust`. Its own rules:
   the covariance uses σ0_prior. K = σ̂0²·Q (C.5 (8)), σ̂_i = σ̂0·sqrt(q_ii) (C.9).
 * **Sparse path** (``sparse=True``, automatic for u > 200): A and N in ``scipy.sparse``; σ̂ of every
   parameter, the full covariance block only for ``covariance_cols`` (all when u ≤ 2000).
+* **Frame path** (``frames=(F, L)``): the first F·L parameters are F frames of L each, no row
+  touches two frames, the others are common to all; N in arrowhead form
+  (:mod:`~gaitfit.estimation.frame_normal`), time linear in F; σ̂ of every parameter, the
+  covariance block of the common ones unless ``covariance_cols`` asks for others.
 """
 
 from __future__ import annotations
@@ -43,6 +47,7 @@ from gaitfit.estimation.engine import (
     gauss_newton,
     undetermined_mask,
 )
+from gaitfit.estimation.frame_normal import FrameNormal, frame_normal
 from gaitfit.estimation.observations import RowBlock, _readonly
 from gaitfit.estimation.robust import ROBUST_K, robust_variance_factor, robust_weights
 
@@ -164,14 +169,16 @@ class _RowProblem:
         sigma0_prior: float,
         rank_tol: float,
         tol: float,
+        frames: tuple[int, int] | None = None,
     ) -> None:
         self.evaluate, self.u, self.sparse, self.update = evaluate, u, sparse, update
+        self.frames = frames
         self.robust, self.robust_k, self.robust_kinds = robust, robust_k, robust_kinds
         self.sigma0_prior, self.rank_tol, self.tol = sigma0_prior, rank_tol, tol
         self.phase: str | None = "huber" if robust == "tukey" else robust
 
     def linearise(self, x: NDArray) -> RowSystem:
-        return assemble(self.evaluate(x.copy()), self.u, self.sparse)
+        return assemble(self.evaluate(x.copy()), self.u, self.sparse, self.frames)
 
     def _robust_args(self, system: RowSystem) -> tuple[float, NDArray]:
         k = self.robust_k if self.phase == self.robust else ROBUST_K["huber"]
@@ -197,11 +204,13 @@ class _RowProblem:
     def sqrt_p(self, system: RowSystem) -> NDArray:
         return self.sigma0_prior / system.sigma
 
-    def normal_equations(self, system: RowSystem) -> ScaledNormal:
+    def normal_equations(self, system: RowSystem) -> ScaledNormal | FrameNormal:
         w = self.weights(system)
+        if self.frames is not None:
+            return frame_normal(system, self.sqrt_p(system), w, self.rank_tol)
         return scaled_normal(system, self.sqrt_p(system), w, self.rank_tol)
 
-    def trial_cost(self, system: RowSystem, normal: ScaledNormal) -> float:
+    def trial_cost(self, system: RowSystem, normal: ScaledNormal | FrameNormal) -> float:
         w = normal.w if system.n == normal.w.size else self.weights(system)
         return float(np.sum(w * (self.sqrt_p(system) * system.dy) ** 2))
 
@@ -223,8 +232,15 @@ class _RowProblem:
         return False
 
 
-def _covariance_cols(covariance_cols: Sequence[int] | None, u: int, sparse: bool) -> NDArray:
-    """The parameters whose covariance block is returned, checked; all unless large and sparse."""
+def _covariance_cols(
+    covariance_cols: Sequence[int] | None, u: int, sparse: bool, frames: tuple[int, int] | None = None
+) -> NDArray:
+    """The parameters whose covariance block is returned, checked.
+
+    By default all unless large and sparse, and the common ones on the frame path.
+    """
+    if covariance_cols is None and frames is not None:
+        return np.arange(frames[0] * frames[1], u)
     if covariance_cols is None:
         return np.arange(u) if (u <= _DENSE_COVARIANCE_LIMIT or not sparse) else np.zeros(0, np.intp)
     cov_cols = np.asarray(covariance_cols)
@@ -282,6 +298,18 @@ def _check_args(
     return x, nm, k, rt
 
 
+def _check_frames(frames: object, u: int) -> tuple[int, int] | None:
+    if frames is None:
+        return None
+    pair = tuple(frames) if isinstance(frames, tuple | list) else ()
+    if len(pair) != 2 or not all(isinstance(v, int | np.integer) and not isinstance(v, bool) for v in pair):
+        raise InputError(f"frames must be a pair of int (F, L), got {frames!r}")
+    F, L = int(pair[0]), int(pair[1])
+    if F < 1 or L < 1 or F * L > u:
+        raise InputError(f"frames must be (F, L) with F, L ≥ 1 and F·L ≤ {u} parameters, got ({F}, {L})")
+    return F, L
+
+
 def adjust(
     evaluate: Callable[[NDArray], Sequence[RowBlock]],
     x0: ArrayLike,
@@ -299,6 +327,7 @@ def adjust(
     sigma0_prior: float = 1.0,
     rank_tol: float | None = None,
     covariance_cols: Sequence[int] | None = None,
+    frames: tuple[int, int] | None = None,
 ) -> AdjustmentResult:
     """Weighted Gauss–Newton / Levenberg–Marquardt adjustment of observation rows.
 
@@ -343,7 +372,12 @@ def adjust(
         Relative singular-value threshold of the rank test, default 1e-10.
     covariance_cols : sequence of int, optional
         Parameters whose cofactor/covariance block is returned; default all when u ≤ 2000 (and
-        always on the dense path), none otherwise. σ̂ of every parameter is returned regardless.
+        always on the dense path), none otherwise, the common ones with ``frames``. σ̂ of every
+        parameter is returned regardless.
+    frames : (F, L), optional
+        The first F·L parameters are F frames of L parameters each and no row touches two frames
+        (the rest are common to all frames): the normal equations are solved in arrowhead form
+        (module docstring); ``sparse`` does not apply.
 
     Returns
     -------
@@ -370,9 +404,10 @@ def adjust(
         x0, names, max_iterations, tol, damping, mu0, robust, robust_k, sigma0_prior, rank_tol
     )
     use_sparse = (x.size > 200) if sparse is None else bool(sparse)
-    cov_cols = _covariance_cols(covariance_cols, x.size, use_sparse)
+    fr = _check_frames(frames, x.size)
+    cov_cols = _covariance_cols(covariance_cols, x.size, use_sparse, fr)
     problem = _RowProblem(
-        evaluate, x.size, use_sparse, update, robust, k, robust_kinds, sigma0_prior, rt, tol
+        evaluate, x.size, use_sparse, update, robust, k, robust_kinds, sigma0_prior, rt, tol, fr
     )
     run = gauss_newton(
         problem, x, max_iterations=max_iterations, mu0=mu0, damped=damping == "lm", tol_cost=tol

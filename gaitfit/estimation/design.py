@@ -42,10 +42,33 @@ _DIAGONAL_CHUNK = 512
 
 
 @dataclass(frozen=True)
-class RowSystem:
-    """All rows of an adjustment: A (n, u) dense or CSR, Δy, σ, kinds and groups (n,)."""
+class FrameRows:
+    """A design matrix whose first F·L columns are F frames of L unknowns, the other g global.
 
-    A: NDArray | sp.csr_matrix
+    No row touches the unknowns of two frames. Frame t's rows are ``rows[t, :counts[t]]`` (padded
+    with −1), their Jacobians ``Jl[t]`` (m, L) over its own unknowns and ``Jg[t]`` (m, g) over the
+    global ones, zero in the padding; the rows that touch no frame are ``free`` with ``Jf`` (·, g).
+    """
+
+    F: int
+    L: int
+    rows: NDArray  # (F, m) int, −1 where padded
+    Jl: NDArray  # (F, m, L)
+    Jg: NDArray  # (F, m, g)
+    free: NDArray  # (n_free,) int
+    Jf: NDArray  # (n_free, g)
+
+    @property
+    def g(self) -> int:
+        """Number of global unknowns."""
+        return int(self.Jf.shape[1])
+
+
+@dataclass(frozen=True)
+class RowSystem:
+    """All rows of an adjustment: A (n, u) dense, CSR or :class:`FrameRows`, Δy, σ, kinds and groups (n,)."""
+
+    A: NDArray | sp.csr_matrix | FrameRows
     dy: NDArray
     sigma: NDArray
     kinds: NDArray
@@ -57,7 +80,7 @@ class RowSystem:
         return int(self.dy.shape[0])
 
 
-def assemble(blocks: object, u: int, sparse: bool) -> RowSystem:
+def assemble(blocks: object, u: int, sparse: bool, frames: tuple[int, int] | None = None) -> RowSystem:
     """Stack the row blocks ``evaluate`` returned into one system of n rows over u parameters.
 
     Parameters
@@ -68,6 +91,8 @@ def assemble(blocks: object, u: int, sparse: bool) -> RowSystem:
         Number of parameters.
     sparse : bool
         A as ``scipy.sparse.csr_matrix`` instead of a dense (n, u) array.
+    frames : (F, L), optional
+        A as :class:`FrameRows` of F frames of L unknowns (``sparse`` is then ignored).
 
     Returns
     -------
@@ -76,7 +101,99 @@ def assemble(blocks: object, u: int, sparse: bool) -> RowSystem:
     Raises
     ------
     InputError
-        When ``blocks`` is not a sequence of RowBlock, a column is out of range or there are no rows.
+        When ``blocks`` is not a sequence of RowBlock, a column is out of range, there are no rows,
+        or (with ``frames``) a row touches the unknowns of two frames.
+    """
+    rows = stacked_rows(blocks, u)
+    n = rows.dy.shape[0]
+    if frames is not None:
+        return rows.system(_frame_rows(rows, u, *frames))
+    if sparse:
+        ri, ci, data = rows.triplets()
+        A: NDArray | sp.csr_matrix = sp.csr_matrix((data, (ri, ci)), shape=(n, u))
+    else:
+        A = np.zeros((n, u))
+        for s, b in zip(rows.starts, rows.blocks, strict=True):
+            run = b.col_run
+            A[s : s + b.n_rows, b.cols if run is None else run] = b.J
+    return rows.system(A)
+
+
+@dataclass(frozen=True)
+class StackedRows:
+    """Checked row blocks, where each starts, and their rows' Δy, σ, kinds and groups (n,)."""
+
+    blocks: list[RowBlock]
+    starts: list[int]
+    dy: NDArray
+    sigma: NDArray
+    kinds: NDArray
+    groups: NDArray
+
+    def system(self, A: NDArray | sp.csr_matrix | FrameRows) -> RowSystem:
+        """The rows with their design matrix."""
+        return RowSystem(A, self.dy, self.sigma, self.kinds, self.groups)
+
+    def triplets(self) -> tuple[NDArray, NDArray, NDArray]:
+        """Row, column and value of every Jacobian entry of the blocks (the design matrix in COO form)."""
+        at = zip(self.starts, self.blocks, strict=True)
+        ri = np.concatenate([np.repeat(np.arange(s, s + b.n_rows), b.cols.size) for s, b in at])
+        ci = np.concatenate([np.tile(b.cols, b.n_rows) for b in self.blocks])
+        return ri, ci, np.concatenate([b.J.ravel() for b in self.blocks])
+
+
+def _frame_rows(rows: StackedRows, u: int, F: int, L: int) -> FrameRows:
+    """The blocks' rows split into F frames of L unknowns and the u − F·L global ones, block by block.
+
+    Raises
+    ------
+    InputError
+        A block touches the unknowns of two frames.
+    """
+    nl, g = F * L, u - F * L
+    where = []  # per block: its frame (−1: none), its columns' places in the frame and the globals
+    counts = np.zeros(F, np.intp)
+    for b in rows.blocks:
+        local = b.cols < nl
+        frame = b.cols[local] // L
+        t = int(frame[0]) if frame.size else -1
+        if frame.size and (frame != t).any():
+            raise InputError(
+                f"a {b.kind!r} block touches the unknowns of two frames (frames of {L} unknowns)"
+            )
+        if t >= 0:
+            counts[t] += b.n_rows
+        where.append((t, local, b.cols[local] - t * L, b.cols[~local] - nl))
+    m = int(counts.max(initial=0))
+    out = np.full((F, m), -1, np.intp)
+    Jl, Jg = np.zeros((F, m, L)), np.zeros((F, m, g))
+    free, Jf = [], []
+    filled = np.zeros(F, np.intp)
+    for start, b, (t, local, lc, gc) in zip(rows.starts, rows.blocks, where, strict=True):
+        at = np.arange(start, start + b.n_rows)
+        if t < 0:
+            free.append(at)
+            Jf.append(np.zeros((b.n_rows, g)))
+            Jf[-1][:, gc] = b.J
+            continue
+        k = slice(filled[t], filled[t] + b.n_rows)
+        filled[t] += b.n_rows
+        out[t, k] = at
+        Jl[t][k, lc] = b.J[:, local]  # (Jl[t, k, lc] would put the column index first)
+        Jg[t][k, gc] = b.J[:, ~local]
+    cat = np.concatenate
+    return FrameRows(
+        F, L, out, Jl, Jg, cat(free) if free else np.zeros(0, np.intp), cat(Jf) if Jf else np.zeros((0, g))
+    )
+
+
+def stacked_rows(blocks: object, u: int) -> StackedRows:
+    """The blocks ``evaluate`` returned, checked, with their rows' Δy, σ, kinds and groups stacked.
+
+    Raises
+    ------
+    InputError
+        As :func:`assemble`.
     """
     if isinstance(blocks, RowBlock) or not isinstance(blocks, Sequence):
         raise InputError("evaluate must return a sequence of RowBlock")
@@ -102,19 +219,7 @@ def assemble(blocks: object, u: int, sparse: bool) -> RowSystem:
     starts = [0]
     for m in sizes[:-1]:
         starts.append(starts[-1] + m)
-    if sparse:
-        ri = np.concatenate(
-            [np.repeat(np.arange(s, s + b.n_rows), b.cols.size) for s, b in zip(starts, blocks, strict=True)]
-        )
-        ci = np.concatenate([np.tile(b.cols, b.n_rows) for b in blocks])
-        data = np.concatenate([b.J.ravel() for b in blocks])
-        A: NDArray | sp.csr_matrix = sp.csr_matrix((data, (ri, ci)), shape=(n, u))
-    else:
-        A = np.zeros((n, u))
-        for s, b in zip(starts, blocks, strict=True):
-            run = b.col_run
-            A[s : s + b.n_rows, b.cols if run is None else run] = b.J
-    return RowSystem(A, dy, sigma, kinds, groups)
+    return StackedRows(blocks, starts, dy, sigma, kinds, groups)
 
 
 @dataclass(frozen=True)
@@ -258,7 +363,7 @@ def _analyse_dense(Ns: NDArray, s: NDArray, rank_tol: float, cov_cols: NDArray) 
     return Analysis(rank, Vt[~keep].T, condition, Q[np.ix_(cov_cols, cov_cols)], np.diag(Q))
 
 
-def _onenormest_reproducible(op: spla.LinearOperator) -> float:
+def onenormest_reproducible(op: spla.LinearOperator) -> float:
     """``scipy.sparse.linalg.onenormest`` with the same answer every run.
 
     It draws its starting vectors from numpy's global random state, so the estimate (and a
@@ -291,7 +396,7 @@ def _analyse_sparse(Ns: sp.csc_matrix, s: NDArray, rank_tol: float, cov_cols: ND
         condition = math.inf
     else:
         inv = spla.LinearOperator((u, u), matvec=lu.solve, rmatvec=lu.solve, dtype=float)
-        condition = norm1 * _onenormest_reproducible(inv)
+        condition = norm1 * onenormest_reproducible(inv)
     null = np.zeros((u, 0))
     if n_small > 0 or condition > 1.0 / rank_tol:
         # subspace inverse iteration: (N_s + δI)⁻¹ amplifies null directions by ~1/δ
