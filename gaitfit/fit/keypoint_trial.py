@@ -2,7 +2,8 @@
 
 Frames are fitted one after the other, each starting from the previous fit and choosing the
 subject by its projection (:func:`fit_trial`); then the segment lengths can be estimated with all
-frames in one sparse adjustment (R6.2, 6.4–6.7).
+frames in one adjustment (R6.2, 6.4–6.7), whose normal equations a frame's DOFs and the common
+lengths give the arrowhead form (``adjust(..., frames=...)``: time linear in the frames).
 
 **The chain in chunks.** The chain is interpreter work on one core. With ``chunk_frames`` it is
 cut into chunks of that many frames, each tracked on its own from a *warm-up* of
@@ -26,7 +27,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from threadpoolctl import threadpool_limits
 
 from gaitfit.body import BodyModel, landmark_positions
 from gaitfit.body.kinematics import landmark_chain
@@ -404,7 +404,7 @@ def _fit_lengths(
     good: NDArray,
     settings: KeypointFitSettings,
 ) -> tuple[AdjustmentResult, list]:
-    """One adjustment of all good frames' DOFs and the chosen lengths (sparse normal system).
+    """One adjustment of all good frames' DOFs and the chosen lengths (arrowhead normal equations).
 
     Returns the result and the joint-limit violations left at convergence.
     """
@@ -432,20 +432,15 @@ def _fit_lengths(
 
     z0 = np.concatenate([x_all[good].ravel(), lengths[li]])
     guard = _LimitGuard(model, G)
-    # σ̂ of every unknown solves the sparse LU for all of them: BLAS threads gain nothing there
-    # (0.15 s for 100 frames either way) and spin when another process holds a core (7 s).
-    with threadpool_limits(limits=1, user_api="blas"):
-        result = adjust(
-            evaluate,
-            z0,
-            names,
-            max_iterations=settings.max_iterations,
-            tol=settings.tol,
-            robust=settings.robust,
-            robust_kinds=("point2d",),  # the length priors are not outlier candidates
-            update=guard,
-            # σ̂ of every unknown, the covariance block of the lengths only: the full one solves the
-            # LU for all G·n + L columns a second time (a fifth of the keypoint start) and nobody reads it
-            covariance_cols=list(range(G * n, G * n + len(li))),
-        )
+    result = adjust(
+        evaluate,
+        z0,
+        names,
+        max_iterations=settings.max_iterations,
+        tol=settings.tol,
+        robust=settings.robust,
+        robust_kinds=("point2d",),  # the length priors are not outlier candidates
+        update=guard,
+        frames=(G, n),  # a frame's rows touch its own DOFs and the lengths: the arrowhead solver
+    )
     return result, guard.last_violations
