@@ -251,7 +251,9 @@ def _track(
         if flip.any():
             swapped[f] = tuple(cand.cameras[k] for k in np.flatnonzero(flip))
         xy_all[i], conf_all[i] = xy, conf
-        x0 = initial_state(model, cameras, lengths, xy, conf, settings, cand.joints)
+        x0 = initial_state(
+            model, cameras, lengths, xy, conf, settings, cand.joints, hips_only=previous is not None
+        )
         if x0 is None:
             failed[f] = "hips not seen by two cameras"
         else:

@@ -273,15 +273,22 @@ def initial_state(
     confidence: NDArray,
     settings: KeypointFitSettings,
     joints: Sequence[str] = FIT_JOINTS,
+    *,
+    hips_only: bool = False,
 ) -> NDArray | None:
     """Starting values from the triangulated hips: pelvis position and heading (ch. 6.3, 9.3).
 
+    With ``hips_only`` only the hips are triangulated and only the pelvis position is meant (a
+    chain keeps the previous frame's heading and angles); the heading is then the hips' alone.
     Returns None when neither hip is seen by two cameras.
     """
+    j = {name: i for i, name in enumerate(joints)}
+    if hips_only:  # the feet give only the heading
+        at = [j["hip_l"], j["hip_r"]]
+        xy, confidence, j = xy[:, at], confidence[:, at], {"hip_l": 0, "hip_r": 1}
     mask = _observation_mask(confidence, xy, settings)
     weights = np.where(mask, np.sqrt(np.where(mask, confidence, 0.0)), 0.0)  # 1/σ ∝ √c, as in the fit
     pts = triangulate(list(cameras), np.swapaxes(xy, 0, 1), np.swapaxes(weights, 0, 1)).points  # (J, 3)
-    j = {name: i for i, name in enumerate(joints)}
     hl, hr = pts[j["hip_l"]], pts[j["hip_r"]]
     x = model.default_state()
     if np.all(np.isfinite(hl)) and np.all(np.isfinite(hr)):
@@ -296,6 +303,8 @@ def initial_state(
     x[model.dof_index("pelvis_tz")] = np.clip(
         mid[2], model.dofs[model.dof_index("pelvis_tz")].lower, model.dofs[model.dof_index("pelvis_tz")].upper
     )
+    if hips_only:
+        return x
     # heading from the feet (toes in front of heels) when the hips are ambiguous
     feet = [(j[f"heel_{s}"], j[f"toe_{s}"]) for s in "lr"]
     fwd = [pts[t] - pts[h] for h, t in feet if np.all(np.isfinite(pts[[h, t]]))]

@@ -12,6 +12,7 @@ from gaitfit.fit.keypoints import (
     KeypointFitSettings,
     KeypointObservations,
     fit_frame,
+    initial_state,
     keypoint_rows,
     trial_keypoint_rows,
 )
@@ -126,6 +127,27 @@ def test_covariance_matches_monte_carlo_scatter(robust):
     # (expected 99.6 % with σ̂0 estimated from 68 redundant rows, SD 0.3 %) allows a little less
     assert inside.mean() >= 0.99
     assert inside.mean(axis=0).min() >= 0.98
+
+
+@pytest.mark.parametrize("missing", [None, "hip_l", "hip_r", "both"])
+def test_the_hips_alone_give_the_pelvis_position_of_the_full_start(missing):
+    """A chain's start triangulates the hips only: the same pelvis position (to rounding), the same
+    None where neither hip is seen by two cameras; the feet's heading is what it leaves out."""
+    x_true = true_pose()
+    xy = project(x_true) + np.random.default_rng(3).normal(0.0, 0.5, (4, 10, 2))
+    conf = np.ones((4, 10))
+    hip = {name: FIT_JOINTS.index(name) for name in ("hip_l", "hip_r")}
+    gone = {"hip_l": [hip["hip_l"]], "hip_r": [hip["hip_r"]], "both": list(hip.values())}.get(missing, [])
+    xy[1:, gone] = np.nan  # seen by camera 0 alone
+    full = initial_state(LEGS, CAMS, L, xy, conf, PLAIN)
+    hips = initial_state(LEGS, CAMS, L, xy, conf, PLAIN, hips_only=True)
+    if missing == "both":
+        assert full is None and hips is None
+        return
+    t = [LEGS.dof_index(d) for d in ("pelvis_tx", "pelvis_ty", "pelvis_tz")]
+    np.testing.assert_allclose(hips[t], full[t], rtol=0.0, atol=1e-9)
+    if missing is None:  # and it is the pelvis (one hip alone stands for it, a hip's width off)
+        np.testing.assert_allclose(hips[t[:2]], x_true[t[:2]], atol=0.05)
 
 
 def test_one_camera_reports_undetermined_dofs():
