@@ -45,9 +45,10 @@ _DIAGONAL_CHUNK = 512
 class FrameRows:
     """A design matrix whose first F·L columns are F frames of L unknowns, the other g global.
 
-    No row touches the unknowns of two frames. Frame t's rows are ``rows[t, :counts[t]]`` (padded
-    with −1), their Jacobians ``Jl[t]`` (m, L) over its own unknowns and ``Jg[t]`` (m, g) over the
-    global ones, zero in the padding; the rows that touch no frame are ``free`` with ``Jf`` (·, g).
+    No row touches the unknowns of two frames. Frame t's rows are the entries ≥ 0 of ``rows[t]``
+    (padded with −1 to the most rows of a frame, m), their Jacobians ``Jl[t]`` (m, L) over its own
+    unknowns and ``Jg[t]`` (m, g) over the global ones, zero in the padding; the rows that touch no
+    frame are ``free``, with ``Jf`` (·, g).
     """
 
     F: int
