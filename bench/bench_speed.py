@@ -25,9 +25,12 @@ a 600-frame analysis. For each it measures, in one run:
   with Pose2Sim is given (``--pose2sim-python``, ``$GAITFIT_POSE2SIM_PYTHON``) or this one has it
   (skipped with the reason otherwise).
 
-``reference_s`` before each trial is a fixed single-thread workload (small linear solves in a
-Python loop, the kind of work the fits do): this machine's speed drifts by 20–30 % from hour to
-hour, and the figures of two runs compare only with their reference times beside them.
+``reference_s`` before each trial (and before the side-by-side turns) is a fixed single-thread
+workload (small linear solves in a Python loop, the kind of work the fits do): this machine's
+speed drifts by 20–30 % from hour to hour, and the figures of two runs compare only with their
+reference times beside them. ``second_core_ratio`` is the same workload in two processes at once
+over one alone: about 1 when the second core is free, up to 2 when something else holds it (the
+analysis's workers and fit-keypoints' chunks then run on one core).
 
 ``--profile`` also runs the first trial's analysis in this process with one job under cProfile and
 puts the top of the profile (by cumulative time) into the JSON (``profile``), to see where the time
@@ -314,6 +317,8 @@ def pose2sim_fit_keypoints(work: Path, pose2sim_python: str | None = None, turns
         return doc
     project = work / "pose2sim_project"
     _pose2sim_project(python, root, project)
+    ref = reference_seconds()
+    doc["reference_s"], doc["second_core_ratio"] = round(ref, 3), round(second_core_ratio(ref), 2)
     ours, theirs = [], []
     for _ in range(turns):
         theirs.append(_pose2sim_seconds(python, project))
@@ -332,21 +337,42 @@ def pose2sim_fit_keypoints(work: Path, pose2sim_python: str | None = None, turns
     return doc
 
 
-def reference_seconds() -> float:
-    """The fastest of three runs of a fixed single-thread workload: 20 000 solves of a 12 × 12 system."""
+def _workload() -> float:
+    """Seconds of a fixed single-thread workload: 20 000 solves of a 12 × 12 system."""
     import numpy as np
 
     rng = np.random.default_rng(0)
     A = rng.normal(size=(12, 12))
     A = A @ A.T + 12.0 * np.eye(12)
     b = rng.normal(size=12)
+    t = time.perf_counter()
+    for _ in range(20_000):
+        np.linalg.solve(A, b)
+    return time.perf_counter() - t
+
+
+def reference_seconds() -> float:
+    """The fastest of three runs of the fixed single-thread workload."""
+    return min(_workload() for _ in range(3))
+
+
+def second_core_ratio(reference: float) -> float:
+    """The workload in two processes at once (the fastest of three) over ``reference`` alone.
+
+    About 1 when the second core is free, up to 2 when something else holds it: a parallel
+    figure (the analysis's workers, fit-keypoints' chunks) measured beside a ratio near 2 had one core.
+    """
     best = float("inf")
     for _ in range(3):
         t = time.perf_counter()
-        for _ in range(20_000):
-            np.linalg.solve(A, b)
+        pid = os.fork()
+        if pid == 0:  # the child: the same workload, then out without cleaning up the parent's state
+            _workload()
+            os._exit(0)
+        _workload()
+        os.waitpid(pid, 0)
         best = min(best, time.perf_counter() - t)
-    return best
+    return best / reference
 
 
 def growth(trials: dict) -> dict:
@@ -379,10 +405,12 @@ def main() -> None:
     for name in args.trials:
         trial = synth(work, name)
         ref = reference_seconds()
+        second = second_core_ratio(ref)
         dec = decode_seconds(trial)
         run = analyze(trial, work / f"{name}_results")
         run.update(decode_s=round(dec, 3), times_decode=round(run["wall_s"] / dec, 1))
         run["reference_s"] = round(ref, 3)
+        run["second_core_ratio"] = round(second, 2)
         doc["trials"][name] = run
         print(json.dumps({name: run}), file=sys.stderr)
     doc["s_per_frame_growth"] = growth(doc["trials"])
