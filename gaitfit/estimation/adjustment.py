@@ -350,7 +350,8 @@ def adjust(
     tol : float, default 1e-10
         Relative step / cost-decrease tolerance of the convergence test.
     damping : {"lm", None}, default "lm"
-        Levenberg–Marquardt damping, or plain Gauss–Newton (pseudo-inverse steps).
+        Levenberg–Marquardt damping, or plain Gauss–Newton (pseudo-inverse steps; on the sparse
+        and frame paths a singular system regularised far below the rank tolerance).
     mu0 : float, default 1e-3
         Initial μ, relative to the unit diagonal of the column-scaled normal matrix.
     robust : {None, "huber", "tukey"}, default None
@@ -369,7 +370,9 @@ def adjust(
     sigma0_prior : float, default 1.0
         A-priori σ0 of the weights (C.4).
     rank_tol : float, optional
-        Relative singular-value threshold of the rank test, default 1e-10.
+        Relative singular-value threshold of the rank test, default 1e-10 (the sparse and frame
+        paths' own forms of it: :mod:`~gaitfit.estimation.design`,
+        :mod:`~gaitfit.estimation.frame_normal`).
     covariance_cols : sequence of int, optional
         Parameters whose cofactor/covariance block is returned; default all when u ≤ 2000 (and
         always on the dense path), none otherwise, the common ones with ``frames``. σ̂ of every

@@ -1,19 +1,23 @@
-"""The normal equations of a sequence adjustment in their natural structure (an arrowhead matrix).
+"""Normal equations of frames that share a few global unknowns, in their natural structure (arrowhead).
 
-Ordered as [global | frame 0 | frame 1 | …] — global: the Fourier coefficients (and the period T);
-frame t: its per-frame unknowns and θ_t — the normal matrix of (8.14) is
+Ordered as [global | frame 0 | frame 1 | …], the normal matrix is
 
     N = [[A, B], [Bᵀ, D]]
 
-with A (g × g) dense, B (g × F·L) dense and D banded: a frame's unknowns meet only its own rows
-and, through the second-difference conditions (8.28–8.30), the same unknown of the frames up to
-two away, so D has a lower bandwidth of 2L. Steps are solved by the Schur complement S = A − B·D⁻¹·Bᵀ with a
-banded Cholesky factor of D (LAPACK ``pbtrf``): time and memory grow linearly with the frames.
-The covariance blocks a frame's σ needs — Q_gg, Q_gl,t, the diagonal block Q_ll,tt — come from
-S⁻¹ and the band of D⁻¹ by the Takahashi recursion on the Cholesky factor, never from the full
-inverse (:meth:`ArrowSystem.covariance`, which also finds the rank: a scaled Cholesky pivot² of D
-at most ``rank_tol``, an eigenvalue of S at most ``rank_tol`` times the largest). A frame that has
-no θ column (the fixed frame) keeps a dummy slot: unit diagonal, no coupling, zero step.
+with A (g × g) dense, B (g × F·L) dense and D banded. In the motion model's sequence adjustment
+(8.14) the global unknowns are the Fourier coefficients (and the period T), frame t's its per-frame
+unknowns and θ_t; a frame's unknowns meet only its own rows and, through the second-difference
+conditions (8.28–8.30), the same unknown of the frames up to two away, so D has a lower bandwidth
+of 2L. In a keypoint trial adjustment (:mod:`~gaitfit.estimation.frame_normal`) the global ones are
+the segment lengths and the frames share nothing else: D is block-diagonal (bandwidth L − 1).
+Steps are solved by the Schur complement S = A − B·D⁻¹·Bᵀ with a banded Cholesky factor of D
+(LAPACK ``pbtrf``): time and memory grow linearly with the frames. The covariance blocks a frame's
+σ needs — Q_gg, Q_gl,t, the diagonal block Q_ll,tt — come from S⁻¹ and the band of D⁻¹ by the
+Takahashi recursion on the Cholesky factor (block by block where D is block-diagonal), never from
+the full inverse (:meth:`ArrowSystem.covariance`, which also finds the rank: a scaled Cholesky
+pivot² of D at most ``rank_tol``, an eigenvalue of S at most ``rank_tol`` times the largest). A
+frame that has no θ column (the fixed frame) keeps a dummy slot: unit diagonal, no coupling, zero
+step.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 import scipy.linalg as sla
@@ -28,7 +33,16 @@ from numpy.typing import NDArray
 
 from gaitfit.estimation.engine import column_scales
 
-__all__ = ["ArrowCovariance", "ArrowNormal", "ArrowSystem", "band_inverse_blocks"]
+__all__ = [
+    "ArrowCovariance",
+    "ArrowFactor",
+    "ArrowNormal",
+    "ArrowSystem",
+    "band_inverse_blocks",
+    "lower_blocks",
+]
+
+T = TypeVar("T")
 
 
 @dataclass
@@ -39,7 +53,8 @@ class ArrowSystem:
     ----------
     A : ndarray, shape (g, g)
     B : ndarray, shape (g, F·L)
-    Db : ndarray, shape (2L + 1, F·L)
+    Db : ndarray, shape (w + 1, F·L)
+        D's lower band, w its bandwidth (2L by default).
     bg : ndarray, shape (g,)
     bl : ndarray, shape (F·L,)
     L : int
@@ -140,9 +155,17 @@ class ArrowSystem:
 
     def solve(self, mu: float) -> tuple[NDArray, NDArray]:
         """Step (Δ_g, Δ_l) of (N_s + μI)·y = n_s, Δ = y/s (B.12); raises LinAlgError if not SPD."""
+        return self.solve_with(self.factor(mu))
+
+    def solve_with(self, factor: ArrowFactor) -> tuple[NDArray, NDArray]:
+        """The step (Δ_g, Δ_l) with the factors of N_s + μI."""
         sg, sl = self.scales()
-        yg, yl = self.factor(mu).solve(self.bg / sg, self.bl / sl)
+        yg, yl = factor.solve(self.bg / sg, self.bl / sl)
         return yg / sg, yl / sl
+
+    def regularised_factor(self, rank_tol: float) -> ArrowFactor:
+        """The factors of a singular N_s + δI, δ = 0.01·rank_tol or as little more as rounding needs."""
+        return _regularised(self.factor, rank_tol)
 
     def factor(self, mu: float) -> ArrowFactor:
         """The factors of the scaled N_s + μI (raises LinAlgError if not SPD)."""
@@ -162,8 +185,9 @@ class ArrowSystem:
         Parameters
         ----------
         rank_tol : float
-            A frame's unknown is undetermined when its scaled Cholesky pivot² is ≤ rank_tol (D is
-            then regularised by 0.01·rank_tol to go on); a direction of the global ones when its
+            A frame's unknown is undetermined when its scaled Cholesky pivot² is ≤ rank_tol (where
+            D is singular it is regularised by 0.01·rank_tol to go on, or by as little more as
+            rounding needs, and ``regularised`` is set); a direction of the global ones when its
             eigenvalue of the scaled Schur complement S is ≤ rank_tol times the largest.
         n_frames : int
             F (the local unknowns are F·L).
@@ -174,12 +198,14 @@ class ArrowSystem:
         """
         F, L = n_frames, self.L
         As, Bs, Dbs, sg, sl = self.scaled(0.0)
+        regularised = False
         try:
             c = sla.cholesky_banded(Dbs, lower=True) if sl.size else np.zeros((1, 0))
         except np.linalg.LinAlgError:  # a frame's unknowns are exactly undetermined: regularise to find them
-            reg = Dbs.copy()
-            reg[0] += 0.01 * rank_tol
-            c = sla.cholesky_banded(reg, lower=True)
+            c, regularised = (
+                _regularised(lambda d: sla.cholesky_banded(Dbs + _on_diagonal(Dbs, d), lower=True), rank_tol),
+                True,
+            )
         small_local = (c[0] ** 2 <= rank_tol) & ~self.dummy
         W = sla.cho_solve_banded((c, True), Bs.T) if sl.size else np.zeros((0, sg.size))
         S = As - Bs @ W
@@ -199,6 +225,7 @@ class ArrowSystem:
             Qgg / np.outer(sg, sg),
             Qlg / (slt[:, :, None] * sg[None, None, :]),
             Qll / (slt[:, :, None] * slt[:, None, :]),
+            regularised,
         )  # fmt: skip
 
 
@@ -206,8 +233,8 @@ class ArrowSystem:
 class ArrowFactor:
     """The factors of a scaled arrow system N_s + μI (:meth:`ArrowSystem.factor`).
 
-    D's band Cholesky factor ``c``, W = D⁻¹B_sᵀ, B_s and the Schur complement's Cholesky factor
-    ``S`` (None where there are no local or no global unknowns).
+    D's band Cholesky factor ``c`` (None without local unknowns), W = D⁻¹B_sᵀ, B_s and the Schur
+    complement's Cholesky factor ``S`` (None without global unknowns).
     """
 
     c: NDArray | None
@@ -254,6 +281,8 @@ class ArrowCovariance:
         Rank of the normal matrix (the dummy slots not counted).
     Qgg_u, Qlg_u, Qll_u : ndarray, shapes (g, g), (F, L, g), (F, L, L)
         Cofactor blocks in the unknowns' units: Q_gg, every frame's Q_lg,t and Q_ll,tt.
+    regularised : bool
+        D was singular and ``c`` is the factor of a regularised D.
     """
 
     c: NDArray
@@ -268,6 +297,7 @@ class ArrowCovariance:
     Qgg_u: NDArray
     Qlg_u: NDArray
     Qll_u: NDArray
+    regularised: bool = False
 
     def null_space(self) -> tuple[NDArray, NDArray]:
         """The global null directions (g, d_g) and what they do to the local unknowns (F·L, d_g), unscaled.
@@ -278,9 +308,12 @@ class ArrowCovariance:
         return self.null_g / self.sg[:, None], -(self.W @ self.null_g) / self.sl[:, None]
 
     def solve_scaled(self, rg: NDArray, rl: NDArray) -> tuple[NDArray, NDArray]:
-        """(y_g, y_l) = N_s⁺·(r_g, r_l) in scaled units, r of shape (g,) and (F·L,) or (g, m) and (F·L, m).
+        """(y_g, y_l) = G·(r_g, r_l) in scaled units, r of shape (g,) and (F·L,) or (g, m) and (F·L, m).
 
-        By the blocks: z = D⁻¹r_l, y_g = Q_gg·(r_g − Wᵀr_l), y_l = z − W·y_g (B_s·D⁻¹ = Wᵀ).
+        By the blocks: z = D⁻¹r_l, y_g = Q_gg·(r_g − Wᵀr_l), y_l = z − W·y_g (B_s·D⁻¹ = Wᵀ). G is
+        N_s⁻¹ where D and S are regular; with S singular (Q_gg = S⁺) a generalised inverse, not the
+        pseudo-inverse; with D regularised the regularised inverse. Where there is a null space,
+        project it out of r and y to get the pseudo-inverse's columns.
         """
         z = sla.cho_solve_banded((self.c, True), rl) if self.sl.size else np.zeros_like(rl)
         yg = self.Qgg @ (rg - self.W.T @ rl)
@@ -307,8 +340,18 @@ class ArrowNormal:
     order: Callable[[NDArray, NDArray], NDArray]
 
     def step(self, mu: float) -> NDArray:
-        """Δ of (N_s + μI)·y = n_s in the problem's order (B.12)."""
-        return self.order(*self.system.solve(mu))
+        """Δ of (N_s + μI)·y = n_s in the problem's order (B.12).
+
+        A plain Gauss–Newton step (μ = 0) of a singular system is regularised by 0.01·rank_tol (or
+        as little more as rounding needs), as the sparse path's LU is; its undetermined directions
+        are reported at the solution.
+        """
+        try:
+            return self.order(*self.system.solve(mu))
+        except np.linalg.LinAlgError:
+            if mu > 0:
+                raise
+            return self.order(*self.system.solve_with(self.system.regularised_factor(self.rank_tol)))
 
     def predicted_decrease(self) -> float:
         """nᵀΔ of the Gauss–Newton step (regularised far below the rank tolerance if singular)."""
@@ -340,11 +383,7 @@ def band_inverse_blocks(c: NDArray, L: int) -> NDArray:
     if n == 0:
         return np.zeros((0 if L == 0 else n // L, L, L))
     if w < L and not _couples_blocks(c, L):  # block-diagonal: each block's inverse on its own
-        Ct = np.zeros((n // L, L, L))
-        for k in range(w + 1):
-            i = np.arange(L - k)
-            Ct[:, i + k, i] = c[k].reshape(-1, L)[:, i]
-        Ci = np.linalg.inv(Ct)
+        Ci = np.linalg.inv(lower_blocks(c, L))
         return Ci.transpose(0, 2, 1) @ Ci
     if w < L - 1:  # the recursion's window holds a block: widen the band by zero diagonals
         c = np.concatenate([c, np.zeros((L - 1 - w, n))])
@@ -370,7 +409,39 @@ def band_inverse_blocks(c: NDArray, L: int) -> NDArray:
     return out
 
 
+def lower_blocks(Db: NDArray, L: int) -> NDArray:
+    """The lower triangles (F, L, L) of the diagonal L × L blocks of a matrix in lower band form."""
+    n = Db.shape[1]
+    out = np.zeros((n // L, L, L))
+    for k in range(min(L, Db.shape[0])):
+        i = np.arange(L - k)
+        out[:, i + k, i] = Db[k].reshape(-1, L)[:, i]
+    return out
+
+
 def _couples_blocks(c: NDArray, L: int) -> bool:
     """Whether a band factor (bandwidth w < L) has an entry C[i + k, i] across two L × L blocks."""
     i = np.arange(c.shape[1]) % L
     return any(bool(np.any(c[k, i + k >= L])) for k in range(1, c.shape[0]))
+
+
+def _regularised(make: Callable[[float], T], rank_tol: float) -> T:
+    """``make(δ)``, the factorisation of a singular system plus δI, for δ = 0.01·rank_tol.
+
+    Or for as much more (×100 at a time, up to 1e-6) as rounding needs for it to succeed.
+    """
+    delta = 0.01 * rank_tol
+    while True:
+        try:
+            return make(delta)
+        except np.linalg.LinAlgError:
+            if delta >= 1e-6:
+                raise
+            delta *= 100.0
+
+
+def _on_diagonal(Db: NDArray, delta: float) -> NDArray:
+    """δ on the diagonal of a lower band form (its row 0), zeros elsewhere."""
+    out = np.zeros_like(Db)
+    out[0] = delta
+    return out

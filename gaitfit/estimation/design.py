@@ -1,8 +1,10 @@
 """The rows of an adjustment stacked into its design matrix, and their normal equations (app. B, C.5–C.8).
 
 :func:`assemble` stacks the :class:`~gaitfit.estimation.observations.RowBlock` objects of
-:func:`~gaitfit.estimation.adjust` into the design matrix A (dense, or ``scipy.sparse``), Δy, σ,
-kinds and groups; :func:`scaled_normal` forms the column-scaled normal equations
+:func:`~gaitfit.estimation.adjust` into the design matrix A (dense, ``scipy.sparse``, or split into
+frames of their own unknowns and the common ones as :class:`FrameRows`, whose normal equations
+:mod:`~gaitfit.estimation.frame_normal` forms in arrowhead form), Δy, σ, kinds and groups;
+:func:`scaled_normal` forms the column-scaled normal equations
 N_s = S⁻¹AᵀPWAS⁻¹, S⁻¹AᵀPW·Δy (C.5 (2), :func:`~gaitfit.estimation.engine.column_scales`) as the
 engine's :class:`ScaledNormal`: its Marquardt steps (B.12) and, at the solution, its rank and
 cofactors (:meth:`ScaledNormal.analyse`):
@@ -36,7 +38,17 @@ from gaitfit.errors import InputError
 from gaitfit.estimation.engine import column_scales, undetermined_mask
 from gaitfit.estimation.observations import RowBlock
 
-__all__ = ["Analysis", "RowSystem", "ScaledNormal", "assemble", "scaled_normal"]
+__all__ = [
+    "Analysis",
+    "FrameRows",
+    "RowSystem",
+    "ScaledNormal",
+    "StackedRows",
+    "assemble",
+    "onenormest_reproducible",
+    "scaled_normal",
+    "stacked_rows",
+]
 
 _DIAGONAL_CHUNK = 512
 

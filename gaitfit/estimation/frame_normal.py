@@ -12,14 +12,16 @@ complement in time linear in the frames, where the sparse LU of
 :func:`~gaitfit.estimation.design.scaled_normal` works on the whole matrix. The same equations,
 the same column scaling and damping (B.12): steps agree with the sparse path's to rounding.
 
-At the solution (:meth:`FrameNormal.analyse`), by the rules of the sparse path:
+At the solution (:meth:`FrameNormal.analyse`), the sparse path's rules where the factors allow:
 
 * **Condition.** ‖N_s‖₁ (exact: the largest column sum) times the estimated ‖N_s⁻¹‖₁, the inverse
-  applied by the blocks; inf where the factorisation meets a defect (a frame's scaled Cholesky
-  pivot² ≤ rank_tol, or an eigenvalue of the Schur complement ≤ rank_tol times the largest).
+  applied by the blocks; inf where the factorisation meets a defect (D singular, a frame's scaled
+  Cholesky pivot² ≤ rank_tol, or an eigenvalue of the Schur complement ≤ rank_tol times the
+  largest) — a near defect too, where the sparse path's LU still gives a (huge) estimate.
 * **Rank.** Where the factorisation met a defect or the condition exceeds 1/rank_tol, subspace
   inverse iteration with (N_s + 0.01·rank_tol·I)⁻¹ and a Rayleigh–Ritz step find the null space:
-  the directions of eigenvalue ≤ rank_tol·‖N_s‖₁ (a frame's, the common unknowns', or both).
+  the directions of eigenvalue ≤ rank_tol·‖N_s‖₁ (a frame's, the common unknowns', or both), with
+  as many vectors as defects the factors met or the frame blocks' eigenvalues show, plus four.
 * **Cofactors.** σ̂ of every unknown from the diagonal blocks of the inverse
   (Q_ll,tt = D_t⁻¹ + W_t·Q_gg·W_tᵀ, Q_gg = S⁺, W = D⁻¹Bᵀ), the requested columns of Q by the
   blocks; with a null space Z both are those of P·Q·P, P = I − ZZᵀ.
@@ -35,8 +37,9 @@ import numpy as np
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
-from gaitfit.estimation.arrow import ArrowNormal, ArrowSystem
+from gaitfit.estimation.arrow import ArrowNormal, ArrowSystem, lower_blocks
 from gaitfit.estimation.design import Analysis, FrameRows, RowSystem, onenormest_reproducible
+from gaitfit.estimation.engine import undetermined_mask
 
 __all__ = ["FrameNormal", "frame_normal"]
 
@@ -61,12 +64,13 @@ class FrameNormal(ArrowNormal):
     def analyse(self, cov_cols: NDArray) -> Analysis:
         """Rank, null space, condition and cofactors (of ``cov_cols``) of the undamped N_s."""
         arrow = self.system
-        L, nl = arrow.L, arrow.bl.size
-        cov = arrow.covariance(self.rank_tol, nl // L if L else 0)
+        nl = arrow.bl.size
+        cov = arrow.covariance(self.rank_tol, nl // arrow.L)
         s = np.concatenate([cov.sl, cov.sg])
         As, Bs, Dbs, _, _ = arrow.scaled(0.0)
         norm1 = _norm1(As, Bs, Dbs)
         met = int(cov.small_local.sum()) + cov.null_g.shape[1]  # defects the factorisation met
+        met = max(met, int(cov.regularised))  # D singular, though its regularised pivots hide where
 
         def inverse(X: NDArray) -> NDArray:  # N_s⁺·X by the blocks (regularised where D is singular)
             yg, yl = cov.solve_scaled(X[nl:], X[:nl])
@@ -81,6 +85,8 @@ class FrameNormal(ArrowNormal):
             QZ = inverse(null)
             qs = qs - 2.0 * np.sum(null * QZ, axis=1) + np.sum((null @ (null.T @ QZ)) * null, axis=1)
         qdiag = np.where(qs >= 0, qs, np.nan) / s**2  # nan where rounding made it negative (never a false 0)
+        if null.shape[1]:
+            qdiag[undetermined_mask(null)] = np.nan
         if not cov_cols.size:
             return Analysis(s.size - null.shape[1], null, condition, np.zeros((0, 0)), qdiag)
         E = np.zeros((s.size, cov_cols.size))
@@ -101,7 +107,8 @@ def frame_normal(system: RowSystem, sqrt_p: NDArray, w: NDArray, rank_tol: float
     n = AᵀPW·Δy, cost vᵀPWv, scaled by sqrt(diag N) when solved — frame block by frame block.
     """
     rows = system.A
-    assert isinstance(rows, FrameRows)
+    if not isinstance(rows, FrameRows):
+        raise TypeError(f"frame_normal needs rows assembled with frames=(F, L), got {type(rows).__name__}")
     sqrt_w = sqrt_p * np.sqrt(w)
     lw = sqrt_w * system.dy
     cost = float(lw @ lw)
@@ -150,7 +157,7 @@ def _operator(apply: Callable[[NDArray], NDArray], u: int) -> spla.LinearOperato
         return apply(np.asarray(X, dtype=float))
 
     return spla.LinearOperator(
-        (u, u), matvec=vector_or_matrix, rmatvec=vector_or_matrix, matmat=vector_or_matrix
+        (u, u), matvec=vector_or_matrix, rmatvec=vector_or_matrix, matmat=vector_or_matrix, dtype=float
     )
 
 
@@ -162,10 +169,13 @@ def _null_space(
     (N_s + δI)⁻¹ amplifies the directions of eigenvalue ≤ rank_tol·‖N_s‖₁ by ~1/δ; three steps
     and a Rayleigh–Ritz step find them.
     """
-    nl = arrow.bl.size
+    nl, L = arrow.bl.size, arrow.L
     u = nl + arrow.bg.size
-    factor = arrow.factor(0.01 * rank_tol)
-    Z = np.random.default_rng(0).standard_normal((u, min(u, max(met, 1) + 4)))
+    factor = arrow.regularised_factor(rank_tol)
+    # as many vectors as defects the factorisation met or the frame blocks' own eigenvalues show, + 4
+    low = lower_blocks(scaled[2], L)
+    near = np.linalg.eigvalsh(low, UPLO="L") <= rank_tol * norm1
+    Z = np.random.default_rng(0).standard_normal((u, min(u, max(met, int(near.sum()), 1) + 4)))
     for _ in range(3):
         yg, yl = factor.solve(Z[nl:], Z[:nl])
         Z = np.linalg.qr(np.concatenate([yl, yg]))[0]

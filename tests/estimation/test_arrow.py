@@ -260,6 +260,22 @@ def test_solve_without_local_unknowns():
     np.testing.assert_allclose(dg, np.linalg.solve(A + 0.1 * np.diag(np.diag(A)), np.arange(4.0)), rtol=1e-12)
 
 
+def test_solve_without_global_unknowns_keeps_the_dummy_slots_still():
+    """g = 0: the frames' step is the dense solve of the unknowns' block, zero at the dummy slot."""
+    dummy = np.array([False, True, False, False])
+    system = ArrowSystem.zeros(0, 2, 2, dummy, bandwidth=1)
+    system.Db[0] = [2.0, 3.0, 2.5, 4.0]
+    system.Db[1, :3] = [0.5, 0.7, -0.4]
+    system.bl[:] = [1.0, 2.0, -1.0, 0.5]
+    system.finish()
+    dg, dl = system.solve(0.0)
+    keep = np.flatnonzero(~dummy)
+    D = np.diag(system.Db[0]) + np.diag(system.Db[1, :3], -1) + np.diag(system.Db[1, :3], 1)
+    assert dg.shape == (0,)
+    assert dl[1] == 0.0
+    np.testing.assert_allclose(dl[keep], np.linalg.solve(D[np.ix_(keep, keep)], system.bl[keep]), rtol=1e-12)
+
+
 def test_solve_raises_if_not_positive_definite():
     g, F, L = 2, 4, 1
     s = ArrowSystem.zeros(g, F, L, np.zeros(F, bool))

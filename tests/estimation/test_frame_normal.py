@@ -248,6 +248,56 @@ def test_rank_defect_is_reported_as_on_the_dense_path(defect, undetermined, cols
         np.testing.assert_allclose(fr.covariance, de.covariance[glob], rtol=1e-8)
 
 
+@pytest.mark.parametrize(
+    ("defect", "kw"),
+    [
+        ("untouched", {"damping": None}),
+        ("local_sum", {"damping": None}),
+        ("global_sum", {"damping": None}),
+        ("local_sum", {"rank_tol": 1e-14}),
+        ("global_sum", {"rank_tol": 1e-15}),
+        ("untouched", {"rank_tol": 1e-15}),
+    ],
+)
+def test_a_rank_defect_with_plain_steps_or_a_tiny_rank_tol_is_reported_as_on_the_dense_path(defect, kw):
+    """Plain Gauss–Newton steps of a singular system are regularised (not "diverged"), and a
+    regularisation below rounding grows until the factors exist (no LinAlgError)."""
+    evaluate, x0, names, frames = wave_problem(np.random.default_rng(4), defect=defect)
+    fr, de, sp = three_paths(evaluate, x0, names, frames, **kw)
+    for r in (fr, sp):
+        assert r.status == de.status == "rank_defect", r.message
+        assert r.undetermined == de.undetermined
+        assert r.rank_defect == de.rank_defect == 1
+    bad = np.array([n in de.undetermined for n in names])
+    np.testing.assert_allclose(fr.x[~bad], de.x[~bad], rtol=1e-7, atol=1e-10)
+    np.testing.assert_allclose(fr.sd[~bad], de.sd[~bad], rtol=1e-6)
+
+
+def test_a_mixed_null_direction_of_a_frame_and_a_common_unknown_is_found():
+    """a_t + p enter only as their sum in every frame: the null vector spans every frame's a_t and
+    the common p (the Schur complement shows it; its frames' part is −D⁻¹Bᵀ of it)."""
+    F, L, m = 3, 2, 5
+    s = np.linspace(0.0, 1.0, m)
+    rng = np.random.default_rng(7)
+    y = [1.0 + (t + 1) * s + rng.normal(0.0, 0.01, m) for t in range(F)]
+
+    def evaluate(x):
+        rows = [
+            linear_rows(np.c_[np.ones(m), s, np.ones(m)], [t * L, t * L + 1, F * L], y[t], x, 0.01, "y")
+            for t in range(F)
+        ]
+        return rows
+
+    names = [f"x{i}" for i in range(F * L + 1)]
+    fr, de, sp = three_paths(evaluate, np.zeros(F * L + 1), names, (F, L))
+    for r in (fr, de, sp):
+        assert r.status == "rank_defect", r.message
+        assert r.rank_defect == 1
+    assert fr.undetermined == de.undetermined == sp.undetermined
+    ok = ~np.array([n in de.undetermined for n in names])
+    np.testing.assert_allclose(fr.sd[ok], de.sd[ok], rtol=1e-6)
+
+
 def test_a_nearly_rank_deficient_frame_is_reported_as_on_the_dense_and_sparse_paths():
     """Frame 1's two unknowns nearly collinear: no pivot falls below rank_tol, but the condition
     (≈ 5e10 > 1/rank_tol) sends the frame path to the null-space search of the sparse path."""
@@ -273,16 +323,6 @@ def test_a_nearly_rank_deficient_frame_is_reported_as_on_the_dense_and_sparse_pa
     assert np.all(np.isnan(fr.sd[~ok]))
     np.testing.assert_allclose(fr.sd[ok], de.sd[ok], rtol=1e-6)
     np.testing.assert_allclose(fr.sd[ok], sp.sd[ok], rtol=1e-6)
-
-
-def test_solve_without_global_unknowns_keeps_the_dummy_slots_still():
-    system = ArrowSystem.zeros(0, 2, 2, np.array([False, True, False, False]), bandwidth=1)
-    system.Db[0] = 2.0
-    system.Db[1, 0] = 0.5
-    system.bl[:] = 1.0
-    dg, dl = system.solve(0.0)
-    assert dg.shape == (0,)
-    assert dl[1] == 0.0 and np.all(dl[[0, 2, 3]] != 0.0)
 
 
 # --------------------------------------------------------------------------------------------
