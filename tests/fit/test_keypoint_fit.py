@@ -130,9 +130,11 @@ def test_covariance_matches_monte_carlo_scatter(robust):
 
 
 @pytest.mark.parametrize("missing", [None, "hip_l", "hip_r", "both"])
-def test_the_hips_alone_give_the_pelvis_position_of_the_full_start(missing):
+def test_the_hips_alone_give_the_pelvis_position_of_the_full_start(missing, monkeypatch):
     """A chain's start triangulates the hips only: the same pelvis position (to rounding), the same
     None where neither hip is seen by two cameras; the feet's heading is what it leaves out."""
+    import gaitfit.fit.keypoints as keypoints_module
+
     x_true = true_pose()
     xy = project(x_true) + np.random.default_rng(3).normal(0.0, 0.5, (4, 10, 2))
     conf = np.ones((4, 10))
@@ -140,7 +142,13 @@ def test_the_hips_alone_give_the_pelvis_position_of_the_full_start(missing):
     gone = {"hip_l": [hip["hip_l"]], "hip_r": [hip["hip_r"]], "both": list(hip.values())}.get(missing, [])
     xy[1:, gone] = np.nan  # seen by camera 0 alone
     full = initial_state(LEGS, CAMS, L, xy, conf, PLAIN)
+    points = []
+    triangulate = keypoints_module.triangulate
+    monkeypatch.setattr(
+        keypoints_module, "triangulate", lambda c, p, w: points.append(len(p)) or triangulate(c, p, w)
+    )
     hips = initial_state(LEGS, CAMS, L, xy, conf, PLAIN, hips_only=True)
+    assert points == [2]  # the two hips, not the 10 joints
     if missing == "both":
         assert full is None and hips is None
         return
@@ -148,6 +156,42 @@ def test_the_hips_alone_give_the_pelvis_position_of_the_full_start(missing):
     np.testing.assert_allclose(hips[t], full[t], rtol=0.0, atol=1e-9)
     if missing is None:  # and it is the pelvis (one hip alone stands for it, a hip's width off)
         np.testing.assert_allclose(hips[t[:2]], x_true[t[:2]], atol=0.05)
+
+
+def test_a_start_with_the_hips_alone_leaves_the_feet_heading_out():
+    """Heels and toes exchanged in every view (the feet point backwards): the full start turns the
+    pelvis to the feet's heading, the hips-only start keeps the hips' own (the chain overwrites it)."""
+    x_true = true_pose()
+    xy = project(x_true)
+    j = {n: i for i, n in enumerate(FIT_JOINTS)}
+    for side in "lr":
+        heel, toe = j[f"heel_{side}"], j[f"toe_{side}"]
+        xy[:, [heel, toe]] = xy[:, [toe, heel]]
+    conf = np.ones((4, 10))
+    rz = LEGS.dof_index("pelvis_rz")
+    full = initial_state(LEGS, CAMS, L, xy, conf, PLAIN)
+    hips = initial_state(LEGS, CAMS, L, xy, conf, PLAIN, hips_only=True)
+    assert np.cos(full[rz] - hips[rz]) < 0  # the feet turned it round
+    assert np.cos(hips[rz] - x_true[rz]) > 0.99
+
+
+def test_the_chain_starts_a_frame_after_a_fitted_one_from_the_hips_alone(monkeypatch):
+    import gaitfit.fit.keypoint_trial as trial_module
+
+    flags = []
+    start = trial_module.initial_state
+
+    def spy(*args, hips_only=False, **kwargs):
+        flags.append(hips_only)
+        return start(*args, hips_only=hips_only, **kwargs)
+
+    monkeypatch.setattr(trial_module, "initial_state", spy)
+    xs = mean_gait(4, 50.0).x
+    xy = np.stack([project(x) for x in xs])
+    obs = KeypointObservations(tuple(c.name for c in CAMS), FIT_JOINTS, np.arange(4), xy, np.ones((4, 4, 10)))
+    fit = fit_trial(LEGS, CAMS, obs, L, PLAIN)
+    assert not fit.failed
+    assert flags == [False, True, True, True]
 
 
 def test_one_camera_reports_undetermined_dofs():
