@@ -72,7 +72,7 @@ class FrameNormal(ArrowNormal):
         met = int(cov.small_local.sum()) + cov.null_g.shape[1]  # defects the factorisation met
         met = max(met, int(cov.regularised))  # D singular, though its regularised pivots hide where
 
-        def inverse(X: NDArray) -> NDArray:  # N_s⁺·X by the blocks (regularised where D is singular)
+        def inverse(X: NDArray) -> NDArray:  # G·X by the blocks (solve_scaled: N_s⁻¹ where regular)
             yg, yl = cov.solve_scaled(X[nl:], X[:nl])
             return np.concatenate([yl, yg])
 
