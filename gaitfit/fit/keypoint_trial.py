@@ -42,6 +42,7 @@ from gaitfit.fit.keypoints import (
     _LimitGuard,
     _observation_mask,
     fit_frame,
+    hips_seen,
     initial_state,
     reprojection_errors,
     trial_keypoint_rows,
@@ -251,14 +252,17 @@ def _track(
         if flip.any():
             swapped[f] = tuple(cand.cameras[k] for k in np.flatnonzero(flip))
         xy_all[i], conf_all[i] = xy, conf
-        x0 = initial_state(
-            model, cameras, lengths, xy, conf, settings, cand.joints, hips_only=previous is not None
-        )
+        if previous is not None and previous_index == f - 1:  # the fit of the frame before starts it
+            x0 = previous if hips_seen(xy, conf, settings, cand.joints) else None
+        else:  # the first frame, or after frames not fitted: the pelvis where the hips are now
+            x0 = initial_state(
+                model, cameras, lengths, xy, conf, settings, cand.joints, hips_only=previous is not None
+            )
+            if x0 is not None and previous is not None:
+                x0 = np.where(translation, x0, previous)
         if x0 is None:
             failed[f] = "hips not seen by two cameras"
         else:
-            if previous is not None:
-                x0 = np.where(translation, x0, previous)
             res, violations = fit_frame(model, cameras, lengths, xy, conf, x0, settings, cand.joints)
             results[i] = res
             if not res.success:

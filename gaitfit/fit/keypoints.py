@@ -37,6 +37,7 @@ __all__ = [
     "KeypointObservations",
     "fit_frame",
     "frame_subject",
+    "hips_seen",
     "initial_state",
     "keypoint_rows",
     "reprojection_errors",
@@ -265,6 +266,14 @@ def _rows(
     return point2d_row_blocks(p_m, J, xy_m, sigma, cols[seen], np.append(bounds[seen], f.size), group=k)
 
 
+def hips_seen(
+    xy: NDArray, confidence: NDArray, settings: KeypointFitSettings, joints: Sequence[str] = FIT_JOINTS
+) -> bool:
+    """Whether a hip is seen by two cameras, as :func:`initial_state` needs (keypoints (K, J, 2), (K, J))."""
+    at = [joints.index("hip_l"), joints.index("hip_r")]
+    return bool(np.any(np.sum(_observation_mask(confidence[:, at], xy[:, at], settings), axis=0) >= 2))
+
+
 def initial_state(
     model: BodyModel,
     cameras: Sequence[Camera],
@@ -278,8 +287,9 @@ def initial_state(
 ) -> NDArray | None:
     """Starting values from the triangulated hips: pelvis position and heading (ch. 6.3, 9.3).
 
-    With ``hips_only`` only the hips are triangulated and only the pelvis position is meant (a
-    chain keeps the previous frame's heading and angles); the heading is then the hips' alone.
+    With ``hips_only`` only the hips are triangulated and only the pelvis position is meant (the
+    chain's start after frames it could not fit: it keeps the last fit's heading and angles); the
+    heading is then the hips' alone.
     Returns None when neither hip is seen by two cameras.
     """
     j = {name: i for i, name in enumerate(joints)}

@@ -12,6 +12,7 @@ from gaitfit.fit.keypoints import (
     KeypointFitSettings,
     KeypointObservations,
     fit_frame,
+    hips_seen,
     initial_state,
     keypoint_rows,
     trial_keypoint_rows,
@@ -149,6 +150,7 @@ def test_the_hips_alone_give_the_pelvis_position_of_the_full_start(missing, monk
     )
     hips = initial_state(LEGS, CAMS, L, xy, conf, PLAIN, hips_only=True)
     assert points == [2]  # the two hips, not the 10 joints
+    assert hips_seen(xy, conf, PLAIN) == (missing != "both")  # the chain's test where it starts from a fit
     if missing == "both":
         assert full is None and hips is None
         return
@@ -175,23 +177,45 @@ def test_a_start_with_the_hips_alone_leaves_the_feet_heading_out():
     assert np.cos(hips[rz] - x_true[rz]) > 0.99
 
 
-def test_the_chain_starts_a_frame_after_a_fitted_one_from_the_hips_alone(monkeypatch):
+def test_the_chain_starts_a_frame_from_the_fit_before_it_and_after_a_gap_from_the_hips(monkeypatch):
+    """A frame after a fitted one starts from that fit's state, untriangulated; the first frame
+    from the full start; a frame after one not fitted from the hips alone (the pelvis where it is
+    now, the angles of the last fit); a frame whose hips no two cameras see is not fitted."""
     import gaitfit.fit.keypoint_trial as trial_module
 
-    flags = []
-    start = trial_module.initial_state
+    calls, starts, fits = [], [], []
+    start, fit = trial_module.initial_state, trial_module.fit_frame
 
-    def spy(*args, hips_only=False, **kwargs):
-        flags.append(hips_only)
+    def spy_start(*args, hips_only=False, **kwargs):
+        calls.append(hips_only)
         return start(*args, hips_only=hips_only, **kwargs)
 
-    monkeypatch.setattr(trial_module, "initial_state", spy)
-    xs = mean_gait(4, 50.0).x
+    def spy_fit(model, cameras, lengths, xy, conf, x0, *args):
+        starts.append(np.array(x0))
+        result = fit(model, cameras, lengths, xy, conf, x0, *args)
+        fits.append(result[0].x)
+        return result
+
+    monkeypatch.setattr(trial_module, "initial_state", spy_start)
+    monkeypatch.setattr(trial_module, "fit_frame", spy_fit)
+    xs = mean_gait(6, 50.0).x
     xy = np.stack([project(x) for x in xs])
-    obs = KeypointObservations(tuple(c.name for c in CAMS), FIT_JOINTS, np.arange(4), xy, np.ones((4, 4, 10)))
-    fit = fit_trial(LEGS, CAMS, obs, L, PLAIN)
-    assert not fit.failed
-    assert flags == [False, True, True, True]
+    hips = [FIT_JOINTS.index("hip_l"), FIT_JOINTS.index("hip_r")]
+    xy[2, 1:, hips] = np.nan  # frame 2: the hips seen by camera 0 alone
+    obs = KeypointObservations(tuple(c.name for c in CAMS), FIT_JOINTS, np.arange(6), xy, np.ones((6, 4, 10)))
+    fit_result = fit_trial(LEGS, CAMS, obs, L, PLAIN)
+    assert fit_result.failed == {2: "hips not seen by two cameras"}
+    assert calls == [False, True]  # frame 0, and frame 3 after the gap
+    assert len(starts) == 5  # frames 0, 1, 3, 4, 5
+    np.testing.assert_array_equal(starts[1], fits[0])  # frame 1 from frame 0's fit
+    np.testing.assert_array_equal(starts[3], fits[2])  # frame 4 from frame 3's
+    np.testing.assert_array_equal(starts[4], fits[3])
+    t = [LEGS.dof_index(d) for d in ("pelvis_tx", "pelvis_ty", "pelvis_tz")]
+    rest = np.setdiff1d(np.arange(12), t)
+    np.testing.assert_array_equal(starts[2][rest], fits[1][rest])  # frame 3: the angles of frame 1's fit,
+    assert np.max(np.abs(starts[2][t[:2]] - xs[3][t[:2]])) < 0.05  # the pelvis where frame 3's hips are
+    assert np.max(np.abs(starts[2][t] - fits[1][t])) > 0.01  # (it walked on from frame 1)
+    np.testing.assert_allclose(fit_result.x[[0, 1, 3, 4, 5]], xs[[0, 1, 3, 4, 5]], atol=1e-5)
 
 
 def test_one_camera_reports_undetermined_dofs():
