@@ -9,10 +9,21 @@ thread per core and a half, the bytes — and the decoded pixels — depend on t
 cores (measured: 1, 2 and 3+ threads give three different encodings of the same frames), so the
 same synthetic trial would differ between a laptop and CI. With one thread the output depends only
 on the frames and on the libx264 build PyAV ships; image folders depend on neither.
+
+On a CPU with AVX-512, x264's AVX-512 code (in the libx264 of PyAV's wheels, core 165) reads a
+value from the stack that it never set (valgrind: "use of uninitialised value … created by a stack
+allocation" in ``x264_encoder_encode``). The bytes of a video then depended on what the process had
+done before: two syntheses of the UU rig (644 × 486) gave different videos from byte-identical
+frames. x264 is given this machine's CPU features without AVX-512 (:func:`x264_options`): its other
+routines give the same bits (the default rig's videos are byte for byte what x264's own choice
+gave), and the videos are reproducible.
 """
 
 from __future__ import annotations
 
+import ctypes
+import functools
+import logging
 import os
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -25,7 +36,47 @@ from numpy.typing import NDArray
 
 from gaitfit.errors import InputError
 
-__all__ = ["ImageFolderWriter", "VideoInfo", "VideoWriter", "read_frames", "video_info"]
+__all__ = ["ImageFolderWriter", "VideoInfo", "VideoWriter", "read_frames", "video_info", "x264_options"]
+
+log = logging.getLogger(__name__)
+
+
+class _CpuName(ctypes.Structure):
+    """An entry of x264's ``x264_cpu_names`` table (x264.h): a feature's name and its flags."""
+
+    _fields_ = [("name", ctypes.c_char_p), ("flags", ctypes.c_uint32)]
+
+
+@functools.cache
+def x264_options() -> dict[str, str]:
+    """x264's options for this machine: its CPU features without AVX-512 (module docstring).
+
+    ``{"x264-params": "asm=N"}``, N the flags x264 detects with the AVX-512 one cleared, where the
+    CPU has AVX-512; ``{}`` where it has not, or where PyAV's libx264 cannot be found or asked (a
+    PyAV built against another FFmpeg): x264 then chooses as it does by itself.
+    """
+    import av
+
+    root = Path(av.__file__).resolve().parent
+    found = [p for d in (root.parent / "av.libs", root / ".dylibs") for p in sorted(d.glob("libx264*"))]
+    if not found:
+        return {}
+    try:
+        lib = ctypes.CDLL(str(found[0]))
+        lib.x264_cpu_detect.restype = ctypes.c_uint32
+        names: dict[str, int] = {}
+        for entry in (_CpuName * 64).in_dll(lib, "x264_cpu_names"):
+            if not entry.name:
+                break
+            names[entry.name.decode()] = int(entry.flags)
+        avx512 = names["AVX512"] & ~names["AVX2"]
+        detected = int(lib.x264_cpu_detect())
+    except (OSError, AttributeError, KeyError, ValueError) as exc:
+        log.debug("x264's CPU features not read from %s (%s): x264 chooses them", found[0], exc)
+        return {}
+    if not avx512 or not detected & avx512:
+        return {}
+    return {"x264-params": f"asm={detected & ~avx512}"}
 
 
 class _FrameWriter:
@@ -89,8 +140,8 @@ class VideoWriter(_FrameWriter):
         self._stream = self._container.add_stream("libx264", rate=Fraction(fps).limit_denominator(1001))
         self._stream.width, self._stream.height = width, height
         self._stream.pix_fmt = "yuv420p"
-        # one thread: x264's output depends on its thread count (see the module docstring)
-        self._stream.options = {"crf": str(crf), "preset": "veryfast", "threads": "1"}
+        # one thread and no AVX-512: else x264's output depends on the machine (module docstring)
+        self._stream.options = {"crf": str(crf), "preset": "veryfast", "threads": "1", **x264_options()}
         self._shape = (height, width, 3)
         self.frames = 0
 

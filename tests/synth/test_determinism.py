@@ -3,7 +3,8 @@
 The analysis tests' verdicts depend on what the analysis sees; a synthetic trial that differed
 between runs or machines made them depend on the machine (issue: ``make test`` failing on a fresh
 machine). x264 runs single-threaded (its output depends on the thread count, which defaults to the
-number of cores), and ``--lossless`` trials hold no codec at all.
+number of cores) and without its AVX-512 code (``gaitfit.io.video``), and ``--lossless`` trials
+hold no codec at all.
 """
 
 from __future__ import annotations
@@ -31,10 +32,12 @@ def _synth(out: Path, extra: tuple[str, ...], cpus: set[int] | None) -> None:
     assert proc.returncode == 0, proc.stderr
 
 
-@pytest.mark.parametrize("video", ["h264", "lossless"])
+@pytest.mark.parametrize("video", ["h264", "h264 644 wide", "lossless"])
 def test_the_same_trial_twice_in_two_processes_is_the_same_bytes(tmp_path, video):
-    """The second process runs on one CPU: x264's default thread count would follow it."""
-    extra = ("--lossless",) if video == "lossless" else ()
+    """The second process runs on one CPU: x264's default thread count would follow it. 644 px
+    wide (the UU rig's width) reached x264's AVX-512 code that reads an uninitialised value."""
+    sizes = {"lossless": ("--lossless",), "h264 644 wide": ("--width", "644", "--height", "124")}
+    extra = sizes.get(video, ())
     cpus = sorted(os.sched_getaffinity(0))
     _synth(tmp_path / "a" / "walk", extra, None)  # the same folder name: trial.toml holds it
     _synth(tmp_path / "b" / "walk", extra, {cpus[0]} if len(cpus) > 1 else None)
