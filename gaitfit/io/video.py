@@ -14,9 +14,10 @@ On a CPU with AVX-512, x264's AVX-512 code (in the libx264 of PyAV's wheels, cor
 value from the stack that it never set (valgrind: "use of uninitialised value … created by a stack
 allocation" in ``x264_encoder_encode``). The bytes of a video then depended on what the process had
 done before: two syntheses of the UU rig (644 × 486) gave different videos from byte-identical
-frames. x264 is given this machine's CPU features without AVX-512 (:func:`x264_options`): its other
-routines give the same bits (the default rig's videos are byte for byte what x264's own choice
-gave), and the videos are reproducible.
+frames. x264 is given this machine's CPU features without AVX-512 (:func:`x264_options`): the
+videos are reproducible, and those of a machine without AVX-512. Its AVX2 routines do not always
+give the AVX-512 ones' bits: the default rig's mean-gait trial was byte for byte the same, its
+trial from ``test_small.c3d`` was not (joint-angle RMSE within 0.03° of before).
 """
 
 from __future__ import annotations
