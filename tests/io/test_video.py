@@ -68,45 +68,48 @@ def test_image_folder_round_trip_is_exact_and_a_failure_leaves_nothing(tmp_path)
     assert not (tmp_path / "cam1").exists() and not (tmp_path / "cam1.part").exists()
 
 
-def _x264():
-    """PyAV's libx264, its CPU feature names and the features it detects here (x264.h's API)."""
-    import ctypes
-    from pathlib import Path
+def _x264_capabilities(options: dict[str, str]) -> list[str]:
+    """The CPU features x264 says it uses ("using cpu capabilities: …") when opened with ``options``."""
+    import io
+    from fractions import Fraction
 
     import av
+    import av.logging
 
-    root = Path(av.__file__).resolve().parent
-    found = [p for d in (root.parent / "av.libs", root / ".dylibs") for p in sorted(d.glob("libx264*"))]
-    if not found:
-        pytest.skip("PyAV without its own libx264: x264 chooses its CPU features")
+    level = av.logging.get_level()
+    av.logging.set_level(av.logging.INFO)
+    try:
+        with av.logging.Capture() as logs:
+            container = av.open(io.BytesIO(), "w", format="mp4")
+            stream = container.add_stream("libx264", rate=Fraction(25))
+            stream.width, stream.height, stream.pix_fmt = 64, 64, "yuv420p"
+            stream.options = {"threads": "1", **options}
+            for packet in stream.encode(
+                av.VideoFrame.from_ndarray(np.zeros((64, 64, 3), np.uint8), format="rgb24")
+            ):
+                container.mux(packet)
+            container.close()
+    finally:
+        av.logging.set_level(level)
+    lines = [text for _, _, text in logs if "using cpu capabilities:" in text]
+    assert len(lines) == 1, logs
+    return lines[0].split(":", 1)[1].split()
 
-    class Name(ctypes.Structure):
-        _fields_ = [("name", ctypes.c_char_p), ("flags", ctypes.c_uint32)]
 
-    lib = ctypes.CDLL(str(found[0]))
-    lib.x264_cpu_detect.restype = ctypes.c_uint32
-    names = {}
-    for entry in (Name * 64).in_dll(lib, "x264_cpu_names"):
-        if not entry.name:
-            break
-        names[entry.name.decode()] = entry.flags
-    return names, int(lib.x264_cpu_detect())
-
-
-def test_x264_is_given_the_cpu_features_it_detects_without_avx512():
-    """x264's AVX-512 code reads an uninitialised stack value (io.video): exactly that flag is
-    cleared where the CPU has it, and nothing is passed where it has not."""
-    names, detected = _x264()
-    avx512 = names["AVX512"] & ~names["AVX2"]
-    assert avx512 and avx512 & names["AVX2"] == 0
-    if detected & avx512:
-        assert x264_options() == {"x264-params": f"asm={detected & ~avx512}"}
-    else:
-        assert x264_options() == {}
+def test_x264_runs_without_its_avx512_code_and_with_every_other_feature_it_detects():
+    """x264's AVX-512 code reads an uninitialised stack value (io.video): with ``x264_options`` x264
+    uses exactly the features it picks by itself but AVX-512 (all of them on a CPU without it)."""
+    own, ours = _x264_capabilities({}), _x264_capabilities(x264_options())
+    assert "AVX512" not in ours
+    assert ours == [c for c in own if c != "AVX512"], (own, ours)
+    assert ("AVX512" in own) == bool(x264_options())  # nothing passed where there is nothing to clear
 
 
 def test_a_video_with_x264s_options_reads_back(tmp_path):
-    """x264 takes the options (an unknown asm value would fail to open the encoder)."""
+    """A video written with x264's options reads back: every frame, the size, the content.
+
+    (x264 ignores a parameter it cannot parse, with a log line only; that the flag takes effect was
+    checked by hand: two syntheses of the UU rig give the same bytes with it, not without it.)"""
     frames = [np.full((120, 164, 3), 40 * i, np.uint8) for i in range(4)]
     with VideoWriter(tmp_path / "a.mp4", 25, 164, 120) as w:
         for f in frames:
